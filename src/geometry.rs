@@ -1,0 +1,70 @@
+//! World-space geometry, as the renderer sees it after a scene is built:
+//! triangle meshes (rectangles, cubes, tessellated spheres and OBJ files all
+//! become these), analytic spheres and analytic disks.
+
+use glam::{Mat4, Vec3};
+
+/// A triangle mesh in world space with one material.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TriangleMesh {
+    /// For messages: the object's name (and the OBJ's group / material).
+    pub name: String,
+    pub positions: Vec<Vec3>,
+    /// Per-vertex unit shading normals (same length as `positions`), or `None`
+    /// when the mesh is shaded with its face normals (`face_normals = true`,
+    /// rectangles, cubes).
+    pub normals: Option<Vec<Vec3>>,
+    pub indices: Vec<[u32; 3]>,
+    /// Index into the scene's material table.
+    pub material: u32,
+}
+
+impl TriangleMesh {
+    /// The three corners of triangle `tri`.
+    #[inline]
+    pub fn corners(&self, tri: usize) -> [Vec3; 3] {
+        let [a, b, c] = self.indices[tri];
+        [
+            self.positions[a as usize],
+            self.positions[b as usize],
+            self.positions[c as usize],
+        ]
+    }
+}
+
+/// An analytic sphere in world space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sphere {
+    pub center: Vec3,
+    pub radius: f32,
+    pub material: u32,
+}
+
+/// An analytic disk: the unit disk in the local z = 0 plane, mapped by
+/// `to_world` (any invertible affine map, so in world space an ellipse).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Disk {
+    pub to_world: Mat4,
+    pub to_local: Mat4,
+    /// Unit geometric normal in world space (the local +z, through the inverse transpose).
+    pub normal: Vec3,
+    /// World-space area: π·|to_world·x̂ × to_world·ŷ|.
+    pub area: f32,
+    pub material: u32,
+}
+
+impl Disk {
+    pub fn new(to_world: Mat4, material: u32) -> Disk {
+        let to_local = to_world.inverse();
+        let normal = to_local.transpose().transform_vector3(Vec3::Z).normalize();
+        let ex = to_world.transform_vector3(Vec3::X);
+        let ey = to_world.transform_vector3(Vec3::Y);
+        Disk {
+            to_world,
+            to_local,
+            normal,
+            area: std::f32::consts::PI * ex.cross(ey).length(),
+            material,
+        }
+    }
+}
