@@ -1,0 +1,151 @@
+//! Area lights: every object whose material has an emission Le > 0
+//! (MODEL.md, "Lights"). Radiance Le leaves the front side only, the side the
+//! geometric normal points to, as Mitsuba's `area` emitter. Points are sampled
+//! uniformly by area, so the density per unit area is 1/area everywhere on
+//! the light; a triangle mesh picks its triangle in proportion to its area.
+
+use crate::geometry::{Disk, Sphere};
+use crate::scene::Rgb;
+use glam::{Vec2, Vec3};
+use std::f32::consts::PI;
+
+/// The shape of one area light, in world space.
+#[derive(Clone, Debug)]
+pub enum EmitterShape {
+    /// Triangles with the cumulative distribution of their areas (last entry = total area).
+    Triangles { corners: Vec<[Vec3; 3]>, cdf: Vec<f32> },
+    Sphere(Sphere),
+    Disk(Disk),
+}
+
+#[derive(Clone, Debug)]
+pub struct AreaLight {
+    /// The object's name, for messages.
+    pub name: String,
+    pub emission: Rgb,
+    pub area: f32,
+    pub shape: EmitterShape,
+}
+
+/// A point on an area light.
+#[derive(Clone, Copy, Debug)]
+pub struct AreaSample {
+    pub p: Vec3,
+    /// Unit normal of the emitting (front) side at `p`.
+    pub n: Vec3,
+    /// Density per unit area: 1/area.
+    pub pdf_area: f32,
+}
+
+/// Uniform point on the triangle (a, b, c) (Shirley's square-root map).
+fn sample_triangle([a, b, c]: [Vec3; 3], u1: f32, u2: f32) -> Vec3 {
+    let su = u1.sqrt();
+    let (b1, b2) = (1.0 - su, u2 * su);
+    a * (1.0 - b1 - b2) + b * b1 + c * b2
+}
+
+/// Uniform point on the unit disk (Shirley and Chiu's concentric map).
+pub fn sample_unit_disk(u1: f32, u2: f32) -> Vec2 {
+    let (x, y) = (2.0 * u1 - 1.0, 2.0 * u2 - 1.0);
+    if x == 0.0 && y == 0.0 {
+        return Vec2::ZERO;
+    }
+    let (r, theta) = if x.abs() > y.abs() {
+        (x, PI / 4.0 * (y / x))
+    } else {
+        (y, PI / 2.0 - PI / 4.0 * (x / y))
+    };
+    Vec2::new(r * theta.cos(), r * theta.sin())
+}
+
+impl AreaLight {
+    /// A light made of triangles; `None` when they have no area.
+    pub fn from_triangles(name: String, emission: Rgb, corners: Vec<[Vec3; 3]>) -> Option<AreaLight> {
+        let mut total = 0.0f32;
+        let cdf: Vec<f32> = corners
+            .iter()
+            .map(|[a, b, c]| {
+                total += 0.5 * (*b - *a).cross(*c - *a).length();
+                total
+            })
+            .collect();
+        (total > 0.0 && total.is_finite()).then(|| AreaLight {
+            name,
+            emission,
+            area: total,
+            shape: EmitterShape::Triangles { corners, cdf },
+        })
+    }
+
+    pub fn from_sphere(name: String, emission: Rgb, sphere: Sphere) -> AreaLight {
+        let area = 4.0 * PI * sphere.radius * sphere.radius;
+        AreaLight { name, emission, area, shape: EmitterShape::Sphere(sphere) }
+    }
+
+    pub fn from_disk(name: String, emission: Rgb, disk: Disk) -> AreaLight {
+        AreaLight { name, emission, area: disk.area, shape: EmitterShape::Disk(disk) }
+    }
+
+    /// A uniformly distributed point on the light, from three uniforms in [0, 1).
+    pub fn sample(&self, u0: f32, u1: f32, u2: f32) -> AreaSample {
+        let pdf_area = 1.0 / self.area;
+        match &self.shape {
+            EmitterShape::Triangles { corners, cdf } => {
+                let target = u0 * self.area;
+                let i = cdf.partition_point(|&c| c <= target).min(corners.len() - 1);
+                let [a, b, c] = corners[i];
+                AreaSample { p: sample_triangle(corners[i], u1, u2), n: (b - a).cross(c - a).normalize(), pdf_area }
+            }
+            EmitterShape::Sphere(s) => {
+                // Uniform on the sphere: z = 1 − 2u, azimuth 2πu'.
+                let z = 1.0 - 2.0 * u1;
+                let r = (1.0 - z * z).max(0.0).sqrt();
+                let (sin, cos) = (2.0 * PI * u2).sin_cos();
+                let n = Vec3::new(r * cos, r * sin, z);
+                AreaSample { p: s.center + s.radius * n, n, pdf_area }
+            }
+            EmitterShape::Disk(d) => {
+                let q = sample_unit_disk(u1, u2);
+                AreaSample { p: d.to_world.transform_point3(q.extend(0.0)), n: d.normal, pdf_area }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Mat4;
+
+    #[test]
+    fn triangles_are_picked_by_area() {
+        // Two triangles with areas 1 and 3: a quarter of the samples land on the first.
+        let small = [Vec3::ZERO, Vec3::new(2.0, 0.0, 0.0), Vec3::new(0.0, 1.0, 0.0)];
+        let big = [Vec3::new(10.0, 0.0, 0.0), Vec3::new(13.0, 0.0, 0.0), Vec3::new(10.0, 2.0, 0.0)];
+        let light = AreaLight::from_triangles("t".into(), Vec3::ONE, vec![small, big]).unwrap();
+        assert_eq!(light.area, 4.0);
+        let n = 10_000;
+        let on_small = (0..n).filter(|&i| light.sample((i as f32 + 0.5) / n as f32, 0.3, 0.6).p.x < 5.0).count();
+        assert_eq!(on_small, n / 4);
+        let s = light.sample(0.1, 0.2, 0.3);
+        assert_eq!(s.n, Vec3::Z);
+        assert_eq!(s.pdf_area, 0.25);
+    }
+
+    #[test]
+    fn disk_and_sphere_samples_lie_on_the_shape() {
+        let disk = Disk::new(Mat4::from_scale(Vec3::new(2.0, 1.0, 1.0)), 0);
+        let light = AreaLight::from_disk("d".into(), Vec3::ONE, disk);
+        assert!((light.area - 2.0 * PI).abs() < 1e-5);
+        for i in 0..100 {
+            let s = light.sample(0.0, (i as f32 * 0.37) % 1.0, (i as f32 * 0.73) % 1.0);
+            assert!((s.p.x / 2.0).powi(2) + s.p.y.powi(2) <= 1.0 + 1e-5);
+            assert_eq!(s.p.z, 0.0);
+        }
+        let sphere = Sphere { center: Vec3::new(1.0, 2.0, 3.0), radius: 0.5, material: 0 };
+        let light = AreaLight::from_sphere("s".into(), Vec3::ONE, sphere);
+        let s = light.sample(0.0, 0.3, 0.8);
+        assert!(((s.p - sphere.center).length() - 0.5).abs() < 1e-6);
+        assert!((s.n - (s.p - sphere.center) / 0.5).length() < 1e-5);
+    }
+}

@@ -1,0 +1,265 @@
+//! The Phong reflectance in its two readings (MODEL.md, "Materials"), and the
+//! sampling of the physical one for the global mode (MODEL.md, "Local and
+//! global modes").
+//!
+//! Notation as in MODEL.md: n the unit shading normal already flipped to the
+//! side of v, l the unit direction to the light, v the unit direction to the
+//! eye, r = 2(l·n)n − l, cos θ = l·n, cos φ = r·v.
+
+use crate::scene::{Material, Rgb};
+use glam::Vec3;
+use std::f32::consts::{FRAC_1_PI, PI};
+
+/// r = 2(l·n)n − l, the mirror of `l` about `n` (MODEL.md, Notation; the lecture's r).
+#[inline]
+pub fn reflect(l: Vec3, n: Vec3) -> Vec3 {
+    2.0 * l.dot(n) * n - l
+}
+
+/// max(c, 0)^α, which MODEL.md defines as 0 wherever c ≤ 0, also for α = 0.
+#[inline]
+pub fn cos_pow(c: f32, alpha: f32) -> f32 {
+    if c <= 0.0 { 0.0 } else { c.min(1.0).powf(alpha) }
+}
+
+/// The specular lobe's normalisation (α+2)/(2π), which makes the lobe's
+/// cosine-weighted integral at normal incidence equal to 1 (MODEL.md, physical reading).
+#[inline]
+pub fn specular_normalisation(alpha: f32) -> f32 {
+    (alpha + 2.0) * (0.5 * FRAC_1_PI)
+}
+
+/// The physical reading: f_r(l, v) = kd/π + ks·(α+2)/(2π)·max(r·v, 0)^α
+/// (Lafortune and Willems 1994; Mitsuba 0.6's `phong`). Zero unless l and v
+/// are both on the side of n.
+pub fn phong_brdf(m: &Material, n: Vec3, l: Vec3, v: Vec3) -> Rgb {
+    if l.dot(n) <= 0.0 || v.dot(n) <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let diffuse = m.kd * FRAC_1_PI;
+    if m.ks == Rgb::ZERO {
+        return diffuse;
+    }
+    let cos_phi = reflect(l, n).dot(v);
+    diffuse + m.ks * (specular_normalisation(m.shininess) * cos_pow(cos_phi, m.shininess))
+}
+
+/// The radiance reflected toward v from light arriving along l, for one light
+/// whose incident intensity (A·S·I, or E for a directional light) is given
+/// per term: `diffuse` is I_d, `specular` is I_s (equal unless a classic light
+/// gives them apart).
+///
+/// - physical: I·f_r(l, v)·max(l·n, 0)
+/// - classic: kd·I_d·max(l·n, 0) + ks·I_s·max(r·v, 0)^α, the specular term
+///   only where l·n > 0 (MODEL.md: OpenGL's fixed pipeline)
+pub fn reflected(
+    classic: bool,
+    m: &Material,
+    n: Vec3,
+    l: Vec3,
+    v: Vec3,
+    diffuse: Rgb,
+    specular: Rgb,
+) -> Rgb {
+    let cos_theta = l.dot(n);
+    if cos_theta <= 0.0 {
+        return Rgb::ZERO;
+    }
+    if classic {
+        let spec = if m.ks == Rgb::ZERO {
+            Rgb::ZERO
+        } else {
+            m.ks * specular * cos_pow(reflect(l, n).dot(v), m.shininess)
+        };
+        m.kd * diffuse * cos_theta + spec
+    } else {
+        phong_brdf(m, n, l, v) * diffuse * cos_theta
+    }
+}
+
+/// Probability of picking the specular lobe when sampling: proportional to the
+/// channel means of kd and ks (MODEL.md). `None` for a black material.
+#[inline]
+pub fn specular_lobe_probability(m: &Material) -> Option<f32> {
+    let d = m.kd.element_sum() / 3.0;
+    let s = m.ks.element_sum() / 3.0;
+    if d + s <= 0.0 { None } else { Some(s / (d + s)) }
+}
+
+/// An orthonormal basis (t, b, n) around the unit vector n (Duff et al. 2017).
+#[inline]
+pub fn basis(n: Vec3) -> (Vec3, Vec3) {
+    let sign = 1.0f32.copysign(n.z);
+    let a = -1.0 / (sign + n.z);
+    let b = n.x * n.y * a;
+    (
+        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
+        Vec3::new(b, sign + n.y * n.y * a, -n.y),
+    )
+}
+
+/// The direction at polar angle acos(`cos`) and azimuth 2π·`u` about `axis`.
+#[inline]
+fn direction_about(axis: Vec3, cos: f32, u: f32) -> Vec3 {
+    let sin = (1.0 - cos * cos).max(0.0).sqrt();
+    let (t, b) = basis(axis);
+    let (s, c) = (2.0 * PI * u).sin_cos();
+    (t * (c * sin) + b * (s * sin) + axis * cos).normalize()
+}
+
+/// Density (per solid angle) of `sample_phong` choosing `l`:
+/// p_d·cos θ/π + p_s·(α+1)/(2π)·max(l·r_v, 0)^α, with r_v the mirror of v;
+/// zero below the surface.
+pub fn phong_pdf(m: &Material, n: Vec3, v: Vec3, l: Vec3) -> f32 {
+    let cos_theta = l.dot(n);
+    let Some(p_spec) = specular_lobe_probability(m) else { return 0.0 };
+    if cos_theta <= 0.0 || v.dot(n) <= 0.0 {
+        return 0.0;
+    }
+    let mut pdf = (1.0 - p_spec) * cos_theta * FRAC_1_PI;
+    if p_spec > 0.0 {
+        let cos_phi = reflect(v, n).dot(l);
+        pdf += p_spec * (m.shininess + 1.0) * (0.5 * FRAC_1_PI) * cos_pow(cos_phi, m.shininess);
+    }
+    pdf
+}
+
+/// Samples a direction l for the physical Phong BRDF seen from v: the diffuse
+/// lobe (cosine-weighted) or the specular lobe (∝ cos^α φ about the mirror of
+/// v) with the probabilities of `specular_lobe_probability`. A specular sample
+/// below the surface is rejected (`None`), as in Mitsuba 0.6. `u0` picks the
+/// lobe, (`u1`, `u2`) the direction.
+pub fn sample_phong(m: &Material, n: Vec3, v: Vec3, u0: f32, u1: f32, u2: f32) -> Option<Vec3> {
+    let p_spec = specular_lobe_probability(m)?;
+    if v.dot(n) <= 0.0 {
+        return None;
+    }
+    let l = if u0 < p_spec {
+        // cos φ = u^(1/(α+1)) has density (α+1)/(2π)·cos^α φ per solid angle.
+        let cos_phi = u1.powf(1.0 / (m.shininess + 1.0));
+        direction_about(reflect(v, n), cos_phi, u2)
+    } else {
+        // Cosine-weighted: cos θ = sqrt(1 − u) has density cos θ/π.
+        direction_about(n, (1.0 - u1).sqrt(), u2)
+    };
+    (l.dot(n) > 0.0).then_some(l)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn material(kd: f32, ks: f32, alpha: f32) -> Material {
+        Material {
+            name: "test".into(),
+            ka: Vec3::splat(kd),
+            kd: Vec3::splat(kd),
+            ks: Vec3::splat(ks),
+            shininess: alpha,
+            emission: Vec3::ZERO,
+        }
+    }
+
+    #[test]
+    fn reflection_of_l_about_n() {
+        // l at 45° in the xz plane mirrors to the other side: r = 2(l·n)n − l.
+        let n = Vec3::Z;
+        let l = Vec3::new(1.0, 0.0, 1.0).normalize();
+        let r = reflect(l, n);
+        assert!((r - Vec3::new(-1.0, 0.0, 1.0).normalize()).length() < 1e-6);
+        assert!((r.length() - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn lambert_term_is_kd_over_pi_times_cos_theta() {
+        let m = material(0.6, 0.0, 1.0);
+        let n = Vec3::Z;
+        let l = Vec3::new(0.0, (60f32).to_radians().sin(), (60f32).to_radians().cos());
+        let out = reflected(false, &m, n, l, Vec3::Z, Vec3::ONE, Vec3::ONE);
+        // 0.6/π · cos 60° = 0.095493
+        assert!((out.x - 0.6 / PI * 0.5).abs() < 1e-7, "{out}");
+        // classic: kd·cos θ = 0.3
+        let out = reflected(true, &m, n, l, Vec3::Z, Vec3::ONE, Vec3::ONE);
+        assert!((out.x - 0.3).abs() < 1e-7);
+        // light below the surface: nothing, in both readings
+        let below = Vec3::new(0.0, 0.6, -0.8);
+        assert_eq!(reflected(false, &m, n, below, Vec3::Z, Vec3::ONE, Vec3::ONE), Vec3::ZERO);
+        assert_eq!(reflected(true, &m, n, below, Vec3::Z, Vec3::ONE, Vec3::ONE), Vec3::ZERO);
+    }
+
+    #[test]
+    fn specular_term_and_its_normalisation() {
+        // α = 10, v at 20° off the mirror direction of l.
+        let m = material(0.0, 0.5, 10.0);
+        let n = Vec3::Z;
+        let l = Vec3::new((30f32).to_radians().sin(), 0.0, (30f32).to_radians().cos());
+        let mirror = reflect(l, n);
+        let v = direction_about(mirror, (20f32).to_radians().cos(), 0.0);
+        let cos_phi = (20f32).to_radians().cos();
+        let f = phong_brdf(&m, n, l, v);
+        let expect = 0.5 * (12.0 / (2.0 * PI)) * cos_phi.powf(10.0);
+        assert!((f.x - expect).abs() < 1e-5 * expect, "{} vs {expect}", f.x);
+        // classic: ks·cos^α φ with no normalisation and no cos θ.
+        let c = reflected(true, &m, n, l, v, Vec3::ONE, Vec3::ONE);
+        assert!((c.x - 0.5 * cos_phi.powf(10.0)).abs() < 1e-5);
+        assert!((specular_normalisation(0.0) - 1.0 / PI).abs() < 1e-7);
+        assert!((specular_normalisation(98.0) - 100.0 / (2.0 * PI)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn cos_pow_is_zero_at_and_below_zero_also_for_alpha_zero() {
+        assert_eq!(cos_pow(0.0, 0.0), 0.0);
+        assert_eq!(cos_pow(-0.1, 0.0), 0.0);
+        assert_eq!(cos_pow(0.5, 0.0), 1.0);
+        assert_eq!(cos_pow(0.5, 2.0), 0.25);
+        assert!(cos_pow(0.999_999, 1e6).is_finite());
+    }
+
+    /// MODEL.md identity 3: classic = physical with kd scaled by π and the
+    /// specular term's (α+2)/(2π)·cos θ factor removed. For every geometry,
+    /// classic(kd, ks) = physical(π·kd, 0) + physical(0, ks)·2π/((α+2)·cos θ).
+    #[test]
+    fn identity_3_classic_is_physical_with_the_stated_conversion() {
+        let n = Vec3::Z;
+        for (lt, vt, alpha) in [(10f32, 40f32, 5f32), (50.0, 20.0, 30.0), (70.0, 65.0, 1.0)] {
+            let l = Vec3::new(lt.to_radians().sin(), 0.0, lt.to_radians().cos());
+            let v = Vec3::new(-vt.to_radians().sin() * 0.8, vt.to_radians().sin() * 0.6, vt.to_radians().cos()).normalize();
+            let classic = reflected(true, &material(0.4, 0.3, alpha), n, l, v, Vec3::ONE, Vec3::ONE);
+            let mut diffuse_pi = material(0.4 * PI, 0.0, alpha);
+            diffuse_pi.ks = Vec3::ZERO;
+            let mut spec = material(0.0, 0.3, alpha);
+            spec.kd = Vec3::ZERO;
+            let cos_theta = l.dot(n);
+            let physical = reflected(false, &diffuse_pi, n, l, v, Vec3::ONE, Vec3::ONE)
+                + reflected(false, &spec, n, l, v, Vec3::ONE, Vec3::ONE) / (specular_normalisation(alpha) * cos_theta);
+            assert!((classic - physical).length() < 1e-5, "{classic} vs {physical}");
+        }
+    }
+
+    #[test]
+    fn pdf_integrates_to_one_over_the_hemisphere() {
+        // Midpoint rule in (cos θ, azimuth) over the upper hemisphere.
+        let n = Vec3::Z;
+        for (alpha, kd, ks, view) in [(1.0f32, 0.5, 0.5, 0.0f32), (30.0, 0.2, 0.7, 40.0), (200.0, 0.0, 0.9, 10.0)] {
+            let m = material(kd, ks, alpha);
+            let v = Vec3::new(view.to_radians().sin(), 0.0, view.to_radians().cos());
+            let (nc, nphi) = (1500, 1500);
+            let mut sum = 0.0f64;
+            for i in 0..nc {
+                let c = (i as f32 + 0.5) / nc as f32;
+                for j in 0..nphi {
+                    let l = direction_about(n, c, (j as f32 + 0.5) / nphi as f32);
+                    sum += phong_pdf(&m, n, v, l) as f64;
+                }
+            }
+            let integral = sum * 2.0 * std::f64::consts::PI / (nc * nphi) as f64;
+            // The specular lobe loses the part of its cone that falls below the
+            // surface (rejected samples), so the integral is ≤ 1; at normal
+            // view and moderate α the loss is tiny.
+            assert!(integral <= 1.0 + 2e-3, "α {alpha}: {integral}");
+            if view < 20.0 {
+                assert!(integral > 0.99, "α {alpha}: {integral}");
+            }
+        }
+    }
+}

@@ -1,0 +1,32 @@
+//! illum renders one scene two ways and shows the difference: the Phong local
+//! illumination model with shadow rays, as a graphics course teaches it, and
+//! global illumination by path tracing over the same Phong reflectance.
+//! The contract is `../shared/MODEL.md`; the scene format `../shared/SCENE_FORMAT.md`.
+//!
+//! Layout, one concept per file:
+//! - `scene/`: the scene file parsed into plain data (`file.rs`), built-in materials (`presets.rs`);
+//! - `geometry.rs`, `shapes.rs`, `mesh.rs`: world-space geometry, Mitsuba's canonical shapes, OBJ files;
+//! - `bvh.rs`, `intersect.rs`: the ray-casting core (one BVH over every primitive);
+//! - `world.rs`: a scene built for rendering; shadow rays;
+//! - `camera.rs`, `rng.rs`: the pinhole camera, the counter-based random numbers;
+//! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
+//! - `local.rs`, `path.rs`: the local model and the path tracer;
+//! - `render.rs`, `image.rs`: the image loop and image files.
+
+pub mod area_light;
+pub mod brdf;
+pub mod bvh;
+pub mod camera;
+pub mod geometry;
+pub mod image;
+pub mod intersect;
+pub mod lights;
+pub mod local;
+pub mod mesh;
+pub mod path;
+pub mod render;
+pub mod rng;
+pub mod scene;
+pub mod shapes;
+pub mod stats;
+pub mod world;

@@ -1,0 +1,126 @@
+//! The local illumination model (MODEL.md, "Local and global modes"): for
+//! each camera ray the nearest hit, then emission, ambient, and one
+//! shadow-ray-tested term per light, several samples per area light. No light
+//! travels between surfaces.
+//!
+//! L = Le + ka·Ia + Σ_lights A·S·V·[reflected light]
+//!
+//! with the reflected light of the physical or classic reading (`brdf.rs`).
+//! Shading modes (MODEL.md, "Shading across a triangle"):
+//! - `none`: the unlit colour kd (plus Le, so lamps still show);
+//! - `flat`: the model once per triangle, at its centroid with the face
+//!   normal (v toward the eye from the centroid; shadow rays from the centroid);
+//! - `gouraud`: the model at the three vertices (vertex normal, v toward the
+//!   eye, shadow rays from each vertex), interpolated with the barycentrics;
+//! - `phong`: normals interpolated, the model at the hit.
+//!
+//! Analytic spheres and disks have no vertices or faces: `flat` and
+//! `gouraud` shade them as `phong` (MODEL.md: tessellate a sphere to see
+//! flat or Gouraud shading).
+
+use crate::brdf;
+use crate::intersect::Ray;
+use crate::lights::sample_light;
+use crate::rng::Rng;
+use crate::scene::{Material, Model, Rgb, Shading};
+use crate::world::{PrimRef, World};
+use glam::Vec3;
+
+/// The radiance the local model sends back along `ray`; `rays` counts the
+/// rays cast (this camera ray included).
+pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -> Rgb {
+    *rays += 1;
+    let Some(hit) = world.bvh.closest_hit(ray) else {
+        return Rgb::ZERO; // no environment: black, as Mitsuba without an envmap
+    };
+    let sp = world.surface_point(ray, &hit);
+    let m = &world.materials[sp.material as usize];
+    // Le leaves the front side only (Mitsuba's `area`).
+    let emitted = if sp.ng.dot(ray.dir) < 0.0 { m.emission } else { Rgb::ZERO };
+    let eye = world.camera.eye;
+
+    let triangle = match sp.prim {
+        PrimRef::Triangle { mesh, tri } => Some((&world.meshes[mesh as usize], tri as usize)),
+        _ => None,
+    };
+    let reflected = match (world.settings.shading, triangle) {
+        (Shading::None, _) => m.kd,
+        (Shading::Flat, Some((mesh, tri))) => {
+            let [a, b, c] = mesh.corners(tri);
+            let centroid = (a + b + c) / 3.0;
+            let v = (eye - centroid).normalize();
+            shade_point(world, m, centroid, sp.ng, sp.ng, v, rng, rays)
+        }
+        (Shading::Gouraud, Some((mesh, tri))) => {
+            let corners = mesh.corners(tri);
+            let [i, j, k] = mesh.indices[tri];
+            let weights = [1.0 - sp.b1 - sp.b2, sp.b1, sp.b2];
+            let mut sum = Rgb::ZERO;
+            for ((corner, vertex), w) in corners.into_iter().zip([i, j, k]).zip(weights) {
+                let ns = mesh.normals.as_ref().map_or(sp.ng, |n| n[vertex as usize]);
+                let v = (eye - corner).normalize();
+                sum += w * shade_point(world, m, corner, sp.ng, ns, v, rng, rays);
+            }
+            sum
+        }
+        _ => shade_point(world, m, sp.p, sp.ng, sp.ns, -ray.dir, rng, rays),
+    };
+    emitted + reflected
+}
+
+/// The local model at one point: ka·Ia plus every light's shadow-tested term.
+/// `ng` is the geometric normal (for shadow-ray offsets), `ns` the shading
+/// normal, flipped here to the side of `v` (every surface reflects on both
+/// sides, MODEL.md, Notation).
+#[allow(clippy::too_many_arguments)]
+pub fn shade_point(
+    world: &World,
+    m: &Material,
+    p: Vec3,
+    ng: Vec3,
+    ns: Vec3,
+    v: Vec3,
+    rng: &mut Rng,
+    rays: &mut u64,
+) -> Rgb {
+    let n = if ns.dot(v) < 0.0 { -ns } else { ns };
+    let classic = world.model == Model::Classic;
+    let shadows = world.settings.shadows;
+    let mut radiance = m.ka * world.ambient;
+
+    for light in &world.lights {
+        let Some(ls) = sample_light(light, p) else { continue };
+        let term = brdf::reflected(classic, m, n, ls.dir, v, ls.diffuse, ls.specular);
+        if term == Rgb::ZERO || !term.is_finite() {
+            continue;
+        }
+        if !shadows || world.shadow_ray_visibility(p, ng, ls.dir, ls.distance, rays) {
+            radiance += term;
+        }
+    }
+
+    // Area lights: Le·cos θ_light/d² per unit area, estimated with
+    // `light_samples` uniformly placed points: E = Le·cos θ_light/(d²·pdf_A).
+    let samples = world.settings.light_samples.max(1);
+    for light in &world.area_lights {
+        for _ in 0..samples {
+            let s = light.sample(rng.next_f32(), rng.next_f32(), rng.next_f32());
+            let to_light = s.p - p;
+            let d2 = to_light.length_squared();
+            let l = to_light / d2.sqrt();
+            let cos_light = -s.n.dot(l);
+            if cos_light <= 0.0 || !(d2 > 0.0) {
+                continue; // the back of the light, or the point is on it
+            }
+            let e = light.emission * (cos_light / (d2 * s.pdf_area * samples as f32));
+            let term = brdf::reflected(classic, m, n, l, v, e, e);
+            if term == Rgb::ZERO || !term.is_finite() {
+                continue;
+            }
+            if !shadows || world.mutual_visibility(p, ng, s.p, s.n, rays) {
+                radiance += term;
+            }
+        }
+    }
+    radiance
+}

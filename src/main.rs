@@ -1,0 +1,280 @@
+//! The `illum` command line: `illum render` and `illum info`.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use illum::image::{Tonemap, write_image};
+use illum::render::{Mode, Rendered, render};
+use illum::scene::file::check_render;
+use illum::scene::{Scene, Shading, load_scene};
+use illum::world::World;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "illum", version, about = "Phong local illumination against global illumination, checked against Mitsuba 3")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene to an image (.png: 8-bit sRGB; .exr: linear float RGB).
+    Render(RenderArgs),
+    /// Describe a scene: objects, triangles, lights, materials, BVH.
+    Info {
+        /// The scene file (TOML).
+        scene: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    Local,
+    Global,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ShadingArg {
+    None,
+    Flat,
+    Gouraud,
+    Phong,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TonemapArg {
+    Clamp,
+    Reinhard,
+    Aces,
+}
+
+/// `[render]` overrides, shared by the commands that render.
+#[derive(Args)]
+struct Overrides {
+    #[arg(long)]
+    width: Option<u32>,
+    #[arg(long)]
+    height: Option<u32>,
+    /// Samples per pixel.
+    #[arg(long)]
+    spp: Option<u32>,
+    /// Global mode: path segments, Mitsuba's convention (-1 = no limit).
+    #[arg(long, allow_hyphen_values = true)]
+    max_depth: Option<i32>,
+    #[arg(long, value_enum)]
+    shading: Option<ShadingArg>,
+    /// Turn shadow rays off (the raster pipeline's look).
+    #[arg(long)]
+    no_shadows: bool,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: all cores). The image does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// The scene file (TOML).
+    scene: PathBuf,
+    /// Output image: .png or .exr.
+    #[arg(short, long)]
+    output: PathBuf,
+    #[arg(long, value_enum, default_value = "local")]
+    mode: ModeArg,
+    #[command(flatten)]
+    overrides: Overrides,
+    /// Exposure in stops, for PNG output.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    exposure: f32,
+    /// Tone curve for PNG output.
+    #[arg(long, value_enum, default_value = "clamp")]
+    tonemap: TonemapArg,
+}
+
+impl Overrides {
+    /// Applies the flags to `scene.render`, then checks the result with the
+    /// scene file's own limits (`check_render`).
+    fn apply(&self, scene: &mut Scene) -> Result<(), String> {
+        let r = &mut scene.render;
+        r.width = self.width.unwrap_or(r.width);
+        r.height = self.height.unwrap_or(r.height);
+        r.spp = self.spp.unwrap_or(r.spp);
+        r.max_depth = self.max_depth.unwrap_or(r.max_depth);
+        r.seed = self.seed.unwrap_or(r.seed);
+        if let Some(s) = self.shading {
+            r.shading = match s {
+                ShadingArg::None => Shading::None,
+                ShadingArg::Flat => Shading::Flat,
+                ShadingArg::Gouraud => Shading::Gouraud,
+                ShadingArg::Phong => Shading::Phong,
+            };
+        }
+        if self.no_shadows {
+            r.shadows = false;
+        }
+        check_render(r).map_err(|(field, message)| {
+            let flag = field.replace('_', "-");
+            if flag.is_empty() { message } else { format!("--{flag}: {message}") }
+        })
+    }
+}
+
+fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, String> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = threads {
+        if n == 0 {
+            return Err("--threads must be at least 1".into());
+        }
+        builder = builder.num_threads(n);
+    }
+    builder.build().map_err(|e| e.to_string())
+}
+
+fn progress_bar(rows: u32, label: &str) -> ProgressBar {
+    let bar = ProgressBar::new(rows as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} rows, {elapsed} (eta {eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(label.to_string());
+    bar
+}
+
+fn build(scene: &Scene) -> Result<World, String> {
+    let world = World::build(scene).map_err(|e| format!("{}: {e}", scene.path.display()))?;
+    for w in &world.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(world)
+}
+
+/// Renders with a progress bar on stderr.
+fn render_with_progress(world: &World, mode: Mode, label: &str) -> Rendered {
+    let bar = progress_bar(world.settings.height, label);
+    let rendered = render(world, mode, &|| bar.inc(1));
+    bar.finish_and_clear();
+    rendered
+}
+
+fn run_render(args: &RenderArgs) -> Result<(), String> {
+    let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
+    args.overrides.apply(&mut scene)?;
+    let mode = match args.mode {
+        ModeArg::Local => Mode::Local,
+        ModeArg::Global => Mode::Global,
+    };
+    let pool = thread_pool(args.overrides.threads)?;
+    let world = build(&scene)?;
+    if mode == Mode::Global {
+        for m in &world.materials {
+            if (m.kd + m.ks).max_element() > 1.0 {
+                eprintln!(
+                    "warning: material `{}` has kd + ks > 1 in a channel ({:?}): it reflects more light than it receives",
+                    m.name,
+                    (m.kd + m.ks).to_array()
+                );
+            }
+        }
+    }
+    let label = match mode {
+        Mode::Local => "local",
+        Mode::Global => "global",
+    };
+    let rendered = pool.install(|| render_with_progress(&world, mode, label));
+    let tonemap = match args.tonemap {
+        TonemapArg::Clamp => Tonemap::Clamp,
+        TonemapArg::Reinhard => Tonemap::Reinhard,
+        TonemapArg::Aces => Tonemap::Aces,
+    };
+    write_image(&rendered.image, &args.output, args.exposure, tonemap).map_err(|e| e.to_string())?;
+    let s = &rendered.stats;
+    if s.non_finite_samples > 0 {
+        let (x, y) = s.first_non_finite.unwrap_or_default();
+        eprintln!("warning: {} samples were NaN or infinite and were dropped (first at pixel {x}, {y})", s.non_finite_samples);
+    }
+    println!(
+        "{:.3} s, {} rays, {:.2} Mrays/s -> {}",
+        s.wall.as_secs_f64(),
+        s.rays,
+        s.mrays_per_second(),
+        args.output.display()
+    );
+    Ok(())
+}
+
+fn run_info(path: &PathBuf) -> Result<(), String> {
+    let scene = load_scene(path).map_err(|e| e.to_string())?;
+    let world = build(&scene)?;
+    println!("scene       {}", path.display());
+    println!("model       {:?}", scene.model);
+    let r = &scene.render;
+    println!(
+        "render      {}×{}, {} spp, max_depth {}, rr_depth {}, shading {:?}, shadows {}, light_samples {}, seed {}",
+        r.width, r.height, r.spp, r.max_depth, r.rr_depth, r.shading, r.shadows, r.light_samples, r.seed
+    );
+    println!("objects     {}", scene.objects.len());
+    for o in &scene.objects {
+        println!("  {:<20} {:?}", o.name, shape_name(&o.shape));
+    }
+    println!(
+        "primitives  {} triangles in {} meshes, {} spheres, {} disks",
+        world.triangle_count(),
+        world.meshes.len(),
+        world.spheres.len(),
+        world.disks.len()
+    );
+    println!("lights      {} (+ {} area lights), ambient {:?}", world.lights.len(), world.area_lights.len(), world.ambient.to_array());
+    for l in &world.area_lights {
+        println!("  area {:<15} Le {:?}, area {:.4}", l.name, l.emission.to_array(), l.area);
+    }
+    // The default grey is only listed when something uses it.
+    println!("materials   {}", world.materials.len());
+    for m in &world.materials {
+        println!(
+            "  {:<24} kd {:?} ks {:?} α {} Le {:?}",
+            m.name,
+            m.kd.to_array(),
+            m.ks.to_array(),
+            m.shininess,
+            m.emission.to_array()
+        );
+    }
+    println!(
+        "bvh         {} nodes, depth {}, built in {:.1} ms (geometry {:.1} ms)",
+        world.bvh.node_count(),
+        world.bvh.depth(),
+        world.times.bvh.as_secs_f64() * 1e3,
+        world.times.geometry.as_secs_f64() * 1e3
+    );
+    Ok(())
+}
+
+fn shape_name(shape: &illum::scene::Shape) -> String {
+    use illum::scene::Shape;
+    match shape {
+        Shape::Rectangle => "rectangle".into(),
+        Shape::Disk => "disk".into(),
+        Shape::Cube => "cube".into(),
+        Shape::Sphere { tessellate: None, .. } => "sphere".into(),
+        Shape::Sphere { tessellate: Some((r, s)), .. } => format!("sphere, tessellated {r}×{s}"),
+        Shape::Mesh { path, .. } => format!("mesh {}", path.display()),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Render(args) => run_render(args),
+        Command::Info { scene } => run_info(scene),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

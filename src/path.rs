@@ -1,0 +1,150 @@
+//! The global mode: a path tracer over the physical Phong BRDF (MODEL.md,
+//! "Local and global modes"), structured as Mitsuba 3's `path` integrator so
+//! that the two agree bounce by bounce:
+//!
+//! - `max_depth` counts path segments: 1 = emitters seen directly, 2 = direct
+//!   light, 3 = one indirect bounce, −1 = no limit;
+//! - next-event estimation at every vertex: every point, spot and directional
+//!   light (delta lights, no MIS), and one point on every area light,
+//!   combined with BRDF sampling by multiple importance sampling (power
+//!   heuristic), the BRDF-sampled ray that hits a light getting the other weight;
+//! - Russian roulette from `rr_depth` by Mitsuba's rule: at depth ≥ rr_depth
+//!   the path continues with probability q = min(max channel of the
+//!   throughput, 0.95), and the throughput is divided by q.
+//!
+//! Mitsuba samples one emitter per vertex, chosen uniformly; illum samples
+//! every light at every vertex. Both estimate the same integral; illum's has
+//! less variance per sample and costs a shadow ray per light.
+//!
+//! The ambient light is dropped: it stands in for the indirect light that
+//! this mode computes.
+
+use crate::brdf;
+use crate::intersect::{Ray, offset_ray_origin};
+use crate::lights::sample_light;
+use crate::rng::Rng;
+use crate::scene::Rgb;
+use crate::world::{NO_LIGHT, World};
+
+/// Power heuristic with β = 2 (Veach 1997), for two one-sample techniques.
+#[inline]
+fn power_heuristic(a: f32, b: f32) -> f32 {
+    let (a2, b2) = (a * a, b * b);
+    if a2 + b2 > 0.0 { a2 / (a2 + b2) } else { 0.0 }
+}
+
+/// The radiance arriving along `ray` by paths of at most `max_depth`
+/// segments; `rays` counts every ray cast.
+pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut u64) -> Rgb {
+    let max_depth = world.settings.max_depth;
+    let rr_depth = world.settings.rr_depth;
+    let within_depth = |segments: u32| max_depth < 0 || (segments as i64) < max_depth as i64;
+
+    let mut radiance = Rgb::ZERO;
+    let mut throughput = Rgb::ONE;
+    let mut ray = *camera_ray;
+    // Density (solid angle) of the BRDF sample that made `ray`; None for the camera ray.
+    let mut prev_brdf_pdf: Option<f32> = None;
+    let mut depth = 0u32;
+
+    loop {
+        *rays += 1;
+        let Some(hit) = world.bvh.closest_hit(&ray) else { break };
+        let sp = world.surface_point(&ray, &hit);
+        let m = &world.materials[sp.material as usize];
+
+        // Emission seen by this ray (front side only), weighted against the
+        // light sampling that could have found the same point.
+        if m.emission.max_element() > 0.0 && sp.ng.dot(ray.dir) < 0.0 {
+            let weight = match prev_brdf_pdf {
+                None => 1.0,
+                Some(brdf_pdf) => {
+                    let light = world.light_of_prim[hit.prim as usize];
+                    if light == NO_LIGHT {
+                        1.0
+                    } else {
+                        let cos_light = -sp.ng.dot(ray.dir);
+                        let light_pdf = hit.t * hit.t / (cos_light * world.area_lights[light as usize].area);
+                        power_heuristic(brdf_pdf, light_pdf)
+                    }
+                }
+            };
+            radiance += throughput * m.emission * weight;
+        }
+
+        if !within_depth(depth + 1) {
+            break;
+        }
+
+        let v = -ray.dir;
+        let n = if sp.ns.dot(v) < 0.0 { -sp.ns } else { sp.ns };
+        if m.kd == Rgb::ZERO && m.ks == Rgb::ZERO {
+            break; // black: nothing more is reflected
+        }
+
+        // Next-event estimation: delta lights.
+        for light in &world.lights {
+            let Some(ls) = sample_light(light, sp.p) else { continue };
+            let term = brdf::reflected(false, m, n, ls.dir, v, ls.intensity, ls.intensity);
+            if term == Rgb::ZERO || !term.is_finite() {
+                continue;
+            }
+            if world.shadow_ray_visibility(sp.p, sp.ng, ls.dir, ls.distance, rays) {
+                radiance += throughput * term;
+            }
+        }
+        // Next-event estimation: one point on each area light, MIS-weighted.
+        for light in &world.area_lights {
+            let s = light.sample(rng.next_f32(), rng.next_f32(), rng.next_f32());
+            let to_light = s.p - sp.p;
+            let d2 = to_light.length_squared();
+            if !(d2 > 0.0) {
+                continue;
+            }
+            let l = to_light / d2.sqrt();
+            let cos_light = -s.n.dot(l);
+            if cos_light <= 0.0 {
+                continue;
+            }
+            let f = brdf::phong_brdf(m, n, l, v);
+            let cos_theta = l.dot(n);
+            if f == Rgb::ZERO || cos_theta <= 0.0 {
+                continue;
+            }
+            let light_pdf = s.pdf_area * d2 / cos_light;
+            let weight = power_heuristic(light_pdf, brdf::phong_pdf(m, n, v, l));
+            let contribution = f * light.emission * (cos_theta * weight / light_pdf);
+            if contribution.is_finite() && world.mutual_visibility(sp.p, sp.ng, s.p, s.n, rays) {
+                radiance += throughput * contribution;
+            }
+        }
+
+        // BRDF sampling: the next segment of the path.
+        let Some(l) = brdf::sample_phong(m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32()) else {
+            break;
+        };
+        let pdf = brdf::phong_pdf(m, n, v, l);
+        if !(pdf > 0.0) {
+            break;
+        }
+        throughput *= brdf::phong_brdf(m, n, l, v) * (l.dot(n) / pdf);
+        prev_brdf_pdf = Some(pdf);
+        let side = if sp.ng.dot(l) >= 0.0 { sp.ng } else { -sp.ng };
+        ray = Ray { origin: offset_ray_origin(sp.p, side), dir: l, tmax: f32::INFINITY };
+
+        depth += 1;
+        // Russian roulette (Mitsuba's rule).
+        let throughput_max = throughput.max_element();
+        if !(throughput_max > 0.0) {
+            break;
+        }
+        if depth >= rr_depth {
+            let q = throughput_max.min(0.95);
+            if rng.next_f32() >= q {
+                break;
+            }
+            throughput /= q;
+        }
+    }
+    radiance
+}

@@ -1,0 +1,126 @@
+//! The image loop: every pixel, every sample, in parallel over rows.
+//!
+//! Determinism: sample s of pixel (x, y) draws its random numbers from
+//! `Rng::new(seed, y·width + x, s)` alone and the samples of a pixel are summed
+//! in order by one thread, so the image is bit-identical for any number of
+//! threads. The pixel is the mean over its square (1-pixel box filter): each
+//! sample jitters the film position uniformly within the pixel.
+
+use crate::intersect::Ray;
+use crate::image::Image;
+use crate::rng::Rng;
+use crate::scene::Rgb;
+use crate::world::World;
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// Which integrator renders the image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    Local,
+    Global,
+}
+
+/// A render's image with its per-pixel statistics.
+pub struct Rendered {
+    /// Mean radiance per pixel.
+    pub image: Image,
+    /// Unbiased sample variance of the radiance per pixel (0 for spp = 1):
+    /// the pixel mean's standard error is sqrt(variance / spp).
+    pub variance: Image,
+    pub stats: RenderStats,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RenderStats {
+    pub wall: Duration,
+    /// Rays cast: camera, shadow and bounce rays.
+    pub rays: u64,
+    /// Samples that came out NaN or infinite, dropped (counted as zero).
+    pub non_finite_samples: u64,
+    /// The first pixel (x, y) that had one.
+    pub first_non_finite: Option<(u32, u32)>,
+}
+
+impl RenderStats {
+    pub fn mrays_per_second(&self) -> f64 {
+        self.rays as f64 / self.wall.as_secs_f64().max(1e-9) / 1e6
+    }
+}
+
+/// Renders `world` with `radiance` as the integrator; `on_row` is called after
+/// each finished row (for a progress bar), from any thread.
+pub fn render_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + Sync)) -> Rendered
+where
+    F: Fn(&World, &Ray, &mut Rng, &mut u64) -> Rgb + Sync,
+{
+    let start = Instant::now();
+    let settings = &world.settings;
+    let (width, height, spp) = (settings.width, settings.height, settings.spp.max(1));
+    let total_rays = AtomicU64::new(0);
+    let first_bad = AtomicU64::new(u64::MAX);
+    let bad_count = AtomicU64::new(0);
+
+    let rows: Vec<(Vec<Rgb>, Vec<Rgb>)> = (0..height)
+        .into_par_iter()
+        .map(|y| {
+            let mut rays = 0u64;
+            let mut mean_row = Vec::with_capacity(width as usize);
+            let mut var_row = Vec::with_capacity(width as usize);
+            for x in 0..width {
+                let pixel = y as u64 * width as u64 + x as u64;
+                let (mut sum, mut sum_sq) = (Rgb::ZERO, Rgb::ZERO);
+                for s in 0..spp {
+                    let mut rng = Rng::new(settings.seed, pixel, s as u64);
+                    let (jx, jy) = rng.next_2d();
+                    let dir = world.camera.direction(x as f32 + jx, y as f32 + jy);
+                    let ray = Ray { origin: world.camera.eye, dir, tmax: f32::INFINITY };
+                    let l = radiance(world, &ray, &mut rng, &mut rays);
+                    if l.is_finite() {
+                        sum += l;
+                        sum_sq += l * l;
+                    } else {
+                        bad_count.fetch_add(1, Ordering::Relaxed);
+                        first_bad.fetch_min(pixel, Ordering::Relaxed);
+                    }
+                }
+                let n = spp as f32;
+                let mean = sum / n;
+                let variance = if spp > 1 { ((sum_sq - sum * mean) / (n - 1.0)).max(Rgb::ZERO) } else { Rgb::ZERO };
+                mean_row.push(mean);
+                var_row.push(variance);
+            }
+            total_rays.fetch_add(rays, Ordering::Relaxed);
+            on_row();
+            (mean_row, var_row)
+        })
+        .collect();
+
+    let mut image = Image::new(width, height);
+    let mut variance = Image::new(width, height);
+    for (y, (mean_row, var_row)) in rows.into_iter().enumerate() {
+        let at = y * width as usize;
+        image.pixels[at..at + width as usize].copy_from_slice(&mean_row);
+        variance.pixels[at..at + width as usize].copy_from_slice(&var_row);
+    }
+    let first = first_bad.load(Ordering::Relaxed);
+    Rendered {
+        image,
+        variance,
+        stats: RenderStats {
+            wall: start.elapsed(),
+            rays: total_rays.load(Ordering::Relaxed),
+            non_finite_samples: bad_count.load(Ordering::Relaxed),
+            first_non_finite: (first != u64::MAX).then(|| ((first % width as u64) as u32, (first / width as u64) as u32)),
+        },
+    }
+}
+
+/// Renders `world` in `mode`.
+pub fn render(world: &World, mode: Mode, on_row: &(dyn Fn() + Sync)) -> Rendered {
+    match mode {
+        Mode::Local => render_with(world, crate::local::local_radiance, on_row),
+        Mode::Global => render_with(world, crate::path::path_radiance, on_row),
+    }
+}

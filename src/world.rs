@@ -1,0 +1,289 @@
+//! A scene built for rendering: every object turned into world-space
+//! geometry (`geometry.rs`), one BVH over all of it (`bvh.rs`), the lights
+//! sorted by kind, and the camera for the chosen resolution. Built once from
+//! the plain-data [`Scene`]; the integrators read only this.
+
+use crate::area_light::AreaLight;
+use crate::bvh::Bvh;
+use crate::intersect::{Hit, Primitive, Ray, offset_ray_origin};
+use crate::camera::Camera;
+use crate::geometry::{Disk, Sphere, TriangleMesh};
+use crate::mesh;
+use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape};
+use crate::shapes;
+use glam::Vec3;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// What the BVH's primitive `i` is in the world's geometry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrimRef {
+    Triangle { mesh: u32, tri: u32 },
+    Sphere(u32),
+    Disk(u32),
+}
+
+/// A ray's hit, with what shading needs.
+#[derive(Clone, Copy, Debug)]
+pub struct SurfacePoint {
+    pub p: Vec3,
+    /// Unit geometric normal; its side is the front (area lights emit there).
+    pub ng: Vec3,
+    /// Unit shading normal (interpolated vertex normal, or `ng`); not flipped.
+    pub ns: Vec3,
+    pub material: u32,
+    pub prim: PrimRef,
+    /// Barycentric coordinates of the hit on a triangle (of vertices 1 and 2).
+    pub b1: f32,
+    pub b2: f32,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error("{object}: {source}")]
+    Mesh { object: String, source: mesh::MeshError },
+}
+
+/// Where the build spent its time.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BuildTimes {
+    /// Loading meshes, tessellating and computing normals.
+    pub geometry: Duration,
+    pub bvh: Duration,
+}
+
+pub struct World {
+    pub scene_path: PathBuf,
+    pub model: Model,
+    pub settings: RenderSettings,
+    pub camera: Camera,
+    /// The scene's materials, then the default grey, then those read from MTL files.
+    pub materials: Vec<Material>,
+    pub meshes: Vec<TriangleMesh>,
+    pub spheres: Vec<Sphere>,
+    pub disks: Vec<Disk>,
+    /// The BVH's primitives, in the order given to its builder.
+    pub prims: Vec<PrimRef>,
+    pub bvh: Bvh,
+    /// Point, spot and directional lights.
+    pub lights: Vec<Light>,
+    /// The sum of the ambient lights' intensities, Ia.
+    pub ambient: Rgb,
+    pub area_lights: Vec<AreaLight>,
+    /// For each primitive, the index of its area light, or `NO_LIGHT`.
+    pub light_of_prim: Vec<u32>,
+    /// Messages from loading (degenerate triangles dropped, ...), one per mesh.
+    pub warnings: Vec<String>,
+    pub times: BuildTimes,
+}
+
+pub const NO_LIGHT: u32 = u32::MAX;
+
+impl World {
+    /// Builds `scene` at its `[render]` settings (the command line overrides
+    /// them in the `Scene` before this).
+    pub fn build(scene: &Scene) -> Result<World, BuildError> {
+        let start = Instant::now();
+        let mut materials = scene.materials.clone();
+        let default_material = materials.len() as u32;
+        materials.push(Material::default_grey());
+
+        let mut meshes = Vec::new();
+        let mut spheres = Vec::new();
+        let mut disks = Vec::new();
+        let mut warnings = Vec::new();
+        // Which object each mesh/sphere/disk came from, for area-light names.
+        let (mut mesh_owner, mut sphere_owner, mut disk_owner) = (Vec::new(), Vec::new(), Vec::new());
+        for (index, object) in scene.objects.iter().enumerate() {
+            let material = object.material.map_or(default_material, |m| m as u32);
+            let name = object.name.as_str();
+            match &object.shape {
+                Shape::Rectangle => meshes.push(shapes::rectangle(object.to_world, material, name)),
+                Shape::Cube => meshes.push(shapes::cube(object.to_world, material, name)),
+                Shape::Disk => {
+                    disks.push(Disk::new(object.to_world, material));
+                    disk_owner.push(index);
+                }
+                Shape::Sphere { center, radius, tessellate: None } => {
+                    // A similarity (checked on loading): the centre moves, the radius scales.
+                    let scale = object.to_world.transform_vector3(Vec3::X).length();
+                    spheres.push(Sphere {
+                        center: object.to_world.transform_point3(*center),
+                        radius: radius * scale,
+                        material,
+                    });
+                    sphere_owner.push(index);
+                }
+                Shape::Sphere { center, radius, tessellate: Some((rings, segments)) } => meshes.push(
+                    shapes::tessellated_sphere(*center, *radius, *rings, *segments, object.to_world, material, name),
+                ),
+                Shape::Mesh { path, face_normals } => {
+                    let loaded = mesh::load_obj(path, object.to_world, *face_normals, object.material.map(|m| m as u32), &mut materials)
+                        .map_err(|source| BuildError::Mesh { object: object.name.clone(), source })?;
+                    warnings.extend(loaded.warnings);
+                    mesh_owner.extend(std::iter::repeat_n(index, loaded.meshes.len()));
+                    meshes.extend(loaded.meshes);
+                    continue;
+                }
+            }
+            mesh_owner.resize(meshes.len(), index);
+        }
+        let geometry_time = start.elapsed();
+
+        // One primitive list for the BVH: every triangle, sphere and disk.
+        let mut prims = Vec::new();
+        let mut geometry = Vec::new();
+        for (m, mesh) in meshes.iter().enumerate() {
+            for tri in 0..mesh.indices.len() {
+                prims.push(PrimRef::Triangle { mesh: m as u32, tri: tri as u32 });
+                geometry.push(Primitive::Triangle(mesh.corners(tri)));
+            }
+        }
+        for (i, s) in spheres.iter().enumerate() {
+            prims.push(PrimRef::Sphere(i as u32));
+            geometry.push(Primitive::Sphere { center: s.center, radius: s.radius });
+        }
+        for (i, d) in disks.iter().enumerate() {
+            prims.push(PrimRef::Disk(i as u32));
+            geometry.push(Primitive::Disk { to_local: d.to_local });
+        }
+        let bvh_start = Instant::now();
+        let bvh = Bvh::build(&geometry);
+        let bvh_time = bvh_start.elapsed();
+        drop(geometry);
+
+        // Area lights: one per emissive mesh, sphere or disk.
+        let mut area_lights = Vec::new();
+        let mut light_of_prim = vec![NO_LIGHT; prims.len()];
+        let object_name = |i: usize| scene.objects[i].name.clone();
+        let mut first_prim = 0usize;
+        for (m, mesh) in meshes.iter().enumerate() {
+            let count = mesh.indices.len();
+            let emission = materials[mesh.material as usize].emission;
+            if emission.max_element() > 0.0 {
+                let corners = (0..count).map(|t| mesh.corners(t)).collect();
+                if let Some(light) = AreaLight::from_triangles(object_name(mesh_owner[m]), emission, corners) {
+                    light_of_prim[first_prim..first_prim + count].fill(area_lights.len() as u32);
+                    area_lights.push(light);
+                }
+            }
+            first_prim += count;
+        }
+        for (i, s) in spheres.iter().enumerate() {
+            let emission = materials[s.material as usize].emission;
+            if emission.max_element() > 0.0 {
+                light_of_prim[first_prim + i] = area_lights.len() as u32;
+                area_lights.push(AreaLight::from_sphere(object_name(sphere_owner[i]), emission, *s));
+            }
+        }
+        first_prim += spheres.len();
+        for (i, d) in disks.iter().enumerate() {
+            let emission = materials[d.material as usize].emission;
+            if emission.max_element() > 0.0 {
+                light_of_prim[first_prim + i] = area_lights.len() as u32;
+                area_lights.push(AreaLight::from_disk(object_name(disk_owner[i]), emission, *d));
+            }
+        }
+
+        let ambient = scene
+            .lights
+            .iter()
+            .map(|l| if let Light::Ambient { intensity } = l { *intensity } else { Rgb::ZERO })
+            .sum();
+        let lights = scene.lights.iter().filter(|l| !matches!(l, Light::Ambient { .. })).cloned().collect();
+
+        Ok(World {
+            scene_path: scene.path.clone(),
+            model: scene.model,
+            settings: scene.render.clone(),
+            camera: Camera::new(&scene.camera, scene.render.width, scene.render.height),
+            materials,
+            meshes,
+            spheres,
+            disks,
+            prims,
+            bvh,
+            lights,
+            ambient,
+            area_lights,
+            light_of_prim,
+            warnings,
+            times: BuildTimes { geometry: geometry_time, bvh: bvh_time },
+        })
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.meshes.iter().map(|m| m.indices.len()).sum()
+    }
+
+    /// The hit's position, normals and material.
+    pub fn surface_point(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
+        let prim = self.prims[hit.prim as usize];
+        match prim {
+            PrimRef::Triangle { mesh, tri } => {
+                let m = &self.meshes[mesh as usize];
+                let [a, b, c] = m.corners(tri as usize);
+                let (b1, b2) = (hit.b1, hit.b2);
+                let b0 = 1.0 - b1 - b2;
+                // The point from its barycentrics, not o + t·d: exact on the
+                // triangle's plane up to rounding (Wächter and Binder 2019).
+                let p = a * b0 + b * b1 + c * b2;
+                let ng = (b - a).cross(c - a).normalize();
+                let ns = match &m.normals {
+                    Some(normals) => {
+                        let [i, j, k] = m.indices[tri as usize];
+                        let n = normals[i as usize] * b0 + normals[j as usize] * b1 + normals[k as usize] * b2;
+                        let len = n.length();
+                        if len > 0.0 && len.is_finite() { n / len } else { ng }
+                    }
+                    None => ng,
+                };
+                SurfacePoint { p, ng, ns, material: m.material, prim, b1, b2 }
+            }
+            PrimRef::Sphere(i) => {
+                let s = &self.spheres[i as usize];
+                let on_ray = ray.origin + ray.dir * hit.t;
+                let n = (on_ray - s.center).normalize();
+                // Re-project onto the sphere to remove the error of t.
+                SurfacePoint { p: s.center + s.radius * n, ng: n, ns: n, material: s.material, prim, b1: 0.0, b2: 0.0 }
+            }
+            PrimRef::Disk(i) => {
+                let d = &self.disks[i as usize];
+                let p = ray.origin + ray.dir * hit.t;
+                SurfacePoint { p, ng: d.normal, ns: d.normal, material: d.material, prim, b1: 0.0, b2: 0.0 }
+            }
+        }
+    }
+}
+
+/// Shadow rays: MODEL.md's visibility V. Each is spawned from a point offset
+/// along the geometric normal toward the side it leaves (`offset_ray_origin`,
+/// Wächter and Binder), so no fixed epsilon and no dependence on the scene's
+/// scale; an occluder must lie strictly between the two ends.
+impl World {
+    /// Whether the light in direction `dir` (unit) at `distance` (∞ for a
+    /// directional light) is seen from surface point `p` with geometric normal `ng`.
+    pub fn shadow_ray_visibility(&self, p: Vec3, ng: Vec3, dir: Vec3, distance: f32, rays: &mut u64) -> bool {
+        *rays += 1;
+        let side = if ng.dot(dir) >= 0.0 { ng } else { -ng };
+        let origin = offset_ray_origin(p, side);
+        let tmax = if distance.is_finite() { (p + dir * distance - origin).length() } else { f32::INFINITY };
+        !self.bvh.occluded(&Ray { origin, dir, tmax })
+    }
+
+    /// Whether the surface points `p` (normal `ng`) and `q` (normal `nq`, on a
+    /// light) see each other. Both ends are offset off their surfaces toward
+    /// each other, so neither surface occludes the ray.
+    pub fn mutual_visibility(&self, p: Vec3, ng: Vec3, q: Vec3, nq: Vec3, rays: &mut u64) -> bool {
+        *rays += 1;
+        let d = q - p;
+        let origin = offset_ray_origin(p, if ng.dot(d) >= 0.0 { ng } else { -ng });
+        let target = offset_ray_origin(q, if nq.dot(d) <= 0.0 { nq } else { -nq });
+        let to_target = target - origin;
+        let tmax = to_target.length();
+        if !(tmax > 0.0 && tmax.is_finite()) {
+            return false;
+        }
+        !self.bvh.occluded(&Ray { origin, dir: to_target / tmax, tmax })
+    }
+}

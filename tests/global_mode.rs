@@ -1,0 +1,236 @@
+//! The global mode against closed forms and against the local mode
+//! (MODEL.md, identities 1 and the bounce count).
+
+use illum::render::{Mode, Rendered, render};
+use illum::scene::{Scene, load_scene, parse_scene};
+use illum::stats::block_z_test;
+use illum::world::World;
+use std::path::Path;
+
+fn scene(toml: &str) -> Scene {
+    parse_scene(toml, Path::new("test.toml")).expect("scene parses")
+}
+
+fn rendered(scene: &Scene, mode: Mode) -> Rendered {
+    render(&World::build(scene).expect("scene builds"), mode, &|| {})
+}
+
+/// The camera inside a unit sphere (kd, ks = 0) with a point light of
+/// intensity π at its centre: the direct light is kd everywhere, each bounce
+/// multiplies by kd, so at max_depth d every pixel is Σ_{k=1}^{d−1} kd^k
+/// (pbrt-v4's test in Mitsuba's depth convention): 0.5, 0.75, 0.875 … and 1
+/// at −1 for kd = 0.5; kd/(1 − kd) = 4 at −1 for kd = 0.8.
+fn furnace(kd: f32, max_depth: i32, spp: u32) -> String {
+    format!(
+        r#"
+        [render]
+        width = 16
+        height = 16
+        spp = {spp}
+        max_depth = {max_depth}
+        [camera]
+        eye = [0.1, -0.2, 0.05]
+        target = [1, 0.3, 0.2]
+        fov = 90
+        [materials.wall]
+        kd = [{kd}, {kd}, {kd}]
+        [[objects]]
+        shape = "sphere"
+        material = "wall"
+        [[lights]]
+        type = "point"
+        position = [0, 0, 0]
+        intensity = [3.14159265358979, 3.14159265358979, 3.14159265358979]
+        "#
+    )
+}
+
+/// Checks every pixel and the image mean of `r` against `expect` within
+/// their standard errors. In these furnaces every pixel's estimator has the
+/// same distribution (the sphere is symmetric about the light; a diffuse
+/// surface ignores where the eye is), so the per-pixel variance is estimated
+/// from all pixels' samples together: past the Russian-roulette depth a
+/// pixel's 256 samples alone may hold no surviving path, and its own sample
+/// variance would then be zero. Per pixel z < 5 (256 pixels: a family-wise
+/// level of about 1.5e-4); the mean z < 4; a noiseless image must match to
+/// float precision.
+fn assert_converges_to(r: &Rendered, spp: u32, expect: f32, what: &str) {
+    let n = r.image.pixels.len() as f64;
+    let pooled_variance = r.variance.pixels.iter().map(|v| v.x as f64).sum::<f64>() / n;
+    let floor = 1e-6 * (expect as f64).max(1.0);
+    let pixel_se = (pooled_variance / spp as f64).sqrt().max(floor);
+    let mut sum = 0.0f64;
+    for p in &r.image.pixels {
+        let z = (p.x as f64 - expect as f64) / pixel_se;
+        assert!(z.abs() < 5.0, "{what}: pixel {} vs {expect} (se {pixel_se:e})", p.x);
+        sum += p.x as f64;
+    }
+    let mean = sum / n;
+    let mean_se = (pixel_se / n.sqrt()).max(floor);
+    assert!(((mean - expect as f64) / mean_se).abs() < 4.0, "{what}: mean {mean} vs {expect} (se {mean_se:e})");
+}
+
+#[test]
+fn bounce_counting_in_a_diffuse_sphere() {
+    for (depth, expect) in [(1, 0.0f32), (2, 0.5), (3, 0.75), (4, 0.875), (6, 0.968_75)] {
+        let r = rendered(&scene(&furnace(0.5, depth, 64)), Mode::Global);
+        assert_converges_to(&r, 64, expect, &format!("kd 0.5, max_depth {depth}"));
+    }
+    let r = rendered(&scene(&furnace(0.5, -1, 256)), Mode::Global);
+    assert_converges_to(&r, 256, 1.0, "kd 0.5, max_depth -1");
+    let r = rendered(&scene(&furnace(0.8, -1, 1024)), Mode::Global);
+    assert_converges_to(&r, 1024, 4.0, "kd 0.8, max_depth -1");
+}
+
+/// A white furnace: the inside of a closed box of six rectangles, each
+/// emitting Le = 1 from its front side, which faces inward; with kd = 1,
+/// ks = 0 every path segment adds exactly 1: 6 at max_depth 6. Any material
+/// with kd + ks = 1 reflects at most that much (the modified Phong lobe loses
+/// energy at grazing angles, never gains it), so its mean radiance never
+/// exceeds 6 beyond its standard error.
+fn emitting_furnace(kd: f32, ks: f32, alpha: f32, spp: u32) -> String {
+    let mut toml = format!(
+        r#"
+        [render]
+        width = 16
+        height = 16
+        spp = {spp}
+        max_depth = 6
+        [camera]
+        eye = [0.1, -0.2, 0.05]
+        target = [1, 0.3, 0.2]
+        fov = 90
+        [materials.wall]
+        kd = [{kd}, {kd}, {kd}]
+        ks = [{ks}, {ks}, {ks}]
+        shininess = {alpha}
+        emission = [1, 1, 1]
+        "#
+    );
+    // The rectangle's front is its local +z: rotate it to face the box's centre.
+    for (axis, angle, translate) in [
+        ("[1, 0, 0]", 0, "[0, 0, -1]"),
+        ("[1, 0, 0]", 180, "[0, 0, 1]"),
+        ("[1, 0, 0]", -90, "[0, -1, 0]"),
+        ("[1, 0, 0]", 90, "[0, 1, 0]"),
+        ("[0, 1, 0]", 90, "[-1, 0, 0]"),
+        ("[0, 1, 0]", -90, "[1, 0, 0]"),
+    ] {
+        toml += &format!(
+            "[[objects]]\nshape = \"rectangle\"\nmaterial = \"wall\"\ntransform = {{ rotate = {{ axis = {axis}, angle = {angle} }}, translate = {translate} }}\n"
+        );
+    }
+    toml
+}
+
+#[test]
+fn phong_with_kd_plus_ks_one_creates_no_energy() {
+    let white = rendered(&scene(&emitting_furnace(1.0, 0.0, 1.0, 64)), Mode::Global);
+    assert_converges_to(&white, 64, 6.0, "kd 1");
+    for (kd, ks, alpha) in [(0.5f32, 0.5f32, 1.0f32), (0.2, 0.8, 10.0), (0.0, 1.0, 100.0), (0.7, 0.3, 1000.0)] {
+        let r = rendered(&scene(&emitting_furnace(kd, ks, alpha, 64)), Mode::Global);
+        let n = r.image.pixels.len() as f64;
+        let mean: f64 = r.image.pixels.iter().map(|p| p.x as f64).sum::<f64>() / n;
+        let se = r.variance.pixels.iter().map(|v| v.x as f64 / 64.0).sum::<f64>().sqrt() / n;
+        assert!(mean <= 6.0 + 4.0 * se, "kd {kd} ks {ks} α {alpha}: mean {mean} > 6 (se {se})");
+        assert!(mean > 1.0, "kd {kd} ks {ks} α {alpha}: mean {mean}: the emission alone is 1");
+    }
+}
+
+/// MODEL.md identity 1: local (physical, no ambient, shadows, phong shading)
+/// = global with max_depth 2, tested on 8×8 block means with standard errors
+/// from both renders' per-pixel variance, at a family-wise level of 1e-3.
+fn assert_identity_1(mut scene: Scene, width: u32, height: u32, spp_local: u32, spp_global: u32) {
+    scene.render.width = width;
+    scene.render.height = height;
+    scene.render.max_depth = 2;
+    scene.lights.retain(|l| !matches!(l, illum::scene::Light::Ambient { .. }));
+    scene.model = illum::scene::Model::Physical;
+    scene.render.shading = illum::scene::Shading::Phong;
+    scene.render.shadows = true;
+    scene.render.spp = spp_local;
+    scene.render.seed = 1;
+    let local = rendered(&scene, Mode::Local);
+    scene.render.spp = spp_global;
+    scene.render.seed = 2;
+    let global = rendered(&scene, Mode::Global);
+    let cmp = block_z_test(
+        &local.image,
+        &local.variance,
+        spp_local,
+        &global.image,
+        &global.variance,
+        spp_global,
+        8,
+        1e-3,
+        1e-12,
+    );
+    assert!(cmp.passes(), "{}: {cmp:?}", scene.path.display());
+    assert!(cmp.relative_bias.abs() < 0.01, "{}: {cmp:?}", scene.path.display());
+}
+
+#[test]
+fn identity_1_local_equals_global_depth_2_on_the_cornell_box() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scene = load_scene(&root.join("scenes/cornell.toml")).expect("cornell.toml loads");
+    assert_identity_1(scene, 64, 64, 64, 64);
+}
+
+#[test]
+fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
+    let s = scene(
+        r#"
+        [render]
+        spp = 4
+        [camera]
+        eye = [0, 1.5, 4]
+        target = [0, 0, 0]
+        fov = 50
+        [materials.shiny]
+        kd = [0.3, 0.2, 0.1]
+        ks = [0.5, 0.5, 0.5]
+        shininess = 30
+        [materials.glossy]
+        kd = [0.1, 0.4, 0.2]
+        ks = [0.3, 0.3, 0.3]
+        shininess = 5
+        [[objects]]
+        shape = "rectangle"
+        material = "glossy"
+        transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
+        [[objects]]
+        shape = "sphere"
+        radius = 0.8
+        material = "shiny"
+        [[objects]]
+        shape = "cube"
+        transform = { scale = 0.3, translate = [1.3, -0.7, 0.5] }
+        [[lights]]
+        type = "point"
+        position = [1.5, 2, 1]
+        intensity = [6, 6, 6]
+        [[lights]]
+        type = "spot"
+        position = [-1.5, 2.5, 1]
+        target = [0, -1, 0]
+        intensity = [10, 8, 6]
+        cutoff = 35
+        exponent = 5
+        [[lights]]
+        type = "spot"
+        position = [0, 3, -1]
+        target = [0, 0, 0]
+        intensity = [5, 5, 5]
+        cutoff = 30
+        beam_width = 20
+        [[lights]]
+        type = "directional"
+        direction = [1, -1, -0.5]
+        irradiance = [0.5, 0.5, 0.6]
+        [[lights]]
+        type = "ambient"
+        intensity = [0.2, 0.2, 0.2]
+        "#,
+    );
+    assert_identity_1(s, 64, 64, 16, 64);
+}
