@@ -217,7 +217,7 @@ fn run_info(path: &PathBuf) -> Result<(), String> {
     );
     println!("objects     {}", scene.objects.len());
     for o in &scene.objects {
-        println!("  {:<20} {:?}", o.name, shape_name(&o.shape));
+        println!("  {:<20} {}", o.name, shape_name(&o.shape));
     }
     println!(
         "primitives  {} triangles in {} meshes, {} spheres, {} disks",
