@@ -17,6 +17,8 @@ pub mod area_light;
 pub mod brdf;
 pub mod bvh;
 pub mod camera;
+pub mod canvas;
+pub mod compare;
 pub mod geometry;
 pub mod image;
 pub mod intersect;

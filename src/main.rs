@@ -1,6 +1,7 @@
 //! The `illum` command line: `illum render` and `illum info`.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use illum::compare::{CompareOptions, CompareReport, compare};
 use illum::image::{Tonemap, write_image};
 use illum::render::{Mode, Rendered, render};
 use illum::scene::file::check_render;
@@ -21,6 +22,8 @@ struct Cli {
 enum Command {
     /// Render a scene to an image (.png: 8-bit sRGB; .exr: linear float RGB).
     Render(RenderArgs),
+    /// Render local and global side by side, with the difference and a report.
+    Compare(CompareArgs),
     /// Describe a scene: objects, triangles, lights, materials, BVH.
     Info {
         /// The scene file (TOML).
@@ -93,6 +96,36 @@ struct RenderArgs {
     tonemap: TonemapArg,
 }
 
+#[derive(Args)]
+struct CompareArgs {
+    /// The scene file (TOML).
+    scene: PathBuf,
+    /// Folder for the images and the report (created if absent).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Global images at these max_depth values, side by side, with the energy each bounce adds.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    ladder: Vec<i32>,
+    #[command(flatten)]
+    overrides: Overrides,
+    /// Exposure in stops, for the PNG images.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    exposure: f32,
+    /// Tone curve for the PNG images.
+    #[arg(long, value_enum, default_value = "clamp")]
+    tonemap: TonemapArg,
+}
+
+impl TonemapArg {
+    fn tonemap(self) -> Tonemap {
+        match self {
+            TonemapArg::Clamp => Tonemap::Clamp,
+            TonemapArg::Reinhard => Tonemap::Reinhard,
+            TonemapArg::Aces => Tonemap::Aces,
+        }
+    }
+}
+
 impl Overrides {
     /// Applies the flags to `scene.render`, then checks the result with the
     /// scene file's own limits (`check_render`).
@@ -159,6 +192,88 @@ fn render_with_progress(world: &World, mode: Mode, label: &str) -> Rendered {
     rendered
 }
 
+/// MODEL.md: the global mode warns, once per material, when kd + ks > 1 in a channel.
+fn warn_energy(world: &World) {
+    for m in &world.materials {
+        if (m.kd + m.ks).max_element() > 1.0 {
+            eprintln!(
+                "warning: material `{}` has kd + ks > 1 in a channel ({:?}): it reflects more light than it receives",
+                m.name,
+                (m.kd + m.ks).to_array()
+            );
+        }
+    }
+}
+
+fn report_non_finite(label: &str, r: &Rendered) {
+    let s = &r.stats;
+    if s.non_finite_samples > 0 {
+        let (x, y) = s.first_non_finite.unwrap_or_default();
+        eprintln!("warning: {label}: {} samples were NaN or infinite and were dropped (first at pixel {x}, {y})", s.non_finite_samples);
+    }
+}
+
+fn run_compare(args: &CompareArgs) -> Result<(), String> {
+    let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
+    args.overrides.apply(&mut scene)?;
+    for &d in &args.ladder {
+        if d == 0 || d < -1 {
+            return Err(format!("--ladder: each max_depth must be -1 (no limit) or ≥ 1, got {d}"));
+        }
+    }
+    let pool = thread_pool(args.overrides.threads)?;
+    let options = CompareOptions { ladder: args.ladder.clone(), exposure: args.exposure, tonemap: args.tonemap.tonemap() };
+    let mut warned = false;
+    let report = pool
+        .install(|| {
+            compare(&scene, &options, &args.output, &mut |world, mode, label| {
+                if !warned {
+                    for w in &world.warnings {
+                        eprintln!("warning: {w}");
+                    }
+                    warn_energy(world);
+                    warned = true;
+                }
+                let r = render_with_progress(world, mode, label);
+                report_non_finite(label, &r);
+                r
+            })
+        })
+        .map_err(|e| format!("{}: {e}", scene.path.display()))?;
+    print_compare_table(&report);
+    println!("-> {}", args.output.join("report.html").display());
+    Ok(())
+}
+
+fn print_compare_table(r: &CompareReport) {
+    let rgb = |v: [f64; 3]| format!("{:>8.4} {:>8.4} {:>8.4}", v[0], v[1], v[2]);
+    println!("{:<22} {:>26} {:>9} {:>9}", "render", "mean radiance R G B", "seconds", "Mrays/s");
+    for s in &r.renders {
+        println!("{:<22} {} {:>9.3} {:>9.2}", s.name, rgb(s.mean_radiance), s.seconds, s.mrays_per_second);
+    }
+    println!("indirect share of global energy  {:.1} %", 100.0 * r.indirect_fraction);
+    println!("ambient in the scene Ia          {}", rgb(r.scene_ambient));
+    println!("best-fit ambient Ia*             {}", rgb(r.best_fit_ambient));
+    println!("  its standard error             {}", rgb(r.best_fit_ambient_standard_error));
+    for (name, e) in [
+        ("local vs global", r.local_vs_global),
+        ("direct vs global", r.direct_vs_global),
+        ("local(Ia*) vs global", r.best_fit_vs_global),
+    ] {
+        println!("{name:<22} RMSE {:.5}  relMSE {:.5}", e.rmse, e.relmse);
+    }
+    if !r.ladder.is_empty() {
+        println!("{:<10} {:>26} {:>26} {:>8}", "max_depth", "mean radiance", "added", "of last");
+        for s in &r.ladder {
+            let d = if s.max_depth < 0 { "no limit".to_string() } else { s.max_depth.to_string() };
+            println!("{d:<10} {} {} {:>7.1}%", rgb(s.mean_radiance), rgb(s.added), 100.0 * s.fraction_of_last);
+        }
+    }
+    for n in &r.notes {
+        println!("note: {n}");
+    }
+}
+
 fn run_render(args: &RenderArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
@@ -169,32 +284,16 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
     let pool = thread_pool(args.overrides.threads)?;
     let world = build(&scene)?;
     if mode == Mode::Global {
-        for m in &world.materials {
-            if (m.kd + m.ks).max_element() > 1.0 {
-                eprintln!(
-                    "warning: material `{}` has kd + ks > 1 in a channel ({:?}): it reflects more light than it receives",
-                    m.name,
-                    (m.kd + m.ks).to_array()
-                );
-            }
-        }
+        warn_energy(&world);
     }
     let label = match mode {
         Mode::Local => "local",
         Mode::Global => "global",
     };
     let rendered = pool.install(|| render_with_progress(&world, mode, label));
-    let tonemap = match args.tonemap {
-        TonemapArg::Clamp => Tonemap::Clamp,
-        TonemapArg::Reinhard => Tonemap::Reinhard,
-        TonemapArg::Aces => Tonemap::Aces,
-    };
-    write_image(&rendered.image, &args.output, args.exposure, tonemap).map_err(|e| e.to_string())?;
+    write_image(&rendered.image, &args.output, args.exposure, args.tonemap.tonemap()).map_err(|e| e.to_string())?;
+    report_non_finite(label, &rendered);
     let s = &rendered.stats;
-    if s.non_finite_samples > 0 {
-        let (x, y) = s.first_non_finite.unwrap_or_default();
-        eprintln!("warning: {} samples were NaN or infinite and were dropped (first at pixel {x}, {y})", s.non_finite_samples);
-    }
     println!(
         "{:.3} s, {} rays, {:.2} Mrays/s -> {}",
         s.wall.as_secs_f64(),
@@ -268,6 +367,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Render(args) => run_render(args),
+        Command::Compare(args) => run_compare(args),
         Command::Info { scene } => run_info(scene),
     };
     match result {
