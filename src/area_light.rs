@@ -69,7 +69,7 @@ impl AreaLight {
                 total
             })
             .collect();
-        (total > 0.0 && total.is_finite()).then(|| AreaLight {
+        (total > 0.0 && total.is_finite()).then_some(AreaLight {
             name,
             emission,
             area: total,

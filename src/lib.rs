@@ -13,6 +13,10 @@
 //! - `local.rs`, `path.rs`: the local model and the path tracer;
 //! - `render.rs`, `image.rs`: the image loop and image files.
 
+// `!(x > 0.0)` is written on purpose throughout: unlike `x <= 0.0` it is also
+// true for NaN, which must never pass a test of validity.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod area_light;
 pub mod brdf;
 pub mod bvh;

@@ -304,7 +304,7 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn run_info(path: &PathBuf) -> Result<(), String> {
+fn run_info(path: &std::path::Path) -> Result<(), String> {
     let scene = load_scene(path).map_err(|e| e.to_string())?;
     let world = build(&scene)?;
     println!("scene       {}", path.display());

@@ -63,6 +63,7 @@ pub fn two_sided_z(p: f64) -> f64 {
 /// `floor` is added to every block's variance (use 0 for two noisy images;
 /// a tiny value keeps noiseless blocks from dividing by zero).
 #[allow(clippy::too_many_arguments)]
+#[allow(clippy::needless_range_loop)] // channels index several arrays at once
 pub fn block_z_test(
     a: &Image,
     var_a: &Image,
