@@ -23,7 +23,7 @@ use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::rng::Rng;
 use crate::scene::{Material, Model, Rgb, Shading};
-use crate::world::{PrimRef, World};
+use crate::world::{PrimRef, SpawnSide, World};
 use glam::Vec3;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
@@ -49,7 +49,7 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
             let [a, b, c] = mesh.corners(tri);
             let centroid = (a + b + c) / 3.0;
             let v = (eye - centroid).normalize();
-            shade_point(world, m, centroid, sp.ng, sp.ng, v, rng, rays)
+            shade_point(world, m, centroid, sp.ng, SpawnSide::TowardRay, sp.ng, v, rng, rays)
         }
         (Shading::Gouraud, Some((mesh, tri))) => {
             let corners = mesh.corners(tri);
@@ -59,25 +59,27 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
             for ((corner, vertex), w) in corners.into_iter().zip([i, j, k]).zip(weights) {
                 let ns = mesh.normals.as_ref().map_or(sp.ng, |n| n[vertex as usize]);
                 let v = (eye - corner).normalize();
-                sum += w * shade_point(world, m, corner, sp.ng, ns, v, rng, rays);
+                let viewer_side = if sp.ng.dot(v) < 0.0 { -sp.ng } else { sp.ng };
+                sum += w * shade_point(world, m, corner, sp.ng, SpawnSide::Fixed(viewer_side), ns, v, rng, rays);
             }
             sum
         }
-        _ => shade_point(world, m, sp.p, sp.ng, sp.ns, -ray.dir, rng, rays),
+        _ => shade_point(world, m, sp.p, sp.ng, SpawnSide::TowardRay, sp.ns, -ray.dir, rng, rays),
     };
     emitted + reflected
 }
 
 /// The local model at one point: ka·Ia plus every light's shadow-tested term.
-/// `ng` is the geometric normal (for shadow-ray offsets), `ns` the shading
-/// normal, flipped here to the side of `v` (every surface reflects on both
-/// sides, MODEL.md, Notation).
+/// `ng` is the geometric normal and `side` where shadow rays start (see
+/// `SpawnSide`), `ns` the shading normal, flipped here to the side of `v`
+/// (every surface reflects on both sides, MODEL.md, Notation).
 #[allow(clippy::too_many_arguments)]
 pub fn shade_point(
     world: &World,
     m: &Material,
     p: Vec3,
     ng: Vec3,
+    side: SpawnSide,
     ns: Vec3,
     v: Vec3,
     rng: &mut Rng,
@@ -94,7 +96,7 @@ pub fn shade_point(
         if term == Rgb::ZERO || !term.is_finite() {
             continue;
         }
-        if !shadows || world.shadow_ray_visibility(p, ng, ls.dir, ls.distance, rays) {
+        if !shadows || world.shadow_ray_visibility(p, ng, side, ls.dir, ls.distance, rays) {
             radiance += term;
         }
     }
@@ -117,7 +119,7 @@ pub fn shade_point(
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if !shadows || world.mutual_visibility(p, ng, s.p, s.n, rays) {
+            if !shadows || world.mutual_visibility(p, ng, side, s.p, s.n, rays) {
                 radiance += term;
             }
         }

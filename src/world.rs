@@ -256,17 +256,42 @@ impl World {
     }
 }
 
+/// Which side of a surface a shadow ray starts on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SpawnSide {
+    /// The side the ray leaves into (Mitsuba's `spawn_ray`: the geometric
+    /// normal flipped toward the ray's direction). For points on a surface.
+    TowardRay,
+    /// Always this side (a unit normal). For a Gouraud vertex, which several
+    /// faces share: it is shaded from the viewer's side of the face being
+    /// drawn, so its shadow rays start there too; starting on the light's
+    /// side would put the origin inside a closed mesh wherever the face
+    /// turns away from the light but the vertex normal does not.
+    Fixed(Vec3),
+}
+
+impl SpawnSide {
+    #[inline]
+    fn normal(self, ng: Vec3, dir: Vec3) -> Vec3 {
+        match self {
+            SpawnSide::TowardRay => {
+                if ng.dot(dir) >= 0.0 { ng } else { -ng }
+            }
+            SpawnSide::Fixed(n) => n,
+        }
+    }
+}
+
 /// Shadow rays: MODEL.md's visibility V. Each is spawned from a point offset
-/// along the geometric normal toward the side it leaves (`offset_ray_origin`,
-/// Wächter and Binder), so no fixed epsilon and no dependence on the scene's
-/// scale; an occluder must lie strictly between the two ends.
+/// along the geometric normal (`offset_ray_origin`, Wächter and Binder), so
+/// no fixed epsilon and no dependence on the scene's scale; an occluder must
+/// lie strictly between the two ends.
 impl World {
     /// Whether the light in direction `dir` (unit) at `distance` (∞ for a
     /// directional light) is seen from surface point `p` with geometric normal `ng`.
-    pub fn shadow_ray_visibility(&self, p: Vec3, ng: Vec3, dir: Vec3, distance: f32, rays: &mut u64) -> bool {
+    pub fn shadow_ray_visibility(&self, p: Vec3, ng: Vec3, side: SpawnSide, dir: Vec3, distance: f32, rays: &mut u64) -> bool {
         *rays += 1;
-        let side = if ng.dot(dir) >= 0.0 { ng } else { -ng };
-        let origin = offset_ray_origin(p, side);
+        let origin = offset_ray_origin(p, side.normal(ng, dir));
         let tmax = if distance.is_finite() { (p + dir * distance - origin).length() } else { f32::INFINITY };
         !self.bvh.occluded(&Ray { origin, dir, tmax })
     }
@@ -274,10 +299,10 @@ impl World {
     /// Whether the surface points `p` (normal `ng`) and `q` (normal `nq`, on a
     /// light) see each other. Both ends are offset off their surfaces toward
     /// each other, so neither surface occludes the ray.
-    pub fn mutual_visibility(&self, p: Vec3, ng: Vec3, q: Vec3, nq: Vec3, rays: &mut u64) -> bool {
+    pub fn mutual_visibility(&self, p: Vec3, ng: Vec3, side: SpawnSide, q: Vec3, nq: Vec3, rays: &mut u64) -> bool {
         *rays += 1;
         let d = q - p;
-        let origin = offset_ray_origin(p, if ng.dot(d) >= 0.0 { ng } else { -ng });
+        let origin = offset_ray_origin(p, side.normal(ng, d));
         let target = offset_ray_origin(q, if nq.dot(d) <= 0.0 { nq } else { -nq });
         let to_target = target - origin;
         let tmax = to_target.length();

@@ -212,3 +212,54 @@ fn image_is_bit_identical_for_any_thread_count() {
         assert!(one.mean().x > 0.0);
     }
 }
+
+/// A convex object cannot shadow itself where the model lights it. Gouraud
+/// evaluates at vertices shared by faces that turn away from the light, and
+/// flat at face centroids: with shadow rays started on the viewer's side of
+/// the face (`SpawnSide`), a tessellated sphere renders bit-identically with
+/// and without shadows under any light direction. (Started on the light's
+/// side, a vertex ray would begin inside the mesh near the terminator and
+/// paint a dark sawtooth there.)
+#[test]
+fn convex_mesh_does_not_shadow_itself_in_gouraud_and_flat_shading() {
+    for shading in ["gouraud", "flat"] {
+        for direction in ["[-1, -0.3, -0.4]", "[0.2, 1, -0.1]", "[1, 0, 0.05]", "[0, 0, 1]"] {
+            let toml = format!(
+                r#"
+                [render]
+                width = 96
+                height = 96
+                spp = 1
+                shading = "{shading}"
+                [camera]
+                eye = [0, 0, 4]
+                target = [0, 0, 0]
+                fov = 40
+                [materials.m]
+                kd = [0.6, 0.6, 0.6]
+                ks = [0.3, 0.3, 0.3]
+                shininess = 20
+                [[objects]]
+                shape = "sphere"
+                tessellate = [8, 16]
+                material = "m"
+                [[lights]]
+                type = "directional"
+                direction = {direction}
+                irradiance = [3, 3, 3]
+                [[lights]]
+                type = "point"
+                position = [1.5, 1.2, 1.6]
+                intensity = [2, 2, 2]
+                "#
+            );
+            let mut scene = parse_scene(&toml, Path::new("convex.toml")).unwrap();
+            let with_shadows = render(&World::build(&scene).unwrap(), Mode::Local, &|| {}).image;
+            scene.render.shadows = false;
+            let without = render(&World::build(&scene).unwrap(), Mode::Local, &|| {}).image;
+            let differ = with_shadows.pixels.iter().zip(&without.pixels).filter(|(a, b)| a != b).count();
+            assert_eq!(differ, 0, "{shading}, light {direction}: {differ} pixels self-shadowed");
+            assert!(with_shadows.mean().x > 0.01);
+        }
+    }
+}
