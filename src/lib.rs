@@ -11,7 +11,9 @@
 //! - `camera.rs`, `rng.rs`: the pinhole camera, the counter-based random numbers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
 //! - `local.rs`, `path.rs`: the local model and the path tracer;
-//! - `render.rs`, `image.rs`: the image loop and image files.
+//! - `render.rs`, `image.rs`: the image loop and image files;
+//! - `export_mitsuba.rs`, `crosscheck.rs`: the scene as a Mitsuba 3 scene, and the
+//!   noise-aware comparison of an illum render with a Mitsuba render of it.
 
 // `!(x > 0.0)` is written on purpose throughout: unlike `x <= 0.0` it is also
 // true for NaN, which must never pass a test of validity.
@@ -23,6 +25,8 @@ pub mod bvh;
 pub mod camera;
 pub mod canvas;
 pub mod compare;
+pub mod crosscheck;
+pub mod export_mitsuba;
 pub mod geometry;
 pub mod image;
 pub mod intersect;

@@ -29,6 +29,18 @@ enum Command {
         /// The scene file (TOML).
         scene: PathBuf,
     },
+    /// Write the scene as a Mitsuba 3 scene (DIR/scene.xml and its meshes) for the cross-check.
+    ExportMitsuba {
+        /// The scene file (TOML).
+        scene: PathBuf,
+        /// Folder for scene.xml and meshes/ (created if absent).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Export what the global mode renders: drop the ambient light and the local-only
+        /// settings, read a classic scene physically.
+        #[arg(long)]
+        global_mode: bool,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -369,6 +381,7 @@ fn main() -> ExitCode {
         Command::Render(args) => run_render(args),
         Command::Compare(args) => run_compare(args),
         Command::Info { scene } => run_info(scene),
+        Command::ExportMitsuba { scene, output, global_mode } => illum::export_mitsuba::run_cli(scene, output, *global_mode),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,176 @@
+"""What crosscheck.py and regenerate_references.py share: the variant, the
+plugins, exporting with illum, rendering a Mitsuba estimate with per-pixel
+variance, and EXR files.
+
+Per-pixel variance. Mitsuba's own ``moment`` integrator records the second
+moment of the nested integrator's samples converted to XYZ, from which the
+per-channel RGB variance cannot be recovered (it would need the cross
+moments). ``illum_moment`` below does the same in RGB: it returns the nested
+integrator's radiance and, as three AOVs, its per-channel square, so one
+render gives the pixel mean m1 and second moment m2, and the unbiased
+per-pixel sample variance is (m2 - m1^2) n/(n-1). In ``scalar_rgb``, where a
+Python integrator is very slow, the variance comes instead from several
+independent renders (seeds) of the plain ``path`` integrator: the sample
+variance of their means, times the samples per render.
+"""
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import drjit as dr
+import mitsuba as mi
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent.parent
+sys.path.insert(0, str(HERE))
+
+import illum_plugins  # noqa: E402
+
+
+def setup():
+    """Sets ``llvm_ad_rgb`` if it loads, else ``scalar_rgb``; registers the plugins. Returns the variant."""
+    variant = illum_plugins.set_variant()
+    illum_plugins.register()
+    mi.register_integrator('illum_moment', lambda props: _moment_class()(props))
+    return variant
+
+
+def _moment_class():
+    class MomentRGB(mi.SamplingIntegrator):
+        """The nested integrator's radiance, with its per-channel square as AOVs."""
+
+        def __init__(self, props):
+            mi.SamplingIntegrator.__init__(self, props)
+            self.nested = props['nested']
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            L, valid, _ = self.nested.sample(scene, sampler, ray, medium, active)
+            return L, valid, [L[0] * L[0], L[1] * L[1], L[2] * L[2]]
+
+        def aov_names(self):
+            return ['m2.R', 'm2.G', 'm2.B']
+
+        def traverse(self, callback):
+            pass
+
+        def to_string(self):
+            return 'illum_moment'
+
+    return MomentRGB
+
+
+def cargo_build():
+    """Builds illum and the comparison example (release)."""
+    subprocess.run(['cargo', 'build', '--release', '--quiet', '--bin', 'illum', '--example', 'mitsuba_compare'],
+                   cwd=ROOT, check=True)
+
+
+def illum_binary():
+    return ROOT / 'target' / 'release' / 'illum'
+
+
+def compare_binary():
+    return ROOT / 'target' / 'release' / 'examples' / 'mitsuba_compare'
+
+
+def export(scene_toml, out_dir, global_mode=True):
+    """``illum export-mitsuba``; returns scene.xml's path, or raises with illum's message."""
+    cmd = [str(illum_binary()), 'export-mitsuba', str(scene_toml), '-o', str(out_dir)]
+    if global_mode:
+        cmd.append('--global-mode')
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise RuntimeError(p.stderr.strip())
+    return Path(out_dir) / 'scene.xml'
+
+
+def load(xml, width, height, max_depth, rr_depth=None):
+    params = dict(width=width, height=height, max_depth=max_depth)
+    if rr_depth is not None:
+        params['rr_depth'] = rr_depth
+    return mi.load_file(str(xml), **params)
+
+
+def render_estimate(scene, variant, spp, max_depth, rr_depth, seed=0, pass_spp=None, passes_scalar=16):
+    """Mean and per-pixel unbiased sample variance (float64 arrays H x W x 3) and seconds.
+
+    llvm: passes of ``pass_spp`` samples (default: all at once, capped so that
+    the wavefront stays modest) with the moment integrator. scalar: ``passes_scalar``
+    independent renders of ``spp / passes_scalar`` samples each.
+    """
+    film = scene.sensors()[0].film()
+    w, h = film.size()
+    start = time.perf_counter()
+    if variant.startswith('scalar'):
+        k = max(2, passes_scalar)
+        per = max(1, spp // k)
+        means = []
+        for i in range(k):
+            means.append(np.array(mi.render(scene, spp=per, seed=seed * 1000 + i), dtype=np.float64)[:, :, :3])
+        means = np.stack(means)
+        mean = means.mean(axis=0)
+        # Variance of a pass mean, times the samples per pass: a per-sample variance.
+        var = means.var(axis=0, ddof=1) * per
+        return mean, var, per * k, time.perf_counter() - start
+    integrator = mi.load_dict({'type': 'illum_moment',
+                               'nested': {'type': 'path', 'max_depth': int(max_depth), 'rr_depth': int(rr_depth)}})
+    if pass_spp is None:
+        pass_spp = max(1, min(spp, (1 << 24) // (w * h)))
+    passes = max(1, -(-spp // pass_spp))
+    m1 = np.zeros((h, w, 3))
+    m2 = np.zeros((h, w, 3))
+    for i in range(passes):
+        img = np.array(mi.render(scene, integrator=integrator, spp=pass_spp, seed=seed * 1000 + i), dtype=np.float64)
+        m1 += img[:, :, 0:3]
+        m2 += img[:, :, 3:6]
+    n = pass_spp * passes
+    m1 /= passes
+    m2 /= passes
+    var = np.maximum(m2 - m1 * m1, 0.0) * n / (n - 1)
+    return m1, var, n, time.perf_counter() - start
+
+
+def time_plain(scene, spp, seed=0):
+    """Seconds for a plain ``path`` render at ``spp`` (after a 1-spp warm-up that compiles the kernel)."""
+    mi.render(scene, spp=1, seed=seed + 999)
+    start = time.perf_counter()
+    img = mi.render(scene, spp=spp, seed=seed)
+    dr.eval(img)
+    np.array(img)
+    return time.perf_counter() - start, np.array(img, dtype=np.float64)[:, :, :3]
+
+
+def write_exr(path, array):
+    """A float32 RGB EXR."""
+    mi.Bitmap(np.ascontiguousarray(array, dtype=np.float32), mi.Bitmap.PixelFormat.RGB).write(str(path))
+
+
+def read_exr(path):
+    return np.array(mi.Bitmap(str(path)), dtype=np.float64)[:, :, :3]
+
+
+def variance_path(mean_exr):
+    """NAME.exr -> NAME.var.exr (illum's crosscheck::variance_path)."""
+    p = Path(mean_exr)
+    return p.with_name(p.stem + '.var.exr')
+
+
+def compare_with_illum(scene_toml, reference_exr, reference_spp, width, height, spp, max_depth, seed=1,
+                       save=None):
+    """Runs the Rust comparison (examples/mitsuba_compare.rs): illum's global
+    mode against the reference, the same test as tests/mitsuba_references.rs."""
+    import json
+    cmd = [str(compare_binary()), str(scene_toml), '--reference', str(reference_exr),
+           '--reference-spp', str(reference_spp), '--width', str(width), '--height', str(height),
+           '--spp', str(spp), '--max-depth', str(max_depth), '--seed', str(seed)]
+    if save is not None:
+        cmd += ['--save', str(save)]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+    if p.returncode != 0:
+        raise RuntimeError(p.stderr.strip())
+    return json.loads(p.stdout)
