@@ -6,6 +6,10 @@
 //!
 //! cargo run --release --example mitsuba_compare -- SCENE --reference REF.exr --reference-spp N \
 //!     --width W --height H --spp S --max-depth D [--seed K] [--save OUT.exr]
+//!
+//! With `--candidate IMG.exr --candidate-spp N` it compares that image (and
+//! its IMG.var.exr) with the reference instead of rendering SCENE: the
+//! cross-check uses it to show Mitsuba's own far-from-origin error.
 
 use clap::Parser;
 use illum::crosscheck::{Estimate, compare, render_global, variance_path};
@@ -34,21 +38,32 @@ struct Args {
     /// Also write illum's image (and its variance beside it, NAME.var.exr).
     #[arg(long)]
     save: Option<PathBuf>,
+    /// Compare this image (with IMG.var.exr) instead of rendering SCENE.
+    #[arg(long, requires = "candidate_spp")]
+    candidate: Option<PathBuf>,
+    #[arg(long)]
+    candidate_spp: Option<u32>,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
     let run = || -> Result<String, String> {
-        let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
-        let r = &mut scene.render;
-        (r.width, r.height, r.spp, r.max_depth, r.seed) = (args.width, args.height, args.spp, args.max_depth, args.seed);
-        let rendered = render_global(&scene).map_err(|e| e.to_string())?;
-        if let Some(out) = &args.save {
-            write_image(&rendered.image, out, 0.0, Tonemap::Clamp).map_err(|e| e.to_string())?;
-            write_image(&rendered.variance, &variance_path(out), 0.0, Tonemap::Clamp).map_err(|e| e.to_string())?;
-        }
         let reference = Estimate::read(&args.reference, args.reference_spp).map_err(|e| e.to_string())?;
-        let v = compare(&Estimate::from_rendered(&rendered, args.spp), &reference);
+        let (candidate, seconds, non_finite) = if let (Some(c), Some(spp)) = (&args.candidate, args.candidate_spp) {
+            (Estimate::read(c, spp).map_err(|e| e.to_string())?, 0.0, 0)
+        } else {
+            let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
+            let r = &mut scene.render;
+            (r.width, r.height, r.spp, r.max_depth, r.seed) = (args.width, args.height, args.spp, args.max_depth, args.seed);
+            let rendered = render_global(&scene).map_err(|e| e.to_string())?;
+            if let Some(out) = &args.save {
+                write_image(&rendered.image, out, 0.0, Tonemap::Clamp).map_err(|e| e.to_string())?;
+                write_image(&rendered.variance, &variance_path(out), 0.0, Tonemap::Clamp).map_err(|e| e.to_string())?;
+            }
+            let s = rendered.stats;
+            (Estimate::from_rendered(&rendered, args.spp), s.wall.as_secs_f64(), s.non_finite_samples)
+        };
+        let v = compare(&candidate, &reference);
         let json = serde_json::json!({
             "relmse": v.relmse,
             "max_abs_z": v.max_abs_z,
@@ -61,8 +76,8 @@ fn main() -> ExitCode {
             "threshold": v.threshold,
             "tests": v.tests,
             "passes": v.passes(),
-            "illum_seconds": rendered.stats.wall.as_secs_f64(),
-            "non_finite_samples": rendered.stats.non_finite_samples,
+            "illum_seconds": seconds,
+            "non_finite_samples": non_finite,
             "summary": v.summary(),
         });
         Ok(json.to_string())

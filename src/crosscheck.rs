@@ -7,6 +7,13 @@
 //! - three whole-image z-scores (one per channel) of the image mean, which see
 //!   a small bias spread over the whole image (a light 2 % too bright) that no
 //!   single block resolves;
+//! - a pixel whose samples were all equal on one side (sample variance 0)
+//!   while the other side's were not takes the other side's per-sample
+//!   variance: a zero sample variance is no estimate. This is the rare-event
+//!   case, a sliver of geometry covering 0.4 % of a pixel that 256 samples
+//!   miss (cornell at max_depth 2, the floor's front edge), which otherwise
+//!   gives |z| ≈ 4 against a reference that saw it; a pixel that is exactly
+//!   deterministic on both sides (an emitter seen directly) keeps 0;
 //! - the case passes when every |z| is within the two-sided Šidák-corrected
 //!   threshold for all these tests together at family-wise level [`ALPHA`]: a
 //!   correct renderer fails a case with probability [`ALPHA`].
@@ -73,8 +80,9 @@ pub struct Verdict {
     pub fraction_beyond_4_sigma: f64,
     /// Σ(a − b) / Σ b over every pixel and channel.
     pub relative_bias: f64,
-    /// The median over blocks of a block mean's standard error relative to
-    /// the block mean (both sides together): the test's resolution.
+    /// The median over blocks of the standard error of the block's grey
+    /// (R + G + B) mean relative to that mean, both sides' noise together:
+    /// the test's resolution.
     pub median_block_noise: f64,
     pub threshold: f64,
     pub tests: usize,
@@ -113,6 +121,8 @@ pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
     // sides (an emitter seen directly) may differ by float rounding alone.
     let mean = b.image.mean();
     let floor = (1e-6 * mean.max_element() as f64).powi(2);
+    let a = &Estimate { variance: a.variance.zip_map(&b.variance, zero_takes_other), ..a.clone() };
+    let b = &Estimate { variance: b.variance.zip_map(&a.variance, zero_takes_other), ..b.clone() };
     let blocks = block_z_test(&a.image, &a.variance, a.spp, &b.image, &b.variance, b.spp, BLOCK, ALPHA, floor);
 
     // Whole-image means, per channel.
@@ -171,6 +181,11 @@ pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
     }
 }
 
+/// Per channel: `own` where it is > 0, else `other` (see the module notes).
+fn zero_takes_other(own: glam::Vec3, other: glam::Vec3) -> glam::Vec3 {
+    glam::Vec3::select(own.cmpgt(glam::Vec3::ZERO), own, other)
+}
+
 /// Renders `scene` in the global mode (the one Mitsuba's `path` integrator
 /// matches) at its `[render]` settings.
 pub fn render_global(scene: &Scene) -> Result<Rendered, BuildError> {
@@ -199,7 +214,21 @@ mod tests {
         assert!(biased.max_block_z < biased.threshold, "{}", biased.summary());
         assert!(!biased.passes(), "{}", biased.summary());
         assert!((biased.relative_bias - 0.03).abs() < 1e-6);
-        assert!((biased.median_block_noise - (2.0f64 / 100.0 / 64.0).sqrt()).abs() < 1e-6, "{}", biased.median_block_noise);
+        // Of the grey (R + G + B) block mean: σ/(μ·√3) for three equal channels.
+        assert!((biased.median_block_noise - (2.0f64 / 100.0 / 64.0 / 3.0).sqrt()).abs() < 1e-6, "{}", biased.median_block_noise);
+    }
+
+    #[test]
+    fn a_side_that_saw_no_event_borrows_the_other_sides_variance() {
+        // One pixel in 64 has a rare event in the reference; illum saw none.
+        let mut b = flat(0.0, 0.0, 4096);
+        let a = flat(0.0, 0.0, 256);
+        b.image.set(3, 3, Vec3::splat(7.6e-4));
+        b.variance.set(3, 3, Vec3::splat(1.5e-4));
+        let v = compare(&a, &b);
+        // With illum's variance 0 this block would be at 4σ; with the
+        // reference's variance at 256 spp it is 0.99σ.
+        assert!(v.max_block_z < 1.0 && v.passes(), "{}", v.summary());
     }
 
     #[test]

@@ -1,0 +1,180 @@
+//! illum's global mode against the stored Mitsuba 3 references of
+//! `tests/references/` (issue #4), with no Python: each reference is a
+//! Mitsuba 3.9.1 render (`NAME.exr`), its per-pixel sample variance
+//! (`NAME.var.exr`) and how it was made (`NAME.json`, written by
+//! `tests/mitsuba/regenerate_references.py`). illum renders the same scene at
+//! the same resolution and max_depth, and `illum::crosscheck::compare` (8×8
+//! block z-scores and whole-image z-scores from both sides' variances,
+//! Šidák-corrected at family-wise level 1e-3) decides, as in the live
+//! cross-check `tests/mitsuba/crosscheck.py`.
+//!
+//! The sensitivity tests show that the comparison can fail: the same scene
+//! with its light 2 % brighter, or seen from a camera moved by one pixel,
+//! must not pass.
+
+use glam::{Mat4, Vec3};
+use illum::crosscheck::{Estimate, Verdict, compare, render_global};
+use illum::scene::{Light, Scene, load_scene};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn assets_present() -> bool {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets")).join("bunny.obj").exists()
+}
+
+struct Case {
+    name: &'static str,
+    meta: Value,
+    reference: Estimate,
+}
+
+fn case(name: &'static str) -> Case {
+    let dir = root().join("tests/references");
+    let meta: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap_or_else(|e| panic!("{name}.json: {e}")),
+    )
+    .unwrap_or_else(|e| panic!("{name}.json: {e}"));
+    let spp = meta["spp"].as_u64().expect("spp") as u32;
+    let reference = Estimate::read(&dir.join(format!("{name}.exr")), spp).unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert_eq!(reference.image.width as u64, meta["width"].as_u64().unwrap());
+    assert_eq!(reference.variance.width, reference.image.width);
+    Case { name, meta, reference }
+}
+
+impl Case {
+    /// The scene illum renders for this case, at the reference's settings.
+    fn scene(&self) -> Scene {
+        let m = &self.meta;
+        let mut scene = load_scene(&root().join(m["illum_scene"].as_str().unwrap())).expect("scene loads");
+        let r = &mut scene.render;
+        r.width = m["width"].as_u64().unwrap() as u32;
+        r.height = m["height"].as_u64().unwrap() as u32;
+        r.max_depth = m["max_depth"].as_i64().unwrap() as i32;
+        r.rr_depth = m["rr_depth"].as_u64().unwrap() as u32;
+        r.spp = m["illum_spp"].as_u64().unwrap() as u32;
+        r.seed = 7;
+        scene
+    }
+
+    fn verdict(&self, scene: &Scene) -> Verdict {
+        let rendered = render_global(scene).expect("scene builds");
+        assert_eq!(rendered.stats.non_finite_samples, 0);
+        let v = compare(&Estimate::from_rendered(&rendered, scene.render.spp), &self.reference);
+        eprintln!("{} ({} at max_depth {}): {}", self.name, self.meta["illum_scene"], scene.render.max_depth, v.summary());
+        v
+    }
+}
+
+/// illum matches the reference.
+fn matches(name: &'static str) {
+    let c = case(name);
+    if c.meta["illum_scene"].as_str().unwrap().contains("bunny") && !assets_present() {
+        panic!("../shared/assets/bunny.obj is missing");
+    }
+    let v = c.verdict(&c.scene());
+    assert!(v.passes(), "{name}: illum differs from Mitsuba: {}", v.summary());
+}
+
+#[test]
+fn cornell_depth_2() {
+    matches("cornell_d2");
+}
+
+#[test]
+fn cornell_depth_3() {
+    matches("cornell_d3");
+}
+
+#[test]
+fn cornell_depth_8() {
+    matches("cornell_d8");
+}
+
+#[test]
+fn specular_spheres_point_and_directional_depth_2() {
+    matches("specular_d2");
+}
+
+#[test]
+fn specular_spheres_point_and_directional_depth_6() {
+    matches("specular_d6");
+}
+
+#[test]
+fn spot_scene_four_spots_depth_2() {
+    matches("spot_d2");
+}
+
+#[test]
+fn tilted_spots_both_kinds_depth_2() {
+    matches("spots_d2");
+}
+
+#[test]
+fn bunny_smooth_normals_depth_2() {
+    matches("bunny_d2");
+}
+
+#[test]
+fn bunny_smooth_normals_depth_5() {
+    matches("bunny_d5");
+}
+
+/// MODEL.md: far from the origin illum renders what Mitsuba renders at the origin.
+///
+/// Found by this test: illum's Wächter–Binder offset (`intersect::offset_ray_origin`,
+/// 256 ulps per coordinate) moves a spawned ray 256 ulps of 10^4 = 0.25 units,
+/// and not along the normal (x and z are 10^4, y is < 1): on the spheres and
+/// box sides of far.toml that lifts shadow and bounce rays past what they
+/// should hit (|z| up to 13 around the objects). Branch `hard-cases`
+/// (commit eac9fe3, "Spawn secondary rays from the hit point's error bound
+/// (PBRT's offset)") fixes it in illum; with it this test passes (max |z|
+/// 4.3, checked on hard-cases + this branch). Un-ignore once both are merged.
+#[test]
+#[ignore = "needs the PBRT-style ray offset of branch hard-cases (eac9fe3); passes with it"]
+fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
+    matches("far_d3");
+}
+
+// ---- Sensitivity: the comparison must be able to fail.
+
+#[test]
+fn cornell_with_the_light_2_percent_brighter_fails() {
+    let c = case("cornell_d3");
+    let mut scene = c.scene();
+    let lamp = scene.materials.iter_mut().find(|m| m.emission.max_element() > 0.0).expect("an emitter");
+    lamp.emission *= 1.02;
+    let v = c.verdict(&scene);
+    assert!(!v.passes(), "a 2 % brighter light passed: {}", v.summary());
+}
+
+#[test]
+fn cornell_seen_from_a_camera_moved_by_one_pixel_fails() {
+    let c = case("cornell_d3");
+    let mut scene = c.scene();
+    // One pixel at the distance of the back wall (4.9 from the eye): the
+    // image spans 2·4.9·tan(fov/2) there over `width` pixels. Move along the
+    // camera's local x.
+    let fov = scene.camera.fov.to_radians();
+    let pixel = 2.0 * 4.9 * (0.5 * fov).tan() / scene.render.width as f32;
+    scene.camera.to_world *= Mat4::from_translation(Vec3::new(pixel, 0.0, 0.0));
+    let v = c.verdict(&scene);
+    assert!(!v.passes(), "a camera moved by one pixel passed: {}", v.summary());
+}
+
+#[test]
+fn specular_with_the_point_light_2_percent_brighter_fails() {
+    let c = case("specular_d2");
+    let mut scene = c.scene();
+    for l in &mut scene.lights {
+        if let Light::Point { intensity, .. } = l {
+            *intensity *= 1.02;
+        }
+    }
+    let v = c.verdict(&scene);
+    assert!(!v.passes(), "a 2 % brighter point light passed: {}", v.summary());
+}
