@@ -50,13 +50,8 @@ pub const SPOT_PLUGIN: &str = "illum_spot";
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
     /// Features with no Mitsuba equivalent, one line each.
-    #[error(
-        "{}: cannot export to Mitsuba 3: {} (local-mode features are tested against formulas instead; \
-         --global-mode exports what the global mode renders, which drops the ambient light and reads every scene physically)",
-        path.display(),
-        features.join("; ")
-    )]
-    Unsupported { path: PathBuf, features: Vec<String> },
+    #[error("{}: cannot export to Mitsuba 3: {}{hint}", path.display(), features.join("; "))]
+    Unsupported { path: PathBuf, features: Vec<String>, hint: &'static str },
     #[error("{object}: {source}")]
     Mesh { object: String, source: mesh::MeshError },
     #[error("{}: {source}", path.display())]
@@ -235,7 +230,13 @@ fn any_up(d: Vec3) -> Vec3 {
 pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportError> {
     let (refused, dropped) = check(scene, global_mode);
     if !refused.is_empty() {
-        return Err(ExportError::Unsupported { path: scene.path.clone(), features: refused });
+        let hint = if global_mode {
+            ""
+        } else {
+            " (local-mode features are tested against formulas instead; --global-mode exports what the \
+             global mode renders, which drops the ambient light and reads every scene physically)"
+        };
+        return Err(ExportError::Unsupported { path: scene.path.clone(), features: refused, hint });
     }
     let mut materials = scene.materials.clone();
     let default_material = materials.len();
@@ -555,7 +556,8 @@ mod tests {
         ));
         let e = to_mitsuba(&s, true).unwrap();
         assert_eq!(e.dropped.len(), 2, "{:?}", e.dropped);
-        assert!(!e.xml.contains("ambient"));
+        assert!(!e.xml.contains("<emitter"), "{}", e.xml);
+        assert!(e.xml.contains("<!-- dropped (the global mode ignores it): lights[0]: ambient light"), "{}", e.xml);
     }
 
     #[test]
@@ -616,6 +618,48 @@ mod tests {
         assert!(!e.xml.contains("beam_width"), "{}", e.xml);
         // The default grey material for an object that names none.
         assert!(e.xml.contains(r#"<rgb name="reflectance" value="0.5, 0.5, 0.5"/>"#));
+    }
+
+    #[test]
+    fn meshes_plain_obj_as_is_and_several_materials_split_into_world_space_ply() {
+        let dir = std::env::temp_dir().join(format!("illum-export-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // One material, no normals: Mitsuba reads the file and computes the normals.
+        std::fs::write(dir.join("plain.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n").unwrap();
+        // Two MTL materials: split, one PLY each, in world space.
+        std::fs::write(dir.join("two.mtl"), "newmtl a\nKd 0.1 0.2 0.3\nnewmtl b\nKd 0.4 0.5 0.6\nKs 0.2 0.2 0.2\nNs 10\n").unwrap();
+        std::fs::write(
+            dir.join("two.obj"),
+            "mtllib two.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nusemtl a\nf 1 2 3\nusemtl b\nf 2 4 3\n",
+        )
+        .unwrap();
+        let toml = format!(
+            "{CAMERA}[materials.m]\nkd = [0.3, 0.3, 0.3]\n\
+             [[objects]]\nshape = \"mesh\"\nfile = \"plain.obj\"\nmaterial = \"m\"\ntransform = {{ translate = [0, 0, 2] }}\n\
+             [[objects]]\nshape = \"mesh\"\nfile = \"two.obj\"\ntransform = {{ translate = [0, 0, 3] }}\n"
+        );
+        let s = parse_scene(&toml, &dir.join("scene.toml")).expect("scene parses");
+        let summary = export_mitsuba(&s, &dir.join("out"), false).unwrap();
+        let xml = std::fs::read_to_string(&summary.scene_xml).unwrap();
+        assert!(xml.contains(r#"<shape type="obj">"#) && xml.contains("meshes/object0_plain.obj"), "{xml}");
+        assert!(xml.contains(r#"<matrix value="1 0 0 0 0 1 0 0 0 0 1 2 0 0 0 1"/>"#), "{xml}");
+        assert_eq!(
+            std::fs::read(dir.join("out/meshes/object0_plain.obj")).unwrap(),
+            std::fs::read(dir.join("plain.obj")).unwrap()
+        );
+        assert_eq!(summary.mesh_files.len(), 3, "{:?}", summary.mesh_files);
+        assert_eq!(xml.matches(r#"<shape type="ply">"#).count(), 2, "{xml}");
+        // The MTL materials: diffuse for a, the Phong plugin for b.
+        assert!(xml.contains(r#"<rgb name="reflectance" value="0.1, 0.2, 0.3"/>"#), "{xml}");
+        assert!(xml.contains(r#"<rgb name="kd" value="0.4, 0.5, 0.6"/><rgb name="ks" value="0.2, 0.2, 0.2"/><float name="shininess" value="10"/>"#), "{xml}");
+        // The PLY is in world space (z = 3) with one triangle.
+        let ply = std::fs::read(dir.join("out/meshes/object1_two_0.ply")).unwrap();
+        let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let header = String::from_utf8_lossy(&ply[..end]).into_owned();
+        assert!(header.contains("element face 1\n"), "{header}");
+        let z = f32::from_le_bytes(ply[end + 8..end + 12].try_into().unwrap());
+        assert_eq!(z, 3.0);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

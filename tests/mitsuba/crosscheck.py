@@ -23,7 +23,7 @@ origin, and, for the record, Mitsuba's own render at 10^4 against it (Mitsuba
 
 Prints one table (scene, max_depth, relMSE, max|z|, bias, verdict, illum
 seconds, Mitsuba seconds, illum's speed relative to Mitsuba at equal spp) and
-writes it to DIR/crosscheck.json. Exit code 0 only when every case passes.
+writes it to DIR/crosscheck.json (and as Markdown to DIR/crosscheck.md). Exit code 0 only when every case passes.
 """
 
 import argparse
@@ -114,11 +114,31 @@ def mitsuba_far_case(args, variant, out, seed):
 def fmt_row(r):
     if r['verdict'] == 'refused':
         reason = r['reason'].split('cannot export to Mitsuba 3: ')[-1].split(' (local-mode')[0]
-        return f"{r['scene']:<40} {r['max_depth']:>5}  refused: {reason}"
+        return f"{r['scene']:<40} {'-':>5}  refused: {reason}"
     t = lambda k, f: (f % r[k]) if r.get(k) is not None else '-'  # noqa: E731
     return (f"{r['scene']:<40} {r['max_depth']:>5} {t('relmse', '%9.2e')} {t('max_abs_z', '%7.2f')} "
             f"{100 * r['bias']:+8.3f}% {r['verdict']:<8} {t('illum_seconds', '%8.2f')} {t('mitsuba_seconds', '%8.2f')} "
             f"{t('speed_ratio', '%7.2f')}")
+
+
+def markdown(rows):
+    """The table as Markdown (README.md's "Results")."""
+    out = ['| scene | max_depth | relMSE | max \\|z\\| | bias | verdict | illum s | Mitsuba s | speed |',
+           '|---|---|---|---|---|---|---|---|---|']
+    seen = set()
+    for r in rows:
+        if r['verdict'] == 'refused':
+            if r['scene'] in seen:
+                continue
+            seen.add(r['scene'])
+            reason = r['reason'].split('cannot export to Mitsuba 3: ')[-1].split(' (local-mode')[0]
+            out.append(f"| {r['scene']} | - | | | | refused: {reason} | | | |")
+            continue
+        f = lambda k, fmt: (fmt % r[k]) if r.get(k) is not None else '-'  # noqa: E731
+        out.append(f"| {r['scene']} | {r['max_depth']} | {f('relmse', '%.2e')} | {f('max_abs_z', '%.2f')} | "
+                   f"{100 * r['bias']:+.3f} % | {r['verdict']} | {f('illum_seconds', '%.2f')} | "
+                   f"{f('mitsuba_seconds', '%.2f')} | {f('speed_ratio', '%.2f')} |")
+    return '\n'.join(out) + '\n'
 
 
 HEADER = (f"{'scene':<40} {'depth':>5} {'relMSE':>9} {'max|z|':>7} {'bias':>9} {'verdict':<8} "
@@ -169,6 +189,8 @@ def main():
             seed += 1
             rows.append(row)
             print(fmt_row(row), flush=True)
+            if row['verdict'] == 'refused':
+                break  # the same reason at every depth
     if not args.quick and not args.scenes:
         row = run_case('tests/scenes/far_origin.toml', 3, args, variant, out, seed,
                        illum_scene='tests/scenes/far.toml')
@@ -185,6 +207,7 @@ def main():
               'mitsuba_spp': args.mitsuba_spp, 'cases': rows, 'passed': len(counted) - len(failed),
               'failed': len(failed)}
     (out / 'crosscheck.json').write_text(json.dumps(result, indent=1) + '\n')
+    (out / 'crosscheck.md').write_text(markdown(rows))
     print(f"{sum(r['verdict'] == 'refused' for r in rows)} refused; table -> {out / 'crosscheck.json'}")
     print(f"crosscheck: {len(counted) - len(failed)} passed, {len(failed)} failed")
     for r in failed:
