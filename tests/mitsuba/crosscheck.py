@@ -159,7 +159,7 @@ def main():
 
     variant = mc.setup()
     print(f'Mitsuba {mi.__version__}, variant {variant}'
-          + ('' if variant.startswith('llvm') else ' (llvm_ad_rgb did not load: see README, libllvm19)'))
+          + ('' if variant.startswith('llvm') else ' (not llvm_ad_rgb: see README, libllvm19; slow with the Python plugins)'))
     if not args.no_build:
         mc.cargo_build()
     if args.quick:

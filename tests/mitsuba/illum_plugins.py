@@ -36,6 +36,13 @@ def _mean3(c):
     return (float(c[0]) + float(c[1]) + float(c[2])) / 3.0
 
 
+def _zeros(cls, like):
+    """A zero-initialised ``cls`` as wide as ``like`` (JIT variants), or a default one (scalar)."""
+    if mi.variant().startswith('scalar'):
+        return cls()
+    return dr.zeros(cls, dr.width(like))
+
+
 def _cos_pow(c, alpha):
     """max(c, 0)^alpha, 0 wherever c <= 0 (also for alpha = 0), as illum's cos_pow."""
     return dr.select(c > 0, dr.power(dr.minimum(c, 1.0), alpha), 0.0)
@@ -98,7 +105,7 @@ def _plugin_classes():
             wo = dr.normalize(dr.select(use_spec, wo_spec, wo_diffuse))
             value, pdf = self._f_cos_pdf(si, wo, active)
             ok = pdf > 0
-            bs = dr.zeros(mi.BSDFSample3f)
+            bs = _zeros(mi.BSDFSample3f, wo)
             bs.wo = wo
             bs.pdf = pdf
             bs.eta = 1.0
@@ -150,13 +157,13 @@ def _plugin_classes():
             return mi.Color3f(self.intensity) * (s / dist2)
 
         def sample_direction(self, it, sample, active=True):
-            ds = dr.zeros(mi.DirectionSample3f)
+            ds = _zeros(mi.DirectionSample3f, it.p)
             ds.p = mi.Point3f(self.position)
             ds.n = mi.Normal3f(0.0)
             ds.time = it.time
             ds.pdf = 1.0
             ds.delta = True
-            ds.emitter = mi.EmitterPtr(self)
+            ds.emitter = self if mi.variant().startswith('scalar') else mi.EmitterPtr(self)
             d = ds.p - it.p
             ds.dist = dr.norm(d)
             ds.d = d / ds.dist
@@ -172,7 +179,7 @@ def _plugin_classes():
             return mi.Color3f(0.0)
 
         def sample_position(self, time, sample, active=True):
-            ps = dr.zeros(mi.PositionSample3f)
+            ps = _zeros(mi.PositionSample3f, time)
             ps.p = mi.Point3f(self.position)
             ps.time = time
             ps.pdf = 1.0
@@ -232,8 +239,12 @@ def _hemisphere_grid(n):
     return mi.Vector3f(c * sin_t, s * sin_t, cos_t), 2 * math.pi / (n * n)
 
 
+_COUNTS = {'passed': 0, 'failed': 0}
+
+
 def _check(name, ok, detail):
     print(f"  {'ok  ' if ok else 'FAIL'} {name}: {detail}")
+    _COUNTS['passed' if ok else 'failed'] += 1
     return ok
 
 
@@ -355,8 +366,11 @@ def self_test():
 
 
 def set_variant():
-    """``llvm_ad_rgb`` if it loads, else ``scalar_rgb``; returns the name."""
-    for v in ('llvm_ad_rgb', 'scalar_rgb'):
+    """``llvm_ad_rgb`` if it loads, else ``scalar_rgb``; returns the name.
+    ``ILLUM_MITSUBA_VARIANT`` forces one (to test the fallback)."""
+    import os
+    forced = os.environ.get('ILLUM_MITSUBA_VARIANT')
+    for v in ((forced,) if forced else ('llvm_ad_rgb', 'scalar_rgb')):
         try:
             mi.set_variant(v)
             return v
@@ -369,4 +383,10 @@ if __name__ == '__main__':
     variant = set_variant()
     print(f'Mitsuba {mi.__version__}, variant {variant}')
     register()
-    sys.exit(0 if self_test() else 1)
+    if variant.startswith('scalar'):
+        # The checks evaluate the plugins on arrays of directions at once.
+        print('the self-tests need a JIT variant (llvm_ad_rgb: see README, libllvm19); not run')
+        sys.exit(0)
+    ok = self_test()
+    print(f"illum_plugins: {_COUNTS['passed']} passed, {_COUNTS['failed']} failed")
+    sys.exit(0 if ok else 1)
