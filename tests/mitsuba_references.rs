@@ -95,6 +95,11 @@ fn cornell_depth_8() {
 }
 
 #[test]
+fn cornell_no_depth_limit() {
+    matches("cornell_dinf");
+}
+
+#[test]
 fn specular_spheres_point_and_directional_depth_2() {
     matches("specular_d2");
 }

@@ -42,6 +42,8 @@ CASES = {
     'cornell_d2': ('scenes/cornell.toml', 2, 4096, 256, None),
     'cornell_d3': ('scenes/cornell.toml', 3, 4096, 256, None),
     'cornell_d8': ('scenes/cornell.toml', 8, 4096, 192, None),
+    # MODEL.md identity 2 also holds for -1 (no limit; Russian roulette from rr_depth 5).
+    'cornell_dinf': ('scenes/cornell.toml', -1, 4096, 128, None),
     'specular_d2': ('tests/scenes/specular.toml', 2, 4096, 256, None),
     'specular_d6': ('tests/scenes/specular.toml', 6, 4096, 256, None),
     'spot_d2': ('scenes/spot.toml', 2, 16384, 64, None),
