@@ -12,14 +12,19 @@
 //! nodes of Ylitie, Karras and Laine, *"Efficient Incoherent Ray Traversal on
 //! GPUs Through Compressed Wide BVHs"*, HPG 2017 (80 bytes a node, child boxes
 //! quantised to 8 bits on a power-of-two grid, children ordered by octant, at
-//! most 3 primitives per leaf). obvhs's `parallel` feature is used: the tree is
-//! identical from run to run and for any number of threads. Spheres and disks
-//! share the tree with the triangles through their boxes
-//! ([`primitive_bounds`]). The primitives are then copied into *slot order*
-//! (the order of `primitive_indices`, which is the order the leaves reference),
-//! so a leaf's primitives lie next to each other in memory; `primitive_indices`
-//! is rewritten to map a slot to the caller's primitive index, which is what
-//! [`Hit::prim`] reports.
+//! most 3 primitives per leaf). The build is deterministic: the same input
+//! gives the same tree run after run, also with obvhs's `parallel` feature
+//! (rayon) and for any number of threads (checked on the kitchen and the
+//! dragon; the feature changes the tree slightly, and speeds up the dragon's
+//! build by ~15% on 2 cores). Spheres and disks share the tree with the
+//! triangles through their boxes ([`primitive_bounds`]).
+//!
+//! The primitives are then copied into *slot order* (the order of
+//! `primitive_indices`, which is the order the leaves reference) in blocks of
+//! 4 slots laid out SoA (`Block`), so the up to 3 primitives of a leaf, and the
+//! leaves of one node, are contiguous and are tested 4 at a time;
+//! `primitive_indices` is rewritten to map a slot to the caller's primitive
+//! index, which is what [`Hit::prim`] reports.
 //!
 //! # Why not obvhs's traversal
 //!
@@ -27,7 +32,7 @@
 //! `CwBvhNode::intersect_ray_simd`) is not used because:
 //! * its node test clamps the entry distance to an absolute `EPSILON = 1e-4`
 //!   and ignores the ray's `tmin`, so every hit closer than 1e-4 is missed,
-//!   whatever the scene's scale (see the test `obvhs_traversal_misses_tiny_t`);
+//!   whatever the scene's scale (the test `tiny_scene_hits_below_1e4` shows it);
 //! * its traversal stack has 32 fixed entries and saturates silently on a
 //!   deeper tree;
 //! * its slab test is not conservative (rounding can drop a box the ray grazes,
@@ -51,9 +56,12 @@
 //! the ray's octant), the rest of the group is pushed, and an empty group pops
 //! the stack. Closest-hit traversal shrinks `tmax` at every hit (so later node
 //! tests cull by the current closest hit); [`Bvh::occluded`] returns at the
-//! first hit. Per ray, everything that does not depend on the node is computed
-//! once ([`PreparedRay`] and the node test's broadcast vectors); nothing is
-//! allocated.
+//! first hit. The primitives of the group are tested per block of 4 slots with
+//! the SIMD version of the watertight test (`triangles`), bit-identical to the
+//! scalar one. Per ray, everything that does not depend on the node is
+//! computed once ([`PreparedRay`]: inverse direction, octant, the watertight
+//! test's axis permutation and shear; their broadcasts; the node test's slack
+//! and near/far plane offsets); nothing is allocated.
 //!
 //! The stack holds at most one group per tree level below the root, so its
 //! size is bounded by the depth, which is measured at build: trees up to
@@ -65,23 +73,29 @@
 //!
 //! # Node test
 //!
-//! The 8 child boxes are tested at once with SSE (x86_64; a scalar version
-//! elsewhere), 4 children a vector: the quantised planes are widened from
-//! bytes to floats (one 16-byte load per axis holds the 8 low and 8 high
-//! planes; they are swapped for negative direction components so the first
-//! half is always the near plane), and the slab distances are
-//! `q·(e·inv_d) + (p − o)·inv_d` with `p` the node origin and `e` its
-//! power-of-two grid step. The entry distance is clamped at **0** (not 1e-4)
-//! and the exit distance at the current `tmax`. The test is conservative:
-//! the per-axis `(p − o)·inv_d` is moved out by `32·u·D·|inv_d|`, with `u` the
-//! unit roundoff and `D` a bound on the distance from the ray origin to the
-//! node, which covers the rounding of the slab arithmetic and of the build's
-//! quantisation and the rounding of the watertight triangle test, so a box that
-//! a reported hit lies on is never culled. Infinite inverse directions (zero
-//! direction components) are allowed: the resulting `0·∞ = NaN` slab distances
-//! are ignored by the order of the `min`/`max` operands (SSE `minps`/`maxps`
-//! return the second operand when either is NaN), which makes the box closed
-//! for a ray lying in its face.
+//! The 8 child boxes are tested at once: with SSE2 on x86_64 (4 children a
+//! vector), or, where the CPU has AVX2 and FMA (detected at build, see
+//! [`Bvh::set_avx2`]), with AVX2 (8 a vector, fused multiply-adds), or with
+//! scalar code on other targets; all three are the same test. The quantised
+//! planes are widened from bytes to floats, reading each axis's near planes
+//! (the max planes for a negative direction component) and far planes at
+//! per-ray offsets, and the slab distances are `q·(e·inv_d) + (p − o)·inv_d`
+//! with `p` the node origin and `e` its power-of-two grid step. The entry
+//! distance is clamped at **0** (not 1e-4) and the exit distance at the current
+//! closest hit (`tmax`). The mask of children hit becomes obvhs's hit mask
+//! (near-to-far bits for the inner children, primitive bits for the leaves).
+//!
+//! The test is conservative: the per-axis `(p − o)·inv_d` is moved out by
+//! `32·u·D·|inv_d|` (`u` the unit roundoff) with `D` a bound on the distance
+//! from the ray origin to the scene's boxes (`SLAB_SLACK`), which covers the
+//! rounding of the slab arithmetic, of the build's quantisation and of the
+//! watertight triangle test, so the box of a hit the triangle test reports is
+//! never culled — without it, rays through shared vertices and edges that lie
+//! on box faces fall through (the test `bvh_is_watertight`). Infinite inverse
+//! directions (zero direction components) are allowed: the resulting
+//! `0·∞ = NaN` slab distances are ignored by the order of the `min`/`max`
+//! operands (`minps`/`maxps` return the second operand when either is NaN),
+//! which makes a box closed for a ray that lies in its face.
 
 use std::mem::MaybeUninit;
 
@@ -106,38 +120,28 @@ const KIND_TRIANGLE: u32 = 0;
 const KIND_SPHERE: u32 = 1;
 const KIND_DISK: u32 = 2;
 
-/// One primitive in slot order, 48 bytes. Lane 3 of the first row holds the
-/// kind. Triangle: the three vertices. Sphere: center, then radius in `v[1][0]`.
-/// Disk: the index of its `to_local` in `Bvh::disks` in `v[1][0]` (as bits).
-#[derive(Clone, Copy, Debug, Default)]
+/// Four consecutive BVH slots in SoA layout, `v[vertex][axis][lane]`, lane
+/// `i` holding slot `4·block + i`, so the up to 3 primitives of a leaf (and
+/// the leaves of one node) are tested together, 4 triangles an SSE vector. A
+/// triangle fills its 9 floats; a sphere has its center in `v[0][..][i]` and
+/// radius in `v[1][0][i]`; a disk its index in `Bvh::disks` (as a float) in
+/// `v[1][0][i]`. Lanes past the last slot are NaN.
+#[derive(Clone, Copy, Debug)]
 #[repr(C, align(16))]
-struct SlotPrim {
-    v: [[f32; 4]; 3],
+struct Block {
+    v: [[[f32; 4]; 3]; 3],
 }
 
-impl SlotPrim {
-    fn new(prim: &Primitive, disks: &mut Vec<Mat4>) -> SlotPrim {
-        let row = |p: Vec3, kind: u32| [p.x, p.y, p.z, f32::from_bits(kind)];
-        match *prim {
-            Primitive::Triangle([a, b, c]) => SlotPrim {
-                v: [row(a, KIND_TRIANGLE), row(b, 0), row(c, 0)],
-            },
-            Primitive::Sphere { center, radius } => SlotPrim {
-                v: [row(center, KIND_SPHERE), [radius, 0.0, 0.0, 0.0], [0.0; 4]],
-            },
-            Primitive::Disk { to_local } => {
-                disks.push(to_local);
-                let index = f32::from_bits((disks.len() - 1) as u32);
-                SlotPrim {
-                    v: [row(Vec3::ZERO, KIND_DISK), [index, 0.0, 0.0, 0.0], [0.0; 4]],
-                }
-            }
-        }
-    }
+impl Block {
+    const NAN: Block = Block {
+        v: [[[f32::NAN; 4]; 3]; 3],
+    };
 
+    /// Lane `lane` of vertex `vertex` as `[x, y, z, 0]`.
     #[inline(always)]
-    fn kind(&self) -> u32 {
-        self.v[0][3].to_bits()
+    fn vertex(&self, vertex: usize, lane: usize) -> [f32; 4] {
+        let v = &self.v[vertex];
+        [v[0][lane], v[1][lane], v[2][lane], 0.0]
     }
 }
 
@@ -146,19 +150,26 @@ impl SlotPrim {
 pub struct Bvh {
     /// `primitive_indices` maps a slot to the caller's primitive index.
     cwbvh: CwBvh,
-    /// The primitives in slot order.
-    slots: Vec<SlotPrim>,
+    /// The primitives in slot order, 4 slots a block.
+    blocks: Vec<Block>,
+    /// Per block, 2 bits per lane: the kind (`KIND_*`) of each slot.
+    kinds: Vec<u8>,
+    /// Whether any slot is not a triangle (else `kinds` is never read).
+    has_others: bool,
     disks: Vec<Mat4>,
     /// Node levels on the longest root-to-leaf path (root only = 1; empty = 0).
     depth: usize,
+    /// Run the AVX2 + FMA node test (only set where the CPU has both).
+    avx2: bool,
 }
 
 impl std::fmt::Debug for Bvh {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Bvh")
-            .field("primitives", &self.slots.len())
+            .field("primitives", &self.cwbvh.primitive_indices.len())
             .field("nodes", &self.cwbvh.nodes.len())
             .field("depth", &self.depth)
+            .field("avx2", &self.avx2)
             .finish()
     }
 }
@@ -169,9 +180,12 @@ impl Bvh {
     /// empty list gives a BVH that hits nothing. Deterministic.
     ///
     /// # Panics
-    /// With `u32::MAX` primitives or more.
+    /// With `u32::MAX` primitives or more, or 2²⁴ disks or more.
     pub fn build(prims: &[Primitive]) -> Bvh {
-        assert!(prims.len() < u32::MAX as usize, "too many primitives for a BVH");
+        assert!(
+            prims.len() < u32::MAX as usize,
+            "too many primitives for a BVH"
+        );
         let mut aabbs = Vec::with_capacity(prims.len());
         let mut ids = Vec::with_capacity(prims.len());
         for (i, p) in prims.iter().enumerate() {
@@ -183,9 +197,12 @@ impl Bvh {
         if aabbs.is_empty() {
             return Bvh {
                 cwbvh: CwBvh::default(),
-                slots: Vec::new(),
+                blocks: Vec::new(),
+                kinds: Vec::new(),
+                has_others: false,
                 disks: Vec::new(),
                 depth: 0,
+                avx2: false,
             };
         }
         // = obvhs::cwbvh::builder::build_cwbvh, without its debug-build
@@ -202,14 +219,61 @@ impl Bvh {
         let mut cwbvh = bvh2_to_cwbvh(&bvh2, params.max_prims_per_leaf.clamp(1, 3), true, false);
         drop(bvh2);
 
+        let n = cwbvh.primitive_indices.len();
+        let mut blocks = vec![Block::NAN; n.div_ceil(4)];
+        let mut kinds = vec![0u8; n.div_ceil(4)];
         let mut disks = Vec::new();
-        let mut slots = Vec::with_capacity(cwbvh.primitive_indices.len());
-        for index in cwbvh.primitive_indices.iter_mut() {
+        for (slot, index) in cwbvh.primitive_indices.iter_mut().enumerate() {
             *index = ids[*index as usize];
-            slots.push(SlotPrim::new(&prims[*index as usize], &mut disks));
+            let (b, l) = (slot / 4, slot % 4);
+            let v = &mut blocks[b].v;
+            let kind = match prims[*index as usize] {
+                Primitive::Triangle(t) => {
+                    for (vertex, p) in t.iter().enumerate() {
+                        for k in 0..3 {
+                            v[vertex][k][l] = p[k];
+                        }
+                    }
+                    KIND_TRIANGLE
+                }
+                Primitive::Sphere { center, radius } => {
+                    for k in 0..3 {
+                        v[0][k][l] = center[k];
+                    }
+                    v[1][0][l] = radius;
+                    KIND_SPHERE
+                }
+                Primitive::Disk { to_local } => {
+                    // As a float value, not bits: a denormal would slow the
+                    // SIMD triangle test that also reads this lane.
+                    assert!(disks.len() < 1 << 24, "too many disks for a BVH");
+                    v[1][0][l] = disks.len() as f32;
+                    disks.push(to_local);
+                    KIND_DISK
+                }
+            };
+            kinds[b] |= (kind as u8) << (2 * l);
         }
+        let has_others = kinds.iter().any(|&k| k != 0);
         let depth = tree_depth(&cwbvh);
-        Bvh { cwbvh, slots, disks, depth }
+        Bvh {
+            cwbvh,
+            blocks,
+            kinds,
+            has_others,
+            disks,
+            depth,
+            avx2: avx2_available(),
+        }
+    }
+
+    /// Select the node test: the AVX2 + FMA one (`true`, the default where the
+    /// CPU has both) or the SSE2 one (`false`; the scalar one off x86_64).
+    /// Returns whether AVX2 is now used (never where the CPU lacks it). Both
+    /// give the same hits; this exists for comparing them.
+    pub fn set_avx2(&mut self, enabled: bool) -> bool {
+        self.avx2 = enabled && avx2_available();
+        self.avx2
     }
 
     /// The nearest hit with `0 < t < ray.tmax`, or `None` (also for a ray with
@@ -218,7 +282,12 @@ impl Bvh {
     pub fn closest_hit(&self, ray: &Ray) -> Option<Hit> {
         let r = PreparedRay::new(ray)?;
         let (slot, t, b1, b2) = self.traverse::<false>(&r)?;
-        Some(Hit { t, prim: self.cwbvh.primitive_indices[slot as usize], b1, b2 })
+        Some(Hit {
+            t,
+            prim: self.cwbvh.primitive_indices[slot as usize],
+            b1,
+            b2,
+        })
     }
 
     /// Whether anything is hit with `0 < t < ray.tmax` (`tmax` excluded: a
@@ -244,7 +313,7 @@ impl Bvh {
 
     /// The number of primitives in the tree (those with finite bounds).
     pub fn primitive_count(&self) -> usize {
-        self.slots.len()
+        self.cwbvh.primitive_indices.len()
     }
 
     /// The underlying CWBVH. Its `primitive_indices[slot]` is the caller's
@@ -256,28 +325,89 @@ impl Bvh {
 
     /// Intersect the primitive in BVH slot `slot` for `0 < t < tmax`:
     /// `(t, b1, b2)`. For running other traversals (e.g. obvhs's own, as a
-    /// benchmark baseline) over [`Bvh::cwbvh`] with the same primitive tests.
+    /// benchmark baseline) over [`Bvh::cwbvh`] with the same primitive tests
+    /// (scalar; the traversal tests a leaf's triangles 4 at a time, with the
+    /// same arithmetic).
     #[inline(always)]
-    pub fn intersect_slot(&self, slot: usize, r: &PreparedRay, tmax: f32) -> Option<(f32, f32, f32)> {
-        let sp = &self.slots[slot];
-        if sp.kind() == KIND_TRIANGLE {
-            intersect_triangle(r, &sp.v[0], &sp.v[1], &sp.v[2], tmax)
+    pub fn intersect_slot(
+        &self,
+        slot: usize,
+        r: &PreparedRay,
+        tmax: f32,
+    ) -> Option<(f32, f32, f32)> {
+        let (b, l) = (slot / 4, slot % 4);
+        let blk = &self.blocks[b];
+        if !self.has_others || (self.kinds[b] >> (2 * l)) & 3 == KIND_TRIANGLE as u8 {
+            intersect_triangle(
+                r,
+                &blk.vertex(0, l),
+                &blk.vertex(1, l),
+                &blk.vertex(2, l),
+                tmax,
+            )
         } else {
-            self.intersect_other(sp, r, tmax)
+            self.intersect_other(b, l, r, tmax)
         }
     }
 
+    /// A sphere or disk slot (block `b`, lane `l`).
     #[inline(never)]
-    fn intersect_other(&self, sp: &SlotPrim, r: &PreparedRay, tmax: f32) -> Option<(f32, f32, f32)> {
-        let t = match sp.kind() {
-            KIND_SPHERE => {
-                let c = Vec3::new(sp.v[0][0], sp.v[0][1], sp.v[0][2]);
-                intersect_sphere(r, c, sp.v[1][0], tmax)
-            }
-            KIND_DISK => intersect_disk(r, &self.disks[sp.v[1][0].to_bits() as usize], tmax),
-            _ => unreachable!("bad primitive kind"),
+    fn intersect_other(
+        &self,
+        b: usize,
+        l: usize,
+        r: &PreparedRay,
+        tmax: f32,
+    ) -> Option<(f32, f32, f32)> {
+        let v = &self.blocks[b].v;
+        let t = match ((self.kinds[b] >> (2 * l)) & 3) as u32 {
+            KIND_SPHERE => intersect_sphere(
+                r,
+                Vec3::new(v[0][0][l], v[0][1][l], v[0][2][l]),
+                v[1][0][l],
+                tmax,
+            ),
+            KIND_DISK => intersect_disk(r, &self.disks[v[1][0][l] as usize], tmax),
+            _ => unreachable!("not a sphere or disk"),
         };
         t.map(|t| (t, 0.0, 0.0))
+    }
+
+    /// The closest hit `(lane, t, b1, b2)` with `t < tmax` among the `lanes`
+    /// (4-bit mask) of block `b`.
+    #[inline(always)]
+    fn intersect_block(
+        &self,
+        b: usize,
+        mut lanes: u32,
+        r: &PreparedRay,
+        tr: &triangles::TriRay,
+        mut tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        let mut best = None;
+        if self.has_others {
+            let k = self.kinds[b] as u32;
+            let others = (0..4)
+                .filter(|l| (k >> (2 * l)) & 3 != 0)
+                .fold(0, |m, l| m | 1 << l)
+                & lanes;
+            lanes &= !others;
+            let mut o = others;
+            while o != 0 {
+                let l = o.trailing_zeros();
+                o &= o - 1;
+                if let Some((t, b1, b2)) = self.intersect_other(b, l as usize, r, tmax) {
+                    best = Some((l, t, b1, b2));
+                    tmax = t;
+                }
+            }
+        }
+        if lanes != 0
+            && let Some(h) = triangles::block(&self.blocks[b], lanes, r, tr, tmax)
+        {
+            best = Some(h);
+        }
+        best
     }
 
     /// Closest hit (`ANY = false`) or first hit (`ANY = true`) in slot terms.
@@ -286,84 +416,157 @@ impl Bvh {
         if self.cwbvh.nodes.is_empty() {
             return None;
         }
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is only set when the CPU has AVX2 and FMA.
+            return unsafe { self.traverse_avx2::<ANY>(r) };
+        }
+        self.traverse_stack::<ANY, false>(r)
+    }
+
+    /// The traversal compiled for AVX2 + FMA (everything inlined into it).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn traverse_avx2<const ANY: bool>(
+        &self,
+        r: &PreparedRay,
+    ) -> Option<(u32, f32, f32, f32)> {
+        self.traverse_stack::<ANY, true>(r)
+    }
+
+    #[inline(always)]
+    fn traverse_stack<const ANY: bool, const AVX2: bool>(
+        &self,
+        r: &PreparedRay,
+    ) -> Option<(u32, f32, f32, f32)> {
         if self.depth <= FIXED_STACK_DEPTH {
-            let mut stack = FixedStack { buf: [MaybeUninit::uninit(); FIXED_STACK_DEPTH], len: 0 };
-            self.traverse_with::<ANY, _>(r, &mut stack)
+            let mut stack = FixedStack::new();
+            self.traverse_with::<ANY, AVX2, _>(r, &mut stack)
         } else {
-            self.traverse_deep::<ANY>(r)
+            self.traverse_deep::<ANY, AVX2>(r)
         }
     }
 
     #[cold]
     #[inline(never)]
-    fn traverse_deep<const ANY: bool>(&self, r: &PreparedRay) -> Option<(u32, f32, f32, f32)> {
-        let mut stack: Vec<u64> = Vec::with_capacity(self.depth);
-        self.traverse_with::<ANY, _>(r, &mut stack)
+    fn traverse_deep<const ANY: bool, const AVX2: bool>(
+        &self,
+        r: &PreparedRay,
+    ) -> Option<(u32, f32, f32, f32)> {
+        let mut stack: Vec<Group> = Vec::with_capacity(self.depth);
+        self.traverse_with::<ANY, AVX2, _>(r, &mut stack)
     }
 
     #[inline(always)]
-    fn traverse_with<const ANY: bool, S: TraversalStack>(
+    fn traverse_with<const ANY: bool, const AVX2: bool, S: TraversalStack>(
         &self,
         r: &PreparedRay,
         stack: &mut S,
     ) -> Option<(u32, f32, f32, f32)> {
         let nodes = &self.cwbvh.nodes[..];
-        let nr = node_test::NodeRay::new(r);
+        let nr = node_test::NodeRay::new(r, &nodes[0]);
+        let tr = triangles::TriRay::new(r);
         let oct_inv4 = r.oct_inv4;
         let mut tmax = r.tmax;
         let mut best: Option<(u32, f32, f32, f32)> = None;
 
         // Node group: (child_base_idx, hits << 24 | imask); start at the root.
-        let mut group_base = 0u32;
-        let mut group_bits = 0x8000_0000u32;
+        let mut group = Group {
+            base: 0,
+            bits: 0x8000_0000,
+        };
         // Primitive group: (primitive_base_idx, 24-bit primitive mask).
         let mut prim_base = 0u32;
         let mut prim_bits = 0u32;
         loop {
             while prim_bits != 0 {
-                let i = 31 - prim_bits.leading_zeros();
-                prim_bits &= !(1u32 << i);
-                let slot = prim_base + i;
-                if let Some((t, b1, b2)) = self.intersect_slot(slot as usize, r, tmax) {
-                    best = Some((slot, t, b1, b2));
+                // The block of the lowest primitive, and its lanes that are hit.
+                let first = (prim_base + prim_bits.trailing_zeros()) & !3;
+                let shift = first as i64 - prim_base as i64; // -3..=23
+                let (lanes, clear) = if shift >= 0 {
+                    ((prim_bits >> shift) & 0xf, 0xfu32 << shift)
+                } else {
+                    ((prim_bits << -shift) & 0xf, 0xfu32 >> -shift)
+                };
+                prim_bits &= !clear;
+                if let Some((l, t, b1, b2)) =
+                    self.intersect_block((first / 4) as usize, lanes, r, &tr, tmax)
+                {
+                    best = Some((first + l, t, b1, b2));
                     if ANY {
                         return best;
                     }
                     tmax = t;
                 }
             }
-            if group_bits & 0xff00_0000 != 0 {
-                let bits = group_bits;
+            if group.bits & 0xff00_0000 != 0 {
+                let bits = group.bits;
                 let child_bit = 31 - bits.leading_zeros();
-                group_bits &= !(1u32 << child_bit);
-                if group_bits & 0xff00_0000 != 0 {
-                    stack.push((group_base as u64) << 32 | group_bits as u64);
+                group.bits &= !(1u32 << child_bit);
+                if group.bits & 0xff00_0000 != 0 {
+                    stack.push(group);
                 }
                 // Undo the octant permutation to get the child slot, then count
                 // the inner children before it (imask is in the low byte).
                 let slot_index = (child_bit - 24) ^ (oct_inv4 & 0xff);
                 let relative = (bits & !(u32::MAX << slot_index)).count_ones();
-                let node = &nodes[(group_base + relative) as usize];
-                let hits = node_test::hitmask(node, &nr, oct_inv4, tmax);
-                group_base = node.child_base_idx;
-                group_bits = (hits & 0xff00_0000) | node.imask as u32;
+                let node = &nodes[(group.base + relative) as usize];
+                let hits = node_hits::<AVX2>(node, &nr, oct_inv4, tmax);
+                group = Group {
+                    base: node.child_base_idx,
+                    bits: (hits & 0xff00_0000) | node.imask as u32,
+                };
                 prim_base = node.primitive_base_idx;
                 prim_bits = hits & 0x00ff_ffff;
             } else {
-                group_bits = 0;
+                group.bits = 0;
             }
-            if prim_bits == 0 && group_bits & 0xff00_0000 == 0 {
+            if prim_bits == 0 && group.bits & 0xff00_0000 == 0 {
                 match stack.pop() {
-                    Some(e) => {
-                        group_base = (e >> 32) as u32;
-                        group_bits = e as u32;
-                    }
+                    Some(g) => group = g,
                     None => break,
                 }
             }
         }
         best
     }
+}
+
+/// A node group on the traversal stack: the children of one node still to
+/// visit (`child_base_idx`, and the hit bits over `imask`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Group {
+    base: u32,
+    bits: u32,
+}
+
+/// Whether the AVX2 + FMA node test can run on this CPU.
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The node test of the traversal (`AVX2` only ever true on x86_64 CPUs that
+/// have AVX2 and FMA, see [`Bvh::set_avx2`]).
+#[inline(always)]
+fn node_hits<const AVX2: bool>(
+    node: &CwBvhNode,
+    nr: &node_test::NodeRay,
+    oct_inv4: u32,
+    tmax: f32,
+) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: AVX2 = true is only instantiated behind `Bvh::avx2`.
+        return unsafe { avx2::hitmask(node, nr, oct_inv4, tmax) };
+    }
+    node_test::hitmask(node, nr, oct_inv4, tmax)
 }
 
 /// Node levels on the longest path from the root (iterative: no recursion).
@@ -386,20 +589,30 @@ fn tree_depth(bvh: &CwBvh) -> usize {
 }
 
 trait TraversalStack {
-    fn push(&mut self, entry: u64);
-    fn pop(&mut self) -> Option<u64>;
+    fn push(&mut self, entry: Group);
+    fn pop(&mut self) -> Option<Group>;
 }
 
 /// The traversal stack for trees up to [`FIXED_STACK_DEPTH`] levels: one entry
 /// per level below the root is enough, so it cannot overflow for them.
 struct FixedStack {
-    buf: [MaybeUninit<u64>; FIXED_STACK_DEPTH],
+    buf: [MaybeUninit<Group>; FIXED_STACK_DEPTH],
     len: usize,
+}
+
+impl FixedStack {
+    #[inline(always)]
+    fn new() -> FixedStack {
+        FixedStack {
+            buf: [const { MaybeUninit::uninit() }; FIXED_STACK_DEPTH],
+            len: 0,
+        }
+    }
 }
 
 impl TraversalStack for FixedStack {
     #[inline(always)]
-    fn push(&mut self, entry: u64) {
+    fn push(&mut self, entry: Group) {
         // Never taken (the depth was checked at build); a panic, not an overwrite.
         assert!(self.len < FIXED_STACK_DEPTH, "BVH traversal stack overflow");
         self.buf[self.len].write(entry);
@@ -407,7 +620,7 @@ impl TraversalStack for FixedStack {
     }
 
     #[inline(always)]
-    fn pop(&mut self) -> Option<u64> {
+    fn pop(&mut self) -> Option<Group> {
         if self.len == 0 {
             return None;
         }
@@ -417,24 +630,31 @@ impl TraversalStack for FixedStack {
     }
 }
 
-impl TraversalStack for Vec<u64> {
+impl TraversalStack for Vec<Group> {
     #[inline(always)]
-    fn push(&mut self, entry: u64) {
+    fn push(&mut self, entry: Group) {
         Vec::push(self, entry);
     }
 
     #[inline(always)]
-    fn pop(&mut self) -> Option<u64> {
+    fn pop(&mut self) -> Option<Group> {
         Vec::pop(self)
     }
 }
 
-/// The conservative margin of the slab test: the per-axis slab offset is moved
-/// out by `SLAB_SLACK · D · |inv_d|`, `D` bounding the origin–node distance.
-/// The slab arithmetic errs by at most ~`8u·D·|inv_d|` (u = 2⁻²⁴) and the
-/// quantisation by ~`u·D·|inv_d|`; the watertight triangle test's rounding moves
-/// the ray by a few `u` times the origin–vertex distance. `32u` (≈1.9e-6 of the
-/// distance) covers all of them with room to spare.
+/// The conservative margin of the slab test: the per-axis slab offset
+/// `(p − o)·inv_d` is moved out by `SLAB_SLACK · D · |inv_d|`, i.e. every box
+/// is widened by `SLAB_SLACK · D` in world units, where
+/// `D = max_k (|p_k − o_k| + 256·e_k)` for the *root* node (`p`, `e`: its
+/// origin and grid step) bounds the distance (max norm) from the ray origin to
+/// every box of the tree. It is computed once per ray, which keeps it off the
+/// node test's latency-critical path. The slab arithmetic errs by at most
+/// ~`8u·D·|inv_d|` (u = 2⁻²⁴), the build's quantisation by ~`u·D·|inv_d|`, and
+/// the watertight triangle test's rounding moves the ray by a few `u` times the
+/// origin–vertex distance; `32u` covers them all with room to spare. The
+/// widening is ≈1.9e-6 of the distance to the far end of the scene: it costs no
+/// measurable culling unless the scene is some 10⁵ times larger than its
+/// detail.
 const SLAB_SLACK: f32 = 32.0 * f32::EPSILON * 0.5;
 
 #[cfg(target_arch = "x86_64")]
@@ -452,46 +672,66 @@ mod scalar {
     pub(super) struct NodeRay {
         o: [f32; 3],
         inv: [f32; 3],
-        /// `SLAB_SLACK · |inv_d|`, 0 for infinite components.
-        slack: [f32; 3],
+        /// `SLAB_SLACK · D · |inv_d|`, 0 for infinite components.
+        err: [f32; 3],
         neg: [bool; 3],
     }
 
     impl NodeRay {
         #[inline(always)]
-        pub(super) fn new(r: &PreparedRay) -> NodeRay {
+        pub(super) fn new(r: &PreparedRay, root: &CwBvhNode) -> NodeRay {
             let inv = r.inv_dir.to_array();
+            let o = r.origin.to_array();
+            let d = distance_bound(root, o);
             NodeRay {
-                o: r.origin.to_array(),
+                o,
                 inv,
-                slack: inv.map(|i| if i.abs() < f32::INFINITY { i.abs() * SLAB_SLACK } else { 0.0 }),
+                err: inv.map(|i| {
+                    if i.abs() < f32::INFINITY {
+                        d * (i.abs() * SLAB_SLACK)
+                    } else {
+                        0.0
+                    }
+                }),
                 neg: inv.map(|i| i.is_sign_negative()),
             }
         }
+    }
+
+    /// `max_k (|p_k − o_k| + 256·e_k)` of a node.
+    #[inline(always)]
+    pub(super) fn distance_bound(node: &CwBvhNode, o: [f32; 3]) -> f32 {
+        let p = node.p.to_array();
+        let e = node.e.map(|e| f32::from_bits((e as u32) << 23));
+        let d = [0, 1, 2].map(|k| (p[k] - o[k]).abs() + e[k] * 256.0);
+        d[0].max(d[1]).max(d[2])
     }
 
     /// obvhs's hit mask: inner children at `24 + (slot ^ octant)`, leaf
     /// primitives at their offset from `primitive_base_idx`.
     #[inline(always)]
     pub(super) fn hitmask(node: &CwBvhNode, nr: &NodeRay, oct_inv4: u32, tmax: f32) -> u32 {
+        hitmask_fma::<false>(node, nr, oct_inv4, tmax)
+    }
+
+    /// `FMA`: the slab distances with a fused multiply-add, as the AVX2 test.
+    #[inline(always)]
+    pub(super) fn hitmask_fma<const FMA: bool>(
+        node: &CwBvhNode,
+        nr: &NodeRay,
+        oct_inv4: u32,
+        tmax: f32,
+    ) -> u32 {
         let e = node.e.map(|e| f32::from_bits((e as u32) << 23));
         let p = node.p.to_array();
-        let mut rel = [0.0f32; 3];
-        let mut a = [0.0f32; 3];
-        let mut ev = [0.0f32; 3];
-        let mut dist = 0.0f32;
-        for k in 0..3 {
-            rel[k] = p[k] - nr.o[k];
-            a[k] = rel[k] * nr.inv[k];
-            ev[k] = e[k] * nr.inv[k];
-            dist = dist.max(rel[k].abs() + e[k] * 256.0);
-        }
         let mut an = [0.0f32; 3];
         let mut af = [0.0f32; 3];
+        let mut ev = [0.0f32; 3];
         for k in 0..3 {
-            let err = dist * nr.slack[k];
-            an[k] = a[k] - err;
-            af[k] = a[k] + err;
+            let a = (p[k] - nr.o[k]) * nr.inv[k];
+            an[k] = a - nr.err[k];
+            af[k] = a + nr.err[k];
+            ev[k] = e[k] * nr.inv[k];
         }
         let planes = [
             (&node.child_min_x, &node.child_max_x),
@@ -506,9 +746,19 @@ mod scalar {
             let mut tf = tmax;
             for k in (0..3).rev() {
                 let (lo, hi) = planes[k];
-                let (qn, qf) = if nr.neg[k] { (hi[ch], lo[ch]) } else { (lo[ch], hi[ch]) };
-                let t_near = qn as f32 * ev[k] + an[k];
-                let t_far = qf as f32 * ev[k] + af[k];
+                let (qn, qf) = if nr.neg[k] {
+                    (hi[ch], lo[ch])
+                } else {
+                    (lo[ch], hi[ch])
+                };
+                let (t_near, t_far) = if FMA {
+                    (
+                        (qn as f32).mul_add(ev[k], an[k]),
+                        (qf as f32).mul_add(ev[k], af[k]),
+                    )
+                } else {
+                    (qn as f32 * ev[k] + an[k], qf as f32 * ev[k] + af[k])
+                };
                 tn = if t_near.is_nan() { tn } else { t_near.max(tn) };
                 tf = if t_far.is_nan() { tf } else { t_far.min(tf) };
             }
@@ -520,17 +770,19 @@ mod scalar {
     }
 }
 
-/// Turn the 8-bit mask of children hit into obvhs's node hit mask.
+/// Turn the 8-bit mask of children hit into obvhs's node hit mask. Unrolled
+/// over the 8 children (a loop over the set bits, with its unpredictable trip
+/// count, is ~10% slower overall).
 #[inline(always)]
-fn combine(node: &CwBvhNode, mut mask: u32, oct_inv4: u32) -> u32 {
+fn combine(node: &CwBvhNode, mask: u32, oct_inv4: u32) -> u32 {
     let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
     let mut hits = 0u32;
-    while mask != 0 {
-        let shift = mask.trailing_zeros() * 8;
-        mask &= mask - 1;
-        let child_bits = (child_bits8 >> shift) as u32 & 0xff;
-        let bit_index = (bit_index8 >> shift) as u32 & 0xff;
-        hits |= child_bits << bit_index;
+    for ch in 0..8 {
+        if mask & (1 << ch) != 0 {
+            let child_bits = (child_bits8 >> (8 * ch)) as u32 & 0xff;
+            let bit_index = (bit_index8 >> (8 * ch)) as u32 & 0xff;
+            hits |= child_bits << bit_index;
+        }
     }
     hits
 }
@@ -544,102 +796,103 @@ mod sse {
     use super::{CwBvhNode, PreparedRay, SLAB_SLACK};
 
     const E_OFFSET: usize = offset_of!(CwBvhNode, e);
-    const QX_OFFSET: usize = offset_of!(CwBvhNode, child_min_x);
-    const QY_OFFSET: usize = offset_of!(CwBvhNode, child_min_y);
-    const QZ_OFFSET: usize = offset_of!(CwBvhNode, child_min_z);
+    const Q_OFFSETS: [usize; 3] = [
+        offset_of!(CwBvhNode, child_min_x),
+        offset_of!(CwBvhNode, child_min_y),
+        offset_of!(CwBvhNode, child_min_z),
+    ];
     // The layout the loads rely on: p (12 bytes) then e; each axis's 8 min
     // planes directly followed by its 8 max planes.
     const _: () = {
         assert!(offset_of!(CwBvhNode, p) == 0 && E_OFFSET == 12);
-        assert!(offset_of!(CwBvhNode, child_max_x) == QX_OFFSET + 8);
-        assert!(offset_of!(CwBvhNode, child_max_y) == QY_OFFSET + 8);
-        assert!(offset_of!(CwBvhNode, child_max_z) == QZ_OFFSET + 8);
-        assert!(QZ_OFFSET + 16 <= size_of::<CwBvhNode>());
+        assert!(offset_of!(CwBvhNode, child_max_x) == Q_OFFSETS[0] + 8);
+        assert!(offset_of!(CwBvhNode, child_max_y) == Q_OFFSETS[1] + 8);
+        assert!(offset_of!(CwBvhNode, child_max_z) == Q_OFFSETS[2] + 8);
+        assert!(Q_OFFSETS[2] + 16 <= size_of::<CwBvhNode>());
     };
 
     pub(super) struct NodeRay {
-        o: __m128,
-        inv: __m128,
-        /// `SLAB_SLACK · |inv_d|` in lanes 0..3 (0 for infinite components), 0 in lane 3.
-        slack: __m128,
-        /// All ones where the direction component is negative (swap near/far).
-        swap: [__m128i; 3],
+        pub(super) o: __m128,
+        pub(super) inv: __m128,
+        /// `SLAB_SLACK · D · |inv_d|` in lanes 0..3 (0 for infinite components), 0 in lane 3.
+        pub(super) err: __m128,
+        /// Byte offsets of the near and far planes of each axis in the node:
+        /// the max planes are the near ones for a negative direction.
+        pub(super) near: [usize; 3],
+        pub(super) far: [usize; 3],
     }
 
     impl NodeRay {
         #[inline(always)]
-        pub(super) fn new(r: &PreparedRay) -> NodeRay {
-            let inv = r.inv_dir;
-            let s = |i: f32| if i.abs() < f32::INFINITY { i.abs() * SLAB_SLACK } else { 0.0 };
-            let m = |i: f32| if i.is_sign_negative() { -1 } else { 0 };
+        pub(super) fn new(r: &PreparedRay, root: &CwBvhNode) -> NodeRay {
+            let inv = r.inv_dir.to_array();
+            let d = super::scalar::distance_bound(root, r.origin.to_array());
+            let e = |i: f32| {
+                if i.abs() < f32::INFINITY {
+                    d * (i.abs() * SLAB_SLACK)
+                } else {
+                    0.0
+                }
+            };
+            let neg = inv.map(|i| i.is_sign_negative());
             // SAFETY: SSE2 is part of the x86_64 baseline.
             unsafe {
                 NodeRay {
                     o: _mm_setr_ps(r.origin.x, r.origin.y, r.origin.z, 0.0),
-                    inv: _mm_setr_ps(inv.x, inv.y, inv.z, 0.0),
-                    slack: _mm_setr_ps(s(inv.x), s(inv.y), s(inv.z), 0.0),
-                    swap: [_mm_set1_epi32(m(inv.x)), _mm_set1_epi32(m(inv.y)), _mm_set1_epi32(m(inv.z))],
+                    inv: _mm_setr_ps(inv[0], inv[1], inv[2], 0.0),
+                    err: _mm_setr_ps(e(inv[0]), e(inv[1]), e(inv[2]), 0.0),
+                    near: [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 8 } else { 0 }),
+                    far: [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 0 } else { 8 }),
                 }
             }
         }
     }
 
-    /// Near planes of 8 children in bytes 0..8, far planes in 8..16.
+    /// 8 plane bytes at `base + offset` → children 0..4 and 4..8 as floats.
     #[inline(always)]
-    unsafe fn planes(base: *const u8, offset: usize, swap: __m128i) -> __m128i {
-        unsafe {
-            let q = _mm_loadu_si128(base.add(offset).cast());
-            let swapped = _mm_shuffle_epi32::<0b01_00_11_10>(q);
-            _mm_xor_si128(q, _mm_and_si128(_mm_xor_si128(q, swapped), swap))
-        }
-    }
-
-    /// Bytes → 4 + 4 floats (children 0..4 and 4..8) of the near and far planes.
-    #[inline(always)]
-    unsafe fn widen(q: __m128i) -> [__m128; 4] {
+    unsafe fn planes(base: *const u8, offset: usize) -> [__m128; 2] {
         unsafe {
             let z = _mm_setzero_si128();
-            let near = _mm_unpacklo_epi8(q, z);
-            let far = _mm_unpackhi_epi8(q, z);
+            let q = _mm_unpacklo_epi8(_mm_loadl_epi64(base.add(offset).cast()), z);
             [
-                _mm_cvtepi32_ps(_mm_unpacklo_epi16(near, z)),
-                _mm_cvtepi32_ps(_mm_unpackhi_epi16(near, z)),
-                _mm_cvtepi32_ps(_mm_unpacklo_epi16(far, z)),
-                _mm_cvtepi32_ps(_mm_unpackhi_epi16(far, z)),
+                _mm_cvtepi32_ps(_mm_unpacklo_epi16(q, z)),
+                _mm_cvtepi32_ps(_mm_unpackhi_epi16(q, z)),
             ]
         }
     }
 
+    /// `p` (lanes 0..3) and the grid step `e` (lanes 0..3) of a node; lane 3
+    /// holds the bytes of `e` and `imask` and is never used.
+    #[inline(always)]
+    pub(super) unsafe fn origin_and_step(base: *const u8) -> (__m128, __m128) {
+        unsafe {
+            let z = _mm_setzero_si128();
+            let p = _mm_loadu_ps(base.cast::<f32>());
+            let e8 = _mm_cvtsi32_si128(base.add(E_OFFSET).cast::<i32>().read_unaligned());
+            let e32 = _mm_unpacklo_epi16(_mm_unpacklo_epi8(e8, z), z);
+            (p, _mm_castsi128_ps(_mm_slli_epi32::<23>(e32)))
+        }
+    }
+
+    /// See `scalar::hitmask`, which it equals.
     #[inline(always)]
     pub(super) fn hitmask(node: &CwBvhNode, nr: &NodeRay, oct_inv4: u32, tmax: f32) -> u32 {
         // SAFETY: SSE2 is part of the x86_64 baseline; all loads are within the
         // 80-byte node (checked by the layout assertions above).
         let mask = unsafe {
             let base = (node as *const CwBvhNode).cast::<u8>();
-            // Lane 3 of p and of the extent hold the bytes e[..] and imask;
-            // they are masked out or never broadcast.
-            let p = _mm_loadu_ps(base.cast::<f32>());
-            let z = _mm_setzero_si128();
-            let e8 = _mm_cvtsi32_si128(base.add(E_OFFSET).cast::<i32>().read_unaligned());
-            let e32 = _mm_unpacklo_epi16(_mm_unpacklo_epi8(e8, z), z);
-            let ext = _mm_castsi128_ps(_mm_slli_epi32::<23>(e32));
-            let rel = _mm_sub_ps(p, nr.o);
-            let a = _mm_mul_ps(rel, nr.inv);
+            let (p, ext) = origin_and_step(base);
+            let a = _mm_mul_ps(_mm_sub_ps(p, nr.o), nr.inv);
             let ev = _mm_mul_ps(ext, nr.inv);
-            // D = max_k |p_k − o_k| + 256·e_k, lanes 0..3 only.
-            let xyz = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
-            let abs = _mm_castsi128_ps(_mm_set1_epi32(0x7fff_ffff));
-            let d = _mm_add_ps(_mm_and_ps(rel, abs), _mm_mul_ps(ext, _mm_set1_ps(256.0)));
-            let d = _mm_and_ps(d, xyz);
-            let d = _mm_max_ps(d, _mm_shuffle_ps::<0b01_00_11_10>(d, d));
-            let d = _mm_max_ps(d, _mm_shuffle_ps::<0b10_11_00_01>(d, d));
-            let err = _mm_mul_ps(d, nr.slack);
-            let an = _mm_sub_ps(a, err);
-            let af = _mm_add_ps(a, err);
+            let an = _mm_sub_ps(a, nr.err);
+            let af = _mm_add_ps(a, nr.err);
 
-            let [nx0, nx1, fx0, fx1] = widen(planes(base, QX_OFFSET, nr.swap[0]));
-            let [ny0, ny1, fy0, fy1] = widen(planes(base, QY_OFFSET, nr.swap[1]));
-            let [nz0, nz1, fz0, fz1] = widen(planes(base, QZ_OFFSET, nr.swap[2]));
+            let [nx0, nx1] = planes(base, nr.near[0]);
+            let [fx0, fx1] = planes(base, nr.far[0]);
+            let [ny0, ny1] = planes(base, nr.near[1]);
+            let [fy0, fy1] = planes(base, nr.far[1]);
+            let [nz0, nz1] = planes(base, nr.near[2]);
+            let [fz0, fz1] = planes(base, nr.far[2]);
             let (evx, evy, evz) = (
                 _mm_shuffle_ps::<0x00>(ev, ev),
                 _mm_shuffle_ps::<0x55>(ev, ev),
@@ -673,6 +926,324 @@ mod sse {
     }
 }
 
+/// The AVX2 + FMA node test: the same test as `sse::hitmask`, 8 children
+/// in one vector, bytes widened by `vpmovzxbd`, slab distances by FMA.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::CwBvhNode;
+    use super::sse::{NodeRay, origin_and_step};
+
+    const META_OFFSET: usize = std::mem::offset_of!(CwBvhNode, child_meta);
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn planes(base: *const u8, offset: usize) -> __m256 {
+        // SAFETY: within the node (the caller's contract).
+        unsafe {
+            _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(
+                base.add(offset).cast(),
+            )))
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn lane(v: __m128, k: i32) -> __m256 {
+        _mm256_permutevar8x32_ps(_mm256_castps128_ps256(v), _mm256_set1_epi32(k))
+    }
+
+    /// See `scalar::hitmask_fma::<true>`, which it equals.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn hitmask(node: &CwBvhNode, nr: &NodeRay, oct_inv4: u32, tmax: f32) -> u32 {
+        // SAFETY: all loads are within the 80-byte node (see `sse`).
+        unsafe {
+            let base = (node as *const CwBvhNode).cast::<u8>();
+            let (p, ext) = origin_and_step(base);
+            let a = _mm_mul_ps(_mm_sub_ps(p, nr.o), nr.inv);
+            let ev = _mm_mul_ps(ext, nr.inv);
+            let an = _mm_sub_ps(a, nr.err);
+            let af = _mm_add_ps(a, nr.err);
+            let tn = _mm256_setzero_ps();
+            let tf = _mm256_set1_ps(tmax);
+            // max/min(slab, acc): a NaN slab distance yields acc (ignored).
+            let tn = _mm256_max_ps(
+                _mm256_fmadd_ps(planes(base, nr.near[2]), lane(ev, 2), lane(an, 2)),
+                tn,
+            );
+            let tf = _mm256_min_ps(
+                _mm256_fmadd_ps(planes(base, nr.far[2]), lane(ev, 2), lane(af, 2)),
+                tf,
+            );
+            let tn = _mm256_max_ps(
+                _mm256_fmadd_ps(planes(base, nr.near[1]), lane(ev, 1), lane(an, 1)),
+                tn,
+            );
+            let tf = _mm256_min_ps(
+                _mm256_fmadd_ps(planes(base, nr.far[1]), lane(ev, 1), lane(af, 1)),
+                tf,
+            );
+            let tn = _mm256_max_ps(
+                _mm256_fmadd_ps(planes(base, nr.near[0]), lane(ev, 0), lane(an, 0)),
+                tn,
+            );
+            let tf = _mm256_min_ps(
+                _mm256_fmadd_ps(planes(base, nr.far[0]), lane(ev, 0), lane(af, 0)),
+                tf,
+            );
+            let hit = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LE_OQ>(tn, tf));
+            combine(base, hit, oct_inv4)
+        }
+    }
+
+    /// obvhs's hit mask from the lanes of the children hit, without a loop:
+    /// each child contributes `child_bits << bit_index` (see
+    /// `CwBvhNode::get_child_and_index_bits`), all 8 at once with `vpsllvd`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn combine(base: *const u8, hit: __m256i, oct_inv4: u32) -> u32 {
+        // SAFETY: within the node (the caller's contract).
+        unsafe {
+            let m = _mm256_cvtepu8_epi32(_mm_loadl_epi64(base.add(META_OFFSET).cast()));
+            // Inner children have 24..32 in the low 5 bits, i.e. bits 3 and 4 set.
+            let inner = _mm256_cmpeq_epi32(
+                _mm256_and_si256(m, _mm256_set1_epi32(0x18)),
+                _mm256_set1_epi32(0x18),
+            );
+            let oct = _mm256_and_si256(_mm256_set1_epi32((oct_inv4 & 0xff) as i32), inner);
+            let index = _mm256_and_si256(_mm256_xor_si256(m, oct), _mm256_set1_epi32(0x1f));
+            let bits = _mm256_and_si256(_mm256_srli_epi32::<5>(m), _mm256_set1_epi32(7));
+            let v = _mm256_and_si256(_mm256_sllv_epi32(bits, index), hit);
+            let v = _mm_or_si128(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+            let v = _mm_or_si128(v, _mm_shuffle_epi32::<0b01_00_11_10>(v));
+            let v = _mm_or_si128(v, _mm_shuffle_epi32::<0b10_11_00_01>(v));
+            _mm_cvtsi128_si32(v) as u32
+        }
+    }
+}
+
+/// The watertight triangle test of `intersect::intersect_triangle` on the 4
+/// lanes of a [`Block`] at once (SSE on x86_64): the same `f32` operations in
+/// the same order, so each lane's result is bit-identical to the scalar test,
+/// which also handles (per lane) a block where an active lane has an edge
+/// function exactly 0 (the `f64` fallback and the tie break).
+mod triangles {
+    use super::{Block, PreparedRay, intersect_triangle};
+
+    /// The scalar test on the `lanes` of a block, nearest first-found.
+    #[cold]
+    #[cfg_attr(not(target_arch = "x86_64"), inline(always))]
+    pub(super) fn block_scalar(
+        blk: &Block,
+        lanes: u32,
+        r: &PreparedRay,
+        mut tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        let mut best = None;
+        let mut m = lanes;
+        while m != 0 {
+            let l = m.trailing_zeros();
+            m &= m - 1;
+            let v = |vertex| blk.vertex(vertex, l as usize);
+            if let Some((t, b1, b2)) = intersect_triangle(r, &v(0), &v(1), &v(2), tmax) {
+                best = Some((l, t, b1, b2));
+                tmax = t;
+            }
+        }
+        best
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    pub(super) struct TriRay;
+
+    #[cfg(not(target_arch = "x86_64"))]
+    impl TriRay {
+        #[inline(always)]
+        pub(super) fn new(_: &PreparedRay) -> TriRay {
+            TriRay
+        }
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    #[inline(always)]
+    pub(super) fn block(
+        blk: &Block,
+        lanes: u32,
+        r: &PreparedRay,
+        _: &TriRay,
+        tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        block_scalar(blk, lanes, r, tmax)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    pub(super) use sse::{TriRay, block};
+
+    #[cfg(target_arch = "x86_64")]
+    mod sse {
+        use std::arch::x86_64::*;
+
+        use super::{Block, PreparedRay, block_scalar};
+        use crate::intersect::gamma;
+
+        /// The per-ray constants of the test, broadcast.
+        pub(in super::super) struct TriRay {
+            okx: __m128,
+            oky: __m128,
+            okz: __m128,
+            sx: __m128,
+            sy: __m128,
+            sz: __m128,
+        }
+
+        impl TriRay {
+            #[inline(always)]
+            pub(in super::super) fn new(r: &PreparedRay) -> TriRay {
+                // SAFETY: SSE2 is part of the x86_64 baseline.
+                unsafe {
+                    TriRay {
+                        okx: _mm_set1_ps(r.okx),
+                        oky: _mm_set1_ps(r.oky),
+                        okz: _mm_set1_ps(r.okz),
+                        sx: _mm_set1_ps(r.sx),
+                        sy: _mm_set1_ps(r.sy),
+                        sz: _mm_set1_ps(r.sz),
+                    }
+                }
+            }
+        }
+
+        /// The nearest hit `(lane, t, b1, b2)`, `t < tmax`, among `lanes`
+        /// (ties: the lowest lane).
+        #[inline(always)]
+        pub(in super::super) fn block(
+            blk: &Block,
+            lanes: u32,
+            r: &PreparedRay,
+            tr: &TriRay,
+            tmax: f32,
+        ) -> Option<(u32, f32, f32, f32)> {
+            // SAFETY: SSE2 is part of the x86_64 baseline; `Block` is 16-aligned.
+            unsafe {
+                let (kx, ky, kz) = (r.kx.min(2), r.ky.min(2), r.kz.min(2));
+                let v = |vertex: usize, k: usize| _mm_load_ps(blk.v[vertex][k].as_ptr());
+                let (sub, mul, add) = (
+                    |a, b| _mm_sub_ps(a, b),
+                    |a, b| _mm_mul_ps(a, b),
+                    |a, b| _mm_add_ps(a, b),
+                );
+                let a_z = sub(v(0, kz), tr.okz);
+                let b_z = sub(v(1, kz), tr.okz);
+                let c_z = sub(v(2, kz), tr.okz);
+                let ax = sub(sub(v(0, kx), tr.okx), mul(tr.sx, a_z));
+                let ay = sub(sub(v(0, ky), tr.oky), mul(tr.sy, a_z));
+                let bx = sub(sub(v(1, kx), tr.okx), mul(tr.sx, b_z));
+                let by = sub(sub(v(1, ky), tr.oky), mul(tr.sy, b_z));
+                let cx = sub(sub(v(2, kx), tr.okx), mul(tr.sx, c_z));
+                let cy = sub(sub(v(2, ky), tr.oky), mul(tr.sy, c_z));
+                let u = sub(mul(cx, by), mul(cy, bx));
+                let w1 = sub(mul(ax, cy), mul(ay, cx));
+                let w2 = sub(mul(bx, ay), mul(by, ax));
+                let z = _mm_setzero_ps();
+                let zero = _mm_or_ps(
+                    _mm_or_ps(_mm_cmpeq_ps(u, z), _mm_cmpeq_ps(w1, z)),
+                    _mm_cmpeq_ps(w2, z),
+                );
+                if _mm_movemask_ps(zero) as u32 & lanes != 0 {
+                    return block_scalar(blk, lanes, r, tmax);
+                }
+                let pos = _mm_and_ps(
+                    _mm_and_ps(_mm_cmpgt_ps(u, z), _mm_cmpgt_ps(w1, z)),
+                    _mm_cmpgt_ps(w2, z),
+                );
+                let neg = _mm_and_ps(
+                    _mm_and_ps(_mm_cmplt_ps(u, z), _mm_cmplt_ps(w1, z)),
+                    _mm_cmplt_ps(w2, z),
+                );
+                let mut m = _mm_movemask_ps(_mm_or_ps(pos, neg)) as u32 & lanes;
+                if m == 0 {
+                    return None;
+                }
+                let det = add(add(u, w1), w2);
+                let az = mul(tr.sz, a_z);
+                let bz = mul(tr.sz, b_z);
+                let cz = mul(tr.sz, c_z);
+                let ts = add(add(mul(u, az), mul(w1, bz)), mul(w2, cz));
+                let same_sign = _mm_or_ps(
+                    _mm_and_ps(_mm_cmpgt_ps(det, z), _mm_cmpgt_ps(ts, z)),
+                    _mm_and_ps(_mm_cmplt_ps(det, z), _mm_cmplt_ps(ts, z)),
+                );
+                let abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fff_ffff));
+                let abs = |x| _mm_and_ps(x, abs_mask);
+                let tmax4 = _mm_set1_ps(tmax);
+                let (abs_t, abs_det) = (abs(ts), abs(det));
+                let in_range = _mm_cmplt_ps(abs_t, mul(tmax4, abs_det));
+                m &= _mm_movemask_ps(_mm_and_ps(same_sign, in_range)) as u32;
+                if m == 0 {
+                    return None;
+                }
+                // Conservative t > 0, as `triangle_finish`.
+                let max3 = |a, b, c| _mm_max_ps(_mm_max_ps(abs(a), abs(b)), abs(c));
+                let max_zt = max3(az, bz, cz);
+                let max_z = max3(a_z, b_z, c_z);
+                let max_xt = max3(ax, bx, cx);
+                let max_yt = max3(ay, by, cy);
+                let g = |n| _mm_set1_ps(gamma(n));
+                let delta_z = mul(g(3), max_zt);
+                let delta_x = mul(g(5), add(max_xt, max_z));
+                let delta_y = mul(g(5), add(max_yt, max_z));
+                let delta_e = mul(
+                    _mm_set1_ps(2.0),
+                    add(
+                        add(mul(mul(g(2), max_xt), max_yt), mul(delta_y, max_xt)),
+                        mul(delta_x, max_yt),
+                    ),
+                );
+                let max_e = max3(u, w1, w2);
+                let delta_t_det = mul(
+                    _mm_set1_ps(3.0),
+                    add(
+                        add(mul(mul(g(3), max_e), max_zt), mul(delta_e, max_zt)),
+                        mul(delta_z, max_e),
+                    ),
+                );
+                m &= _mm_movemask_ps(_mm_cmpgt_ps(abs_t, delta_t_det)) as u32;
+                if m == 0 {
+                    return None;
+                }
+                let rcp = _mm_div_ps(_mm_set1_ps(1.0), det);
+                let t = mul(ts, rcp);
+                m &= _mm_movemask_ps(_mm_cmplt_ps(t, tmax4)) as u32;
+                if m == 0 {
+                    return None;
+                }
+                let lane = |x: __m128, l: u32| -> f32 {
+                    std::mem::transmute::<__m128, [f32; 4]>(x)[l as usize]
+                };
+                let mut best = m.trailing_zeros();
+                let mut rest = m & (m - 1);
+                while rest != 0 {
+                    let l = rest.trailing_zeros();
+                    rest &= rest - 1;
+                    if lane(t, l) < lane(t, best) {
+                        best = l;
+                    }
+                }
+                Some((
+                    best,
+                    lane(t, best),
+                    lane(mul(w1, rcp), best),
+                    lane(mul(w2, rcp), best),
+                ))
+            }
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -686,9 +1257,46 @@ mod tests {
         Primitive::Triangle([a, b, c])
     }
 
-    /// Closest hit and occlusion agree with the brute force.
+    /// The SSE2 traversal, whatever the CPU (`closest_hit` runs AVX2 where it can).
+    fn closest_hit_sse(bvh: &Bvh, ray: &Ray) -> Option<Hit> {
+        let r = PreparedRay::new(ray)?;
+        if bvh.cwbvh.nodes.is_empty() {
+            return None;
+        }
+        let (slot, t, b1, b2) = bvh.traverse_stack::<false, false>(&r)?;
+        Some(Hit {
+            t,
+            prim: bvh.cwbvh.primitive_indices[slot as usize],
+            b1,
+            b2,
+        })
+    }
+
+    fn occluded_sse(bvh: &Bvh, ray: &Ray) -> bool {
+        PreparedRay::new(ray).is_some_and(|r| {
+            !bvh.cwbvh.nodes.is_empty() && bvh.traverse_stack::<true, false>(&r).is_some()
+        })
+    }
+
+    /// Closest hit and occlusion agree with the brute force, with both node
+    /// tests (SSE2 and, where the CPU has it, AVX2).
     fn check(bvh: &Bvh, prims: &[Primitive], ray: &Ray) -> Result<(), String> {
-        let got = bvh.closest_hit(ray);
+        check_one(bvh.closest_hit(ray), bvh.occluded(ray), prims, ray)?;
+        check_one(
+            closest_hit_sse(bvh, ray),
+            occluded_sse(bvh, ray),
+            prims,
+            ray,
+        )
+        .map_err(|e| format!("SSE2: {e}"))
+    }
+
+    fn check_one(
+        got: Option<Hit>,
+        got_occluded: bool,
+        prims: &[Primitive],
+        ray: &Ray,
+    ) -> Result<(), String> {
         let want = closest_hit_brute_force(prims, ray);
         match (got, want) {
             (None, None) => {}
@@ -705,7 +1313,7 @@ mod tests {
             }
             (g, w) => return Err(format!("ray {ray:?}: bvh {g:?} brute force {w:?}")),
         }
-        let (go, wo) = (bvh.occluded(ray), occluded_brute_force(prims, ray));
+        let (go, wo) = (got_occluded, occluded_brute_force(prims, ray));
         if go != wo {
             return Err(format!("ray {ray:?}: occluded bvh {go} brute force {wo}"));
         }
@@ -716,16 +1324,28 @@ mod tests {
     /// in a box of size ~`scale` around `offset`.
     fn random_scene(rng: &mut Rng, n: usize, scale: f64, offset: DVec3) -> Vec<Primitive> {
         let mut prims = Vec::new();
-        let p = |rng: &mut Rng| offset + DVec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)) * scale;
+        let p = |rng: &mut Rng| {
+            offset
+                + DVec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                ) * scale
+        };
         while prims.len() < n {
             let c = p(rng);
             let s = scale * rng.log_range(1e-3, 0.5);
             match rng.u64() % 8 {
-                0 => prims.push(Primitive::Sphere { center: c.as_vec3(), radius: s as f32 }),
+                0 => prims.push(Primitive::Sphere {
+                    center: c.as_vec3(),
+                    radius: s as f32,
+                }),
                 1 => {
                     let sc = DVec3::new(s, s * rng.range(0.1, 1.0), 1.0);
                     let to_world = DMat4::from_scale_rotation_translation(sc, rng.rotation(), c);
-                    prims.push(Primitive::Disk { to_local: to_world.inverse().as_mat4() });
+                    prims.push(Primitive::Disk {
+                        to_local: to_world.inverse().as_mat4(),
+                    });
                 }
                 2 => {
                     // A quad: two triangles sharing a diagonal.
@@ -753,27 +1373,39 @@ mod tests {
                 let target = match prims[(rng.u64() % prims.len() as u64) as usize] {
                     Primitive::Triangle([a, b, c]) => {
                         let (u, v) = (rng.f64(), rng.f64());
-                        let (u, v) = if u + v > 1.0 { (1.0 - u, 1.0 - v) } else { (u, v) };
+                        let (u, v) = if u + v > 1.0 {
+                            (1.0 - u, 1.0 - v)
+                        } else {
+                            (u, v)
+                        };
                         (1.0 - u - v) * a.as_dvec3() + u * b.as_dvec3() + v * c.as_dvec3()
                     }
-                    Primitive::Sphere { center, radius } => center.as_dvec3() + rng.unit() * radius as f64,
-                    Primitive::Disk { to_local } => to_local.as_dmat4().inverse().transform_point3(DVec3::new(rng.range(-0.7, 0.7), rng.range(-0.7, 0.7), 0.0)),
+                    Primitive::Sphere { center, radius } => {
+                        center.as_dvec3() + rng.unit() * radius as f64
+                    }
+                    Primitive::Disk { to_local } => to_local.as_dmat4().inverse().transform_point3(
+                        DVec3::new(rng.range(-0.7, 0.7), rng.range(-0.7, 0.7), 0.0),
+                    ),
                 };
                 target - o
             }
         };
-        if rng.u64() % 8 == 0 {
+        if rng.u64().is_multiple_of(8) {
             // Zero direction components: infinite inverse direction.
             let k = (rng.u64() % 3) as usize;
             d[k] = 0.0;
-            if rng.u64() % 2 == 0 {
+            if rng.u64().is_multiple_of(2) {
                 d[(k + 1) % 3] = 0.0;
             }
             if d == DVec3::ZERO {
                 d.x = 1.0;
             }
         }
-        let tmax = if rng.u64() % 3 == 0 { (rng.range(0.0, 3.0) * scale / d.length()) as f32 } else { f32::INFINITY };
+        let tmax = if rng.u64().is_multiple_of(3) {
+            (rng.range(0.0, 3.0) * scale / d.length()) as f32
+        } else {
+            f32::INFINITY
+        };
         Ray::new(o.as_vec3(), d.as_vec3(), tmax)
     }
 
@@ -817,9 +1449,20 @@ mod tests {
     fn tiny_scene_hits_below_1e4() {
         let s = 1e-4f32;
         let prims = [
-            tri(Vec3::new(-s, -s, 0.0), Vec3::new(s, -s, 0.0), Vec3::new(0.0, s, 0.0)),
-            tri(Vec3::new(-s, -s, s), Vec3::new(s, -s, s), Vec3::new(0.0, s, s)),
-            Primitive::Sphere { center: Vec3::new(3.0 * s, 0.0, 0.0), radius: 0.5 * s },
+            tri(
+                Vec3::new(-s, -s, 0.0),
+                Vec3::new(s, -s, 0.0),
+                Vec3::new(0.0, s, 0.0),
+            ),
+            tri(
+                Vec3::new(-s, -s, s),
+                Vec3::new(s, -s, s),
+                Vec3::new(0.0, s, s),
+            ),
+            Primitive::Sphere {
+                center: Vec3::new(3.0 * s, 0.0, 0.0),
+                radius: 0.5 * s,
+            },
         ];
         let bvh = Bvh::build(&prims);
         // Between the two triangles, 0.3e-4 above the lower one.
@@ -830,7 +1473,9 @@ mod tests {
         let h = bvh.closest_hit(&Ray::infinite(o, Vec3::Z)).unwrap();
         assert_eq!(h.prim, 1);
         assert!((h.t - 0.7 * s).abs() < 1e-3 * s);
-        let h = bvh.closest_hit(&Ray::infinite(Vec3::new(3.0 * s, 0.0, 0.0), Vec3::X)).unwrap();
+        let h = bvh
+            .closest_hit(&Ray::infinite(Vec3::new(3.0 * s, 0.0, 0.0), Vec3::X))
+            .unwrap();
         assert_eq!(h.prim, 2);
         assert!((h.t - 0.5 * s).abs() < 1e-3 * s);
         assert!(bvh.occluded(&Ray::infinite(o, -Vec3::Z)));
@@ -841,23 +1486,37 @@ mod tests {
         let mut hit = obvhs::ray::RayHit::none();
         let ray = obvhs::ray::Ray::new_inf(o.into(), (-Vec3::Z).into());
         let found = cw.ray_traverse(ray, &mut hit, |ray, slot| {
-            bvh.intersect_slot(slot, &r, ray.tmax).map_or(f32::INFINITY, |h| h.0)
+            bvh.intersect_slot(slot, &r, ray.tmax)
+                .map_or(f32::INFINITY, |h| h.0)
         });
-        assert!(!found, "obvhs's traversal now finds hits below its 1e-4 EPSILON");
+        assert!(
+            !found,
+            "obvhs's traversal now finds hits below its 1e-4 EPSILON"
+        );
 
         // And a random tiny scene agrees with the brute force.
         let mut rng = Rng(12);
         let prims = random_scene(&mut rng, 300, 1e-4, DVec3::ZERO);
         let bvh = Bvh::build(&prims);
         for _ in 0..5000 {
-            check(&bvh, &prims, &random_ray(&mut rng, &prims, 1e-4, DVec3::ZERO)).unwrap();
+            check(
+                &bvh,
+                &prims,
+                &random_ray(&mut rng, &prims, 1e-4, DVec3::ZERO),
+            )
+            .unwrap();
         }
     }
 
     #[test]
     fn shadow_rays_exclude_tmax() {
         let quad = |z: f32| {
-            let q = [Vec3::new(-1.0, -1.0, z), Vec3::new(1.0, -1.0, z), Vec3::new(1.0, 1.0, z), Vec3::new(-1.0, 1.0, z)];
+            let q = [
+                Vec3::new(-1.0, -1.0, z),
+                Vec3::new(1.0, -1.0, z),
+                Vec3::new(1.0, 1.0, z),
+                Vec3::new(-1.0, 1.0, z),
+            ];
             [tri(q[0], q[1], q[2]), tri(q[0], q[2], q[3])]
         };
         let mut prims = quad(0.0).to_vec();
@@ -880,23 +1539,41 @@ mod tests {
     #[test]
     fn misses_empty_and_invalid() {
         let empty = Bvh::build(&[]);
-        assert_eq!((empty.node_count(), empty.depth(), empty.primitive_count()), (0, 0, 0));
+        assert_eq!(
+            (empty.node_count(), empty.depth(), empty.primitive_count()),
+            (0, 0, 0)
+        );
         let ray = Ray::infinite(Vec3::ZERO, Vec3::X);
         assert!(empty.closest_hit(&ray).is_none() && !empty.occluded(&ray));
 
         // Only non-finite primitives: also empty.
-        let bad = [tri(Vec3::ZERO, Vec3::X, Vec3::splat(f32::NAN)), Primitive::Sphere { center: Vec3::ZERO, radius: f32::INFINITY }];
+        let bad = [
+            tri(Vec3::ZERO, Vec3::X, Vec3::splat(f32::NAN)),
+            Primitive::Sphere {
+                center: Vec3::ZERO,
+                radius: f32::INFINITY,
+            },
+        ];
         let b = Bvh::build(&bad);
         assert_eq!(b.node_count(), 0);
         assert!(b.closest_hit(&ray).is_none());
 
         // One primitive; a ray that misses everything.
-        let one = [Primitive::Sphere { center: Vec3::new(5.0, 0.0, 0.0), radius: 1.0 }];
+        let one = [Primitive::Sphere {
+            center: Vec3::new(5.0, 0.0, 0.0),
+            radius: 1.0,
+        }];
         let b = Bvh::build(&one);
         assert!(b.node_count() >= 1 && b.depth() >= 1);
         assert_eq!(b.closest_hit(&ray).unwrap().prim, 0);
-        assert!(b.closest_hit(&Ray::infinite(Vec3::ZERO, -Vec3::X)).is_none());
-        assert!(b.closest_hit(&Ray::infinite(Vec3::new(0.0, 2.0, 0.0), Vec3::X)).is_none());
+        assert!(
+            b.closest_hit(&Ray::infinite(Vec3::ZERO, -Vec3::X))
+                .is_none()
+        );
+        assert!(
+            b.closest_hit(&Ray::infinite(Vec3::new(0.0, 2.0, 0.0), Vec3::X))
+                .is_none()
+        );
 
         // NaN/infinite rays against a real tree: no hit, no panic, no loop.
         let mut rng = Rng(13);
@@ -929,23 +1606,37 @@ mod tests {
         assert!(a.cwbvh() == b.cwbvh());
         assert_eq!(a.primitive_count(), prims.len() - 1);
         let mut seen = vec![false; prims.len()];
+        let mut rng2 = Rng(99);
         for (slot, &p) in a.cwbvh().primitive_indices.iter().enumerate() {
             assert!(!seen[p as usize]);
             seen[p as usize] = true;
-            let mut disks = Vec::new();
-            let expect = SlotPrim::new(&prims[p as usize], &mut disks);
-            if a.slots[slot].kind() != KIND_DISK {
-                assert_eq!(a.slots[slot].v.map(|r| r.map(f32::to_bits)), expect.v.map(|r| r.map(f32::to_bits)));
-            } else {
-                let Primitive::Disk { to_local } = prims[p as usize] else { panic!() };
-                assert_eq!(a.disks[a.slots[slot].v[1][0].to_bits() as usize], to_local);
+            // The slot's data is the primitive's: same answers for random rays.
+            for _ in 0..4 {
+                let ray = random_ray(
+                    &mut rng2,
+                    &prims[p as usize..p as usize + 1],
+                    1.0,
+                    DVec3::ZERO,
+                );
+                let r = PreparedRay::new(&ray).unwrap();
+                assert_eq!(
+                    a.intersect_slot(slot, &r, r.tmax),
+                    crate::intersect::intersect_primitive(&prims[p as usize], &r, r.tmax)
+                );
             }
         }
         assert!(!seen[17]);
-        a.cwbvh().validate(&a.cwbvh().primitive_indices.iter().map(|&p| {
-            let (lo, hi) = primitive_bounds(&prims[p as usize]).unwrap();
-            Aabb::new(lo.into(), hi.into())
-        }).collect::<Vec<_>>(), true);
+        a.cwbvh().validate(
+            &a.cwbvh()
+                .primitive_indices
+                .iter()
+                .map(|&p| {
+                    let (lo, hi) = primitive_bounds(&prims[p as usize]).unwrap();
+                    Aabb::new(lo.into(), hi.into())
+                })
+                .collect::<Vec<_>>(),
+            true,
+        );
     }
 
     /// The SSE node test equals the scalar one, child for child.
@@ -957,11 +1648,30 @@ mod tests {
         for i in 0..3000 {
             let ray = random_ray(&mut rng, &prims, 1.0, DVec3::new(3.0, -2.0, 1.0));
             let r = PreparedRay::new(&ray).unwrap();
-            let tmax = if i % 2 == 0 { r.tmax } else { rng.range(0.0, 2.0) as f32 };
-            let s = scalar::NodeRay::new(&r);
-            let v = node_test::NodeRay::new(&r);
+            let tmax = if i % 2 == 0 {
+                r.tmax
+            } else {
+                rng.range(0.0, 2.0) as f32
+            };
+            let root = &bvh.cwbvh().nodes[0];
+            let s = scalar::NodeRay::new(&r, root);
+            let v = node_test::NodeRay::new(&r, root);
             for node in &bvh.cwbvh().nodes {
-                assert_eq!(scalar::hitmask(node, &s, r.oct_inv4, tmax), node_test::hitmask(node, &v, r.oct_inv4, tmax), "{ray:?}");
+                assert_eq!(
+                    scalar::hitmask(node, &s, r.oct_inv4, tmax),
+                    node_test::hitmask(node, &v, r.oct_inv4, tmax),
+                    "{ray:?}"
+                );
+                #[cfg(target_arch = "x86_64")]
+                if avx2_available() {
+                    // SAFETY: checked just above.
+                    let h = unsafe { avx2::hitmask(node, &v, r.oct_inv4, tmax) };
+                    assert_eq!(
+                        scalar::hitmask_fma::<true>(node, &s, r.oct_inv4, tmax),
+                        h,
+                        "{ray:?}"
+                    );
+                }
             }
         }
     }
@@ -974,8 +1684,15 @@ mod tests {
         let mut prims = Vec::new();
         for i in 0..2000 {
             // Nested spheres growing geometrically, and identical triangles.
-            prims.push(Primitive::Sphere { center: Vec3::ZERO, radius: 1.01f32.powi(i) * 1e-3 });
-            prims.push(tri(Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(1.0, 0.0, 1.0)));
+            prims.push(Primitive::Sphere {
+                center: Vec3::ZERO,
+                radius: 1.01f32.powi(i) * 1e-3,
+            });
+            prims.push(tri(
+                Vec3::new(1.0, 0.0, 0.0),
+                Vec3::new(1.0, 1.0, 0.0),
+                Vec3::new(1.0, 0.0, 1.0),
+            ));
         }
         let bvh = Bvh::build(&prims);
         eprintln!("degenerate: {bvh:?}");
@@ -984,10 +1701,13 @@ mod tests {
             let ray = random_ray(&mut rng, &prims, 1.0, DVec3::ZERO);
             check(&bvh, &prims, &ray).unwrap();
             if let Some(r) = PreparedRay::new(&ray) {
-                let mut heap: Vec<u64> = Vec::new();
+                let mut heap: Vec<Group> = Vec::new();
                 let fixed = bvh.traverse::<false>(&r);
-                assert_eq!(bvh.traverse_with::<false, _>(&r, &mut heap), fixed);
-                assert!(heap.capacity() <= bvh.depth().max(4), "stack grew beyond the depth");
+                assert_eq!(bvh.traverse_with::<false, false, _>(&r, &mut heap), fixed);
+                assert!(
+                    heap.capacity() <= bvh.depth().max(4),
+                    "stack grew beyond the depth"
+                );
             }
         }
     }
@@ -1023,9 +1743,16 @@ mod tests {
                 }
             }
             let bvh = Bvh::build(&prims);
-            let normal = if axis_aligned { DVec3::Z } else { rot * DVec3::Z };
+            let normal = if axis_aligned {
+                DVec3::Z
+            } else {
+                rot * DVec3::Z
+            };
             for k in 0..20000 {
-                let (i, j) = (1 + (rng.u64() % (n as u64 - 2)) as usize, 1 + (rng.u64() % (n as u64 - 2)) as usize);
+                let (i, j) = (
+                    1 + (rng.u64() % (n as u64 - 2)) as usize,
+                    1 + (rng.u64() % (n as u64 - 2)) as usize,
+                );
                 let target = match k % 3 {
                     0 => v(i, j),
                     1 => 0.5 * (v(i, j) + v(i + 1, j)),
@@ -1041,27 +1768,55 @@ mod tests {
                     (o, target - o)
                 };
                 let ray = Ray::infinite(o, d);
-                assert!(bvh.closest_hit(&ray).is_some(), "crack: case {case} {ray:?}");
+                assert!(
+                    bvh.closest_hit(&ray).is_some(),
+                    "crack: case {case} {ray:?}"
+                );
                 assert!(bvh.occluded(&ray), "crack: case {case} {ray:?}");
+                assert!(
+                    closest_hit_sse(&bvh, &ray).is_some(),
+                    "SSE2 crack: case {case} {ray:?}"
+                );
             }
         }
     }
 
     fn assets() -> std::path::PathBuf {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        [root.join("../shared/assets"), root.join("../../shared/assets")]
-            .into_iter()
-            .find(|p| p.join("bunny.obj").exists())
-            .expect("shared/assets with bunny.obj not found beside the project")
+        [
+            root.join("../shared/assets"),
+            root.join("../../shared/assets"),
+        ]
+        .into_iter()
+        .find(|p| p.join("bunny.obj").exists())
+        .expect("shared/assets with bunny.obj not found beside the project")
     }
 
     fn load_obj(path: &std::path::Path) -> Vec<Primitive> {
-        let (models, _) = tobj::load_obj(path, &tobj::LoadOptions { triangulate: true, ..Default::default() }).unwrap();
+        let (models, _) = tobj::load_obj(
+            path,
+            &tobj::LoadOptions {
+                triangulate: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let mut prims = Vec::new();
         for m in &models {
             let p = &m.mesh.positions;
-            let v = |i: u32| Vec3::new(p[3 * i as usize], p[3 * i as usize + 1], p[3 * i as usize + 2]);
-            prims.extend(m.mesh.indices.chunks_exact(3).map(|t| tri(v(t[0]), v(t[1]), v(t[2]))));
+            let v = |i: u32| {
+                Vec3::new(
+                    p[3 * i as usize],
+                    p[3 * i as usize + 1],
+                    p[3 * i as usize + 2],
+                )
+            };
+            prims.extend(
+                m.mesh
+                    .indices
+                    .chunks_exact(3)
+                    .map(|t| tri(v(t[0]), v(t[1]), v(t[2]))),
+            );
         }
         prims
     }
@@ -1072,30 +1827,40 @@ mod tests {
     fn bunny_matches_brute_force() {
         let mut prims = load_obj(&assets().join("bunny.obj"));
         assert_eq!(prims.len(), 3674);
-        prims.push(Primitive::Sphere { center: Vec3::new(6.0, 2.0, 0.0), radius: 1.5 });
-        prims.push(Primitive::Disk { to_local: Mat4::from_scale_rotation_translation(Vec3::splat(20.0), Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2), Vec3::ZERO).inverse() });
+        prims.push(Primitive::Sphere {
+            center: Vec3::new(6.0, 2.0, 0.0),
+            radius: 1.5,
+        });
+        prims.push(Primitive::Disk {
+            to_local: Mat4::from_scale_rotation_translation(
+                Vec3::splat(20.0),
+                Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2),
+                Vec3::ZERO,
+            )
+            .inverse(),
+        });
         let bvh = Bvh::build(&prims);
         let mut rng = Rng(17);
         let center = DVec3::new(0.0, 5.0, 0.0);
         for _ in 0..3000 {
             let ray = random_ray(&mut rng, &prims, 8.0, center);
             check(&bvh, &prims, &ray).unwrap();
-            if let Some(h) = bvh.closest_hit(&ray) {
-                if let Primitive::Triangle([a, b, c]) = prims[h.prim as usize] {
-                    let p = (1.0 - h.b1 - h.b2) * a + h.b1 * b + h.b2 * c;
-                    let mut ng = (b - a).cross(c - a).normalize();
-                    if ng.dot(ray.dir) > 0.0 {
-                        ng = -ng;
-                    }
-                    let o = offset_ray_origin(p, ng);
-                    let light = Vec3::new(3.0, 20.0, 5.0);
-                    let shadow = Ray::new(o, light - o, 1.0);
-                    assert_eq!(bvh.occluded(&shadow), occluded_brute_force(&prims, &shadow));
-                    let bounce = Ray::infinite(o, (ng.as_dvec3() + rng.unit()).as_vec3());
-                    check(&bvh, &prims, &bounce).unwrap();
-                    if let Some(h2) = bvh.closest_hit(&bounce) {
-                        assert!(h2.prim != h.prim, "self-intersection {h:?} {h2:?}");
-                    }
+            if let Some(h) = bvh.closest_hit(&ray)
+                && let Primitive::Triangle([a, b, c]) = prims[h.prim as usize]
+            {
+                let p = (1.0 - h.b1 - h.b2) * a + h.b1 * b + h.b2 * c;
+                let mut ng = (b - a).cross(c - a).normalize();
+                if ng.dot(ray.dir) > 0.0 {
+                    ng = -ng;
+                }
+                let o = offset_ray_origin(p, ng);
+                let light = Vec3::new(3.0, 20.0, 5.0);
+                let shadow = Ray::new(o, light - o, 1.0);
+                assert_eq!(bvh.occluded(&shadow), occluded_brute_force(&prims, &shadow));
+                let bounce = Ray::infinite(o, (ng.as_dvec3() + rng.unit()).as_vec3());
+                check(&bvh, &prims, &bounce).unwrap();
+                if let Some(h2) = bvh.closest_hit(&bounce) {
+                    assert!(h2.prim != h.prim, "self-intersection {h:?} {h2:?}");
                 }
             }
         }

@@ -7,12 +7,13 @@
 //! * **Triangles** — the watertight test of Woop, Benthin and Wald,
 //!   *"Watertight Ray/Triangle Intersection"*, JCGT 2(1), 2013, in `f32`, with
 //!   the paper's fallback to `f64` for the edge functions when one of them is
-//!   exactly 0 and the conservative `t > 0` test of Pharr, Jakob and Humphreys
-//!   (*PBRT* 3rd ed., §3.9.2 "Conservative Ray–Bounds Intersections" and the
-//!   triangle `t` error bound of §3.9.6). On top of the paper a tie-breaking
+//!   exactly 0, and the conservative `t > 0` test of Pharr, Jakob and Humphreys
+//!   (*PBRT* 3rd ed., §3.9.6 "Robust Triangle Intersections"; its error bound
+//!   of the sheared x, y corrected for unnormalised directions). The BVH runs
+//!   the same arithmetic on 4 triangles at a time. On top of the paper a tie-breaking
 //!   rule decides which triangle owns an edge (or vertex) that the ray hits
 //!   exactly, so that a ray through an edge shared by two triangles hits
-//!   *exactly one* of them (see [`PreparedRay`] and `owns_edge`).
+//!   *exactly one* of them (see [`intersect_triangle`]).
 //! * **Spheres** — the numerically robust quadratic of Haines, Günther and
 //!   Akenine-Möller, *"Precision Improvements for Ray/Sphere Intersection"*,
 //!   Ray Tracing Gems ch. 7 (2019): the discriminant is computed from the
@@ -23,6 +24,9 @@
 //!   (the direction is *not* renormalised, so `t` is the world-space `t`), and
 //!   intersected with `z = 0`, accepting `x² + y² ≤ 1`; also in `f64`.
 
+// The tests are written `!(a < b)` on purpose: they must also fail for NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use glam::{DMat4, DVec3, Mat4, Vec3};
 
 /// A ray `origin + t·dir` for `0 < t < tmax`. `dir` need not be normalised
@@ -32,12 +36,16 @@ use glam::{DMat4, DVec3, Mat4, Vec3};
 /// [`offset_ray_origin`]`(p, ng)` instead of at `p`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ray {
+    /// Where the ray starts (`t = 0`, excluded).
     pub origin: Vec3,
+    /// The direction; any length but zero.
     pub dir: Vec3,
+    /// The end (excluded); may be infinite.
     pub tmax: f32,
 }
 
 impl Ray {
+    /// A ray for `0 < t < tmax`.
     pub fn new(origin: Vec3, dir: Vec3, tmax: f32) -> Ray {
         Ray { origin, dir, tmax }
     }
@@ -60,10 +68,18 @@ pub enum Primitive {
     /// Corners `v0, v1, v2`; both sides are hit.
     Triangle([Vec3; 3]),
     /// Both sides are hit (a ray starting inside hits the far side).
-    Sphere { center: Vec3, radius: f32 },
+    Sphere {
+        /// The center.
+        center: Vec3,
+        /// The radius (its absolute value is used).
+        radius: f32,
+    },
     /// The unit disk `x² + y² ≤ 1, z = 0` in the local space of `to_local`
     /// (world → local, an invertible affine map); both sides are hit.
-    Disk { to_local: Mat4 },
+    Disk {
+        /// World → local (the inverse of the disk's placement).
+        to_local: Mat4,
+    },
 }
 
 /// A ray/primitive intersection.
@@ -119,33 +135,39 @@ pub fn offset_ray_origin(p: Vec3, ng: Vec3) -> Vec3 {
 /// octant for the BVH node test, and the axis permutation and shear of the
 /// watertight triangle test (Woop et al. 2013, §3: `kz` is the dominant axis of
 /// the direction, `kx, ky` the other two, swapped when `dir[kz] < 0` to keep the
-/// winding; `sx = dx/dz`, `sy = dy/dz`, `sz = 1/dz`).
+/// winding; `sx = dx/dz`, `sy = dy/dz`, `sz = 1/dz`, here as products with
+/// `1/dz`: as watertight, since the constants are shared by all triangles).
 ///
 /// Built by [`PreparedRay::new`], which refuses rays that cannot hit anything
 /// meaningful: a non-finite origin or direction, a zero direction, or a `tmax`
 /// that is not `> 0` (NaN included).
 #[derive(Clone, Copy, Debug)]
 pub struct PreparedRay {
+    /// The ray's origin.
     pub origin: Vec3,
+    /// The ray's direction.
     pub dir: Vec3,
+    /// The ray's `tmax`.
     pub tmax: f32,
     /// `1 / dir`, per component (±∞ for a zero component).
     pub inv_dir: Vec3,
     /// Octant bits in obvhs's `oct_inv4` convention (child traversal order).
     pub oct_inv4: u32,
-    kx: usize,
-    ky: usize,
-    kz: usize,
+    pub(crate) kx: usize,
+    pub(crate) ky: usize,
+    pub(crate) kz: usize,
     /// The origin's coordinates in the permuted order `kx, ky, kz`.
-    okx: f32,
-    oky: f32,
-    okz: f32,
-    sx: f32,
-    sy: f32,
-    sz: f32,
+    pub(crate) okx: f32,
+    pub(crate) oky: f32,
+    pub(crate) okz: f32,
+    pub(crate) sx: f32,
+    pub(crate) sy: f32,
+    pub(crate) sz: f32,
 }
 
 impl PreparedRay {
+    /// The per-ray constants of `ray`, or `None` for a ray that hits nothing.
+    #[inline(always)]
     pub fn new(ray: &Ray) -> Option<PreparedRay> {
         let (o, d) = (ray.origin, ray.dir);
         if !(ray.tmax > 0.0) || !o.is_finite() || !d.is_finite() || d == Vec3::ZERO {
@@ -167,11 +189,12 @@ impl PreparedRay {
         let oct_inv4 = (if d.x < 0.0 { 0 } else { 0x0404_0404 })
             | (if d.y < 0.0 { 0 } else { 0x0202_0202 })
             | (if d.z < 0.0 { 0 } else { 0x0101_0101 });
+        let inv_dir = Vec3::ONE / d;
         Some(PreparedRay {
             origin: o,
             dir: d,
             tmax: ray.tmax,
-            inv_dir: Vec3::ONE / d,
+            inv_dir,
             oct_inv4,
             kx,
             ky,
@@ -179,15 +202,17 @@ impl PreparedRay {
             okx: o[kx],
             oky: o[ky],
             okz: o[kz],
-            sx: d[kx] / d[kz],
-            sy: d[ky] / d[kz],
-            sz: 1.0 / d[kz],
+            // The paper divides; multiplying by 1/dz is as watertight (the
+            // constants are per ray, shared by all triangles) and cheaper.
+            sx: d[kx] * inv_dir[kz],
+            sy: d[ky] * inv_dir[kz],
+            sz: inv_dir[kz],
         })
     }
 }
 
 /// `γ(n) = n·u / (1 − n·u)`, the rounding error bound of `n` operations (PBRT).
-const fn gamma(n: i32) -> f32 {
+pub(crate) const fn gamma(n: i32) -> f32 {
     let u = f32::EPSILON * 0.5;
     (n as f32 * u) / (1.0 - n as f32 * u)
 }
@@ -233,8 +258,8 @@ struct Sheared {
 /// when it is 0 the edge functions are recomputed in `f64`, where the products
 /// of `f32` are exact). There are therefore no cracks between triangles; an edge
 /// function that is still exactly 0 means the ray passes exactly through the
-/// edge, and the tie is broken by [`owns_edge`] so that only one triangle
-/// reports it. The distance test is made conservative with PBRT's error bound
+/// edge, and the tie is broken by `owns_edge` (a "top-left" rule) so that only
+/// one triangle reports it. The distance test is made conservative with PBRT's error bound
 /// `δt` on the computed `t` (hits with `t ≤ δt` may lie behind the origin and
 /// are refused).
 #[inline(always)]
@@ -325,11 +350,13 @@ fn triangle_finish(
     if !((det > 0.0 && t_scaled > 0.0) || (det < 0.0 && t_scaled < 0.0)) {
         return None;
     }
-    let t = t_scaled / det;
-    if !(t < tmax) {
+    let (abs_t, abs_det) = (t_scaled.abs(), det.abs());
+    // A cheap t < tmax before dividing (the exact test follows).
+    if !(abs_t < tmax * abs_det) {
         return None;
     }
-    // Conservative t > 0 (PBRT 3rd ed. §3.9.6): refuse t within its error bound.
+    // Conservative t > 0 (PBRT 3rd ed. §3.9.6): refuse t within its error
+    // bound δt, compared as |t_scaled| > δt·|det| (no division).
     // PBRT bounds the error of the sheared x, y with the *scaled* z, which is
     // only right for normalised directions (|sz| ≥ 1); the shear uses the
     // unscaled z (times |sx|, |sy| ≤ 1), so that is what bounds it here.
@@ -342,12 +369,16 @@ fn triangle_finish(
     let delta_y = gamma(5) * (max_yt + max_z);
     let delta_e = 2.0 * (gamma(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
     let max_e = u.abs().max(v.abs()).max(w.abs());
-    let delta_t =
-        3.0 * (gamma(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) / det.abs();
-    if !(t > delta_t) {
+    let delta_t_det = 3.0 * (gamma(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e);
+    if !(abs_t > delta_t_det) {
         return None;
     }
-    Some((t, v / det, w / det))
+    let rcp = 1.0 / det;
+    let t = t_scaled * rcp;
+    if !(t < tmax) {
+        return None;
+    }
+    Some((t, v * rcp, w * rcp))
 }
 
 /// Ray/sphere for `0 < t < tmax` (Haines et al., Ray Tracing Gems ch. 7), in
@@ -394,12 +425,20 @@ pub fn intersect_disk(r: &PreparedRay, to_local: &Mat4, tmax: f32) -> Option<f32
     }
     let x = o.x + t * d.x;
     let y = o.y + t * d.y;
-    if x * x + y * y <= 1.0 { Some(t32) } else { None }
+    if x * x + y * y <= 1.0 {
+        Some(t32)
+    } else {
+        None
+    }
 }
 
 /// Intersect one primitive for `0 < t < tmax`: `(t, b1, b2)`.
 #[inline]
-pub fn intersect_primitive(prim: &Primitive, r: &PreparedRay, tmax: f32) -> Option<(f32, f32, f32)> {
+pub fn intersect_primitive(
+    prim: &Primitive,
+    r: &PreparedRay,
+    tmax: f32,
+) -> Option<(f32, f32, f32)> {
     match prim {
         Primitive::Triangle([a, b, c]) => {
             let v = |p: &Vec3| [p.x, p.y, p.z, 0.0];
@@ -448,7 +487,10 @@ pub fn primitive_bounds(prim: &Primitive) -> Option<(Vec3, Vec3)> {
 
 /// Round an `f64` box outwards to `f32`.
 fn outward(lo: DVec3, hi: DVec3) -> (Vec3, Vec3) {
-    (lo.as_vec3().map(f32::next_down), hi.as_vec3().map(f32::next_up))
+    (
+        lo.as_vec3().map(f32::next_down),
+        hi.as_vec3().map(f32::next_up),
+    )
 }
 
 /// The nearest hit with `0 < t < ray.tmax` over all primitives, by testing each
@@ -463,7 +505,12 @@ pub fn closest_hit_brute_force(prims: &[Primitive], ray: &Ray) -> Option<Hit> {
         }
         if let Some((t, b1, b2)) = intersect_primitive(p, &r, tmax) {
             tmax = t;
-            best = Some(Hit { t, prim: i as u32, b1, b2 });
+            best = Some(Hit {
+                t,
+                prim: i as u32,
+                b1,
+                b2,
+            });
         }
     }
     best
@@ -508,7 +555,11 @@ pub(crate) mod tests {
         }
         pub(crate) fn unit(&mut self) -> DVec3 {
             loop {
-                let v = DVec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
+                let v = DVec3::new(
+                    self.range(-1.0, 1.0),
+                    self.range(-1.0, 1.0),
+                    self.range(-1.0, 1.0),
+                );
                 let l = v.length();
                 if l > 1e-3 && l <= 1.0 {
                     return v / l;
@@ -536,28 +587,52 @@ pub(crate) mod tests {
 
     fn hits(prims: &[Primitive], ray: &Ray) -> usize {
         let r = PreparedRay::new(ray).unwrap();
-        prims.iter().filter(|p| intersect_primitive(p, &r, r.tmax).is_some()).count()
+        prims
+            .iter()
+            .filter(|p| intersect_primitive(p, &r, r.tmax).is_some())
+            .count()
     }
 
     #[test]
     fn triangle_basic_hit_and_barycentrics() {
         let t = [tri(Vec3::ZERO, Vec3::X, Vec3::Y)];
-        let h = closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(0.25, 0.5, 2.0), -Vec3::Z)).unwrap();
+        let h = closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(0.25, 0.5, 2.0), -Vec3::Z))
+            .unwrap();
         assert_eq!(h.prim, 0);
         assert!((h.t - 2.0).abs() < 1e-6);
-        assert!((h.b1 - 0.25).abs() < 1e-6 && (h.b2 - 0.5).abs() < 1e-6, "{h:?}");
+        assert!(
+            (h.b1 - 0.25).abs() < 1e-6 && (h.b2 - 0.5).abs() < 1e-6,
+            "{h:?}"
+        );
         // Both sides, unnormalised direction: t in units of dir.
-        let h = closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(0.25, 0.25, -1.0), Vec3::Z * 4.0)).unwrap();
+        let h = closest_hit_brute_force(
+            &t,
+            &Ray::infinite(Vec3::new(0.25, 0.25, -1.0), Vec3::Z * 4.0),
+        )
+        .unwrap();
         assert!((h.t - 0.25).abs() < 1e-6);
         // Misses: outside, behind, parallel.
-        assert!(closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(0.75, 0.75, 1.0), -Vec3::Z)).is_none());
-        assert!(closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(0.25, 0.25, 1.0), Vec3::Z)).is_none());
-        assert!(closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(-1.0, 0.25, 0.0), Vec3::X)).is_none());
+        assert!(
+            closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(0.75, 0.75, 1.0), -Vec3::Z))
+                .is_none()
+        );
+        assert!(
+            closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(0.25, 0.25, 1.0), Vec3::Z))
+                .is_none()
+        );
+        assert!(
+            closest_hit_brute_force(&t, &Ray::infinite(Vec3::new(-1.0, 0.25, 0.0), Vec3::X))
+                .is_none()
+        );
     }
 
     #[test]
     fn tmax_is_excluded() {
-        let t = [tri(Vec3::new(-1.0, -1.0, 0.0), Vec3::new(3.0, -1.0, 0.0), Vec3::new(-1.0, 3.0, 0.0))];
+        let t = [tri(
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(3.0, -1.0, 0.0),
+            Vec3::new(-1.0, 3.0, 0.0),
+        )];
         let o = Vec3::new(0.0, 0.0, 1.0);
         assert!(closest_hit_brute_force(&t, &Ray::new(o, -Vec3::Z, 1.0)).is_none());
         assert!(closest_hit_brute_force(&t, &Ray::new(o, -Vec3::Z, 1.0f32.next_up())).is_some());
@@ -567,9 +642,18 @@ pub(crate) mod tests {
     #[test]
     fn invalid_rays_hit_nothing() {
         let prims = [
-            tri(Vec3::new(-1.0, -1.0, 0.0), Vec3::new(3.0, -1.0, 0.0), Vec3::new(-1.0, 3.0, 0.0)),
-            Primitive::Sphere { center: Vec3::ZERO, radius: 0.5 },
-            Primitive::Disk { to_local: Mat4::IDENTITY },
+            tri(
+                Vec3::new(-1.0, -1.0, 0.0),
+                Vec3::new(3.0, -1.0, 0.0),
+                Vec3::new(-1.0, 3.0, 0.0),
+            ),
+            Primitive::Sphere {
+                center: Vec3::ZERO,
+                radius: 0.5,
+            },
+            Primitive::Disk {
+                to_local: Mat4::IDENTITY,
+            },
         ];
         let o = Vec3::new(0.1, 0.1, 1.0);
         for ray in [
@@ -593,7 +677,10 @@ pub(crate) mod tests {
     #[test]
     fn quad_diagonal_hits_exactly_one() {
         let (a, b, c, d) = (Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y);
-        for quad in [[tri(a, b, c), tri(a, c, d)], [tri(a, b, c), tri(c, a, d).flip()]] {
+        for quad in [
+            [tri(a, b, c), tri(a, c, d)],
+            [tri(a, b, c), tri(c, a, d).flip()],
+        ] {
             for (o, dir) in [
                 (Vec3::new(0.5, 0.5, 1.0), -Vec3::Z),
                 (Vec3::new(0.5, 0.5, -1.0), Vec3::Z),
@@ -650,13 +737,19 @@ pub(crate) mod tests {
         for case in 0..4000 {
             let k = 3 + (rng.u64() % 9) as usize;
             // Ring angles, sorted, spanning the full turn (gaps < π so the fan is closed).
-            let mut ang: Vec<f64> = (0..k).map(|i| (i as f64 + rng.range(0.3, 0.7)) * std::f64::consts::TAU / k as f64).collect();
+            let mut ang: Vec<f64> = (0..k)
+                .map(|i| (i as f64 + rng.range(0.3, 0.7)) * std::f64::consts::TAU / k as f64)
+                .collect();
             ang.sort_by(f64::total_cmp);
             let planar = case % 2 == 0;
             let (rot, s, off) = if case < 400 {
                 (DQuat::IDENTITY, 1.0, DVec3::ZERO)
             } else {
-                (rng.rotation(), rng.log_range(1e-3, 1e3), rng.unit() * rng.log_range(1e-3, 1e4))
+                (
+                    rng.rotation(),
+                    rng.log_range(1e-3, 1e3),
+                    rng.unit() * rng.log_range(1e-3, 1e4),
+                )
             };
             let m = |p: DVec3| (rot * (p * s) + off).as_vec3();
             let center = m(DVec3::ZERO);
@@ -671,17 +764,30 @@ pub(crate) mod tests {
             let fan: Vec<Primitive> = (0..k)
                 .map(|i| {
                     let t = tri(center, ring[i], ring[(i + 1) % k]);
-                    if case % 3 == 0 && rng.u64() % 2 == 0 { t.flip() } else { t }
+                    if case % 3 == 0 && rng.u64().is_multiple_of(2) {
+                        t.flip()
+                    } else {
+                        t
+                    }
                 })
                 .collect();
             for _ in 0..8 {
                 // From either side, not grazing (no folds in projection).
                 let axis = rot * DVec3::Z;
                 let min_cos = if planar { 0.2 } else { 0.8 };
-                let dir = rng.hemisphere(axis, min_cos) * if rng.u64() % 2 == 0 { 1.0 } else { -1.0 };
-                let (o, d) = if case < 400 && rng.u64() % 2 == 0 {
+                let dir = rng.hemisphere(axis, min_cos)
+                    * if rng.u64().is_multiple_of(2) {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+                let (o, d) = if case < 400 && rng.u64().is_multiple_of(2) {
                     // Exactly axis-aligned through the exact vertex.
-                    let sign = if rng.u64() % 2 == 0 { 1.0 } else { -1.0 };
+                    let sign = if rng.u64().is_multiple_of(2) {
+                        1.0
+                    } else {
+                        -1.0
+                    };
                     (center + Vec3::Z * sign * 2.0, -Vec3::Z * sign)
                 } else {
                     let o = (center.as_dvec3() - dir * s * rng.log_range(0.1, 10.0)).as_vec3();
@@ -708,9 +814,17 @@ pub(crate) mod tests {
             let mut verts = Vec::new();
             for j in 0..=n {
                 for i in 0..=n {
-                    let mut jit = |e: usize| if e == 0 || e == n { 0.0 } else { rng.range(-0.15, 0.15) };
+                    let mut jit = |e: usize| {
+                        if e == 0 || e == n {
+                            0.0
+                        } else {
+                            rng.range(-0.15, 0.15)
+                        }
+                    };
                     let (x, y) = (i as f64 + jit(i), j as f64 + jit(j));
-                    verts.push((rot * (DVec3::new(x, y, rng.range(-0.05, 0.05)) * s) + off).as_vec3());
+                    verts.push(
+                        (rot * (DVec3::new(x, y, rng.range(-0.05, 0.05)) * s) + off).as_vec3(),
+                    );
                 }
             }
             let mut prims = Vec::new();
@@ -730,12 +844,22 @@ pub(crate) mod tests {
             let axis = rot * DVec3::Z;
             for _ in 0..5000 {
                 // Aim at a vertex, an edge midpoint or a random interior point.
-                let (i, j) = (1 + (rng.u64() % (n as u64 - 1)) as usize, 1 + (rng.u64() % (n as u64 - 1)) as usize);
+                let (i, j) = (
+                    1 + (rng.u64() % (n as u64 - 1)) as usize,
+                    1 + (rng.u64() % (n as u64 - 1)) as usize,
+                );
                 let p = verts[j * (n + 1) + i];
                 let target = match rng.u64() % 3 {
                     0 => p,
                     1 => 0.5 * (p + verts[j * (n + 1) + i + 1]),
-                    _ => (rot * (DVec3::new(rng.range(2.0, n as f64 - 2.0), rng.range(2.0, n as f64 - 2.0), 0.0) * s) + off).as_vec3(),
+                    _ => (rot
+                        * (DVec3::new(
+                            rng.range(2.0, n as f64 - 2.0),
+                            rng.range(2.0, n as f64 - 2.0),
+                            0.0,
+                        ) * s)
+                        + off)
+                        .as_vec3(),
                 };
                 let dir = rng.hemisphere(axis, 0.7);
                 let o = (target.as_dvec3() + dir * s * rng.log_range(0.5, 50.0)).as_vec3();
@@ -757,7 +881,11 @@ pub(crate) mod tests {
         let mut tested = 0;
         for _ in 0..300_000 {
             let s = rng.log_range(1e-4, 1e5);
-            let dist = if rng.u64() % 8 == 0 { 0.0 } else { rng.log_range(1e-4, 1e5) };
+            let dist = if rng.u64().is_multiple_of(8) {
+                0.0
+            } else {
+                rng.log_range(1e-4, 1e5)
+            };
             let c = rng.unit() * dist;
             let v: [Vec3; 3] = std::array::from_fn(|_| (c + rng.unit() * s).as_vec3());
             let (a, b, cc) = (v[0].as_dvec3(), v[1].as_dvec3(), v[2].as_dvec3());
@@ -767,16 +895,27 @@ pub(crate) mod tests {
             }
             let n = n.normalize();
             let (u, w) = (rng.range(0.01, 0.98), rng.range(0.01, 0.98));
-            let (u, w) = if u + w > 0.99 { (1.0 - u, 1.0 - w) } else { (u, w) };
+            let (u, w) = if u + w > 0.99 {
+                (1.0 - u, 1.0 - w)
+            } else {
+                (u, w)
+            };
             let p = ((1.0 - u - w) * a + u * b + w * cc).as_vec3();
-            let ng = if rng.u64() % 2 == 0 { n } else { -n };
-            let min_cos = if rng.u64() % 4 == 0 { 0.0 } else { 1e-3 };
+            let ng = if rng.u64().is_multiple_of(2) { n } else { -n };
+            let min_cos = if rng.u64().is_multiple_of(4) {
+                0.0
+            } else {
+                1e-3
+            };
             let d = rng.hemisphere(ng, min_cos).as_vec3();
             let o = offset_ray_origin(p, ng.as_vec3());
             let ray = Ray::infinite(o, d);
             let r = PreparedRay::new(&ray).unwrap();
             let h = intersect_primitive(&tri(v[0], v[1], v[2]), &r, f32::INFINITY);
-            assert!(h.is_none(), "self hit {h:?}: tri {v:?} p {p} ng {ng} dir {d}");
+            assert!(
+                h.is_none(),
+                "self hit {h:?}: tri {v:?} p {p} ng {ng} dir {d}"
+            );
             tested += 1;
         }
         assert!(tested > 250_000);
@@ -788,7 +927,11 @@ pub(crate) mod tests {
     fn offset_sphere_and_disk_no_self_hit() {
         let mut rng = Rng(5);
         for i in 0..200_000 {
-            let dist = if i % 8 == 0 { 0.0 } else { rng.log_range(1e-4, 1e5) };
+            let dist = if i % 8 == 0 {
+                0.0
+            } else {
+                rng.log_range(1e-4, 1e5)
+            };
             let c = rng.unit() * dist;
             // The sphere must be representable where it is: r ≥ 1e-3·|c|.
             let r = rng.log_range((1e-3 * dist).max(1e-4), 1e5);
@@ -797,27 +940,43 @@ pub(crate) mod tests {
             let dir = rng.unit();
             let p = (c + dir * r).as_vec3();
             let n_out = (p.as_dvec3() - c).normalize();
-            let sphere = Primitive::Sphere { center: c32, radius: r32 };
+            let sphere = Primitive::Sphere {
+                center: c32,
+                radius: r32,
+            };
             if i % 2 == 0 {
                 let d = rng.hemisphere(n_out, 0.0).as_vec3();
                 let ray = Ray::infinite(offset_ray_origin(p, n_out.as_vec3()), d);
-                let h = intersect_primitive(&sphere, &PreparedRay::new(&ray).unwrap(), f32::INFINITY);
-                assert!(h.is_none(), "outward self hit {h:?}: {sphere:?} p {p} dir {d}");
+                let h =
+                    intersect_primitive(&sphere, &PreparedRay::new(&ray).unwrap(), f32::INFINITY);
+                assert!(
+                    h.is_none(),
+                    "outward self hit {h:?}: {sphere:?} p {p} dir {d}"
+                );
             } else {
                 let d = rng.hemisphere(-n_out, 1e-2).as_vec3();
                 let ray = Ray::infinite(offset_ray_origin(p, (-n_out).as_vec3()), d);
-                let h = intersect_primitive(&sphere, &PreparedRay::new(&ray).unwrap(), f32::INFINITY);
+                let h =
+                    intersect_primitive(&sphere, &PreparedRay::new(&ray).unwrap(), f32::INFINITY);
                 let t = h.map(|h| h.0 as f64).unwrap_or(0.0);
                 // The far root from the actual origin (closest approach, in f64).
                 let far = sphere_roots_f64(ray.origin, d, c32, r32).1;
-                assert!((t - far).abs() <= 1e-5 * r, "inward: t {t} far root {far}: {sphere:?} p {p}");
+                assert!(
+                    (t - far).abs() <= 1e-5 * r,
+                    "inward: t {t} far root {far}: {sphere:?} p {p}"
+                );
             }
         }
         for i in 0..200_000 {
-            let dist = if i % 8 == 0 { 0.0 } else { rng.log_range(1e-4, 1e5) };
+            let dist = if i % 8 == 0 {
+                0.0
+            } else {
+                rng.log_range(1e-4, 1e5)
+            };
             let s = rng.log_range((1e-3 * dist).max(1e-4), 1e5);
             let scale = DVec3::new(s, s * rng.range(0.1, 1.0), s * rng.range(0.1, 1.0));
-            let to_world = DMat4::from_scale_rotation_translation(scale, rng.rotation(), rng.unit() * dist);
+            let to_world =
+                DMat4::from_scale_rotation_translation(scale, rng.rotation(), rng.unit() * dist);
             let to_local = to_world.inverse().as_mat4();
             let m = to_local.as_dmat4();
             let inv = m.inverse();
@@ -825,8 +984,12 @@ pub(crate) mod tests {
             let p = inv.transform_point3(DVec3::new(q.x, q.y, 0.0)).as_vec3();
             // The plane's normal: the gradient of local z.
             let n = DVec3::new(m.x_axis.z, m.y_axis.z, m.z_axis.z).normalize();
-            let ng = if rng.u64() % 2 == 0 { n } else { -n };
-            let min_cos = if rng.u64() % 4 == 0 { 0.0 } else { 1e-3 };
+            let ng = if rng.u64().is_multiple_of(2) { n } else { -n };
+            let min_cos = if rng.u64().is_multiple_of(4) {
+                0.0
+            } else {
+                1e-3
+            };
             let d = rng.hemisphere(ng, min_cos).as_vec3();
             let ray = Ray::infinite(offset_ray_origin(p, ng.as_vec3()), d);
             let disk = Primitive::Disk { to_local };
@@ -864,24 +1027,51 @@ pub(crate) mod tests {
                 continue;
             };
             let t_exact = sphere_roots_f64(o, ray.dir, c, r).0;
-            assert!(((t as f64) - t_exact).abs() <= 1e-6 * t_exact, "t {t} exact {t_exact}");
+            assert!(
+                ((t as f64) - t_exact).abs() <= 1e-6 * t_exact,
+                "t {t} exact {t_exact}"
+            );
         }
         // From inside: the far side.
-        let h = intersect_sphere(&PreparedRay::new(&Ray::infinite(Vec3::ZERO, Vec3::X)).unwrap(), Vec3::ZERO, 2.0, f32::INFINITY);
+        let h = intersect_sphere(
+            &PreparedRay::new(&Ray::infinite(Vec3::ZERO, Vec3::X)).unwrap(),
+            Vec3::ZERO,
+            2.0,
+            f32::INFINITY,
+        );
         assert_eq!(h, Some(2.0));
     }
 
     #[test]
     fn disk_hits_inside_the_ellipse() {
         // Unit disk scaled to an ellipse with semi-axes 2 (x) and 0.5 (y), at z = 3.
-        let to_world = Mat4::from_scale_rotation_translation(Vec3::new(2.0, 0.5, 1.0), Quat::IDENTITY, Vec3::new(0.0, 0.0, 3.0));
-        let disk = [Primitive::Disk { to_local: to_world.inverse() }];
+        let to_world = Mat4::from_scale_rotation_translation(
+            Vec3::new(2.0, 0.5, 1.0),
+            Quat::IDENTITY,
+            Vec3::new(0.0, 0.0, 3.0),
+        );
+        let disk = [Primitive::Disk {
+            to_local: to_world.inverse(),
+        }];
         let down = -Vec3::Z;
-        let h = closest_hit_brute_force(&disk, &Ray::infinite(Vec3::new(1.9, 0.0, 5.0), down)).unwrap();
+        let h =
+            closest_hit_brute_force(&disk, &Ray::infinite(Vec3::new(1.9, 0.0, 5.0), down)).unwrap();
         assert!((h.t - 2.0).abs() < 1e-6);
-        assert!(closest_hit_brute_force(&disk, &Ray::infinite(Vec3::new(0.0, 0.6, 5.0), down)).is_none());
-        assert!(closest_hit_brute_force(&disk, &Ray::infinite(Vec3::new(0.0, 0.4, 0.0), Vec3::Z * 2.0)).is_some_and(|h| (h.t - 1.5).abs() < 1e-6));
-        assert!(closest_hit_brute_force(&disk, &Ray::infinite(Vec3::new(0.0, 0.0, 5.0), Vec3::X)).is_none());
+        assert!(
+            closest_hit_brute_force(&disk, &Ray::infinite(Vec3::new(0.0, 0.6, 5.0), down))
+                .is_none()
+        );
+        assert!(
+            closest_hit_brute_force(
+                &disk,
+                &Ray::infinite(Vec3::new(0.0, 0.4, 0.0), Vec3::Z * 2.0)
+            )
+            .is_some_and(|h| (h.t - 1.5).abs() < 1e-6)
+        );
+        assert!(
+            closest_hit_brute_force(&disk, &Ray::infinite(Vec3::new(0.0, 0.0, 5.0), Vec3::X))
+                .is_none()
+        );
         let (lo, hi) = primitive_bounds(&disk[0]).unwrap();
         assert!((lo - Vec3::new(-2.0, -0.5, 3.0)).abs().max_element() < 1e-5);
         assert!((hi - Vec3::new(2.0, 0.5, 3.0)).abs().max_element() < 1e-5);
@@ -890,7 +1080,10 @@ pub(crate) mod tests {
     #[test]
     fn offset_ray_origin_follows_the_paper() {
         // Near 0: the float fallback (1/65536 · n).
-        assert_eq!(offset_ray_origin(Vec3::ZERO, Vec3::Z), Vec3::new(0.0, 0.0, 1.0 / 65536.0));
+        assert_eq!(
+            offset_ray_origin(Vec3::ZERO, Vec3::Z),
+            Vec3::new(0.0, 0.0, 1.0 / 65536.0)
+        );
         // Elsewhere: 256·n ULPs, away from or towards 0 per the sign of p and n.
         let p = Vec3::new(1.0, -1.0, 1000.0);
         let o = offset_ray_origin(p, Vec3::new(0.0, 0.6, -0.8));
@@ -906,14 +1099,41 @@ pub(crate) mod tests {
 
     #[test]
     fn bounds_are_conservative_and_reject_non_finite() {
-        let s = Primitive::Sphere { center: Vec3::new(1e5, 0.1, -3.0), radius: 0.3 };
+        let s = Primitive::Sphere {
+            center: Vec3::new(1e5, 0.1, -3.0),
+            radius: 0.3,
+        };
         let (lo, hi) = primitive_bounds(&s).unwrap();
-        assert!(lo.as_dvec3().cmple(DVec3::new(1e5 - 0.3, 0.1f32 as f64 - 0.3, -3.3)).all());
-        assert!(hi.as_dvec3().cmpge(DVec3::new(1e5 + 0.3, 0.1f32 as f64 + 0.3, -2.7)).all());
-        assert!(primitive_bounds(&tri(Vec3::ZERO, Vec3::X, Vec3::new(f32::NAN, 0.0, 0.0))).is_none());
-        assert!(primitive_bounds(&Primitive::Sphere { center: Vec3::ZERO, radius: f32::INFINITY }).is_none());
-        assert!(primitive_bounds(&Primitive::Disk { to_local: Mat4::ZERO }).is_none());
+        assert!(
+            lo.as_dvec3()
+                .cmple(DVec3::new(1e5 - 0.3, 0.1f32 as f64 - 0.3, -3.3))
+                .all()
+        );
+        assert!(
+            hi.as_dvec3()
+                .cmpge(DVec3::new(1e5 + 0.3, 0.1f32 as f64 + 0.3, -2.7))
+                .all()
+        );
+        assert!(
+            primitive_bounds(&tri(Vec3::ZERO, Vec3::X, Vec3::new(f32::NAN, 0.0, 0.0))).is_none()
+        );
+        assert!(
+            primitive_bounds(&Primitive::Sphere {
+                center: Vec3::ZERO,
+                radius: f32::INFINITY
+            })
+            .is_none()
+        );
+        assert!(
+            primitive_bounds(&Primitive::Disk {
+                to_local: Mat4::ZERO
+            })
+            .is_none()
+        );
         let nan = [tri(Vec3::ZERO, Vec3::X, Vec3::new(f32::NAN, 0.0, 0.0))];
-        assert!(closest_hit_brute_force(&nan, &Ray::infinite(Vec3::new(0.1, 0.1, 1.0), -Vec3::Z)).is_none());
+        assert!(
+            closest_hit_brute_force(&nan, &Ray::infinite(Vec3::new(0.1, 0.1, 1.0), -Vec3::Z))
+                .is_none()
+        );
     }
 }
