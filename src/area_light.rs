@@ -35,13 +35,18 @@ pub struct AreaSample {
     pub n: Vec3,
     /// Density per unit area: 1/area.
     pub pdf_area: f32,
+    /// A bound on the rounding error of each coordinate of `p` (for
+    /// [`crate::world::spawn_origin`]).
+    pub p_error: Vec3,
 }
 
-/// Uniform point on the triangle (a, b, c) (Shirley's square-root map).
-fn sample_triangle([a, b, c]: [Vec3; 3], u1: f32, u2: f32) -> Vec3 {
+/// Uniform point on the triangle (a, b, c) (Shirley's square-root map), with
+/// the bound on its rounding error.
+fn sample_triangle([a, b, c]: [Vec3; 3], u1: f32, u2: f32) -> (Vec3, Vec3) {
     let su = u1.sqrt();
     let (b1, b2) = (1.0 - su, u2 * su);
-    a * (1.0 - b1 - b2) + b * b1 + c * b2
+    let b0 = 1.0 - b1 - b2;
+    (a * b0 + b * b1 + c * b2, crate::world::barycentric_error(a, b, c, b0, b1, b2))
 }
 
 /// Uniform point on the unit disk (Shirley and Chiu's concentric map).
@@ -94,7 +99,8 @@ impl AreaLight {
                 let target = u0 * self.area;
                 let i = cdf.partition_point(|&c| c <= target).min(corners.len() - 1);
                 let [a, b, c] = corners[i];
-                AreaSample { p: sample_triangle(corners[i], u1, u2), n: (b - a).cross(c - a).normalize(), pdf_area }
+                let (p, p_error) = sample_triangle(corners[i], u1, u2);
+                AreaSample { p, n: (b - a).cross(c - a).normalize(), pdf_area, p_error }
             }
             EmitterShape::Sphere(s) => {
                 // Uniform on the sphere: z = 1 − 2u, azimuth 2πu'.
@@ -102,11 +108,16 @@ impl AreaLight {
                 let r = (1.0 - z * z).max(0.0).sqrt();
                 let (sin, cos) = (2.0 * PI * u2).sin_cos();
                 let n = Vec3::new(r * cos, r * sin, z);
-                AreaSample { p: s.center + s.radius * n, n, pdf_area }
+                let p_error = crate::world::gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
+                AreaSample { p: s.center + s.radius * n, n, pdf_area, p_error }
             }
             EmitterShape::Disk(d) => {
                 let q = sample_unit_disk(u1, u2);
-                AreaSample { p: d.to_world.transform_point3(q.extend(0.0)), n: d.normal, pdf_area }
+                // M·q + t, two products and two sums per coordinate.
+                let m = d.to_world;
+                let p_error = crate::world::gamma(4)
+                    * (m.x_axis.truncate().abs() * q.x.abs() + m.y_axis.truncate().abs() * q.y.abs() + m.w_axis.truncate().abs());
+                AreaSample { p: m.transform_point3(q.extend(0.0)), n: d.normal, pdf_area, p_error }
             }
         }
     }

@@ -23,7 +23,7 @@ use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::rng::Rng;
 use crate::scene::{Material, Model, Rgb, Shading};
-use crate::world::{PrimRef, World};
+use crate::world::{PrimRef, World, barycentric_error};
 use glam::Vec3;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
@@ -47,9 +47,11 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
         (Shading::None, _) => m.kd,
         (Shading::Flat, Some((mesh, tri))) => {
             let [a, b, c] = mesh.corners(tri);
-            let centroid = (a + b + c) / 3.0;
+            let third = 1.0 / 3.0;
+            let centroid = a * third + b * third + c * third;
+            let error = barycentric_error(a, b, c, third, third, third);
             let v = (eye - centroid).normalize();
-            shade_point(world, m, centroid, sp.ng, sp.ng, v, rng, rays)
+            shade_point(world, m, centroid, error, sp.ng, sp.ng, v, rng, rays)
         }
         (Shading::Gouraud, Some((mesh, tri))) => {
             let corners = mesh.corners(tri);
@@ -59,17 +61,19 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
             for ((corner, vertex), w) in corners.into_iter().zip([i, j, k]).zip(weights) {
                 let ns = mesh.normals.as_ref().map_or(sp.ng, |n| n[vertex as usize]);
                 let v = (eye - corner).normalize();
-                sum += w * shade_point(world, m, corner, sp.ng, ns, v, rng, rays);
+                // A vertex is exact: no rounding error to step over.
+                sum += w * shade_point(world, m, corner, Vec3::ZERO, sp.ng, ns, v, rng, rays);
             }
             sum
         }
-        _ => shade_point(world, m, sp.p, sp.ng, sp.ns, -ray.dir, rng, rays),
+        _ => shade_point(world, m, sp.p, sp.p_error, sp.ng, sp.ns, -ray.dir, rng, rays),
     };
     emitted + reflected
 }
 
 /// The local model at one point: ka·Ia plus every light's shadow-tested term.
-/// `ng` is the geometric normal (for shadow-ray offsets), `ns` the shading
+/// `p_error` bounds the rounding error of `p`'s coordinates and `ng` is the
+/// geometric normal (both for shadow-ray origins), `ns` the shading
 /// normal, flipped here to the side of `v` (every surface reflects on both
 /// sides, MODEL.md, Notation).
 #[allow(clippy::too_many_arguments)]
@@ -77,6 +81,7 @@ pub fn shade_point(
     world: &World,
     m: &Material,
     p: Vec3,
+    p_error: Vec3,
     ng: Vec3,
     ns: Vec3,
     v: Vec3,
@@ -94,7 +99,7 @@ pub fn shade_point(
         if term == Rgb::ZERO || !term.is_finite() {
             continue;
         }
-        if !shadows || world.shadow_ray_visibility(p, ng, ls.dir, ls.distance, rays) {
+        if !shadows || world.shadow_ray_visibility(p, p_error, ng, ls.dir, ls.distance, rays) {
             radiance += term;
         }
     }
@@ -117,7 +122,7 @@ pub fn shade_point(
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if !shadows || world.mutual_visibility(p, ng, s.p, s.n, rays) {
+            if !shadows || world.mutual_visibility(p, p_error, ng, s.p, s.p_error, s.n, rays) {
                 radiance += term;
             }
         }

@@ -20,11 +20,11 @@
 //! this mode computes.
 
 use crate::brdf;
-use crate::intersect::{Ray, offset_ray_origin};
+use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::rng::Rng;
 use crate::scene::Rgb;
-use crate::world::{NO_LIGHT, World};
+use crate::world::{NO_LIGHT, World, spawn_origin};
 
 /// Power heuristic with β = 2 (Veach 1997), for two one-sample techniques.
 #[inline]
@@ -89,7 +89,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if world.shadow_ray_visibility(sp.p, sp.ng, ls.dir, ls.distance, rays) {
+            if world.shadow_ray_visibility(sp.p, sp.p_error, sp.ng, ls.dir, ls.distance, rays) {
                 radiance += throughput * term;
             }
         }
@@ -114,7 +114,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
             let light_pdf = s.pdf_area * d2 / cos_light;
             let weight = power_heuristic(light_pdf, brdf::phong_pdf(m, n, v, l));
             let contribution = f * light.emission * (cos_theta * weight / light_pdf);
-            if contribution.is_finite() && world.mutual_visibility(sp.p, sp.ng, s.p, s.n, rays) {
+            if contribution.is_finite() && world.mutual_visibility(sp.p, sp.p_error, sp.ng, s.p, s.p_error, s.n, rays) {
                 radiance += throughput * contribution;
             }
         }
@@ -130,7 +130,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         throughput *= brdf::phong_brdf(m, n, l, v) * (l.dot(n) / pdf);
         prev_brdf_pdf = Some(pdf);
         let side = if sp.ng.dot(l) >= 0.0 { sp.ng } else { -sp.ng };
-        ray = Ray { origin: offset_ray_origin(sp.p, side), dir: l, tmax: f32::INFINITY };
+        ray = Ray { origin: spawn_origin(sp.p, sp.p_error, side), dir: l, tmax: f32::INFINITY };
 
         depth += 1;
         // Russian roulette (Mitsuba's rule).

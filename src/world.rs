@@ -5,7 +5,7 @@
 
 use crate::area_light::AreaLight;
 use crate::bvh::Bvh;
-use crate::intersect::{Hit, Primitive, Ray, offset_ray_origin};
+use crate::intersect::{Hit, Primitive, Ray};
 use crate::camera::Camera;
 use crate::geometry::{Disk, Sphere, TriangleMesh};
 use crate::mesh;
@@ -36,6 +36,9 @@ pub struct SurfacePoint {
     /// Barycentric coordinates of the hit on a triangle (of vertices 1 and 2).
     pub b1: f32,
     pub b2: f32,
+    /// A bound on the rounding error of each coordinate of `p`: rays leaving
+    /// the surface start at [`spawn_origin`]`(p, p_error, ±ng)`.
+    pub p_error: Vec3,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -238,47 +241,108 @@ impl World {
                     }
                     None => ng,
                 };
-                SurfacePoint { p, ng, ns, material: m.material, prim, b1, b2 }
+                let p_error = barycentric_error(a, b, c, b0, b1, b2);
+                SurfacePoint { p, ng, ns, material: m.material, prim, b1, b2, p_error }
             }
             PrimRef::Sphere(i) => {
                 let s = &self.spheres[i as usize];
                 let on_ray = ray.origin + ray.dir * hit.t;
                 let n = (on_ray - s.center).normalize();
-                // Re-project onto the sphere to remove the error of t.
-                SurfacePoint { p: s.center + s.radius * n, ng: n, ns: n, material: s.material, prim, b1: 0.0, b2: 0.0 }
+                // Re-project onto the sphere to remove the error of t: c + r·n is
+                // within γ₆(|c| + r) of the sphere per coordinate (n is unit to 3u).
+                let p_error = gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
+                SurfacePoint { p: s.center + s.radius * n, ng: n, ns: n, material: s.material, prim, b1: 0.0, b2: 0.0, p_error }
             }
             PrimRef::Disk(i) => {
                 let d = &self.disks[i as usize];
-                let p = ray.origin + ray.dir * hit.t;
-                SurfacePoint { p, ng: d.normal, ns: d.normal, material: d.material, prim, b1: 0.0, b2: 0.0 }
+                // o + t·d is off the plane by the error of t times |d|, which
+                // grows with the distance from the ray's origin: project onto
+                // the plane through the centre c (in f64), which leaves the
+                // error of the stored normal (a few u times |p − c|) and the
+                // final rounding.
+                let c = d.to_world.w_axis.truncate();
+                let n = d.normal.as_dvec3();
+                let q = (ray.origin + ray.dir * hit.t).as_dvec3();
+                let p = (q - n * (q - c.as_dvec3()).dot(n)).as_vec3();
+                let p_error = gamma(8) * (p.abs() + c.abs() + Vec3::splat((p - c).length()));
+                SurfacePoint { p, ng: d.normal, ns: d.normal, material: d.material, prim, b1: 0.0, b2: 0.0, p_error }
             }
         }
     }
 }
 
+/// γ(n) = n·u/(1 − n·u), u = 2⁻²⁴: the bound on the relative error of n
+/// rounded f32 operations (Higham; PBRT 3rd ed. §3.9.1).
+pub const fn gamma(n: i32) -> f32 {
+    let u = f32::EPSILON * 0.5;
+    (n as f32 * u) / (1.0 - n as f32 * u)
+}
+
+/// The rounding-error bound of `b0·a + b1·b + b2·c` computed in f32 (PBRT
+/// 3rd ed. §3.9.3: γ₇ covers the products, the sums and the error of b0 =
+/// 1 − b1 − b2), per coordinate.
+#[inline]
+pub fn barycentric_error(a: Vec3, b: Vec3, c: Vec3, b0: f32, b1: f32, b2: f32) -> Vec3 {
+    gamma(7) * (a.abs() * b0.abs() + b.abs() * b1.abs() + c.abs() * b2.abs())
+}
+
+/// The origin of a ray leaving the surface point `p`, whose coordinates are
+/// each within `p_error` of the surface, into the side of the unit geometric
+/// normal `n` (flip it for the other side): PBRT's `OffsetRayOrigin` (3rd ed.
+/// §3.9.5). `p` is moved along `n` by d = |n|·p_error, the largest distance
+/// from the surface that the error box around `p` reaches, so the origin is on
+/// the right side of the surface in exact arithmetic; each coordinate is then
+/// rounded one more ulp away from `p` so the addition's own rounding cannot
+/// undo it. The ray/triangle test refuses hits within its own error bound on
+/// t (`intersect.rs`), so a ray from there never hits its own surface.
+///
+/// This replaces the Wächter–Binder offset (`intersect::offset_ray_origin`),
+/// which moves every coordinate by a fixed 256 ulps of itself, or by 1/65536
+/// near 0: 2 units at 10⁵ from the origin, which lifts the shadow rays of a
+/// floor there over a box 1 unit tall (`tests/hard_cases.rs`, translated by
+/// 10⁵), and 1.5·10⁻⁵ absolute near 0 whatever the scene's size. The bound
+/// here scales with the primitive's own coordinates: a few ulps of them.
+#[inline]
+pub fn spawn_origin(p: Vec3, p_error: Vec3, n: Vec3) -> Vec3 {
+    let d = n.abs().dot(p_error);
+    let mut o = p + n * d;
+    for i in 0..3 {
+        if n[i] > 0.0 {
+            o[i] = o[i].next_up();
+        } else if n[i] < 0.0 {
+            o[i] = o[i].next_down();
+        }
+    }
+    o
+}
+
 /// Shadow rays: MODEL.md's visibility V. Each is spawned from a point offset
-/// along the geometric normal toward the side it leaves (`offset_ray_origin`,
-/// Wächter and Binder), so no fixed epsilon and no dependence on the scene's
-/// scale; an occluder must lie strictly between the two ends.
+/// along the geometric normal toward the side it leaves ([`spawn_origin`],
+/// from the error bound of the point), so no fixed epsilon and no dependence
+/// on the scene's scale; an occluder must lie strictly between the two ends.
 impl World {
     /// Whether the light in direction `dir` (unit) at `distance` (∞ for a
-    /// directional light) is seen from surface point `p` with geometric normal `ng`.
-    pub fn shadow_ray_visibility(&self, p: Vec3, ng: Vec3, dir: Vec3, distance: f32, rays: &mut u64) -> bool {
+    /// directional light) is seen from surface point `p` (coordinates within
+    /// `p_error` of the surface) with geometric normal `ng`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn shadow_ray_visibility(&self, p: Vec3, p_error: Vec3, ng: Vec3, dir: Vec3, distance: f32, rays: &mut u64) -> bool {
         *rays += 1;
         let side = if ng.dot(dir) >= 0.0 { ng } else { -ng };
-        let origin = offset_ray_origin(p, side);
+        let origin = spawn_origin(p, p_error, side);
         let tmax = if distance.is_finite() { (p + dir * distance - origin).length() } else { f32::INFINITY };
         !self.bvh.occluded(&Ray { origin, dir, tmax })
     }
 
-    /// Whether the surface points `p` (normal `ng`) and `q` (normal `nq`, on a
-    /// light) see each other. Both ends are offset off their surfaces toward
-    /// each other, so neither surface occludes the ray.
-    pub fn mutual_visibility(&self, p: Vec3, ng: Vec3, q: Vec3, nq: Vec3, rays: &mut u64) -> bool {
+    /// Whether the surface points `p` (normal `ng`, error bound `p_error`) and
+    /// `q` (normal `nq`, error bound `q_error`, on a light) see each other.
+    /// Both ends are offset off their surfaces toward each other, so neither
+    /// surface occludes the ray.
+    #[allow(clippy::too_many_arguments)]
+    pub fn mutual_visibility(&self, p: Vec3, p_error: Vec3, ng: Vec3, q: Vec3, q_error: Vec3, nq: Vec3, rays: &mut u64) -> bool {
         *rays += 1;
         let d = q - p;
-        let origin = offset_ray_origin(p, if ng.dot(d) >= 0.0 { ng } else { -ng });
-        let target = offset_ray_origin(q, if nq.dot(d) <= 0.0 { nq } else { -nq });
+        let origin = spawn_origin(p, p_error, if ng.dot(d) >= 0.0 { ng } else { -ng });
+        let target = spawn_origin(q, q_error, if nq.dot(d) <= 0.0 { nq } else { -nq });
         let to_target = target - origin;
         let tmax = to_target.length();
         if !(tmax > 0.0 && tmax.is_finite()) {

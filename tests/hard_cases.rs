@@ -1,0 +1,342 @@
+//! Numerical stability on hard cases (issue #6). Every test renders or traces
+//! and compares with a reference computed independently (in f64, or in closed
+//! form); each names the bug it would catch. Tolerances are derived in the
+//! comments from float error bounds or standard errors.
+
+use glam::{DVec3, Vec3};
+use illum::intersect::{Primitive, Ray, closest_hit_brute_force, occluded_brute_force};
+use illum::render::{Mode, Rendered, render};
+use illum::rng::Rng;
+use illum::scene::{Scene, parse_scene};
+use illum::world::World;
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+
+fn scene(toml: &str) -> Scene {
+    parse_scene(toml, Path::new("hard_cases.toml")).unwrap_or_else(|e| panic!("scene parses: {e}\n{toml}"))
+}
+
+fn world(toml: &str) -> World {
+    World::build(&scene(toml)).expect("scene builds")
+}
+
+fn rendered(w: &World, mode: Mode) -> Rendered {
+    render(w, mode, &|| {})
+}
+
+fn assets() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets"))
+}
+
+/// Every pixel finite and no sample dropped as NaN/∞ by the image loop.
+fn assert_all_finite(r: &Rendered, what: &str) {
+    assert_eq!(r.stats.non_finite_samples, 0, "{what}: NaN/∞ samples, first at {:?}", r.stats.first_non_finite);
+    assert!(r.image.is_finite(), "{what}: non-finite pixel");
+}
+
+/// One unit in the last place of an f32 of magnitude `x`.
+fn ulp32(x: f64) -> f64 {
+    let x = (x.abs() as f32).max(f32::MIN_POSITIVE);
+    (x.next_up() - x) as f64
+}
+
+// ---------------------------------------------------------------------------
+// 1. Self-intersection at scale
+// ---------------------------------------------------------------------------
+
+/// The grazing-light scene in local units: a floor y = 0, |x|, |z| ≤ 20, and a
+/// box [-0.5, 0.5] × [0, 1] × [-0.5, 0.5] standing on it; a directional light
+/// at 89.5° from the floor's normal and a point light 0.3 above the floor
+/// (87°–88° on the floor in view). World = T + s·local; the camera and the
+/// point light follow, and the point light's intensity is multiplied by s² so
+/// that every radiance is the same at every scale.
+struct Grazing {
+    t: DVec3,
+    s: f64,
+}
+
+const GRAZING_W: u32 = 96;
+const GRAZING_H: u32 = 64;
+const GRAZING_KD: f64 = 0.5;
+const SUN_E: f64 = 50.0;
+const LAMP_I: f64 = 20.0;
+
+impl Grazing {
+    fn eye() -> DVec3 {
+        DVec3::new(-3.0, 2.5, 7.0)
+    }
+    fn target() -> DVec3 {
+        DVec3::new(3.0, 0.0, 0.0)
+    }
+    fn lamp() -> DVec3 {
+        DVec3::new(-6.0, 0.3, 2.0)
+    }
+    /// Unit vector towards the sun: 89.5° from +y, from the −x side.
+    fn sun() -> DVec3 {
+        let (theta, phi) = (89.5f64.to_radians(), 15f64.to_radians());
+        DVec3::new(-theta.sin() * phi.cos(), theta.cos(), -theta.sin() * phi.sin())
+    }
+    fn fov() -> f64 {
+        50.0
+    }
+
+    fn w(&self, p: DVec3) -> DVec3 {
+        self.t + self.s * p
+    }
+
+    fn toml(&self) -> String {
+        let (t, s) = (self.t, self.s);
+        let v = |p: DVec3| format!("[{:e}, {:e}, {:e}]", p.x, p.y, p.z);
+        let sun = -Self::sun();
+        format!(
+            r#"
+            [render]
+            width = {GRAZING_W}
+            height = {GRAZING_H}
+            spp = 1
+            [camera]
+            eye = {eye}
+            target = {target}
+            fov = {fov}
+            [materials.matte]
+            kd = {GRAZING_KD}
+            [[objects]]
+            name = "floor"
+            shape = "rectangle"
+            material = "matte"
+            transform = {{ matrix = [[{a:e}, 0, 0, {tx:e}], [0, 0, {s:e}, {ty:e}], [0, {na:e}, 0, {tz:e}], [0, 0, 0, 1]] }}
+            [[objects]]
+            name = "box"
+            shape = "cube"
+            material = "matte"
+            transform = {{ matrix = [[{h:e}, 0, 0, {tx:e}], [0, {h:e}, 0, {by:e}], [0, 0, {h:e}, {tz:e}], [0, 0, 0, 1]] }}
+            [[lights]]
+            type = "directional"
+            direction = [{sx:e}, {sy:e}, {sz:e}]
+            irradiance = {SUN_E}
+            [[lights]]
+            type = "point"
+            position = {lamp}
+            intensity = {li:e}
+            "#,
+            eye = v(self.w(Self::eye())),
+            target = v(self.w(Self::target())),
+            fov = Self::fov(),
+            a = 20.0 * s,
+            na = -20.0 * s,
+            tx = t.x,
+            ty = t.y,
+            tz = t.z,
+            h = 0.5 * s,
+            by = t.y + 0.5 * s,
+            sx = sun.x,
+            sy = sun.y,
+            sz = sun.z,
+            lamp = v(self.w(Self::lamp())),
+            li = LAMP_I * s * s,
+        )
+    }
+}
+
+/// Exact (f64) ray casting in the grazing scene's local units.
+mod grazing_ref {
+    use super::*;
+
+    /// Which surface a ray hits: 0 = floor, 1..=6 = the box's faces (by axis and sign).
+    pub fn hit(o: DVec3, d: DVec3) -> Option<(f64, u32, DVec3)> {
+        let mut best: Option<(f64, u32, DVec3)> = None;
+        if d.y != 0.0 {
+            let t = -o.y / d.y;
+            let p = o + t * d;
+            if t > 0.0 && p.x.abs() <= 20.0 && p.z.abs() <= 20.0 {
+                best = Some((t, 0, DVec3::Y));
+            }
+        }
+        if let Some((t, face, n)) = box_entry(o, d, f64::INFINITY)
+            && best.is_none_or(|b| t < b.0)
+        {
+            best = Some((t, face, n));
+        }
+        best
+    }
+
+    /// The first entry into the box with 0 < t < tmax: (t, face id, outward normal).
+    pub fn box_entry(o: DVec3, d: DVec3, tmax: f64) -> Option<(f64, u32, DVec3)> {
+        let lo = DVec3::new(-0.5, 0.0, -0.5);
+        let hi = DVec3::new(0.5, 1.0, 0.5);
+        let (mut t0, mut t1) = (0.0f64, tmax);
+        let mut face = (0u32, DVec3::ZERO);
+        for k in 0..3 {
+            if d[k] == 0.0 {
+                if o[k] < lo[k] || o[k] > hi[k] {
+                    return None;
+                }
+                continue;
+            }
+            let (a, b) = ((lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
+            let (near, far) = if a < b { (a, b) } else { (b, a) };
+            if near > t0 {
+                t0 = near;
+                let mut n = DVec3::ZERO;
+                n[k] = if d[k] > 0.0 { -1.0 } else { 1.0 };
+                face = (1 + 2 * k as u32 + u32::from(d[k] < 0.0), n);
+            }
+            t1 = t1.min(far);
+        }
+        (t0 < t1 && t0 > 0.0).then_some((t0, face.0, face.1))
+    }
+
+    /// Radiance towards the eye at `p` on surface `surf` (outward normal `n`),
+    /// and whether shadow ray `k` (0 sun, 1 lamp) is blocked, from origin `o`.
+    pub fn lights(p: DVec3) -> [(DVec3, f64, f64); 2] {
+        let to_lamp = Grazing::lamp() - p;
+        let dist = to_lamp.length();
+        [(Grazing::sun(), f64::INFINITY, SUN_E), (to_lamp / dist, dist, LAMP_I / (dist * dist))]
+    }
+
+    /// Whether the shadow ray from `o` along `l` (to distance `dist`) is blocked
+    /// by the box (the floor cannot block a ray that leaves it upwards, and the
+    /// box is convex, so nothing else can block).
+    pub fn blocked(o: DVec3, l: DVec3, dist: f64) -> bool {
+        box_entry(o, l, dist).is_some()
+    }
+}
+
+/// Renders the grazing scene at translation `t` and scale `s` and checks
+/// every sample against the exact answer: camera ray → first surface →
+/// kd/π·Σ E·cos θ·V. This catches shadow acne (a lit sample found dark: the
+/// shadow ray hit its own surface) and lost or leaking shadows (a shadowed
+/// sample found lit: the spawned ray started past the box or below the floor,
+/// or a blocker closer than some absolute distance was skipped, as obvhs's
+/// own traversal does below 1e-4).
+///
+/// Samples whose exact answer depends on the geometry's rounding are left
+/// out: a sample is *marginal* when the surface its camera ray hits, or any of
+/// its shadow answers, changes as the ray origins move to the 8 corners of a
+/// cube of half-size m around them. m covers every legitimate f32 error, in
+/// world units: the vertices, eye and light are rounded to f32 (½ ulp of the
+/// largest coordinate M each), the hit point from barycentrics is within 3 ulp
+/// (γ₃), and a spawned ray's origin may be pushed off its surface by up to
+/// 8 ulp; 16·ulp(M) bounds their sum. The f32 camera direction is within
+/// 1e-6 relative (normalisation and matrix rounding, a few 2⁻²⁴), so 1e-5·D
+/// (D the distance to the hit) is added.
+///
+/// The value of a non-marginal sample must match to the error of its cosines:
+/// the face normal comes from rounded vertices, so it is off by at most
+/// 4·ulp(M)/(edge length) (40·s on the floor, s on the box), plus 1e-5 for the
+/// f32 evaluation; per light the tolerance is kd/π·E·that.
+fn check_grazing(g: &Grazing) -> (usize, usize) {
+    let w = world(&g.toml());
+    let r = rendered(&w, Mode::Local);
+    assert_all_finite(&r, "grazing");
+    let biggest = [g.w(Grazing::eye()), g.w(DVec3::new(20.0, 1.0, 20.0)), g.w(DVec3::new(-20.0, 0.0, -20.0)), g.w(Grazing::lamp())]
+        .iter()
+        .map(|p| p.abs().max_element())
+        .fold(0.0f64, f64::max);
+    let m_world = 16.0 * ulp32(biggest);
+    // The floor's edges are 40·s long, the box's s.
+    let cos_err = |surf: u32| 4.0 * ulp32(biggest) / (g.s * if surf == 0 { 40.0 } else { 1.0 }) + 1e-5;
+
+    // The exact camera (Mitsuba's look_at, fov along x).
+    let eye = Grazing::eye();
+    let dir = (Grazing::target() - eye).normalize();
+    let left = DVec3::Y.cross(dir).normalize();
+    let up = dir.cross(left);
+    let tan_x = (Grazing::fov().to_radians() / 2.0).tan();
+    let tan_y = tan_x * GRAZING_H as f64 / GRAZING_W as f64;
+
+    let (mut checked, mut shadowed, mut marginal) = (0usize, 0usize, 0usize);
+    let mut sun_shadowed = 0;
+    let mut failures = Vec::new();
+    for y in 0..GRAZING_H {
+        for x in 0..GRAZING_W {
+            let mut rng = Rng::new(0, (y * GRAZING_W + x) as u64, 0);
+            let (jx, jy) = rng.next_2d();
+            let (fx, fy) = (x as f64 + jx as f64, y as f64 + jy as f64);
+            let cx = (1.0 - 2.0 * fx / GRAZING_W as f64) * tan_x;
+            let cy = (1.0 - 2.0 * fy / GRAZING_H as f64) * tan_y;
+            let d = (cx * left + cy * up + dir).normalize();
+            let got = r.image.get(x, y).as_dvec3();
+            let Some((t, surf, n)) = grazing_ref::hit(eye, d) else {
+                assert_eq!(got, DVec3::ZERO, "pixel ({x}, {y}) sees nothing");
+                continue;
+            };
+            let m = m_world / g.s + 1e-5 * t;
+            let corners = (0..8).map(|c| DVec3::new(if c & 1 == 0 { -m } else { m }, if c & 2 == 0 { -m } else { m }, if c & 4 == 0 { -m } else { m }));
+            let p = eye + t * d;
+            let lights = grazing_ref::lights(p);
+            let mut is_marginal = corners.clone().any(|c| grazing_ref::hit(eye + c, d).map(|h| h.1) != Some(surf));
+            let mut expect = 0.0;
+            let mut tol = 0.0;
+            let mut dark = false;
+            for &(l, dist, e) in &lights {
+                let cos = n.dot(l);
+                if cos <= 0.0 {
+                    continue;
+                }
+                let blocked = surf == 0 && grazing_ref::blocked(p, l, dist);
+                // A spawned ray may start up to m off its surface, on the side it
+                // leaves into (the floor's +y), never below it: that is the leak.
+                if surf == 0 && corners.clone().any(|c| grazing_ref::blocked(p + DVec3::new(c.x, c.y.max(0.0), c.z), l, dist) != blocked) {
+                    is_marginal = true;
+                }
+                dark |= blocked;
+                if !blocked {
+                    expect += GRAZING_KD / PI * e * cos;
+                }
+                tol += GRAZING_KD / PI * e * cos_err(surf);
+            }
+            if is_marginal {
+                marginal += 1;
+                continue;
+            }
+            checked += 1;
+            shadowed += usize::from(surf == 0 && dark);
+            if surf == 0 && grazing_ref::blocked(p, lights[0].0, lights[0].1) { sun_shadowed += 1; }
+            if (got.x - expect).abs() > tol {
+                failures.push(format!("pixel ({x}, {y}) surface {surf}: {} vs exact {expect} (tol {tol:e})", got.x));
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "translation {} scale {}: {} of {checked} samples wrong, e.g.\n{}",
+        g.t,
+        g.s,
+        failures.len(),
+        failures[..failures.len().min(8)].join("\n")
+    );
+    eprintln!("translation {} scale {}: {checked} samples checked, {shadowed} of them in shadow ({sun_shadowed} sun), {marginal} marginal", g.t, g.s);
+    // The margins are a few pixels wide along every edge at 10⁵ (m = 0.125
+    // units, a pixel 0.07): most samples must still be checked, and among them
+    // the sun's shadow, whose rays pass the box within 0.1 of the floor.
+    assert!(checked > 3 * (checked + marginal) / 4, "only {checked} samples checked, {marginal} marginal");
+    assert!(sun_shadowed >= 100 && shadowed > sun_shadowed + 100, "{sun_shadowed} samples in the sun's shadow, {shadowed} in any");
+    (checked, shadowed)
+}
+
+#[test]
+fn self_intersection_grazing_light_at_the_origin() {
+    check_grazing(&Grazing { t: DVec3::ZERO, s: 1.0 });
+}
+
+#[test]
+fn self_intersection_translated_1e4() {
+    check_grazing(&Grazing { t: 1e4 * DVec3::new(0.6, 1.0, -0.8), s: 1.0 });
+}
+
+#[test]
+fn self_intersection_translated_1e5() {
+    check_grazing(&Grazing { t: 1e5 * DVec3::new(0.6, 1.0, -0.8), s: 1.0 });
+}
+
+#[test]
+fn self_intersection_scale_1e_minus_4() {
+    check_grazing(&Grazing { t: DVec3::ZERO, s: 1e-4 });
+}
+
+#[test]
+fn self_intersection_scale_1e4() {
+    check_grazing(&Grazing { t: DVec3::ZERO, s: 1e4 });
+}
+
