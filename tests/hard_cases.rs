@@ -340,3 +340,129 @@ fn self_intersection_scale_1e4() {
     check_grazing(&Grazing { t: DVec3::ZERO, s: 1e4 });
 }
 
+
+// ---------------------------------------------------------------------------
+// 2. Watertightness
+// ---------------------------------------------------------------------------
+
+/// A uniform random unit vector.
+fn random_unit(rng: &mut Rng) -> DVec3 {
+    loop {
+        let v = DVec3::new(rng.next_f32() as f64 * 2.0 - 1.0, rng.next_f32() as f64 * 2.0 - 1.0, rng.next_f32() as f64 * 2.0 - 1.0);
+        let l = v.length();
+        if l > 1e-3 && l <= 1.0 {
+            return v / l;
+        }
+    }
+}
+
+/// Rays aimed exactly at the vertices and edges (as rounded to f32) of closed
+/// convex meshes: a tessellated sphere 8×16 and 48×96 and a cube, each
+/// rotated, scaled and moved off the origin; 10⁶ rays in all, half from
+/// outside, half from inside.
+///
+/// A target X on an edge or at a vertex belongs to the faces F that share it.
+/// From outside, the ray arrives in a direction d that enters every one of
+/// them (d·n_F ≤ −0.1·|d|), from an origin X − d: the segment before X is
+/// outside the (convex) solid and the line is inside it after X, so the first
+/// hit must be at X, t = 1. From inside (a random point of the inner half of
+/// the solid), the ray leaves through X: again the first hit is at t = 1. A
+/// crack lets the ray from outside through to the far side (t near 2 or more)
+/// and the ray from inside out of the mesh (no hit). Tolerance: X is within
+/// ½ ulp per coordinate of the true edge, which moves the crossing along the
+/// ray by at most 0.87·ulp(|X|)/(cos_min·|d|) (cos_min the smallest |d̂·n_F|),
+/// doubled, plus 4 ulp(1) for t's own rounding. occluded() must agree.
+#[test]
+fn closed_meshes_are_watertight_at_edges_and_vertices() {
+    use std::collections::HashMap;
+    let w = world(
+        r#"
+        [camera]
+        eye = [0, 0, 10]
+        target = [0, 0, 0]
+        [[objects]]
+        shape = "sphere"
+        radius = 1.3
+        tessellate = [8, 16]
+        transform = { rotate = { axis = [1, 2, 3], angle = 37 }, translate = [1000.5, -20.25, 3.125] }
+        [[objects]]
+        shape = "sphere"
+        radius = 0.07
+        tessellate = [48, 96]
+        transform = { rotate = { axis = [-2, 1, 0.5], angle = 71 }, translate = [-3.3, 0.7, 0.9] }
+        [[objects]]
+        shape = "cube"
+        transform = { scale = [0.3, 2, 0.7], rotate = { axis = [0, 1, 1], angle = 29 }, translate = [5, 5, -400] }
+        "#,
+    );
+    assert_eq!(w.meshes.len(), 3);
+    let key = |p: Vec3| p.to_array().map(f32::to_bits);
+    let mut rng = Rng::new(6, 0, 0);
+    let mut failures = Vec::new();
+    let mut tested = 0usize;
+    for (mesh, count) in w.meshes.iter().zip([300_000usize, 400_000, 300_000]) {
+        // Outward face normals of the triangles at each vertex position (the
+        // cube's faces do not share vertex indices, only positions).
+        let n = mesh.positions.len() as f64;
+        let centre = mesh.positions.iter().map(|p| p.as_dvec3()).sum::<DVec3>() / n;
+        let mut faces_at: HashMap<[u32; 3], Vec<usize>> = HashMap::new();
+        let mut normals = Vec::new();
+        for t in 0..mesh.indices.len() {
+            let [a, b, c] = mesh.corners(t);
+            let f = (b - a).cross(c - a).as_dvec3().normalize();
+            normals.push(if f.dot(a.as_dvec3() - centre) >= 0.0 { f } else { -f });
+            for v in [a, b, c] {
+                faces_at.entry(key(v)).or_default().push(t);
+            }
+        }
+        // Every mesh here is convex and holds the ball of half its smallest
+        // centre–face distance.
+        let inner = (0..mesh.indices.len()).map(|t| normals[t].dot(mesh.corners(t)[0].as_dvec3() - centre)).fold(f64::INFINITY, f64::min) * 0.5;
+        assert!(inner > 0.0);
+        let mut made = 0;
+        while made < count {
+            let corners = mesh.corners((rng.next_u64() % mesh.indices.len() as u64) as usize);
+            let k = (rng.next_u64() % 3) as usize;
+            let (p, q) = (corners[k], corners[(k + 1) % 3]);
+            let (target, faces): (Vec3, Vec<usize>) = match rng.next_u64() % 3 {
+                0 => (p, faces_at[&key(p)].clone()),
+                r => {
+                    let x = if r == 1 { 0.5 * (p + q) } else { p + rng.next_f32() * (q - p) };
+                    (x, faces_at[&key(p)].iter().filter(|t| faces_at[&key(q)].contains(t)).copied().collect())
+                }
+            };
+            assert!(faces.len() >= 2, "an open edge in a closed mesh");
+            let x = target.as_dvec3();
+            let from_outside = made % 2 == 0;
+            let origin = if from_outside {
+                // Inwards through every face at X: around the mean inward normal.
+                let mean = -faces.iter().map(|&t| normals[t]).sum::<DVec3>().normalize();
+                let d = (mean + 0.8 * random_unit(&mut rng)).normalize();
+                let size = (p - q).length() as f64;
+                x - d * size * (0.05 + 20.0 * rng.next_f32() as f64)
+            } else {
+                centre + random_unit(&mut rng) * inner * rng.next_f32() as f64
+            };
+            let o = origin.as_vec3();
+            let d = target - o;
+            let dd = d.as_dvec3();
+            let cos_min = faces.iter().map(|&t| (dd.normalize().dot(normals[t])).abs()).fold(1.0, f64::min);
+            let enters = faces.iter().all(|&t| dd.dot(normals[t]) < 0.0);
+            if cos_min < 0.1 || enters != from_outside {
+                continue; // too grazing, or (rounded) not entering/leaving every face at X
+            }
+            made += 1;
+            let ulp_x = ulp32(x.abs().max_element());
+            let tol = 2.0 * 0.87 * ulp_x / (cos_min * dd.length()) + 4.0 * f32::EPSILON as f64;
+            let ray = Ray::infinite(o, d);
+            let hit = w.bvh.closest_hit(&ray);
+            let ok = hit.is_some_and(|h| (h.t as f64 - 1.0).abs() <= tol);
+            if !ok || !w.bvh.occluded(&ray) {
+                failures.push(format!("{} ray {ray:?}: {hit:?}, tol {tol:e}", if from_outside { "outside" } else { "inside" }));
+            }
+        }
+        tested += made;
+    }
+    assert_eq!(tested, 1_000_000);
+    assert!(failures.is_empty(), "{} rays through cracks, e.g.\n{}", failures.len(), failures[..failures.len().min(5)].join("\n"));
+}
