@@ -2,7 +2,7 @@
 //! triangle meshes (rectangles, cubes, tessellated spheres and OBJ files all
 //! become these), analytic spheres and analytic disks.
 
-use glam::{Mat4, Vec3};
+use glam::{DVec3, Mat4, Vec3};
 
 /// A triangle mesh in world space with one material.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -54,16 +54,21 @@ pub struct Disk {
 }
 
 impl Disk {
+    /// In f64: in f32 the inverse's determinant and the normal's squared
+    /// length under- or overflow for disks smaller than ~1e-13 or larger than
+    /// ~1e13 (a scale of 2^±66 gave a zero normal and an infinite inverse).
     pub fn new(to_world: Mat4, material: u32) -> Disk {
-        let to_local = to_world.inverse();
-        let normal = to_local.transpose().transform_vector3(Vec3::Z).normalize();
-        let ex = to_world.transform_vector3(Vec3::X);
-        let ey = to_world.transform_vector3(Vec3::Y);
+        let m = to_world.as_dmat4();
+        let inverse = m.inverse();
+        let to_local = inverse.as_mat4();
+        let normal = inverse.transpose().transform_vector3(DVec3::Z).normalize().as_vec3();
+        let ex = m.transform_vector3(DVec3::X);
+        let ey = m.transform_vector3(DVec3::Y);
         Disk {
             to_world,
             to_local,
             normal,
-            area: std::f32::consts::PI * ex.cross(ey).length(),
+            area: (std::f64::consts::PI * ex.cross(ey).length()) as f32,
             material,
         }
     }

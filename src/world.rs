@@ -45,7 +45,17 @@ pub struct SurfacePoint {
 pub enum BuildError {
     #[error("{object}: {source}")]
     Mesh { object: String, source: mesh::MeshError },
+    #[error("{object}: reaches {extent:e} from the origin; geometry must lie within ±{MAX_COORDINATE:e}")]
+    OutOfRange { object: String, extent: f64 },
 }
+
+/// The largest world-space coordinate a primitive may reach. obvhs's BVH
+/// builder sums f32 surface-area costs over the tree: the sum is at most
+/// (nodes) · (the root box's half area) ≤ 2³¹ · 3·(2C)², which stays below
+/// f32::MAX = 2¹²⁸ for C ≤ 2⁴⁶ ≈ 7·10¹³. Past that the costs become infinite
+/// and the builder indexes out of bounds (a sphere of radius 2⁶⁴ panicked it).
+/// 10¹³ keeps a margin.
+pub const MAX_COORDINATE: f64 = 1e13;
 
 /// Where the build spent its time.
 #[derive(Clone, Copy, Debug, Default)]
@@ -132,6 +142,31 @@ impl World {
             mesh_owner.resize(meshes.len(), index);
         }
         let geometry_time = start.elapsed();
+
+        // Refuse geometry the BVH builder cannot take (see MAX_COORDINATE).
+        let name_of = |i: usize| scene.objects[i].name.clone();
+        let reach = |lo: Vec3, hi: Vec3| lo.abs().max(hi.abs()).max_element() as f64;
+        let out_of_range = |object: String, extent: f64| Err(BuildError::OutOfRange { object, extent });
+        for (m, mesh) in meshes.iter().enumerate() {
+            let extent = mesh.positions.iter().filter(|p| p.is_finite()).map(|p| p.abs().max_element() as f64).fold(0.0, f64::max);
+            if extent > MAX_COORDINATE {
+                return out_of_range(name_of(mesh_owner[m]), extent);
+            }
+        }
+        for (i, s) in spheres.iter().enumerate() {
+            if let Some((lo, hi)) = crate::intersect::primitive_bounds(&Primitive::Sphere { center: s.center, radius: s.radius })
+                && reach(lo, hi) > MAX_COORDINATE
+            {
+                return out_of_range(name_of(sphere_owner[i]), reach(lo, hi));
+            }
+        }
+        for (i, d) in disks.iter().enumerate() {
+            if let Some((lo, hi)) = crate::intersect::primitive_bounds(&Primitive::Disk { to_local: d.to_local })
+                && reach(lo, hi) > MAX_COORDINATE
+            {
+                return out_of_range(name_of(disk_owner[i]), reach(lo, hi));
+            }
+        }
 
         // One primitive list for the BVH: every triangle, sphere and disk.
         let mut prims = Vec::new();
@@ -231,7 +266,9 @@ impl World {
                 // The point from its barycentrics, not o + t·d: exact on the
                 // triangle's plane up to rounding (Wächter and Binder 2019).
                 let p = a * b0 + b * b1 + c * b2;
-                let ng = (b - a).cross(c - a).normalize();
+                // Normalised in f64: the squared length of the cross product
+                // underflows f32 for triangles with edges below ~1e-10 (2⁻³⁵).
+                let ng = (b - a).cross(c - a).as_dvec3().normalize().as_vec3();
                 let ns = match &m.normals {
                     Some(normals) => {
                         let [i, j, k] = m.indices[tri as usize];
@@ -247,7 +284,10 @@ impl World {
             PrimRef::Sphere(i) => {
                 let s = &self.spheres[i as usize];
                 let on_ray = ray.origin + ray.dir * hit.t;
-                let n = (on_ray - s.center).normalize();
+                // Divided by the radius first: the squared length of p − c
+                // under- or overflows f32 on spheres of radius below ~1e-19 or
+                // above ~1e19, and normalize() then gives 0 or NaN.
+                let n = ((on_ray - s.center) / s.radius).normalize();
                 // Re-project onto the sphere to remove the error of t: c + r·n is
                 // within γ₆(|c| + r) of the sphere per coordinate (n is unit to 3u).
                 let p_error = gamma(6) * (s.center.abs() + Vec3::splat(s.radius));

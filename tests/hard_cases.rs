@@ -466,3 +466,194 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
     assert_eq!(tested, 1_000_000);
     assert!(failures.is_empty(), "{} rays through cracks, e.g.\n{}", failures.len(), failures[..failures.len().min(5)].join("\n"));
 }
+
+// ---------------------------------------------------------------------------
+// 3. Degenerate geometry
+// ---------------------------------------------------------------------------
+
+/// A scratch folder under the target directory, emptied first.
+fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hard_cases").join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A lit quad with smooth normals, with and without junk: zero-area and
+/// repeated-vertex triangles, NaN and infinite vertices, a zero-length vertex
+/// normal, in two objects. Loading warns once per mesh with the counts, and
+/// the junk changes nothing: local and global renders are bit-identical to
+/// those of the clean file (the junk is dropped before the BVH, and the
+/// zero-length normal is replaced by the face normal, which the clean file
+/// gives). An index out of range is an error naming the file and line.
+#[test]
+fn degenerate_triangles_warn_and_change_nothing() {
+    let dir = scratch("degenerate");
+    let clean = "o quad\nv -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\nf 1//1 3//1 4//1\n\
+                 o tri\nv -1 -1 0.5\nv -0.5 -1 0.5\nv -1 -0.5 0.5\nf 5//1 6//1 7//1\n";
+    let junk = "o quad\nv -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvn 0 0 1\nvn 0 0 0\nv nan 0 0\nv 1e39 0 0\nv 0 -1 0\nv 2 0 0\n\
+                f 1//1 2//1 3//2\nf 1//1 3//1 4//1\nf 1//1 1//1 2//1\nf 1//1 2//1 5//1\nf 1//1 6//1 3//1\nf 1//1 7//1 2//1\n\
+                o tri\nv -1 -1 0.5\nv -0.5 -1 0.5\nv -1 -0.5 0.5\nv -0.75 -1 0.5\nf 9//1 10//1 11//1\nf 9//1 10//1 12//1\nf 9//1 9//1 9//1\n";
+    std::fs::write(dir.join("clean.obj"), clean).unwrap();
+    std::fs::write(dir.join("junk.obj"), junk).unwrap();
+    let toml = |file: &str| {
+        format!(
+            r#"
+            [render]
+            width = 24
+            height = 24
+            spp = 4
+            max_depth = 4
+            [camera]
+            eye = [0.3, -0.2, 3]
+            target = [0, 0, 0]
+            [materials.m]
+            kd = 0.6
+            ks = 0.3
+            shininess = 20
+            [[objects]]
+            shape = "mesh"
+            file = "{file}"
+            material = "m"
+            [[objects]]
+            shape = "rectangle"
+            transform = {{ scale = 3, translate = [0, 0, -0.5] }}
+            [[lights]]
+            type = "point"
+            position = [0.5, 0.5, 2]
+            intensity = 3
+            "#
+        )
+    };
+    let build = |file: &str| {
+        let s = parse_scene(&toml(file), &dir.join("scene.toml")).unwrap();
+        World::build(&s).unwrap()
+    };
+    let (a, b) = (build("clean.obj"), build("junk.obj"));
+    assert!(a.warnings.is_empty(), "{:?}", a.warnings);
+    assert_eq!(b.warnings.len(), 2, "one warning per mesh: {:?}", b.warnings);
+    assert!(b.warnings[0].contains("dropped 4 triangles"), "{}", b.warnings[0]);
+    assert!(b.warnings[0].contains("non-finite") && b.warnings[0].contains("zero-area"), "{}", b.warnings[0]);
+    assert!(b.warnings[0].contains("replaced 1 zero-length"), "{}", b.warnings[0]);
+    assert!(b.warnings[1].contains("dropped 2 triangles"), "{}", b.warnings[1]);
+    assert_eq!(a.triangle_count(), b.triangle_count());
+    for mode in [Mode::Local, Mode::Global] {
+        let (ra, rb) = (rendered(&a, mode), rendered(&b, mode));
+        assert_all_finite(&rb, "junk");
+        assert!(ra.image.mean().x > 0.01, "the quad is lit");
+        assert_eq!(ra.image.pixels, rb.image.pixels, "{mode:?}: the junk changed the image");
+    }
+
+    std::fs::write(dir.join("oob.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 7\n").unwrap();
+    let s = parse_scene(&toml("oob.obj"), &dir.join("scene.toml")).unwrap();
+    let e = World::build(&s).err().expect("an index out of range is an error").to_string();
+    assert!(e.contains("oob.obj:5"), "{e}");
+}
+
+/// Scale invariance down to and up to the ends of the f32 range. Scaling a
+/// scene by a power of two is exact in floating point (every coordinate,
+/// ray and t scales exactly), and a directional light makes the radiance
+/// independent of the scale, so the image must be the same bit for bit.
+/// What breaks it: a vector whose squared length underflows or overflows in
+/// f32 (a normal computed as normalize(p − c) on a sphere of radius 2⁻⁶⁶ or
+/// 2⁶⁶ becomes 0 or NaN, a disk's normal from its inverse transform), or an
+/// absolute epsilon anywhere. Analytic spheres and disks (intersected in f64)
+/// at 2⁻⁶⁶ and 2⁴⁰ (geometry beyond world::MAX_COORDINATE ≈ 2⁴³ is refused:
+/// obvhs's builder overflows there, see `huge_geometry_is_refused`); triangle
+/// meshes at 2⁻⁴⁰ and 2⁴⁰: the watertight test's t is a product of three
+/// coordinates, which stays within f32's normal range (≥ 2⁻¹²⁶) down to 2⁻⁴².
+#[test]
+fn scale_invariance_to_the_ends_of_f32() {
+    let toml = |k: i32, triangles: bool| {
+        let s = 2f64.powi(k);
+        let shapes = if triangles {
+            format!(
+                r#"
+                [[objects]]
+                shape = "sphere"
+                material = "m"
+                radius = {r:e}
+                tessellate = [8, 16]
+                transform = {{ rotate = {{ axis = [1, 1, 0], angle = 30 }} }}
+                [[objects]]
+                shape = "cube"
+                material = "m"
+                transform = {{ scale = {c:e}, translate = [{x:e}, 0, 0] }}
+                "#,
+                r = s,
+                c = 0.5 * s,
+                x = 2.0 * s
+            )
+        } else {
+            format!(
+                r#"
+                [[objects]]
+                shape = "sphere"
+                material = "m"
+                radius = {r:e}
+                [[objects]]
+                shape = "disk"
+                material = "m"
+                transform = {{ scale = {d:e}, rotate = {{ axis = [0, 1, 0], angle = 60 }}, translate = [{x:e}, 0, 0] }}
+                "#,
+                r = s,
+                d = 0.75 * s,
+                x = 2.0 * s
+            )
+        };
+        format!(
+            r#"
+            [render]
+            width = 32
+            height = 24
+            spp = 2
+            max_depth = 3
+            [camera]
+            eye = [{ex:e}, {ey:e}, {ez:e}]
+            target = [{tx:e}, 0, 0]
+            fov = 60
+            [materials.m]
+            kd = 0.7
+            ks = 0.2
+            shininess = 30
+            {shapes}
+            [[lights]]
+            type = "directional"
+            direction = [-1, -2, -1.5]
+            irradiance = 2
+            "#,
+            ex = 0.5 * s,
+            ey = 1.0 * s,
+            ez = 5.0 * s,
+            tx = 0.75 * s,
+        )
+    };
+    for (triangles, small) in [(false, -66), (true, -40)] {
+        for mode in [Mode::Local, Mode::Global] {
+            let reference = rendered(&world(&toml(0, triangles)), mode);
+            assert!(reference.image.mean().x > 0.02, "{}", reference.image.mean());
+            for k in [small, 40] {
+                let r = rendered(&world(&toml(k, triangles)), mode);
+                assert_all_finite(&r, "scaled");
+                let differ = r.image.pixels.iter().zip(&reference.image.pixels).filter(|(a, b)| a != b).count();
+                assert_eq!(differ, 0, "{mode:?}, scale 2^{k}, triangles {triangles}: {differ} pixels differ from scale 1");
+            }
+        }
+    }
+}
+
+/// Geometry past world::MAX_COORDINATE is a clear error, not a panic in the
+/// BVH builder (a sphere of radius 2⁶⁴ made obvhs index out of bounds).
+#[test]
+fn huge_geometry_is_refused() {
+    for object in [
+        "shape = \"sphere\"\nradius = 1.8e19",
+        "shape = \"sphere\"\ncenter = [3e14, 0, 0]",
+        "shape = \"cube\"\ntransform = { scale = 1e20 }",
+        "shape = \"disk\"\ntransform = { translate = [0, -1e30, 0] }",
+    ] {
+        let toml = format!("[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nname = \"big\"\n{object}\n");
+        let e = World::build(&scene(&toml)).err().unwrap_or_else(|| panic!("{object}: accepted")).to_string();
+        assert!(e.starts_with("big: reaches") && e.contains("must lie within ±1e13"), "{e}");
+    }
+}
