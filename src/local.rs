@@ -71,6 +71,19 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
     emitted + reflected
 }
 
+/// Shading normals against geometric normals (MODEL.md leaves it to
+/// Mitsuba 3, and this is what Mitsuba 3 does; the path tracer follows the
+/// same rule): the BRDF sees only the shading normal `ns`, flipped to the
+/// side of v (Mitsuba's `twosided` flips by the sign of the shading-frame
+/// cos θ of wi), and zero wherever l·n ≤ 0 in that frame. There is no test
+/// against the geometric normal `ng` in the BRDF. `ng` only chooses the side a
+/// shadow ray leaves from (the side facing the light, as Mitsuba's
+/// `offset_p`), so a light below a facet's plane is seen only if nothing
+/// blocks it: on a closed mesh the mesh itself does, and the terminator of a
+/// low-poly sphere follows its facets. `tests/hard_cases.rs`
+/// (`shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere`) checks this
+/// sample by sample.
+///
 /// The local model at one point: ka·Ia plus every light's shadow-tested term.
 /// `p_error` bounds the rounding error of `p`'s coordinates and `ng` is the
 /// geometric normal (both for shadow-ray origins), `ns` the shading

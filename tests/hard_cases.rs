@@ -657,3 +657,203 @@ fn huge_geometry_is_refused() {
         assert!(e.starts_with("big: reaches") && e.contains("must lie within ±1e13"), "{e}");
     }
 }
+
+// ---------------------------------------------------------------------------
+// 4. Shading normals against geometric normals
+// ---------------------------------------------------------------------------
+
+/// Ray/triangle in f64 (Möller–Trumbore): (t, b1, b2).
+fn triangle_f64(o: DVec3, d: DVec3, [a, b, c]: [DVec3; 3]) -> Option<(f64, f64, f64)> {
+    let (e1, e2) = (b - a, c - a);
+    let p = d.cross(e2);
+    let det = e1.dot(p);
+    if det == 0.0 {
+        return None;
+    }
+    let s = o - a;
+    let u = s.dot(p) / det;
+    let q = s.cross(e1);
+    let v = d.dot(q) / det;
+    let t = e2.dot(q) / det;
+    (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0).then_some((t, u, v))
+}
+
+/// The rule, which is Mitsuba 3's: the BRDF is evaluated in the *shading*
+/// frame only (`SurfaceInteraction::to_local` uses `sh_frame`; `diffuse`
+/// tests cos θ of wi and wo in that frame), and `twosided` flips the frame to
+/// the side of the viewer by the sign of the shading-frame cos θ of wi, i.e.
+/// n' = sign(ns·v)·ns. No test against the geometric normal anywhere in the
+/// BRDF or the integrator. The geometric normal enters only through
+/// visibility: a shadow ray leaves from the side of ng that faces the light
+/// (`Interaction::offset_p`: mulsign(n, dot(n, d))). So a light below the
+/// facet's plane lights the facet only if nothing is in the way, and on a
+/// closed mesh the mesh itself is in the way: on a convex mesh
+///   L = kd/π · E · max(n'·l, 0) · [l·ng_out > 0]
+/// exactly (a ray leaving a face outwards cannot meet a convex solid again;
+/// one leaving inwards must cross it). The terminator therefore follows the
+/// facets (a staircase of black facets where n'·l > 0 but l is below the
+/// facet): that band is what the model implies, and nothing else may be dark
+/// or bright. With `shadows = false` (no visibility), L = kd/π·E·max(n'·l, 0).
+///
+/// Checked sample by sample on an 8×16 sphere under a light 80° from the
+/// view direction, against an f64 ray cast and the mesh's own vertex normals.
+/// Catches: shading with ng, flipping by ng instead of ns, an extra
+/// geometric-normal test (not Mitsuba's), and shadow acne on the facets that
+/// the light grazes. Samples within 1e-6 of an edge (which facet they fall on
+/// is a matter of rounding) or with |l·ng| < 1e-5 (the shadow answer is) are
+/// left out. Tolerance 1e-5·kd/π·E: the interpolated normal is renormalised
+/// f32, its error a few 1e-7.
+#[test]
+fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
+    let toml = |shadows: bool| {
+        format!(
+            r#"
+            [render]
+            width = 96
+            height = 96
+            spp = 1
+            shadows = {shadows}
+            [camera]
+            eye = [0, 0, 4]
+            target = [0, 0, 0]
+            fov = 35
+            [materials.m]
+            kd = 0.8
+            [[objects]]
+            shape = "sphere"
+            material = "m"
+            tessellate = [8, 16]
+            transform = {{ rotate = {{ axis = [1, 0.2, 0], angle = 70 }} }}
+            [[lights]]
+            type = "directional"
+            direction = [-0.98, -0.1, 0.17]
+            irradiance = 2
+            "#
+        )
+    };
+    let l = -DVec3::new(-0.98, -0.1, 0.17).normalize();
+    let scale = 0.8 / PI * 2.0;
+    for shadows in [true, false] {
+        let w = world(&toml(shadows));
+        let r = rendered(&w, Mode::Local);
+        assert_all_finite(&r, "low-poly sphere");
+        let mesh = &w.meshes[0];
+        let normals = mesh.normals.as_ref().expect("a tessellated sphere has vertex normals");
+        let eye = w.camera.eye.as_dvec3();
+        let (mut checked, mut band, mut flipped) = (0, 0, 0);
+        for y in 0..96u32 {
+            for x in 0..96u32 {
+                let mut rng = Rng::new(0, (y * 96 + x) as u64, 0);
+                let (jx, jy) = rng.next_2d();
+                let d = w.camera.direction(x as f32 + jx, y as f32 + jy).as_dvec3();
+                let mut best: Option<(f64, usize, f64, f64)> = None;
+                for t in 0..mesh.indices.len() {
+                    let corners = mesh.corners(t).map(|p| p.as_dvec3());
+                    if let Some((tt, u, v)) = triangle_f64(eye, d, corners)
+                        && best.is_none_or(|b| tt < b.0)
+                    {
+                        best = Some((tt, t, u, v));
+                    }
+                }
+                let got = r.image.get(x, y).as_dvec3().x;
+                let Some((_, t, b1, b2)) = best else {
+                    assert_eq!(got, 0.0, "pixel ({x}, {y})");
+                    continue;
+                };
+                let [a, b, c] = mesh.corners(t).map(|p| p.as_dvec3());
+                let ng = (b - a).cross(c - a).normalize(); // outward (the front)
+                let [i, j, k] = mesh.indices[t];
+                let ns = ((1.0 - b1 - b2) * normals[i as usize].as_dvec3() + b1 * normals[j as usize].as_dvec3() + b2 * normals[k as usize].as_dvec3()).normalize();
+                let v = -d;
+                let n = if ns.dot(v) < 0.0 { -ns } else { ns };
+                if b1.min(b2).min(1.0 - b1 - b2) < 1e-6 || (shadows && l.dot(ng).abs() < 1e-5) {
+                    continue;
+                }
+                let lit = !shadows || l.dot(ng) > 0.0;
+                let expect = if lit { scale * n.dot(l).max(0.0) } else { 0.0 };
+                assert!((got - expect).abs() <= 1e-5 * scale, "shadows {shadows}, pixel ({x}, {y}): {got} vs the rule's {expect} (l·ng {}, l·n' {})", l.dot(ng), l.dot(n));
+                checked += 1;
+                band += usize::from(!lit && n.dot(l) > 0.0);
+                flipped += usize::from(ns.dot(v) < 0.0);
+            }
+        }
+        assert!(checked > 2000, "{checked}");
+        if shadows {
+            // The rule's terminator band is in the picture: samples that face
+            // the light by their shading normal but lie below it by their facet.
+            assert!(band > 20, "only {band} samples in the terminator band");
+        }
+        eprintln!("shadows {shadows}: {checked} samples, {band} in the terminator band, {flipped} with ns away from the eye");
+    }
+}
+
+// ---------------------------------------------------------------------------
+// 5. Extreme shininess
+// ---------------------------------------------------------------------------
+
+fn phong_material(kd: f32, ks: f32, alpha: f32) -> illum::scene::Material {
+    illum::scene::Material { name: "m".into(), ka: Vec3::splat(kd), kd: Vec3::splat(kd), ks: Vec3::splat(ks), shininess: alpha, emission: Vec3::ZERO }
+}
+
+/// ∫ g(θ)·2π sin θ dθ over the lobe around the normal by Simpson's rule on
+/// [0, min(π/2, 14/√(α+1))] (the lobe ∝ cos^α θ ≈ e^(−αθ²/2) is below e⁻⁹⁸
+/// past 14 widths), 40 000 intervals: its own error is far below 1e-6.
+fn lobe_integral(alpha: f32, g: impl Fn(Vec3) -> f64) -> f64 {
+    let top = (14.0 / ((alpha as f64) + 1.0).sqrt()).min(PI / 2.0);
+    let n = 40_000;
+    let h = top / n as f64;
+    let mut sum = 0.0;
+    for i in 0..=n {
+        let theta = i as f64 * h;
+        let l = DVec3::new(theta.sin(), 0.0, theta.cos()).as_vec3();
+        let w = if i == 0 || i == n { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 };
+        sum += w * g(l) * 2.0 * PI * theta.sin();
+    }
+    sum * h / 3.0
+}
+
+/// α = 0, 1, 10⁴, 10⁶. MODEL.md: the normalised lobe ks·(α+2)/(2π)·cos^α φ
+/// has cosine-weighted integral 1 at normal incidence (v = n), and the
+/// sampling density (α+1)/(2π)·cos^α φ about the mirror direction integrates
+/// to 1. Both are integrated from the renderer's own f32 functions. The
+/// tolerance, 1e-3, is the f32 evaluation's at α = 10⁶: the cosine is rounded
+/// to ±u/2 = 3e-8, so each cos^α errs by a factor e^(±α·3e-8) = ±3%; the
+/// rounding errors take both signs, and the lobe (1 − cos φ up to
+/// 14²/(2α) ≈ 1e-4) spans ~1600 f32 steps, which average them to about
+/// 3%/√1600 ≈ 1e-3. At α ≤ 10⁴ the same bound is 3e-4/40 ≈ 1e-5.
+///
+/// Sampling: 4096 stratified (u1, u2) pairs per α and a view 30° off the
+/// normal give unit directions (or a rejection below the surface), a finite
+/// positive pdf, and finite f·cos/pdf.
+#[test]
+fn extreme_shininess_lobe_integrates_and_samples_stay_valid() {
+    use illum::brdf::{phong_brdf, phong_pdf, sample_phong};
+    let n = Vec3::Z;
+    for alpha in [0.0f32, 1.0, 1e4, 1e6] {
+        let m = phong_material(0.0, 1.0, alpha);
+        let albedo = lobe_integral(alpha, |l| phong_brdf(&m, n, l, n).x as f64 * l.z as f64);
+        let tol = if alpha > 1e5 { 1e-3 } else { 2e-5 };
+        assert!((albedo - 1.0).abs() < tol, "α {alpha}: ∫ f cos = {albedo}");
+        let pdf = lobe_integral(alpha, |l| phong_pdf(&m, n, n, l) as f64);
+        assert!((pdf - 1.0).abs() < tol, "α {alpha}: ∫ pdf = {pdf}");
+
+        let m = phong_material(0.3, 0.7, alpha);
+        let v = Vec3::new(0.5, 0.0, 0.75f32.sqrt());
+        let mut accepted = 0;
+        for i in 0..64 {
+            for j in 0..64 {
+                let (u1, u2) = ((i as f32 + 0.5) / 64.0, (j as f32 + 0.5) / 64.0);
+                for u0 in [0.1, 0.9] {
+                    let Some(l) = sample_phong(&m, n, v, u0, u1, u2) else { continue };
+                    accepted += 1;
+                    assert!(l.is_finite() && (l.length() - 1.0).abs() < 1e-5 && l.z > 0.0, "α {alpha}: l {l}");
+                    let p = phong_pdf(&m, n, v, l);
+                    let f = phong_brdf(&m, n, l, v);
+                    assert!(p.is_finite() && p > 0.0, "α {alpha}: pdf {p} at {l}");
+                    assert!((f * l.z / p).is_finite(), "α {alpha}: weight at {l}");
+                }
+            }
+        }
+        assert!(accepted > 4096, "α {alpha}: {accepted}");
+    }
+}

@@ -1,0 +1,24 @@
+//! Shared by the fuzz targets: build the scene and render it tiny, in both
+//! modes. Every input must give an image or a clear error; a panic, a hang or
+//! an allocation beyond libFuzzer's RSS limit is a finding.
+
+use illum::render::{Mode, render};
+use illum::scene::Scene;
+use illum::world::World;
+
+pub fn build_and_render(mut scene: Scene) {
+    // The harness's own budget, not the renderer's limits: a tiny image.
+    let r = &mut scene.render;
+    r.width = r.width.min(4);
+    r.height = r.height.min(4);
+    r.spp = 1;
+    r.light_samples = r.light_samples.min(2);
+    if r.max_depth < 0 || r.max_depth > 4 {
+        r.max_depth = 4;
+    }
+    let Ok(world) = World::build(&scene) else { return };
+    for mode in [Mode::Local, Mode::Global] {
+        let out = render(&world, mode, &|| {});
+        assert!(out.image.is_finite(), "non-finite pixel");
+    }
+}
