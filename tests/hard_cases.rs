@@ -857,3 +857,122 @@ fn extreme_shininess_lobe_integrates_and_samples_stay_valid() {
         assert!(accepted > 4096, "α {alpha}: {accepted}");
     }
 }
+
+// ---------------------------------------------------------------------------
+// 6. Lights at the singularity
+// ---------------------------------------------------------------------------
+
+/// Renders the floor z = 0 (|x|, |y| ≤ 4, kd = 0.5) seen from 1 above with
+/// `lights`, and checks every sample against `expect(p)` (the radiance at the
+/// floor point p, in f64, and its tolerance; `None` leaves a sample out).
+fn check_floor_lights(lights: &str, expect: impl Fn(DVec3) -> Option<(f64, f64)>, what: &str) -> usize {
+    let w = world(&format!(
+        r#"
+        [render]
+        width = 48
+        height = 48
+        spp = 2
+        [camera]
+        eye = [0.01, 0.02, 1]
+        target = [0, 0, 0]
+        up = [0, 1, 0]
+        fov = 60
+        [materials.m]
+        kd = 0.5
+        [[objects]]
+        shape = "rectangle"
+        material = "m"
+        transform = {{ scale = 4 }}
+        {lights}
+        "#
+    ));
+    let r = rendered(&w, Mode::Local);
+    assert_all_finite(&r, what);
+    let eye = w.camera.eye.as_dvec3();
+    let mut checked = 0;
+    for y in 0..48u32 {
+        for x in 0..48u32 {
+            let (mut sum, mut tol) = (0.0, 0.0);
+            let mut skip = false;
+            for s in 0..2 {
+                let mut rng = Rng::new(0, (y * 48 + x) as u64, s);
+                let (jx, jy) = rng.next_2d();
+                let d = w.camera.direction(x as f32 + jx, y as f32 + jy).as_dvec3();
+                let p = eye + d * (-eye.z / d.z);
+                match expect(p) {
+                    Some((v, t)) => {
+                        sum += v;
+                        tol += t;
+                    }
+                    None => skip = true,
+                }
+            }
+            if skip {
+                continue;
+            }
+            let want = sum / 2.0;
+            let got = r.image.get(x, y).x as f64;
+            assert!((got - want).abs() <= tol / 2.0, "{what}: pixel ({x}, {y}): {got} vs {want} (tol {:e})", tol / 2.0);
+            checked += 1;
+        }
+    }
+    checked
+}
+
+/// A point light 10⁻⁶ above the floor: E = I·h/d³ with d² = ρ² + h², finite
+/// everywhere, up to I/h² = 10¹² under the light (no pixel sample lands
+/// exactly there). Tolerance: the renderer's hit point comes from f32
+/// barycentrics on triangles 8 across, ≤ 3u·8 ≈ 2e-6 off in x and y, which
+/// moves E ∝ ρ⁻³ by 3·2e-6/ρ relative; plus 1e-5 for the f32 evaluation. Exactly on the floor (h = 0): cos θ = 0 for every point, so the
+/// floor is black (and the point under the light itself has no direction to
+/// the light: no light, `sample_light` returns None). A spot exactly at its
+/// cutoff still lights (φ ≤ θc) with S = cos^e θc, 0 with a beam-width ramp
+/// (lights.rs); on the floor, samples within 10⁻⁴ rad of the cutoff or the
+/// beam width are left out (which side f32 puts them on is rounding).
+/// A directional light parallel to the floor: cos θ = 0 exactly, black;
+/// 10⁻⁷ rad from parallel: E·10⁻⁷, finite and exact to 1e-5.
+#[test]
+fn lights_at_the_singularity() {
+    let kd_pi = 0.5 / PI;
+    let point = |h: f64| {
+        move |p: DVec3| {
+            let d2 = p.x * p.x + p.y * p.y + h * h;
+            let v = kd_pi * 3.0 * h / (d2 * d2.sqrt());
+            Some((v, v * (1e-5 + 6e-6 / d2.sqrt())))
+        }
+    };
+    let n = check_floor_lights("[[lights]]\ntype = \"point\"\nposition = [0, 0, 1e-6]\nintensity = 3", point(1e-6), "point 1e-6 above");
+    assert!(n > 2000);
+    check_floor_lights("[[lights]]\ntype = \"point\"\nposition = [0, 0, 0]\nintensity = 3", |_| Some((0.0, 0.0)), "point on the floor");
+    check_floor_lights("[[lights]]\ntype = \"point\"\nposition = [0.3, -0.2, 0]\nintensity = 3", |_| Some((0.0, 0.0)), "point on the floor, off centre");
+
+    let (cutoff, beam, e) = (20f64.to_radians(), 12f64.to_radians(), 5.0);
+    let spot = |ramp: bool| {
+        move |p: DVec3| {
+            let q = DVec3::new(p.x, p.y, -1.0); // from the spot at (0, 0, 1)
+            let d = q.length();
+            let phi = (-q.z / d).acos();
+            if (phi - cutoff).abs() < 1e-4 || (ramp && (phi - beam).abs() < 1e-4) {
+                return None;
+            }
+            let falloff = if phi > cutoff { 0.0 } else { phi.cos().powf(e) };
+            let ramp = if ramp && phi > beam { (cutoff - phi) / (cutoff - beam) } else { 1.0 };
+            let lit = kd_pi * 3.0 * falloff * (1.0 / d) / (d * d);
+            // f32 evaluation, 1e-4 relative; the hit point is ≤ 2e-6 off (see
+            // above), which moves φ by ≤ 3e-6 and the ramp by 3e-6/(θc − θb).
+            Some((lit * ramp, lit * (1e-4 + 3e-6 / (cutoff - beam))))
+        }
+    };
+    let light = |extra: &str| format!("[[lights]]\ntype = \"spot\"\nposition = [0, 0, 1]\ndirection = [0, 0, -1]\nintensity = 3\ncutoff = 20\nexponent = 5\n{extra}");
+    let n = check_floor_lights(&light(""), spot(false), "spot");
+    assert!(n > 1000);
+    check_floor_lights(&light("beam_width = 12"), spot(true), "spot with a ramp");
+    // Exactly at the cutoff (the f32 cosine of 20°): S = cos⁵ 20° without a ramp, 0 with one.
+    let c = 20f32.to_radians().cos();
+    assert_eq!(illum::lights::spot_factor(c, 20.0, 5.0, None), c.powf(5.0));
+    assert!(illum::lights::spot_factor(c, 20.0, 5.0, Some(12.0)) <= 1e-3, "the ramp ends at the cutoff");
+    assert_eq!(illum::lights::spot_factor(c.next_down(), 20.0, 5.0, None), 0.0, "one ulp past the cutoff");
+
+    check_floor_lights("[[lights]]\ntype = \"directional\"\ndirection = [1, 0, 0]\nirradiance = 2", |_| Some((0.0, 0.0)), "directional, parallel");
+    check_floor_lights("[[lights]]\ntype = \"directional\"\ndirection = [1, 0, -1e-7]\nirradiance = 2", |_| Some((kd_pi * 2.0 * 1e-7, kd_pi * 2.0 * 1e-7 * 1e-5)), "directional, 1e-7 from parallel");
+}
