@@ -194,14 +194,8 @@ fn render_with_progress(world: &World, mode: Mode, label: &str) -> Rendered {
 
 /// MODEL.md: the global mode warns, once per material, when kd + ks > 1 in a channel.
 fn warn_energy(world: &World) {
-    for m in &world.materials {
-        if (m.kd + m.ks).max_element() > 1.0 {
-            eprintln!(
-                "warning: material `{}` has kd + ks > 1 in a channel ({:?}): it reflects more light than it receives",
-                m.name,
-                (m.kd + m.ks).to_array()
-            );
-        }
+    for w in world.energy_warnings() {
+        eprintln!("warning: {w}");
     }
 }
 

@@ -26,6 +26,21 @@ use crate::rng::Rng;
 use crate::scene::Rgb;
 use crate::world::{NO_LIGHT, World, spawn_origin};
 
+/// Adds a path's contribution unless it overflowed f32 (NaN or ∞). Only a
+/// material with kd + ks ≫ 1 gets there (the throughput grows by ~kd + ks a
+/// bounce; Russian roulette keeps such a path going with q = 0.95): the path
+/// is ended when its throughput overflows and a non-finite term is dropped,
+/// so the image stays finite (an underestimate of an estimate that f32 cannot
+/// hold). MODEL.md: the global mode warns about such materials
+/// (`World::energy_warnings`).
+#[inline]
+fn add(radiance: &mut Rgb, contribution: Rgb) {
+    let sum = *radiance + contribution;
+    if sum.is_finite() {
+        *radiance = sum;
+    }
+}
+
 /// Power heuristic with β = 2 (Veach 1997), for two one-sample techniques.
 #[inline]
 fn power_heuristic(a: f32, b: f32) -> f32 {
@@ -69,7 +84,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
                     }
                 }
             };
-            radiance += throughput * m.emission * weight;
+            add(&mut radiance, throughput * m.emission * weight);
         }
 
         if !within_depth(depth + 1) {
@@ -90,7 +105,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
                 continue;
             }
             if world.shadow_ray_visibility(sp.p, sp.p_error, sp.ng, ls.dir, ls.distance, rays) {
-                radiance += throughput * term;
+                add(&mut radiance, throughput * term);
             }
         }
         // Next-event estimation: one point on each area light, MIS-weighted.
@@ -115,7 +130,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
             let weight = power_heuristic(light_pdf, brdf::phong_pdf(m, n, v, l));
             let contribution = f * light.emission * (cos_theta * weight / light_pdf);
             if contribution.is_finite() && world.mutual_visibility(sp.p, sp.p_error, sp.ng, s.p, s.p_error, s.n, rays) {
-                radiance += throughput * contribution;
+                add(&mut radiance, throughput * contribution);
             }
         }
 
@@ -135,8 +150,8 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         depth += 1;
         // Russian roulette (Mitsuba's rule).
         let throughput_max = throughput.max_element();
-        if !(throughput_max > 0.0) {
-            break;
+        if !(throughput_max > 0.0) || !throughput.is_finite() {
+            break; // nothing left, or (kd + ks ≫ 1) more than f32 can hold
         }
         if depth >= rr_depth {
             let q = throughput_max.min(0.95);

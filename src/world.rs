@@ -250,6 +250,23 @@ impl World {
         })
     }
 
+    /// MODEL.md: "With kd + ks ≤ 1 in every channel no energy is created; the
+    /// global mode warns when a material breaks this." One line per material
+    /// that breaks it (the default grey and unused materials included).
+    pub fn energy_warnings(&self) -> Vec<String> {
+        self.materials
+            .iter()
+            .filter(|m| (m.kd + m.ks).max_element() > 1.0)
+            .map(|m| {
+                format!(
+                    "material `{}` has kd + ks > 1 in a channel ({:?}): it reflects more light than it receives",
+                    m.name,
+                    (m.kd + m.ks).to_array()
+                )
+            })
+            .collect()
+    }
+
     pub fn triangle_count(&self) -> usize {
         self.meshes.iter().map(|m| m.indices.len()).sum()
     }

@@ -976,3 +976,86 @@ fn lights_at_the_singularity() {
     check_floor_lights("[[lights]]\ntype = \"directional\"\ndirection = [1, 0, 0]\nirradiance = 2", |_| Some((0.0, 0.0)), "directional, parallel");
     check_floor_lights("[[lights]]\ntype = \"directional\"\ndirection = [1, 0, -1e-7]\nirradiance = 2", |_| Some((kd_pi * 2.0 * 1e-7, kd_pi * 2.0 * 1e-7 * 1e-5)), "directional, 1e-7 from parallel");
 }
+
+// ---------------------------------------------------------------------------
+// 8. Energy
+// ---------------------------------------------------------------------------
+
+/// The camera at the centre of a unit sphere, a point light of intensity π
+/// there: every camera ray meets the wall at normal incidence.
+fn furnace(kd: f64, ks: f64, alpha: f64, max_depth: i32, spp: u32) -> String {
+    format!(
+        r#"
+        [render]
+        width = 16
+        height = 16
+        spp = {spp}
+        max_depth = {max_depth}
+        [camera]
+        eye = [0, 0, 0]
+        target = [1, 0.3, 0.2]
+        fov = 90
+        [materials.wall]
+        kd = {kd:e}
+        ks = {ks:e}
+        shininess = {alpha}
+        [[objects]]
+        shape = "sphere"
+        material = "wall"
+        [[lights]]
+        type = "point"
+        position = [0, 0, 0]
+        intensity = 3.14159265358979
+        "#
+    )
+}
+
+#[test]
+fn energy_creating_materials_warn_and_stay_finite() {
+    for (kd, ks) in [(0.9, 0.3), (1e20, 1e20)] {
+        let w = world(&furnace(kd, ks, 10.0, -1, 16));
+        let warnings = w.energy_warnings();
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        assert!(warnings[0].contains("`wall` has kd + ks > 1"), "{}", warnings[0]);
+        let r = rendered(&w, Mode::Global);
+        assert_all_finite(&r, &format!("kd {kd} ks {ks}, max_depth -1"));
+    }
+    let w = world(&furnace(0.6, 0.4, 10.0, -1, 1));
+    assert!(w.energy_warnings().is_empty(), "kd + ks = 1 is allowed");
+}
+
+/// A furnace with kd + ks = 1 (kd 0.6, ks 0.4, α = 3) and the analytic value
+/// of each bounce. The camera and a point light of intensity π sit at the
+/// centre of a unit sphere, so every camera ray meets the wall at normal
+/// incidence, v = n, and the light arrives along n: with A = ks(α+2)/2,
+/// - max_depth 2 (direct): π·f_r·cos 0/1² = kd + A, exactly (no noise);
+/// - max_depth 3 adds ∫ f_r(l, n) L₁(l) cos θ dω, where L₁, the direct light
+///   leaving the wall point hit along l back towards the first point, is
+///   kd + A cos^α θ (a chord makes equal angles with both normals), so the
+///   bounce is 2∫₀¹ c (kd + A c^α)² dc = kd² + 2 kd ks + ks²(α+2)²/(4(α+1)).
+///
+/// (max_depth −1 has no finite value here: with albedo 1 at normal incidence
+/// every bounce adds about as much again.) Each pixel's estimator has the same
+/// distribution (the sphere is symmetric about the camera and light), so the
+/// image mean is tested with the pooled per-sample variance: z < 4.
+#[test]
+fn furnace_with_kd_plus_ks_one_converges_to_its_analytic_value() {
+    let (kd, ks, alpha) = (0.6f64, 0.4f64, 3.0f64);
+    let a = ks * (alpha + 2.0) / 2.0;
+    let direct = kd + a;
+    let bounce = kd * kd + 2.0 * kd * ks + ks * ks * (alpha + 2.0).powi(2) / (4.0 * (alpha + 1.0));
+    let r = rendered(&world(&furnace(kd, ks, alpha, 2, 4)), Mode::Global);
+    assert_all_finite(&r, "furnace depth 2");
+    for p in &r.image.pixels {
+        assert!((p.x as f64 - direct).abs() < 1e-5 * direct, "depth 2: {} vs {direct}", p.x);
+    }
+    let spp = 256;
+    let r = rendered(&world(&furnace(kd, ks, alpha, 3, spp)), Mode::Global);
+    assert_all_finite(&r, "furnace depth 3");
+    let n = r.image.pixels.len() as f64;
+    let mean = r.image.pixels.iter().map(|p| p.x as f64).sum::<f64>() / n;
+    let variance = r.variance.pixels.iter().map(|v| v.x as f64).sum::<f64>() / n;
+    let se = (variance / (spp as f64 * n)).sqrt();
+    let z = (mean - (direct + bounce)) / se;
+    assert!(z.abs() < 4.0, "depth 3: {mean} vs {} (se {se:e}, z {z})", direct + bounce);
+}
