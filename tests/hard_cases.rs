@@ -1059,3 +1059,178 @@ fn furnace_with_kd_plus_ks_one_converges_to_its_analytic_value() {
     let z = (mean - (direct + bounce)) / se;
     assert!(z.abs() < 4.0, "depth 3: {mean} vs {} (se {se:e}, z {z})", direct + bounce);
 }
+
+// ---------------------------------------------------------------------------
+// 7. Degenerate cameras
+// ---------------------------------------------------------------------------
+
+/// A camera inside a closed object is legitimate and sees the inside: inside
+/// a sphere of radius 2 (kd 0.5) with a point light of intensity 4 at its
+/// centre, every camera ray meets the wall at normal incidence, so every
+/// pixel is kd/π·I/r² = 0.5/π exactly (local mode; no sample may be black,
+/// which back-face culling or a shadow ray blocked by the wall itself would
+/// give). Tolerance 1e-5: f32 evaluation.
+///
+/// The clear errors, each naming its field: `up` parallel to the view
+/// direction (also the default up looking straight down), `fov` 0, 180, more,
+/// or negative, and a singular `matrix`. Legitimate but extreme cameras render
+/// finite images: fov 10⁻⁶° and 179.999°, and an up 10⁻⁴ rad from the view
+/// direction (look_at is computed in f64).
+#[test]
+fn degenerate_cameras() {
+    let inside = |camera: &str| {
+        format!(
+            r#"
+            [render]
+            width = 16
+            height = 12
+            spp = 2
+            [camera]
+            {camera}
+            [materials.m]
+            kd = 0.5
+            [[objects]]
+            shape = "sphere"
+            radius = 2
+            material = "m"
+            center = [0.1, 0.2, 0.3]
+            [[lights]]
+            type = "point"
+            position = [0.1, 0.2, 0.3]
+            intensity = 4
+            "#
+        )
+    };
+    let expect = 0.5 / PI;
+    let r = rendered(&world(&inside("eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]")), Mode::Local);
+    assert_all_finite(&r, "inside");
+    for p in &r.image.pixels {
+        assert!((p.x as f64 - expect).abs() < 1e-5 * expect, "inside the sphere: {} vs {expect}", p.x);
+    }
+    // Off centre inside, the image is no longer uniform, but nothing is black.
+    let r = rendered(&world(&inside("eye = [1.2, -0.5, 0.3]\ntarget = [0, 1, 0]")), Mode::Local);
+    assert!(r.image.pixels.iter().all(|p| p.x > 0.0), "a black pixel inside the sphere");
+
+    for (camera, field, text) in [
+        ("eye = [0, 0, 0]\ntarget = [0, 0, 1]\nup = [0, 0, 2]", "camera.up", "parallel to the view direction"),
+        ("eye = [0, 5, 0]\ntarget = [0, 0, 0]", "camera.up", "parallel to the view direction"),
+        ("eye = [0, 0, 0]\ntarget = [0, 0, 1]\nup = [0, 0, -1]", "camera.up", "parallel"),
+        ("eye = [0, 0, 0]\ntarget = [0, 0, 0]", "camera.target", "zero-length"),
+        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 0", "camera.fov", "(0, 180)"),
+        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 180", "camera.fov", "(0, 180)"),
+        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 270", "camera.fov", "(0, 180)"),
+        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = -30", "camera.fov", "(0, 180)"),
+        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = nan", "camera.fov", "finite"),
+        ("matrix = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]", "camera.matrix", "singular"),
+        ("matrix = [[1, 0, 0, 0], [0, 1, 0, 0], [1, 1, 0, 0], [0, 0, 0, 1]]", "camera.matrix", "singular"),
+        ("matrix = [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]]", "camera.matrix", "scale"),
+    ] {
+        let e = parse_scene(&inside(camera), Path::new("cam.toml")).err().unwrap_or_else(|| panic!("accepted: {camera}")).to_string();
+        assert!(e.starts_with("cam.toml:") && e.contains(&format!(": {field}: ")) && e.contains(text), "{camera}: {e}");
+    }
+
+    let tilted = 1e-4f64;
+    for camera in [
+        "eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]\nfov = 1e-6".to_string(),
+        "eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]\nfov = 179.999".to_string(),
+        format!("eye = [0.1, 0.2, 0.3]\ntarget = [0.1, 0.2, 2]\nup = [{:e}, 0, 1]", tilted.tan()),
+    ] {
+        let r = rendered(&world(&inside(&camera)), Mode::Local);
+        assert_all_finite(&r, &camera);
+        assert!(r.image.pixels.iter().all(|p| p.x > 0.0), "{camera}: black pixels");
+    }
+}
+
+// ---------------------------------------------------------------------------
+// 9. Random rays against brute force, through the world
+// ---------------------------------------------------------------------------
+
+/// The world's BVH primitives as `Primitive`s, in the world's order.
+fn world_primitives(w: &World) -> Vec<Primitive> {
+    use illum::world::PrimRef;
+    w.prims
+        .iter()
+        .map(|p| match *p {
+            PrimRef::Triangle { mesh, tri } => Primitive::Triangle(w.meshes[mesh as usize].corners(tri as usize)),
+            PrimRef::Sphere(i) => Primitive::Sphere { center: w.spheres[i as usize].center, radius: w.spheres[i as usize].radius },
+            PrimRef::Disk(i) => Primitive::Disk { to_local: w.disks[i as usize].to_local },
+        })
+        .collect()
+}
+
+mod world_vs_brute_force {
+    use super::*;
+    use glam::{Mat4, Quat};
+    use illum::scene::{Object, Shape};
+    use proptest::prelude::*;
+
+    fn random_scene(rng: &mut Rng, n: usize, scale: f32, offset: Vec3) -> Scene {
+        let mut s = scene("[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"cube\"\n");
+        s.objects.clear();
+        let mut u = || rng.next_f32();
+        for i in 0..n {
+            let centre = offset + scale * Vec3::new(u() * 2.0 - 1.0, u() * 2.0 - 1.0, u() * 2.0 - 1.0);
+            let size = scale * 10f32.powf(-2.0 * u());
+            let axis = Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5 + 1e-3).normalize();
+            let rot = Quat::from_axis_angle(axis, u() * 6.283);
+            let stretch = Vec3::new(size, size * (0.1 + u()), size * (0.1 + u()));
+            let to_world = Mat4::from_scale_rotation_translation(stretch, rot, centre);
+            let (shape, to_world) = match i % 5 {
+                0 => (Shape::Sphere { center: centre, radius: size, tessellate: None }, Mat4::IDENTITY),
+                1 => (Shape::Sphere { center: Vec3::ZERO, radius: 1.0, tessellate: Some((3 + (u() * 6.0) as u32, 3 + (u() * 9.0) as u32)) }, to_world),
+                2 => (Shape::Disk, to_world),
+                3 => (Shape::Rectangle, to_world),
+                _ => (Shape::Cube, to_world),
+            };
+            s.objects.push(Object { name: format!("o{i}"), shape, material: None, to_world });
+        }
+        s
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+        /// Random rectangles, cubes, tessellated and analytic spheres and
+        /// disks at random scales (10⁻³…10³) and offsets (0 or 10³ scales away),
+        /// built by `World::build`; random rays, half aimed at a primitive's
+        /// vertex or centre. The world's BVH closest hit equals the brute-force
+        /// loop over the world's primitives: same primitive (another only at
+        /// the same t within 1e-5 relative, an exact tie), t within 1e-5
+        /// relative (both run the same f32 primitive tests, so in fact t is
+        /// bit-identical unless the tie is broken differently); and occluded()
+        /// agrees with the brute-force any hit, with and without a finite tmax.
+        #[test]
+        fn world_bvh_matches_brute_force(seed in any::<u64>(), n in 1usize..40, log_scale in -3.0f32..3.0, far in any::<bool>()) {
+            let mut rng = Rng::new(seed, 1, 2);
+            let scale = 10f32.powf(log_scale);
+            let offset = if far { random_unit(&mut rng).as_vec3() * scale * 1e3 } else { Vec3::ZERO };
+            let w = World::build(&random_scene(&mut rng, n, scale, offset)).unwrap();
+            let prims = world_primitives(&w);
+            for k in 0..64 {
+                let o = offset + random_unit(&mut rng).as_vec3() * scale * 2.0 * rng.next_f32();
+                let dir = if k % 2 == 0 {
+                    random_unit(&mut rng).as_vec3()
+                } else {
+                    let target = match prims[(rng.next_u64() % prims.len() as u64) as usize] {
+                        Primitive::Triangle([a, b, c]) => [a, b, c][(rng.next_u64() % 3) as usize],
+                        Primitive::Sphere { center, radius } => center + radius * random_unit(&mut rng).as_vec3(),
+                        Primitive::Disk { to_local } => to_local.inverse().transform_point3(Vec3::ZERO),
+                    };
+                    target - o
+                };
+                let tmax = if k % 3 == 0 { scale * 2.0 * rng.next_f32() / dir.length().max(1e-30) } else { f32::INFINITY };
+                let ray = Ray::new(o, dir, tmax);
+                let (got, want) = (w.bvh.closest_hit(&ray), closest_hit_brute_force(&prims, &ray));
+                match (got, want) {
+                    (None, None) => {}
+                    (Some(g), Some(b)) => {
+                        prop_assert!((g.t - b.t).abs() <= 1e-5 * b.t, "t: bvh {g:?} brute force {b:?} for {ray:?}");
+                        prop_assert!(g.prim == b.prim || g.t == b.t, "primitive: bvh {g:?} brute force {b:?} for {ray:?}");
+                    }
+                    _ => prop_assert!(false, "bvh {got:?} brute force {want:?} for {ray:?}"),
+                }
+                prop_assert_eq!(w.bvh.occluded(&ray), occluded_brute_force(&prims, &ray), "occluded for {:?}", ray);
+            }
+        }
+    }
+}

@@ -7,6 +7,19 @@ use illum::scene::Scene;
 use illum::world::World;
 
 pub fn build_and_render(mut scene: Scene) {
+    // The harness's time budget: a tessellation the parser allows (up to 2^24
+    // quads) takes seconds to build; the limit itself is tested in tests/.
+    let quads: u64 = scene
+        .objects
+        .iter()
+        .map(|o| match o.shape {
+            illum::scene::Shape::Sphere { tessellate: Some((r, s)), .. } => u64::from(r) * u64::from(s),
+            _ => 0,
+        })
+        .sum();
+    if quads > 1 << 16 {
+        return;
+    }
     // The harness's own budget, not the renderer's limits: a tiny image.
     let r = &mut scene.render;
     r.width = r.width.min(4);

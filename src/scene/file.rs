@@ -852,6 +852,24 @@ impl Cx<'_> {
                 "none given: a scene needs at least one [[objects]] entry (and a [camera])",
             ));
         }
+        // Tessellated spheres together: at most 2^24 quads (2^25 triangles,
+        // about 10 GB built with the BVH), or 100 spheres of 2^24 each would
+        // ask for a terabyte.
+        let mut quads = 0u64;
+        for (i, o) in objects.iter().enumerate() {
+            if let Shape::Sphere { tessellate: Some((rings, segments)), .. } = o.shape {
+                quads += u64::from(rings) * u64::from(segments);
+                if quads > 1 << 24 {
+                    let o = &raw.objects[i];
+                    let span = o.get_ref().tessellate.as_ref().map_or(o.span(), |t| t.span());
+                    return Err(self.err(
+                        span,
+                        &format!("objects[{i}].tessellate"),
+                        format!("too large: the tessellated spheres up to this one have {quads} quads, at most 2^24 in a scene"),
+                    ));
+                }
+            }
+        }
         Ok(Scene {
             path: self.file.to_path_buf(),
             model,
