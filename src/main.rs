@@ -150,7 +150,8 @@ impl Overrides {
         check_render(r).map_err(|(field, message)| {
             let flag = field.replace('_', "-");
             if flag.is_empty() { message } else { format!("--{flag}: {message}") }
-        })
+        })?;
+        illum::render::check_memory(r.width, r.height, illum::render::machine_memory())
     }
 }
 

@@ -117,6 +117,34 @@ where
     }
 }
 
+/// Bytes per pixel a render holds at its peak: the rows as they finish (mean
+/// and variance, 2 × 12 bytes), the two images they are copied into (24),
+/// and an output buffer (≤ 12: EXR's f32 RGB). The scene limits
+/// (`check_render`: at most 2^28 pixels) keep this under 16 GB.
+pub const PEAK_BYTES_PER_PIXEL: u64 = 60;
+
+/// The machine's memory (MemTotal of /proc/meminfo), if known.
+pub fn machine_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Refuses, before anything is allocated, an image that would need more
+/// memory than `available` bytes (the machine's, from [`machine_memory`]).
+pub fn check_memory(width: u32, height: u32, available: Option<u64>) -> Result<(), String> {
+    let need = u64::from(width) * u64::from(height) * PEAK_BYTES_PER_PIXEL;
+    match available {
+        Some(have) if need > have => Err(format!(
+            "image too large for this machine: {width} × {height} pixels need about {:.1} GiB, it has {:.1} GiB",
+            need as f64 / (1u64 << 30) as f64,
+            have as f64 / (1u64 << 30) as f64
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// Renders `world` in `mode`.
 pub fn render(world: &World, mode: Mode, on_row: &(dyn Fn() + Sync)) -> Rendered {
     match mode {

@@ -1234,3 +1234,52 @@ mod world_vs_brute_force {
         }
     }
 }
+
+// ---------------------------------------------------------------------------
+// Bad input: sizes
+// ---------------------------------------------------------------------------
+
+/// An image too large is refused before anything is allocated: by the scene
+/// limits (2^28 pixels, 2^40 samples: `check_render`, in the parser and for
+/// the command line's overrides) and by the machine's memory
+/// (`check_memory`, 60 bytes a pixel at the peak). The command line answers
+/// at once with the message: a process that tried to allocate 65536² pixels
+/// (250 GiB) would be killed or take minutes, not exit 1 within seconds.
+#[test]
+fn oversized_images_are_refused_before_allocating() {
+    use illum::render::{PEAK_BYTES_PER_PIXEL, check_memory};
+    use illum::scene::file::check_render;
+    let mut r = illum::scene::RenderSettings { width: 16384, height: 16384, ..Default::default() };
+    assert!(check_render(&r).is_ok(), "2^28 pixels are allowed");
+    r.height += 1;
+    assert!(check_render(&r).unwrap_err().1.contains("image too large"));
+    let r = illum::scene::RenderSettings { width: 1024, height: 1024, spp: 1 << 21, ..Default::default() };
+    assert!(check_render(&r).unwrap_err().1.contains("samples"));
+    // A machine of 1 GiB takes 1024² pixels (60 MiB), not 8192² (3.75 GiB).
+    assert!(check_memory(1024, 1024, Some(1 << 30)).is_ok());
+    let e = check_memory(8192, 8192, Some(1 << 30)).unwrap_err();
+    assert!(e.contains("need about 3.8 GiB, it has 1.0 GiB"), "{e}");
+    assert_eq!(check_memory(8192, 8192, None), Ok(()), "unknown memory: the scene limits alone");
+    assert!(16384u64 * 16384 * PEAK_BYTES_PER_PIXEL < 16 << 30);
+
+    let dir = scratch("oversized");
+    let file = dir.join("s.toml");
+    std::fs::write(&file, "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\n").unwrap();
+    for (args, text) in [
+        (vec!["--width", "65536", "--height", "65536"], "image too large"),
+        (vec!["--spp", "4294967295"], "samples"),
+    ] {
+        let start = std::time::Instant::now();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_illum"))
+            .args(["render", file.to_str().unwrap(), "-o", dir.join("o.png").to_str().unwrap()])
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(text), "{args:?}: {stderr}");
+        assert!(start.elapsed().as_secs() < 20, "{args:?}: took {:?}", start.elapsed());
+    }
+    std::fs::write(&file, "[render]\nwidth = 100000\nheight = 100000\n[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\n").unwrap();
+    let e = illum::scene::load_scene(&file).unwrap_err().to_string();
+    assert!(e.contains("s.toml:1: render: image too large"), "{e}");
+}
