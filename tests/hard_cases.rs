@@ -24,10 +24,6 @@ fn rendered(w: &World, mode: Mode) -> Rendered {
     render(w, mode, &|| {})
 }
 
-fn assets() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets"))
-}
-
 /// Every pixel finite and no sample dropped as NaN/∞ by the image loop.
 fn assert_all_finite(r: &Rendered, what: &str) {
     assert_eq!(r.stats.non_finite_samples, 0, "{what}: NaN/∞ samples, first at {:?}", r.stats.first_non_finite);
@@ -1159,8 +1155,9 @@ fn world_primitives(w: &World) -> Vec<Primitive> {
 }
 
 mod world_vs_brute_force {
-    use super::*;
+    use super::{Primitive, Ray, Scene, Vec3, World, closest_hit_brute_force, occluded_brute_force, random_unit, scene, world_primitives};
     use glam::{Mat4, Quat};
+    use illum::rng::Rng;
     use illum::scene::{Object, Shape};
     use proptest::prelude::*;
 
@@ -1172,7 +1169,7 @@ mod world_vs_brute_force {
             let centre = offset + scale * Vec3::new(u() * 2.0 - 1.0, u() * 2.0 - 1.0, u() * 2.0 - 1.0);
             let size = scale * 10f32.powf(-2.0 * u());
             let axis = Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5 + 1e-3).normalize();
-            let rot = Quat::from_axis_angle(axis, u() * 6.283);
+            let rot = Quat::from_axis_angle(axis, u() * std::f32::consts::TAU);
             let stretch = Vec3::new(size, size * (0.1 + u()), size * (0.1 + u()));
             let to_world = Mat4::from_scale_rotation_translation(stretch, rot, centre);
             let (shape, to_world) = match i % 5 {
@@ -1260,7 +1257,7 @@ fn oversized_images_are_refused_before_allocating() {
     let e = check_memory(8192, 8192, Some(1 << 30)).unwrap_err();
     assert!(e.contains("need about 3.8 GiB, it has 1.0 GiB"), "{e}");
     assert_eq!(check_memory(8192, 8192, None), Ok(()), "unknown memory: the scene limits alone");
-    assert!(16384u64 * 16384 * PEAK_BYTES_PER_PIXEL < 16 << 30);
+    const { assert!(16384u64 * 16384 * PEAK_BYTES_PER_PIXEL < 16 << 30) };
 
     let dir = scratch("oversized");
     let file = dir.join("s.toml");
