@@ -45,7 +45,7 @@ pub struct SurfacePoint {
 pub enum BuildError {
     #[error("{object}: {source}")]
     Mesh { object: String, source: mesh::MeshError },
-    #[error("{object}: reaches {extent:e} from the origin; geometry must lie within ±{MAX_COORDINATE:e}")]
+    #[error("{object}: reaches {extent:.3e} from the origin; geometry must lie within ±{MAX_COORDINATE:e}")]
     OutOfRange { object: String, extent: f64 },
 }
 
