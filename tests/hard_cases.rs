@@ -1280,3 +1280,91 @@ fn oversized_images_are_refused_before_allocating() {
     let e = illum::scene::load_scene(&file).unwrap_err().to_string();
     assert!(e.contains("s.toml:1: render: image too large"), "{e}");
 }
+
+/// The spawn offset on its own (`world::spawn_origin`, which replaced the
+/// Wächter–Binder offset): rays leaving a triangle from a hit point computed
+/// as the renderer computes it (f32 barycentrics, `barycentric_error`) never
+/// hit that triangle or its coplanar neighbour across a shared edge, for
+/// triangles 10⁻⁴ … 10⁵ across, 0 … 10⁵ from the origin, any orientation, any
+/// direction into the side left, grazing ones included (cos down to 10⁻⁶);
+/// the same for analytic spheres (outwards: no hit; inwards: only the far
+/// side) through `World::surface_point`. 4·10⁵ rays.
+#[test]
+fn spawned_rays_never_hit_their_own_surface() {
+    use illum::world::{barycentric_error, spawn_origin};
+    let mut rng = Rng::new(11, 0, 0);
+    let mut uniform = |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f32() as f64;
+    let mut tested = 0;
+    let mut failures = Vec::new();
+    for i in 0..300_000 {
+        let size = 10f64.powf(uniform(-4.0, 5.0));
+        let dist = if i % 8 == 0 { 0.0 } else { 10f64.powf(uniform(-4.0, 5.0)) };
+        let mut r2 = Rng::new(12, i, 0);
+        let centre = random_unit(&mut r2) * dist;
+        let (e1, e2) = (random_unit(&mut r2) * size, random_unit(&mut r2) * size);
+        let [a, b, c, d] = [centre, centre + e1, centre + e1 + e2, centre + e2].map(|p| p.as_vec3());
+        let n64 = (b - a).as_dvec3().cross((c - a).as_dvec3());
+        if !(n64.length() > 1e-2 * (b - a).length() as f64 * (c - a).length() as f64) {
+            continue; // a sliver after rounding
+        }
+        let n = n64.normalize();
+        // The point, as World::surface_point computes it.
+        let (b1, b2) = (r2.next_f32(), r2.next_f32());
+        let (b1, b2) = if b1 + b2 > 1.0 { (1.0 - b1, 1.0 - b2) } else { (b1, b2) };
+        let b0 = 1.0 - b1 - b2;
+        let p = a * b0 + b * b1 + c * b2;
+        let err = barycentric_error(a, b, c, b0, b1, b2);
+        let side = if i % 2 == 0 { n } else { -n };
+        let mut dir = random_unit(&mut r2);
+        if dir.dot(side) < 0.0 {
+            dir = -dir;
+        }
+        if i % 4 == 0 {
+            // Grazing: cos θ between 1e-6 and 1e-2 from the plane.
+            let t = (dir - side * dir.dot(side)).normalize();
+            let cos = 10f64.powf(-6.0 + 4.0 * r2.next_f32() as f64);
+            dir = (t * (1.0 - cos * cos).sqrt() + side * cos).normalize();
+        }
+        let o = spawn_origin(p, err, side.as_vec3());
+        let ray = Ray::infinite(o, dir.as_vec3());
+        let quad = [Primitive::Triangle([a, b, c]), Primitive::Triangle([a, c, d])];
+        if let Some(h) = closest_hit_brute_force(&quad, &ray) {
+            failures.push(format!("triangle {:?} p {p} o {o} dir {dir}: {h:?}", [a, b, c]));
+        }
+        tested += 1;
+    }
+    assert!(tested > 250_000, "{tested}");
+
+    // Spheres, through the world (surface_point re-projects the hit).
+    for i in 0..100_000u64 {
+        let mut r2 = Rng::new(13, i, 0);
+        let dist = if i % 8 == 0 { 0.0 } else { 10f64.powf(-4.0 + 9.0 * r2.next_f32() as f64) };
+        let centre = (random_unit(&mut r2) * dist).as_vec3();
+        let radius = (10f64.powf(-4.0 + 9.0 * r2.next_f32() as f64)).max(1e-3 * dist) as f32;
+        let w = world(&format!("[camera]\neye = [0, 0, 1]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\ncenter = [{:e}, {:e}, {:e}]\nradius = {radius:e}\n", centre.x, centre.y, centre.z));
+        let s = w.spheres[0];
+        // A camera ray from outside to a random point of the sphere.
+        let target = s.center.as_dvec3() + random_unit(&mut r2) * s.radius as f64;
+        let from = target + random_unit(&mut r2) * s.radius as f64 * 3.0;
+        let ray = Ray::infinite(from.as_vec3(), (target - from).as_vec3());
+        let Some(hit) = w.bvh.closest_hit(&ray) else { continue };
+        let sp = w.surface_point(&ray, &hit);
+        let outwards = i % 2 == 0;
+        let side = if outwards { sp.ng } else { -sp.ng };
+        let mut dir = random_unit(&mut r2).as_vec3();
+        if dir.dot(side) < 0.0 {
+            dir = -dir;
+        }
+        let o = spawn_origin(sp.p, sp.p_error, side);
+        let h = w.bvh.closest_hit(&Ray::infinite(o, dir));
+        let ok = match h {
+            None => outwards,
+            // Inwards, the far side: at least a chord of length 2r·cos θ away.
+            Some(h) => !outwards && h.t as f64 >= 0.5 * 2.0 * s.radius as f64 * dir.dot(side) as f64,
+        };
+        if !ok {
+            failures.push(format!("sphere {s:?} p {} o {o} dir {dir} outwards {outwards}: {h:?}", sp.p));
+        }
+    }
+    assert!(failures.is_empty(), "{} self-hits, e.g.\n{}", failures.len(), failures[..failures.len().min(5)].join("\n"));
+}
