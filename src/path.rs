@@ -18,6 +18,11 @@
 //!
 //! The ambient light is dropped: it stands in for the indirect light that
 //! this mode computes.
+//!
+//! Shading normals follow Mitsuba 3's rule, as in the local mode (see
+//! `local::shade_point`): the BRDF, its sampling and its pdf see only the
+//! shading normal flipped to the side of v; the geometric normal only picks
+//! the side a spawned ray leaves from (`world::spawn_origin`).
 
 use crate::brdf;
 use crate::intersect::Ray;
