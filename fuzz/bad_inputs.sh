@@ -45,6 +45,8 @@ add widthzero      "[render]\nwidth = 0\n$cam\n$obj\n"
 add maxdepthzero   "[render]\nmax_depth = 0\n$cam\n$obj\n"
 add hugeimage      "[render]\nwidth = 100000\nheight = 100000\n$cam\n$obj\n"
 add hugespp        "[render]\nspp = 4000000000\n$cam\n$obj\n"
+add hugerrdepth    "[render]\nrr_depth = 4000000000\nmax_depth = -1\n$cam\n$obj\n"
+add hugelightsamples "[render]\nlight_samples = 4000000000\n$cam\n$obj\n"
 add hugetess       "$cam\n[[objects]]\nshape = \"sphere\"\ntessellate = [100000, 100000]\n"
 add manytess       "$cam\n$(for i in 1 2 3 4 5; do printf '[[objects]]\nshape = "sphere"\ntessellate = [2048, 2048]\n'; done)\n"
 add hugegeometry   "$cam\n[[objects]]\nshape = \"sphere\"\nradius = 1e20\n"
@@ -89,6 +91,8 @@ declare -A what=(
     [maxdepthzero]="max_depth = 0"
     [hugeimage]="100000 × 100000 pixels"
     [hugespp]="4·10⁹ spp"
+    [hugerrdepth]="rr_depth = 4·10⁹ with max_depth −1"
+    [hugelightsamples]="light_samples = 4·10⁹"
     [hugetess]="tessellate = [100000, 100000]"
     [manytess]="five spheres of 2048 × 2048"
     [hugegeometry]="a sphere of radius 1e20"
@@ -111,7 +115,7 @@ echo "|---|---|---|---|"
 for c in "${cases[@]}"; do
     # A small image, except where the size itself is the bad input.
     case "$c" in
-        hugespp|hugeimage|widthzero|kdks) size=() ;;
+        hugespp|hugeimage|widthzero|kdks|hugelightsamples) size=() ;;
         *) size=(--width 16 --height 16 --spp 2) ;;
     esac
     mode=()

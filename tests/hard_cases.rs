@@ -1368,3 +1368,24 @@ fn spawned_rays_never_hit_their_own_surface() {
     }
     assert!(failures.is_empty(), "{} self-hits, e.g.\n{}", failures.len(), failures[..failures.len().min(5)].join("\n"));
 }
+
+/// No input makes a render run without end. Before rr_depth only max_depth
+/// ends a path; with max_depth = −1 in a closed furnace of albedo 1 (kd = 1:
+/// the throughput stays exactly 1), a path runs rr_depth bounces, so rr_depth
+/// is at most 1000 (4·10⁹ was accepted): at 1000 such a render finishes, with
+/// every pixel finite and at least rr_depth − 1 = 999 (each bounce adds the
+/// direct light kd·I/(π r²) = 1 before roulette can stop it). Shadow rays to
+/// area lights, pixels × spp × light_samples, are capped at 2⁴⁰ like the
+/// samples.
+#[test]
+fn path_length_and_shadow_ray_count_are_bounded() {
+    let text = furnace(1.0, 0.0, 1.0, -1, 1).replace("max_depth = -1", "max_depth = -1\nrr_depth = 1000\nwidth = 4\nheight = 4");
+    let text = text.replacen("width = 16\n", "", 1).replacen("height = 16\n", "", 1);
+    let r = rendered(&world(&text), Mode::Global);
+    assert_all_finite(&r, "albedo-1 furnace, rr_depth 1000");
+    assert!(r.image.pixels.iter().all(|p| p.x >= 999.0), "{:?}", r.image.pixels[0]);
+    let e = parse_scene(&text.replace("rr_depth = 1000", "rr_depth = 1001"), Path::new("f.toml")).unwrap_err().to_string();
+    assert!(e.contains("render.rr_depth: must be at most 1000"), "{e}");
+    let e = parse_scene(&text.replace("rr_depth = 1000", "light_samples = 4000000000").replace("spp = 1\n", "spp = 1000\n"), Path::new("f.toml")).unwrap_err().to_string();
+    assert!(e.contains("render.light_samples: too large"), "{e}");
+}

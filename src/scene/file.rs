@@ -57,7 +57,9 @@
 //!   camera-to-world transformation are not allowed!") a camera matrix must be
 //!   a rotation (or reflection) and a translation: `M·Mᵀ = I` within 1e-3, as
 //!   Mitsuba's `has_scale` tests it.
-//! * `rr_depth` must be ≥ 1 (Mitsuba's path integrator refuses 0);
+//! * `rr_depth` must be ≥ 1 (Mitsuba's path integrator refuses 0) and at
+//!   most 1000 (with max_depth = -1 nothing else ends a path before it);
+//!   pixels × spp × light_samples at most 2^40, as pixels × spp;
 //!   `max_depth` is -1 or ≥ 1 (0 would render nothing).
 //! * A transform `rotate` is Mitsuba's `Transform4f::rotate`: right-handed, the
 //!   angle in degrees, counter-clockwise seen from the tip of the axis.
@@ -143,6 +145,9 @@ pub fn parse_scene(text: &str, path: &Path) -> Result<Scene, SceneError> {
     cx.scene(raw)
 }
 
+/// The largest `rr_depth` (see `check_render`).
+pub const MAX_RR_DEPTH: u32 = 1000;
+
 /// The limits on `[render]` (after the command line's overrides, too):
 /// `Err((field, message))` names the first one broken, `field` being the name
 /// inside `[render]` (`"width"`, …) or `""` for the image size as a whole.
@@ -166,6 +171,15 @@ pub fn check_render(r: &RenderSettings) -> Result<(), (&'static str, String)> {
     if r.rr_depth == 0 {
         return Err(("rr_depth", "must be ≥ 1 (as in Mitsuba), got 0".into()));
     }
+    // Without a depth limit only Russian roulette ends a path, and before
+    // rr_depth nothing does: in a closed scene of albedo 1 a path would run
+    // rr_depth bounces (4·10⁹ at most), a hang. 1000 bounds it.
+    if r.rr_depth > MAX_RR_DEPTH {
+        return Err((
+            "rr_depth",
+            format!("must be at most {MAX_RR_DEPTH} (paths are never that long; a larger one could run without end), got {}", r.rr_depth),
+        ));
+    }
     let pixels = u64::from(r.width) * u64::from(r.height);
     if pixels > 1 << 28 {
         return Err((
@@ -175,6 +189,17 @@ pub fn check_render(r: &RenderSettings) -> Result<(), (&'static str, String)> {
                 r.width,
                 r.height,
                 1u64 << 28
+            ),
+        ));
+    }
+    // Shadow rays to area lights: spp × light_samples per pixel and light.
+    let light_samples = u128::from(pixels) * u128::from(r.spp) * u128::from(r.light_samples);
+    if light_samples > 1 << 40 && r.light_samples > 1 {
+        return Err((
+            "light_samples",
+            format!(
+                "too large: {} × {} pixels × {} spp × {} light samples = {light_samples} shadow rays per area light, at most 2^40",
+                r.width, r.height, r.spp, r.light_samples
             ),
         ));
     }
