@@ -3,6 +3,9 @@
 //! form); each names the bug it would catch. Tolerances are derived in the
 //! comments from float error bounds or standard errors.
 
+// `!(x > y)` on purpose: true for NaN too (as in the crate).
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use glam::{DVec3, Vec3};
 use illum::intersect::{Primitive, Ray, closest_hit_brute_force, occluded_brute_force};
 use illum::render::{Mode, Rendered, render};
