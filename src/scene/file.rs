@@ -192,17 +192,6 @@ pub fn check_render(r: &RenderSettings) -> Result<(), (&'static str, String)> {
             ),
         ));
     }
-    // Shadow rays to area lights: spp × light_samples per pixel and light.
-    let light_samples = u128::from(pixels) * u128::from(r.spp) * u128::from(r.light_samples);
-    if light_samples > 1 << 40 && r.light_samples > 1 {
-        return Err((
-            "light_samples",
-            format!(
-                "too large: {} × {} pixels × {} spp × {} light samples = {light_samples} shadow rays per area light, at most 2^40",
-                r.width, r.height, r.spp, r.light_samples
-            ),
-        ));
-    }
     let samples = u128::from(pixels) * u128::from(r.spp);
     if samples > 1 << 40 {
         return Err((
@@ -213,6 +202,17 @@ pub fn check_render(r: &RenderSettings) -> Result<(), (&'static str, String)> {
                 r.height,
                 r.spp,
                 1u64 << 40
+            ),
+        ));
+    }
+    // Shadow rays to area lights: spp × light_samples per pixel and light.
+    let light_samples = u128::from(pixels) * u128::from(r.spp) * u128::from(r.light_samples);
+    if light_samples > 1 << 40 {
+        return Err((
+            "light_samples",
+            format!(
+                "too large: {} × {} pixels × {} spp × {} light samples = {light_samples} shadow rays per area light, at most 2^40",
+                r.width, r.height, r.spp, r.light_samples
             ),
         ));
     }
