@@ -23,7 +23,7 @@ use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::rng::Rng;
 use crate::scene::{Material, Model, Rgb, Shading};
-use crate::world::{PrimRef, SpawnSide, World};
+use crate::world::{PrimRef, SpawnSide, World, barycentric_error};
 use glam::Vec3;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
@@ -47,9 +47,11 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
         (Shading::None, _) => m.kd,
         (Shading::Flat, Some((mesh, tri))) => {
             let [a, b, c] = mesh.corners(tri);
-            let centroid = (a + b + c) / 3.0;
+            let third = 1.0 / 3.0;
+            let centroid = a * third + b * third + c * third;
+            let error = barycentric_error(a, b, c, third, third, third);
             let v = (eye - centroid).normalize();
-            shade_point(world, m, centroid, sp.ng, SpawnSide::TowardRay, sp.ng, v, rng, rays)
+            shade_point(world, m, centroid, error, sp.ng, SpawnSide::TowardRay, sp.ng, v, rng, rays)
         }
         (Shading::Gouraud, Some((mesh, tri))) => {
             let corners = mesh.corners(tri);
@@ -59,25 +61,42 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
             for ((corner, vertex), w) in corners.into_iter().zip([i, j, k]).zip(weights) {
                 let ns = mesh.normals.as_ref().map_or(sp.ng, |n| n[vertex as usize]);
                 let v = (eye - corner).normalize();
+                // A vertex is exact: no rounding error to step over.
                 let viewer_side = if sp.ng.dot(v) < 0.0 { -sp.ng } else { sp.ng };
-                sum += w * shade_point(world, m, corner, sp.ng, SpawnSide::Fixed(viewer_side), ns, v, rng, rays);
+                sum += w * shade_point(world, m, corner, Vec3::ZERO, sp.ng, SpawnSide::Fixed(viewer_side), ns, v, rng, rays);
             }
             sum
         }
-        _ => shade_point(world, m, sp.p, sp.ng, SpawnSide::TowardRay, sp.ns, -ray.dir, rng, rays),
+        _ => shade_point(world, m, sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, sp.ns, -ray.dir, rng, rays),
     };
     emitted + reflected
 }
 
+/// Shading normals against geometric normals (MODEL.md leaves it to
+/// Mitsuba 3, and this is what Mitsuba 3 does; the path tracer follows the
+/// same rule): the BRDF sees only the shading normal `ns`, flipped to the
+/// side of v (Mitsuba's `twosided` flips by the sign of the shading-frame
+/// cos θ of wi), and zero wherever l·n ≤ 0 in that frame. There is no test
+/// against the geometric normal `ng` in the BRDF. `ng` only chooses the side a
+/// shadow ray leaves from (the side facing the light, as Mitsuba's
+/// `offset_p`), so a light below a facet's plane is seen only if nothing
+/// blocks it: on a closed mesh the mesh itself does, and the terminator of a
+/// low-poly sphere follows its facets. `tests/hard_cases.rs`
+/// (`shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere`) checks this
+/// sample by sample.
+///
 /// The local model at one point: ka·Ia plus every light's shadow-tested term.
-/// `ng` is the geometric normal and `side` where shadow rays start (see
-/// `SpawnSide`), `ns` the shading normal, flipped here to the side of `v`
-/// (every surface reflects on both sides, MODEL.md, Notation).
+/// `p_error` bounds the rounding error of `p`'s coordinates, `ng` is the
+/// geometric normal and `side` the side shadow rays start on (`SpawnSide`;
+/// all three for shadow-ray origins), `ns` the shading
+/// normal, flipped here to the side of `v` (every surface reflects on both
+/// sides, MODEL.md, Notation).
 #[allow(clippy::too_many_arguments)]
 pub fn shade_point(
     world: &World,
     m: &Material,
     p: Vec3,
+    p_error: Vec3,
     ng: Vec3,
     side: SpawnSide,
     ns: Vec3,
@@ -96,7 +115,7 @@ pub fn shade_point(
         if term == Rgb::ZERO || !term.is_finite() {
             continue;
         }
-        if !shadows || world.shadow_ray_visibility(p, ng, side, ls.dir, ls.distance, rays) {
+        if !shadows || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays) {
             radiance += term;
         }
     }
@@ -119,7 +138,7 @@ pub fn shade_point(
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if !shadows || world.mutual_visibility(p, ng, side, s.p, s.n, rays) {
+            if !shadows || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays) {
                 radiance += term;
             }
         }

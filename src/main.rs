@@ -162,7 +162,8 @@ impl Overrides {
         check_render(r).map_err(|(field, message)| {
             let flag = field.replace('_', "-");
             if flag.is_empty() { message } else { format!("--{flag}: {message}") }
-        })
+        })?;
+        illum::render::check_memory(r.width, r.height, illum::render::machine_memory())
     }
 }
 
@@ -206,14 +207,8 @@ fn render_with_progress(world: &World, mode: Mode, label: &str) -> Rendered {
 
 /// MODEL.md: the global mode warns, once per material, when kd + ks > 1 in a channel.
 fn warn_energy(world: &World) {
-    for m in &world.materials {
-        if (m.kd + m.ks).max_element() > 1.0 {
-            eprintln!(
-                "warning: material `{}` has kd + ks > 1 in a channel ({:?}): it reflects more light than it receives",
-                m.name,
-                (m.kd + m.ks).to_array()
-            );
-        }
+    for w in world.energy_warnings() {
+        eprintln!("warning: {w}");
     }
 }
 

@@ -18,13 +18,33 @@
 //!
 //! The ambient light is dropped: it stands in for the indirect light that
 //! this mode computes.
+//!
+//! Shading normals follow Mitsuba 3's rule, as in the local mode (see
+//! `local::shade_point`): the BRDF, its sampling and its pdf see only the
+//! shading normal flipped to the side of v; the geometric normal only picks
+//! the side a spawned ray leaves from (`world::spawn_origin`).
 
 use crate::brdf;
-use crate::intersect::{Ray, offset_ray_origin};
+use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::rng::Rng;
 use crate::scene::Rgb;
-use crate::world::{NO_LIGHT, SpawnSide, World};
+use crate::world::{NO_LIGHT, SpawnSide, World, spawn_origin};
+
+/// Adds a path's contribution unless it overflowed f32 (NaN or ∞). Only a
+/// material with kd + ks ≫ 1 gets there (the throughput grows by ~kd + ks a
+/// bounce; Russian roulette keeps such a path going with q = 0.95): the path
+/// is ended when its throughput overflows and a non-finite term is dropped,
+/// so the image stays finite (an underestimate of an estimate that f32 cannot
+/// hold). MODEL.md: the global mode warns about such materials
+/// (`World::energy_warnings`).
+#[inline]
+fn add(radiance: &mut Rgb, contribution: Rgb) {
+    let sum = *radiance + contribution;
+    if sum.is_finite() {
+        *radiance = sum;
+    }
+}
 
 /// Power heuristic with β = 2 (Veach 1997), for two one-sample techniques.
 #[inline]
@@ -69,7 +89,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
                     }
                 }
             };
-            radiance += throughput * m.emission * weight;
+            add(&mut radiance, throughput * m.emission * weight);
         }
 
         if !within_depth(depth + 1) {
@@ -89,8 +109,8 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if world.shadow_ray_visibility(sp.p, sp.ng, SpawnSide::TowardRay, ls.dir, ls.distance, rays) {
-                radiance += throughput * term;
+            if world.shadow_ray_visibility(sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, ls.dir, ls.distance, rays) {
+                add(&mut radiance, throughput * term);
             }
         }
         // Next-event estimation: one point on each area light, MIS-weighted.
@@ -114,8 +134,8 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
             let light_pdf = s.pdf_area * d2 / cos_light;
             let weight = power_heuristic(light_pdf, brdf::phong_pdf(m, n, v, l));
             let contribution = f * light.emission * (cos_theta * weight / light_pdf);
-            if contribution.is_finite() && world.mutual_visibility(sp.p, sp.ng, SpawnSide::TowardRay, s.p, s.n, rays) {
-                radiance += throughput * contribution;
+            if contribution.is_finite() && world.mutual_visibility(sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, s.p, s.p_error, s.n, rays) {
+                add(&mut radiance, throughput * contribution);
             }
         }
 
@@ -130,13 +150,13 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         throughput *= brdf::phong_brdf(m, n, l, v) * (l.dot(n) / pdf);
         prev_brdf_pdf = Some(pdf);
         let side = if sp.ng.dot(l) >= 0.0 { sp.ng } else { -sp.ng };
-        ray = Ray { origin: offset_ray_origin(sp.p, side), dir: l, tmax: f32::INFINITY };
+        ray = Ray { origin: spawn_origin(sp.p, sp.p_error, side), dir: l, tmax: f32::INFINITY };
 
         depth += 1;
         // Russian roulette (Mitsuba's rule).
         let throughput_max = throughput.max_element();
-        if !(throughput_max > 0.0) {
-            break;
+        if !(throughput_max > 0.0) || !throughput.is_finite() {
+            break; // nothing left, or (kd + ks ≫ 1) more than f32 can hold
         }
         if depth >= rr_depth {
             let q = throughput_max.min(0.95);

@@ -138,9 +138,8 @@ fn bunny_smooth_normals_depth_5() {
 /// should hit (|z| up to 13 around the objects). Branch `hard-cases`
 /// (commit eac9fe3, "Spawn secondary rays from the hit point's error bound
 /// (PBRT's offset)") fixes it in illum; with it this test passes (max |z|
-/// 4.3, checked on hard-cases + this branch). Un-ignore once both are merged.
+/// 4.3).
 #[test]
-#[ignore = "needs the PBRT-style ray offset of branch hard-cases (eac9fe3); passes with it"]
 fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
     matches("far_d3");
 }
