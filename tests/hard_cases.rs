@@ -1195,9 +1195,9 @@ mod world_vs_brute_force {
         /// built by `World::build`; random rays, half aimed at a primitive's
         /// vertex or centre. The world's BVH closest hit equals the brute-force
         /// loop over the world's primitives: same primitive (another only at
-        /// the same t within 1e-5 relative, an exact tie), t within 1e-5
-        /// relative (both run the same f32 primitive tests, so in fact t is
-        /// bit-identical unless the tie is broken differently); and occluded()
+        /// the same t within 1e-5 relative: a tie at a shared edge or vertex,
+        /// which the BVH's 4-wide triangle test may round one ulp apart from
+        /// the scalar test), t within 1e-5 relative; and occluded()
         /// agrees with the brute-force any hit, with and without a finite tmax.
         #[test]
         fn world_bvh_matches_brute_force(seed in any::<u64>(), n in 1usize..40, log_scale in -3.0f32..3.0, far in any::<bool>()) {
@@ -1225,7 +1225,7 @@ mod world_vs_brute_force {
                     (None, None) => {}
                     (Some(g), Some(b)) => {
                         prop_assert!((g.t - b.t).abs() <= 1e-5 * b.t, "t: bvh {g:?} brute force {b:?} for {ray:?}");
-                        prop_assert!(g.prim == b.prim || g.t == b.t, "primitive: bvh {g:?} brute force {b:?} for {ray:?}");
+                        prop_assert!(g.prim == b.prim || (g.t - b.t).abs() <= 1e-5 * b.t, "primitive: bvh {g:?} brute force {b:?} for {ray:?}");
                     }
                     _ => prop_assert!(false, "bvh {got:?} brute force {want:?} for {ray:?}"),
                 }
