@@ -11,7 +11,7 @@ illum=target/release/illum
 out=scenes/renders
 mkdir -p "$out"
 
-for scene in cornell lecture shininess spot shading attenuation kitchen; do
+for scene in cornell lecture shininess spot shading attenuation kitchen dragon; do
   "$illum" render "scenes/$scene.toml" -o "$out/$scene.png"
 done
 for shading in none flat gouraud phong; do

@@ -262,4 +262,129 @@ mod tests {
             }
         }
     }
+
+    /// Wilson–Hilferty: the chi-square quantile with `k` degrees of freedom
+    /// exceeded with probability `p`.
+    fn chi2_quantile(k: f64, p: f64) -> f64 {
+        let z = crate::stats::two_sided_z(2.0 * p);
+        k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3)
+    }
+
+    /// Pearson's chi-square test of `sample_phong` against `phong_pdf`
+    /// (Mitsuba's chi2 test of its BSDFs): the hemisphere in 20 bands of
+    /// cos θ × 40 sectors of φ about n, plus one bin for rejected samples
+    /// (probability 1 − ∫ pdf). Expected counts from the pdf by an 8×8
+    /// midpoint rule per bin; bins expecting fewer than 5 are pooled. The
+    /// test fails at level 1e-3 per case.
+    #[test]
+    fn sampling_matches_the_pdf_chi_square() {
+        let n = Vec3::Z;
+        let mut rng = crate::rng::Rng::new(11, 0, 0);
+        for (kd, ks, alpha, view_deg) in [
+            (0.5f32, 0.0f32, 1.0f32, 30.0f32),
+            (0.5, 0.5, 1.0, 0.0),
+            (0.3, 0.6, 10.0, 45.0),
+            (0.1, 0.8, 50.0, 70.0),
+            (0.0, 0.9, 5.0, 80.0),
+        ] {
+            let m = material(kd, ks, alpha);
+            let v = Vec3::new(view_deg.to_radians().sin(), 0.0, view_deg.to_radians().cos());
+            let (nz, nphi) = (20usize, 40usize);
+            let samples = 200_000usize;
+            let mut observed = vec![0f64; nz * nphi + 1];
+            for _ in 0..samples {
+                match sample_phong(&m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32()) {
+                    Some(l) => {
+                        let iz = ((l.z * nz as f32) as usize).min(nz - 1);
+                        let phi = l.y.atan2(l.x).rem_euclid(2.0 * PI);
+                        let ip = ((phi / (2.0 * PI) * nphi as f32) as usize).min(nphi - 1);
+                        observed[iz * nphi + ip] += 1.0;
+                    }
+                    None => observed[nz * nphi] += 1.0,
+                }
+            }
+            // Expected: ∫ pdf dω over each bin, dω = dz dφ.
+            let mut expected = vec![0f64; nz * nphi + 1];
+            let sub = 8;
+            for iz in 0..nz {
+                for ip in 0..nphi {
+                    let mut sum = 0.0f64;
+                    for a in 0..sub {
+                        for b in 0..sub {
+                            let z = (iz as f32 + (a as f32 + 0.5) / sub as f32) / nz as f32;
+                            let phi = (ip as f32 + (b as f32 + 0.5) / sub as f32) / nphi as f32 * 2.0 * PI;
+                            let r = (1.0 - z * z).max(0.0).sqrt();
+                            let l = Vec3::new(r * phi.cos(), r * phi.sin(), z);
+                            sum += phong_pdf(&m, n, v, l) as f64;
+                        }
+                    }
+                    let area = (1.0 / nz as f64) * (2.0 * std::f64::consts::PI / nphi as f64);
+                    expected[iz * nphi + ip] = sum / (sub * sub) as f64 * area * samples as f64;
+                }
+            }
+            let accepted: f64 = expected.iter().sum();
+            expected[nz * nphi] = (samples as f64 - accepted).max(0.0);
+            // Pool the sparse bins into one.
+            let (mut chi2, mut dof) = (0.0f64, 0usize);
+            let (mut pool_o, mut pool_e) = (0.0f64, 0.0f64);
+            for (o, e) in observed.iter().zip(&expected) {
+                if *e < 5.0 {
+                    pool_o += o;
+                    pool_e += e;
+                } else {
+                    chi2 += (o - e) * (o - e) / e;
+                    dof += 1;
+                }
+            }
+            if pool_e >= 5.0 {
+                chi2 += (pool_o - pool_e) * (pool_o - pool_e) / pool_e;
+                dof += 1;
+            } else {
+                assert!(pool_o <= 20.0, "{pool_o} samples where the pdf expects {pool_e}");
+            }
+            let limit = chi2_quantile((dof - 1) as f64, 1e-3);
+            assert!(chi2 < limit, "kd {kd} ks {ks} α {alpha} view {view_deg}°: χ² = {chi2:.1} ≥ {limit:.1} ({dof} bins)");
+        }
+    }
+
+    /// The sample weight f·cos θ/pdf that the path tracer uses is an unbiased
+    /// estimate of the directional albedo ∫ f cos θ dω (computed here by
+    /// quadrature): eval, pdf and sampling agree. Its standard error comes
+    /// from the weights' own variance (4σ). For a diffuse material the
+    /// weight is exactly kd.
+    #[test]
+    fn sample_weight_estimates_the_albedo() {
+        let n = Vec3::Z;
+        let mut rng = crate::rng::Rng::new(5, 0, 0);
+        for (kd, ks, alpha, view_deg) in [(0.6f32, 0.0f32, 1.0f32, 20.0f32), (0.3, 0.6, 10.0, 45.0), (0.1, 0.8, 100.0, 60.0)] {
+            let m = material(kd, ks, alpha);
+            let v = Vec3::new(view_deg.to_radians().sin(), 0.0, view_deg.to_radians().cos());
+            let count = 200_000;
+            let (mut sum, mut sum2) = (0.0f64, 0.0f64);
+            for _ in 0..count {
+                if let Some(l) = sample_phong(&m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32()) {
+                    let w = (phong_brdf(&m, n, l, v).x * l.dot(n) / phong_pdf(&m, n, v, l)) as f64;
+                    if ks == 0.0 {
+                        assert!((w - kd as f64).abs() < 1e-5, "diffuse weight {w}");
+                    }
+                    sum += w;
+                    sum2 += w * w;
+                }
+            }
+            let mean = sum / count as f64;
+            let se = ((sum2 / count as f64 - mean * mean) / count as f64).sqrt();
+            let (nc, nphi) = (2000, 800);
+            let mut albedo = 0.0f64;
+            for i in 0..nc {
+                let c = (i as f32 + 0.5) / nc as f32;
+                for j in 0..nphi {
+                    let l = direction_about(n, c, (j as f32 + 0.5) / nphi as f32);
+                    albedo += (phong_brdf(&m, n, l, v).x * c) as f64;
+                }
+            }
+            albedo *= 2.0 * std::f64::consts::PI / (nc * nphi) as f64;
+            assert!((mean - albedo).abs() < 4.0 * se.max(1e-9) + 1e-4 * albedo, "α {alpha}: sampled {mean} ± {se} vs quadrature {albedo}");
+        }
+    }
+
 }
