@@ -1,6 +1,8 @@
 //! `illum compare` as a user runs it: every file it promises, and a
 //! best-fit ambient that recovers a value known in closed form.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -23,18 +25,7 @@ fn uniform_indirect_box() -> String {
          [materials.wall]\nkd = [0.5, 0.5, 0.5]\nemission = [1, 1, 1]\n\
          [[lights]]\ntype = \"ambient\"\nintensity = [0.3, 0.3, 0.3]\n",
     );
-    for (axis, angle, translate) in [
-        ("[1, 0, 0]", 0, "[0, 0, -1]"),
-        ("[1, 0, 0]", 180, "[0, 0, 1]"),
-        ("[1, 0, 0]", -90, "[0, -1, 0]"),
-        ("[1, 0, 0]", 90, "[0, 1, 0]"),
-        ("[0, 1, 0]", 90, "[-1, 0, 0]"),
-        ("[0, 1, 0]", -90, "[1, 0, 0]"),
-    ] {
-        toml += &format!(
-            "[[objects]]\nshape = \"rectangle\"\nmaterial = \"wall\"\ntransform = {{ rotate = {{ axis = {axis}, angle = {angle} }}, translate = {translate} }}\n"
-        );
-    }
+    toml += &common::inward_box_of_rectangles();
     toml
 }
 

@@ -1,6 +1,8 @@
 //! The global mode against closed forms and against the local mode
 //! (MODEL.md, identities 1 and the bounce count).
 
+mod common;
+
 use illum::render::{Mode, Rendered, render};
 use illum::scene::{Scene, load_scene, parse_scene};
 use illum::stats::block_z_test;
@@ -107,19 +109,7 @@ fn emitting_furnace(kd: f32, ks: f32, alpha: f32, spp: u32) -> String {
         emission = [1, 1, 1]
         "#
     );
-    // The rectangle's front is its local +z: rotate it to face the box's centre.
-    for (axis, angle, translate) in [
-        ("[1, 0, 0]", 0, "[0, 0, -1]"),
-        ("[1, 0, 0]", 180, "[0, 0, 1]"),
-        ("[1, 0, 0]", -90, "[0, -1, 0]"),
-        ("[1, 0, 0]", 90, "[0, 1, 0]"),
-        ("[0, 1, 0]", 90, "[-1, 0, 0]"),
-        ("[0, 1, 0]", -90, "[1, 0, 0]"),
-    ] {
-        toml += &format!(
-            "[[objects]]\nshape = \"rectangle\"\nmaterial = \"wall\"\ntransform = {{ rotate = {{ axis = {axis}, angle = {angle} }}, translate = {translate} }}\n"
-        );
-    }
+    toml += &common::inward_box_of_rectangles();
     toml
 }
 
