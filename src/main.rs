@@ -289,6 +289,10 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         ModeArg::Global => Mode::Global,
     };
     let pool = thread_pool(args.overrides.threads)?;
+    // The output's folder is made if absent (README: `-o out/cornell.png` on a fresh clone).
+    if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
+    }
     let world = build(&scene)?;
     if mode == Mode::Global {
         warn_energy(&world);

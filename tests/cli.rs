@@ -150,3 +150,14 @@ fn info_describes_the_scene() {
     assert!(stdout.contains("(+ 1 area lights)"), "{stdout}");
     assert!(stdout.contains("bvh ") && stdout.contains(" nodes, depth "), "{stdout}");
 }
+
+#[test]
+fn render_makes_the_output_folder() {
+    let dir = temp_dir("folder");
+    let scene = dir.join("scene.toml");
+    std::fs::write(&scene, GOOD).unwrap();
+    let out = dir.join("new/deeper/image.png");
+    let o = illum(&["render", scene.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.metadata().unwrap().len() > 0);
+}
