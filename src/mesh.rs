@@ -1346,7 +1346,6 @@ fn build_mesh(
 mod tests {
     use super::*;
     use std::sync::atomic::{AtomicUsize, Ordering};
-    use std::time::Instant;
 
     fn assets() -> PathBuf {
         let here = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets"));
@@ -2060,49 +2059,13 @@ mod tests {
         );
     }
 
-    fn time_load(name: &str, face_normals: bool) -> (f64, usize) {
-        let path = assets().join(name);
-        let t = Instant::now();
-        let o = load_obj(
-            &path,
-            Mat4::from_scale(Vec3::splat(2.0)),
-            face_normals,
-            None,
-            &mut Vec::new(),
-        )
-        .unwrap();
-        (t.elapsed().as_secs_f64(), tri_count(&o))
-    }
-
-    /// Load-time figures for the report: `cargo test --release -- --ignored --nocapture load_times`.
+    /// The full dragon loads whole: 871,414 faces, 108 of them with exactly
+    /// zero area in f32 (checked independently), dropped. (Its load time is
+    /// measured by `cargo bench --bench render`, `build/dragon_871k_scene`.)
     #[test]
-    #[ignore = "timing: loads the 33 MB dragon 5 times; meaningful only in release"]
-    fn load_times() {
-        for name in [
-            "bunny.obj",
-            "dragon_res4.obj",
-            "dragon_res2.obj",
-            "dragon.obj",
-            "kitchen.obj",
-        ] {
-            let _ = time_load(name, false); // warm the page cache
-            let mut best = f64::INFINITY;
-            let mut tris = 0;
-            for _ in 0..3 {
-                let (t, n) = time_load(name, false);
-                best = best.min(t);
-                tris = n;
-            }
-            let (tf, _) = time_load(name, true);
-            println!(
-                "{name}: {tris} triangles, {:.1} ms (face normals {:.1} ms)",
-                best * 1e3,
-                tf * 1e3
-            );
-        }
-        let (t, n) = time_load("dragon.obj", false);
-        // 871,414 faces, 108 of them with exactly zero area in f32 (checked independently).
-        assert_eq!(n, 871_414 - 108);
-        assert!(t < 1.0, "dragon took {t} s");
+    fn dragon_loads_with_its_triangle_count() {
+        let o = load_obj(&assets().join("dragon.obj"), Mat4::IDENTITY, false, None, &mut Vec::new()).unwrap();
+        assert_eq!(tri_count(&o), 871_414 - 108);
+        assert!(o.meshes.iter().all(|m| m.normals.as_ref().is_some_and(|n| n.len() == m.positions.len())));
     }
 }
