@@ -63,7 +63,33 @@ pub fn sample_unit_disk(u1: f32, u2: f32) -> Vec2 {
     Vec2::new(r * theta.cos(), r * theta.sin())
 }
 
+/// A point on an area light as seen from a surface point.
+#[derive(Clone, Copy, Debug)]
+pub struct LightPoint {
+    pub sample: AreaSample,
+    /// Unit direction from the surface point to the light point.
+    pub dir: Vec3,
+    /// Squared distance between them.
+    pub distance_squared: f32,
+    /// Cosine at the light, > 0: the light point faces the surface point.
+    pub cos_light: f32,
+}
+
 impl AreaLight {
+    /// A uniformly placed point on the light, seen from `p`; `None` where it
+    /// sends nothing to `p` (its back side faces `p`, or `p` lies on it).
+    pub fn sample_from(&self, p: Vec3, u0: f32, u1: f32, u2: f32) -> Option<LightPoint> {
+        let sample = self.sample(u0, u1, u2);
+        let to_light = sample.p - p;
+        let distance_squared = to_light.length_squared();
+        if !(distance_squared > 0.0) {
+            return None;
+        }
+        let dir = to_light / distance_squared.sqrt();
+        let cos_light = -sample.n.dot(dir);
+        (cos_light > 0.0).then_some(LightPoint { sample, dir, distance_squared, cos_light })
+    }
+
     /// A light made of triangles; `None` when they have no area.
     pub fn from_triangles(name: String, emission: Rgb, corners: Vec<[Vec3; 3]>) -> Option<AreaLight> {
         let mut total = 0.0f32;

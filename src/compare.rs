@@ -23,7 +23,7 @@ use crate::image::{Image, ImageError, Tonemap, write_image, write_png_rgb8};
 use crate::intersect::Ray;
 use crate::render::{Mode, Rendered, render_with};
 use crate::rng::Rng;
-use crate::scene::{Light, Model, Rgb, Scene, Shading};
+use crate::scene::{Model, Rgb, Scene, Shading};
 use crate::world::{BuildError, World};
 use base64::Engine;
 use serde::Serialize;
@@ -235,7 +235,7 @@ pub fn compare(
         scene.render.shadows = true;
     }
     let mut world = World::build(&scene)?;
-    let ambient: Rgb = scene.lights.iter().map(|l| if let Light::Ambient { intensity } = l { *intensity } else { Rgb::ZERO }).sum();
+    let ambient = world.ambient;
 
     let local = renderer(&world, Mode::Local, "local");
     world.ambient = Rgb::ZERO;

@@ -4,6 +4,14 @@
 
 use glam::{DVec3, Mat4, Vec3};
 
+/// `n` flipped, if need be, to the side of `d`: `n` where n·d ≥ 0, else −n.
+/// Every surface reflects on both sides (MODEL.md, Notation), so shading
+/// normals face the viewer and ray offsets the side a ray leaves into.
+#[inline]
+pub fn facing(n: Vec3, d: Vec3) -> Vec3 {
+    if n.dot(d) >= 0.0 { n } else { -n }
+}
+
 /// A triangle mesh in world space with one material.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TriangleMesh {

@@ -24,6 +24,7 @@ use crate::lights::sample_light;
 use crate::rng::Rng;
 use crate::scene::{Material, Model, Rgb, Shading};
 use crate::world::{PrimRef, SpawnSide, World, barycentric_error};
+use crate::geometry::facing;
 use glam::Vec3;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
@@ -62,7 +63,7 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
                 let ns = mesh.normals.as_ref().map_or(sp.ng, |n| n[vertex as usize]);
                 let v = (eye - corner).normalize();
                 // A vertex is exact: no rounding error to step over.
-                let viewer_side = if sp.ng.dot(v) < 0.0 { -sp.ng } else { sp.ng };
+                let viewer_side = facing(sp.ng, v);
                 sum += w * shade_point(world, m, corner, Vec3::ZERO, sp.ng, SpawnSide::Fixed(viewer_side), ns, v, rng, rays);
             }
             sum
@@ -104,7 +105,7 @@ pub fn shade_point(
     rng: &mut Rng,
     rays: &mut u64,
 ) -> Rgb {
-    let n = if ns.dot(v) < 0.0 { -ns } else { ns };
+    let n = facing(ns, v);
     let classic = world.model == Model::Classic;
     let shadows = world.settings.shadows;
     let mut radiance = m.ka * world.ambient;
@@ -125,16 +126,10 @@ pub fn shade_point(
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
-            let s = light.sample(rng.next_f32(), rng.next_f32(), rng.next_f32());
-            let to_light = s.p - p;
-            let d2 = to_light.length_squared();
-            let l = to_light / d2.sqrt();
-            let cos_light = -s.n.dot(l);
-            if cos_light <= 0.0 || !(d2 > 0.0) {
-                continue; // the back of the light, or the point is on it
-            }
-            let e = light.emission * (cos_light / (d2 * s.pdf_area * samples as f32));
-            let term = brdf::reflected(classic, m, n, l, v, e, e);
+            let Some(lp) = light.sample_from(p, rng.next_f32(), rng.next_f32(), rng.next_f32()) else { continue };
+            let s = lp.sample;
+            let e = light.emission * (lp.cos_light / (lp.distance_squared * s.pdf_area * samples as f32));
+            let term = brdf::reflected(classic, m, n, lp.dir, v, e, e);
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }

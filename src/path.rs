@@ -25,6 +25,7 @@
 //! the side a spawned ray leaves from (`world::spawn_origin`).
 
 use crate::brdf;
+use crate::geometry::facing;
 use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::rng::Rng;
@@ -97,7 +98,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         }
 
         let v = -ray.dir;
-        let n = if sp.ns.dot(v) < 0.0 { -sp.ns } else { sp.ns };
+        let n = facing(sp.ns, v);
         if m.kd == Rgb::ZERO && m.ks == Rgb::ZERO {
             break; // black: nothing more is reflected
         }
@@ -115,23 +116,14 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         }
         // Next-event estimation: one point on each area light, MIS-weighted.
         for light in &world.area_lights {
-            let s = light.sample(rng.next_f32(), rng.next_f32(), rng.next_f32());
-            let to_light = s.p - sp.p;
-            let d2 = to_light.length_squared();
-            if !(d2 > 0.0) {
-                continue;
-            }
-            let l = to_light / d2.sqrt();
-            let cos_light = -s.n.dot(l);
-            if cos_light <= 0.0 {
-                continue;
-            }
+            let Some(lp) = light.sample_from(sp.p, rng.next_f32(), rng.next_f32(), rng.next_f32()) else { continue };
+            let (s, l) = (lp.sample, lp.dir);
             let f = brdf::phong_brdf(m, n, l, v);
             let cos_theta = l.dot(n);
             if f == Rgb::ZERO || cos_theta <= 0.0 {
                 continue;
             }
-            let light_pdf = s.pdf_area * d2 / cos_light;
+            let light_pdf = s.pdf_area * lp.distance_squared / lp.cos_light;
             let weight = power_heuristic(light_pdf, brdf::phong_pdf(m, n, v, l));
             let contribution = f * light.emission * (cos_theta * weight / light_pdf);
             if contribution.is_finite() && world.mutual_visibility(sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, s.p, s.p_error, s.n, rays) {
@@ -149,8 +141,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         }
         throughput *= brdf::phong_brdf(m, n, l, v) * (l.dot(n) / pdf);
         prev_brdf_pdf = Some(pdf);
-        let side = if sp.ng.dot(l) >= 0.0 { sp.ng } else { -sp.ng };
-        ray = Ray { origin: spawn_origin(sp.p, sp.p_error, side), dir: l, tmax: f32::INFINITY };
+        ray = Ray { origin: spawn_origin(sp.p, sp.p_error, facing(sp.ng, l)), dir: l, tmax: f32::INFINITY };
 
         depth += 1;
         // Russian roulette (Mitsuba's rule).

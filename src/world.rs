@@ -7,7 +7,7 @@ use crate::area_light::AreaLight;
 use crate::bvh::Bvh;
 use crate::intersect::{Hit, Primitive, Ray};
 use crate::camera::Camera;
-use crate::geometry::{Disk, Sphere, TriangleMesh};
+use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
 use crate::mesh;
 use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape};
 use crate::shapes;
@@ -391,9 +391,7 @@ impl SpawnSide {
     #[inline]
     fn normal(self, ng: Vec3, dir: Vec3) -> Vec3 {
         match self {
-            SpawnSide::TowardRay => {
-                if ng.dot(dir) >= 0.0 { ng } else { -ng }
-            }
+            SpawnSide::TowardRay => facing(ng, dir),
             SpawnSide::Fixed(n) => n,
         }
     }
@@ -443,7 +441,7 @@ impl World {
         *rays += 1;
         let d = q - p;
         let origin = spawn_origin(p, p_error, side.normal(ng, d));
-        let target = spawn_origin(q, q_error, if nq.dot(d) <= 0.0 { nq } else { -nq });
+        let target = spawn_origin(q, q_error, facing(nq, -d));
         let to_target = target - origin;
         let tmax = to_target.length();
         if !(tmax > 0.0 && tmax.is_finite()) {
