@@ -19,8 +19,12 @@ fn local_frame_kitchen(c: &mut Criterion) {
     let scene = load_scene(&root().join("scenes/kitchen.toml")).expect("kitchen.toml");
     let world = World::build(&scene).expect("kitchen builds");
     let mut group = c.benchmark_group("local");
-    group.sample_size(10).measurement_time(Duration::from_secs(20));
-    group.bench_function("kitchen_1920x1080_1spp", |b| b.iter(|| render(&world, Mode::Local, &|| {})));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20));
+    group.bench_function("kitchen_1920x1080_1spp", |b| {
+        b.iter(|| render(&world, Mode::Local, &|| {}))
+    });
     group.finish();
 }
 
@@ -32,8 +36,12 @@ fn global_cornell(c: &mut Criterion) {
     scene.render.max_depth = 8;
     let world = World::build(&scene).expect("cornell builds");
     let mut group = c.benchmark_group("global");
-    group.sample_size(10).measurement_time(Duration::from_secs(20));
-    group.bench_function("cornell_256x256_16spp_depth8", |b| b.iter(|| render(&world, Mode::Global, &|| {})));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20));
+    group.bench_function("cornell_256x256_16spp_depth8", |b| {
+        b.iter(|| render(&world, Mode::Global, &|| {}))
+    });
     group.finish();
 }
 
@@ -45,8 +53,12 @@ fn build_dragon(c: &mut Criterion) {
     );
     let scene = parse_scene(&toml, &root().join("bench.toml")).expect("dragon scene");
     let mut group = c.benchmark_group("build");
-    group.sample_size(10).measurement_time(Duration::from_secs(20));
-    group.bench_function("dragon_871k_scene", |b| b.iter(|| World::build(&scene).expect("dragon builds")));
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20));
+    group.bench_function("dragon_871k_scene", |b| {
+        b.iter(|| World::build(&scene).expect("dragon builds"))
+    });
     group.finish();
 }
 

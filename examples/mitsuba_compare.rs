@@ -48,21 +48,30 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let run = || -> Result<String, String> {
-        let reference = Estimate::read(&args.reference, args.reference_spp).map_err(|e| e.to_string())?;
-        let (candidate, seconds, non_finite) = if let (Some(c), Some(spp)) = (&args.candidate, args.candidate_spp) {
-            (Estimate::read(c, spp).map_err(|e| e.to_string())?, 0.0, 0)
-        } else {
-            let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
-            let r = &mut scene.render;
-            (r.width, r.height, r.spp, r.max_depth, r.seed) = (args.width, args.height, args.spp, args.max_depth, args.seed);
-            let rendered = render_global(&scene).map_err(|e| e.to_string())?;
-            if let Some(out) = &args.save {
-                write_image(&rendered.image, out, 0.0, Tonemap::Clamp).map_err(|e| e.to_string())?;
-                write_image(&rendered.variance, &variance_path(out), 0.0, Tonemap::Clamp).map_err(|e| e.to_string())?;
-            }
-            let s = rendered.stats;
-            (Estimate::from_rendered(&rendered, args.spp), s.wall.as_secs_f64(), s.non_finite_samples)
-        };
+        let reference =
+            Estimate::read(&args.reference, args.reference_spp).map_err(|e| e.to_string())?;
+        let (candidate, seconds, non_finite) =
+            if let (Some(c), Some(spp)) = (&args.candidate, args.candidate_spp) {
+                (Estimate::read(c, spp).map_err(|e| e.to_string())?, 0.0, 0)
+            } else {
+                let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
+                let r = &mut scene.render;
+                (r.width, r.height, r.spp, r.max_depth, r.seed) =
+                    (args.width, args.height, args.spp, args.max_depth, args.seed);
+                let rendered = render_global(&scene).map_err(|e| e.to_string())?;
+                if let Some(out) = &args.save {
+                    write_image(&rendered.image, out, 0.0, Tonemap::Clamp)
+                        .map_err(|e| e.to_string())?;
+                    write_image(&rendered.variance, &variance_path(out), 0.0, Tonemap::Clamp)
+                        .map_err(|e| e.to_string())?;
+                }
+                let s = rendered.stats;
+                (
+                    Estimate::from_rendered(&rendered, args.spp),
+                    s.wall.as_secs_f64(),
+                    s.non_finite_samples,
+                )
+            };
         let v = compare(&candidate, &reference);
         let json = serde_json::json!({
             "relmse": v.relmse,

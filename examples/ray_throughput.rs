@@ -18,9 +18,9 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+use glam::{Vec3, Vec3A};
 use illum::bvh::Bvh;
 use illum::intersect::{PreparedRay, Primitive, Ray, intersect_triangle, offset_ray_origin};
-use glam::{Vec3, Vec3A};
 
 fn load(path: &str) -> Vec<Primitive> {
     let (models, _) = tobj::load_obj(

@@ -13,7 +13,10 @@ use std::f32::consts::PI;
 #[derive(Clone, Debug)]
 pub enum EmitterShape {
     /// Triangles with the cumulative distribution of their areas (last entry = total area).
-    Triangles { corners: Vec<[Vec3; 3]>, cdf: Vec<f32> },
+    Triangles {
+        corners: Vec<[Vec3; 3]>,
+        cdf: Vec<f32>,
+    },
     Sphere(Sphere),
     Disk(Disk),
 }
@@ -46,7 +49,10 @@ fn sample_triangle([a, b, c]: [Vec3; 3], u1: f32, u2: f32) -> (Vec3, Vec3) {
     let su = u1.sqrt();
     let (b1, b2) = (1.0 - su, u2 * su);
     let b0 = 1.0 - b1 - b2;
-    (a * b0 + b * b1 + c * b2, crate::world::barycentric_error(a, b, c, b0, b1, b2))
+    (
+        a * b0 + b * b1 + c * b2,
+        crate::world::barycentric_error(a, b, c, b0, b1, b2),
+    )
 }
 
 /// Uniform point on the unit disk (Shirley and Chiu's concentric map).
@@ -87,11 +93,20 @@ impl AreaLight {
         }
         let dir = to_light / distance_squared.sqrt();
         let cos_light = -sample.n.dot(dir);
-        (cos_light > 0.0).then_some(LightPoint { sample, dir, distance_squared, cos_light })
+        (cos_light > 0.0).then_some(LightPoint {
+            sample,
+            dir,
+            distance_squared,
+            cos_light,
+        })
     }
 
     /// A light made of triangles; `None` when they have no area.
-    pub fn from_triangles(name: String, emission: Rgb, corners: Vec<[Vec3; 3]>) -> Option<AreaLight> {
+    pub fn from_triangles(
+        name: String,
+        emission: Rgb,
+        corners: Vec<[Vec3; 3]>,
+    ) -> Option<AreaLight> {
         let mut total = 0.0f32;
         let cdf: Vec<f32> = corners
             .iter()
@@ -110,11 +125,21 @@ impl AreaLight {
 
     pub fn from_sphere(name: String, emission: Rgb, sphere: Sphere) -> AreaLight {
         let area = 4.0 * PI * sphere.radius * sphere.radius;
-        AreaLight { name, emission, area, shape: EmitterShape::Sphere(sphere) }
+        AreaLight {
+            name,
+            emission,
+            area,
+            shape: EmitterShape::Sphere(sphere),
+        }
     }
 
     pub fn from_disk(name: String, emission: Rgb, disk: Disk) -> AreaLight {
-        AreaLight { name, emission, area: disk.area, shape: EmitterShape::Disk(disk) }
+        AreaLight {
+            name,
+            emission,
+            area: disk.area,
+            shape: EmitterShape::Disk(disk),
+        }
     }
 
     /// A uniformly distributed point on the light, from three uniforms in [0, 1).
@@ -126,7 +151,12 @@ impl AreaLight {
                 let i = cdf.partition_point(|&c| c <= target).min(corners.len() - 1);
                 let [a, b, c] = corners[i];
                 let (p, p_error) = sample_triangle(corners[i], u1, u2);
-                AreaSample { p, n: (b - a).cross(c - a).normalize(), pdf_area, p_error }
+                AreaSample {
+                    p,
+                    n: (b - a).cross(c - a).normalize(),
+                    pdf_area,
+                    p_error,
+                }
             }
             EmitterShape::Sphere(s) => {
                 // Uniform on the sphere: z = 1 − 2u, azimuth 2πu'.
@@ -135,15 +165,27 @@ impl AreaLight {
                 let (sin, cos) = (2.0 * PI * u2).sin_cos();
                 let n = Vec3::new(r * cos, r * sin, z);
                 let p_error = crate::world::gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
-                AreaSample { p: s.center + s.radius * n, n, pdf_area, p_error }
+                AreaSample {
+                    p: s.center + s.radius * n,
+                    n,
+                    pdf_area,
+                    p_error,
+                }
             }
             EmitterShape::Disk(d) => {
                 let q = sample_unit_disk(u1, u2);
                 // M·q + t, two products and two sums per coordinate.
                 let m = d.to_world;
                 let p_error = crate::world::gamma(4)
-                    * (m.x_axis.truncate().abs() * q.x.abs() + m.y_axis.truncate().abs() * q.y.abs() + m.w_axis.truncate().abs());
-                AreaSample { p: m.transform_point3(q.extend(0.0)), n: d.normal, pdf_area, p_error }
+                    * (m.x_axis.truncate().abs() * q.x.abs()
+                        + m.y_axis.truncate().abs() * q.y.abs()
+                        + m.w_axis.truncate().abs());
+                AreaSample {
+                    p: m.transform_point3(q.extend(0.0)),
+                    n: d.normal,
+                    pdf_area,
+                    p_error,
+                }
             }
         }
     }
@@ -157,12 +199,22 @@ mod tests {
     #[test]
     fn triangles_are_picked_by_area() {
         // Two triangles with areas 1 and 3: a quarter of the samples land on the first.
-        let small = [Vec3::ZERO, Vec3::new(2.0, 0.0, 0.0), Vec3::new(0.0, 1.0, 0.0)];
-        let big = [Vec3::new(10.0, 0.0, 0.0), Vec3::new(13.0, 0.0, 0.0), Vec3::new(10.0, 2.0, 0.0)];
+        let small = [
+            Vec3::ZERO,
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        ];
+        let big = [
+            Vec3::new(10.0, 0.0, 0.0),
+            Vec3::new(13.0, 0.0, 0.0),
+            Vec3::new(10.0, 2.0, 0.0),
+        ];
         let light = AreaLight::from_triangles("t".into(), Vec3::ONE, vec![small, big]).unwrap();
         assert_eq!(light.area, 4.0);
         let n = 10_000;
-        let on_small = (0..n).filter(|&i| light.sample((i as f32 + 0.5) / n as f32, 0.3, 0.6).p.x < 5.0).count();
+        let on_small = (0..n)
+            .filter(|&i| light.sample((i as f32 + 0.5) / n as f32, 0.3, 0.6).p.x < 5.0)
+            .count();
         assert_eq!(on_small, n / 4);
         let s = light.sample(0.1, 0.2, 0.3);
         assert_eq!(s.n, Vec3::Z);
@@ -179,7 +231,11 @@ mod tests {
             assert!((s.p.x / 2.0).powi(2) + s.p.y.powi(2) <= 1.0 + 1e-5);
             assert_eq!(s.p.z, 0.0);
         }
-        let sphere = Sphere { center: Vec3::new(1.0, 2.0, 3.0), radius: 0.5, material: 0 };
+        let sphere = Sphere {
+            center: Vec3::new(1.0, 2.0, 3.0),
+            radius: 0.5,
+            material: 0,
+        };
         let light = AreaLight::from_sphere("s".into(), Vec3::ONE, sphere);
         let s = light.sample(0.0, 0.3, 0.8);
         assert!(((s.p - sphere.center).length() - 0.5).abs() < 1e-6);

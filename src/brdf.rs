@@ -19,7 +19,11 @@ pub fn reflect(l: Vec3, n: Vec3) -> Vec3 {
 /// max(c, 0)^α, which MODEL.md defines as 0 wherever c ≤ 0, also for α = 0.
 #[inline]
 pub fn cos_pow(c: f32, alpha: f32) -> f32 {
-    if c <= 0.0 { 0.0 } else { c.min(1.0).powf(alpha) }
+    if c <= 0.0 {
+        0.0
+    } else {
+        c.min(1.0).powf(alpha)
+    }
 }
 
 /// The specular lobe's normalisation (α+2)/(2π), which makes the lobe's
@@ -83,7 +87,11 @@ pub fn reflected(
 pub fn specular_lobe_probability(m: &Material) -> Option<f32> {
     let d = m.kd.element_sum() / 3.0;
     let s = m.ks.element_sum() / 3.0;
-    if d + s <= 0.0 { None } else { Some(s / (d + s)) }
+    if d + s <= 0.0 {
+        None
+    } else {
+        Some(s / (d + s))
+    }
 }
 
 /// An orthonormal basis (t, b, n) around the unit vector n (Duff et al. 2017).
@@ -112,7 +120,9 @@ fn direction_about(axis: Vec3, cos: f32, u: f32) -> Vec3 {
 /// zero below the surface.
 pub fn phong_pdf(m: &Material, n: Vec3, v: Vec3, l: Vec3) -> f32 {
     let cos_theta = l.dot(n);
-    let Some(p_spec) = specular_lobe_probability(m) else { return 0.0 };
+    let Some(p_spec) = specular_lobe_probability(m) else {
+        return 0.0;
+    };
     if cos_theta <= 0.0 || v.dot(n) <= 0.0 {
         return 0.0;
     }
@@ -183,8 +193,14 @@ mod tests {
         assert!((out.x - 0.3).abs() < 1e-7);
         // light below the surface: nothing, in both readings
         let below = Vec3::new(0.0, 0.6, -0.8);
-        assert_eq!(reflected(false, &m, n, below, Vec3::Z, Vec3::ONE, Vec3::ONE), Vec3::ZERO);
-        assert_eq!(reflected(true, &m, n, below, Vec3::Z, Vec3::ONE, Vec3::ONE), Vec3::ZERO);
+        assert_eq!(
+            reflected(false, &m, n, below, Vec3::Z, Vec3::ONE, Vec3::ONE),
+            Vec3::ZERO
+        );
+        assert_eq!(
+            reflected(true, &m, n, below, Vec3::Z, Vec3::ONE, Vec3::ONE),
+            Vec3::ZERO
+        );
     }
 
     #[test]
@@ -223,16 +239,33 @@ mod tests {
         let n = Vec3::Z;
         for (lt, vt, alpha) in [(10f32, 40f32, 5f32), (50.0, 20.0, 30.0), (70.0, 65.0, 1.0)] {
             let l = Vec3::new(lt.to_radians().sin(), 0.0, lt.to_radians().cos());
-            let v = Vec3::new(-vt.to_radians().sin() * 0.8, vt.to_radians().sin() * 0.6, vt.to_radians().cos()).normalize();
-            let classic = reflected(true, &material(0.4, 0.3, alpha), n, l, v, Vec3::ONE, Vec3::ONE);
+            let v = Vec3::new(
+                -vt.to_radians().sin() * 0.8,
+                vt.to_radians().sin() * 0.6,
+                vt.to_radians().cos(),
+            )
+            .normalize();
+            let classic = reflected(
+                true,
+                &material(0.4, 0.3, alpha),
+                n,
+                l,
+                v,
+                Vec3::ONE,
+                Vec3::ONE,
+            );
             let mut diffuse_pi = material(0.4 * PI, 0.0, alpha);
             diffuse_pi.ks = Vec3::ZERO;
             let mut spec = material(0.0, 0.3, alpha);
             spec.kd = Vec3::ZERO;
             let cos_theta = l.dot(n);
             let physical = reflected(false, &diffuse_pi, n, l, v, Vec3::ONE, Vec3::ONE)
-                + reflected(false, &spec, n, l, v, Vec3::ONE, Vec3::ONE) / (specular_normalisation(alpha) * cos_theta);
-            assert!((classic - physical).length() < 1e-5, "{classic} vs {physical}");
+                + reflected(false, &spec, n, l, v, Vec3::ONE, Vec3::ONE)
+                    / (specular_normalisation(alpha) * cos_theta);
+            assert!(
+                (classic - physical).length() < 1e-5,
+                "{classic} vs {physical}"
+            );
         }
     }
 
@@ -240,7 +273,11 @@ mod tests {
     fn pdf_integrates_to_one_over_the_hemisphere() {
         // Midpoint rule in (cos θ, azimuth) over the upper hemisphere.
         let n = Vec3::Z;
-        for (alpha, kd, ks, view) in [(1.0f32, 0.5, 0.5, 0.0f32), (30.0, 0.2, 0.7, 40.0), (200.0, 0.0, 0.9, 10.0)] {
+        for (alpha, kd, ks, view) in [
+            (1.0f32, 0.5, 0.5, 0.0f32),
+            (30.0, 0.2, 0.7, 40.0),
+            (200.0, 0.0, 0.9, 10.0),
+        ] {
             let m = material(kd, ks, alpha);
             let v = Vec3::new(view.to_radians().sin(), 0.0, view.to_radians().cos());
             let (nc, nphi) = (1500, 1500);
@@ -288,7 +325,11 @@ mod tests {
             (0.0, 0.9, 5.0, 80.0),
         ] {
             let m = material(kd, ks, alpha);
-            let v = Vec3::new(view_deg.to_radians().sin(), 0.0, view_deg.to_radians().cos());
+            let v = Vec3::new(
+                view_deg.to_radians().sin(),
+                0.0,
+                view_deg.to_radians().cos(),
+            );
             let (nz, nphi) = (20usize, 40usize);
             let samples = 200_000usize;
             let mut observed = vec![0f64; nz * nphi + 1];
@@ -312,7 +353,9 @@ mod tests {
                     for a in 0..sub {
                         for b in 0..sub {
                             let z = (iz as f32 + (a as f32 + 0.5) / sub as f32) / nz as f32;
-                            let phi = (ip as f32 + (b as f32 + 0.5) / sub as f32) / nphi as f32 * 2.0 * PI;
+                            let phi = (ip as f32 + (b as f32 + 0.5) / sub as f32) / nphi as f32
+                                * 2.0
+                                * PI;
                             let r = (1.0 - z * z).max(0.0).sqrt();
                             let l = Vec3::new(r * phi.cos(), r * phi.sin(), z);
                             sum += phong_pdf(&m, n, v, l) as f64;
@@ -340,10 +383,16 @@ mod tests {
                 chi2 += (pool_o - pool_e) * (pool_o - pool_e) / pool_e;
                 dof += 1;
             } else {
-                assert!(pool_o <= 20.0, "{pool_o} samples where the pdf expects {pool_e}");
+                assert!(
+                    pool_o <= 20.0,
+                    "{pool_o} samples where the pdf expects {pool_e}"
+                );
             }
             let limit = chi2_quantile((dof - 1) as f64, 1e-3);
-            assert!(chi2 < limit, "kd {kd} ks {ks} α {alpha} view {view_deg}°: χ² = {chi2:.1} ≥ {limit:.1} ({dof} bins)");
+            assert!(
+                chi2 < limit,
+                "kd {kd} ks {ks} α {alpha} view {view_deg}°: χ² = {chi2:.1} ≥ {limit:.1} ({dof} bins)"
+            );
         }
     }
 
@@ -356,13 +405,23 @@ mod tests {
     fn sample_weight_estimates_the_albedo() {
         let n = Vec3::Z;
         let mut rng = crate::rng::Rng::new(5, 0, 0);
-        for (kd, ks, alpha, view_deg) in [(0.6f32, 0.0f32, 1.0f32, 20.0f32), (0.3, 0.6, 10.0, 45.0), (0.1, 0.8, 100.0, 60.0)] {
+        for (kd, ks, alpha, view_deg) in [
+            (0.6f32, 0.0f32, 1.0f32, 20.0f32),
+            (0.3, 0.6, 10.0, 45.0),
+            (0.1, 0.8, 100.0, 60.0),
+        ] {
             let m = material(kd, ks, alpha);
-            let v = Vec3::new(view_deg.to_radians().sin(), 0.0, view_deg.to_radians().cos());
+            let v = Vec3::new(
+                view_deg.to_radians().sin(),
+                0.0,
+                view_deg.to_radians().cos(),
+            );
             let count = 200_000;
             let (mut sum, mut sum2) = (0.0f64, 0.0f64);
             for _ in 0..count {
-                if let Some(l) = sample_phong(&m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32()) {
+                if let Some(l) =
+                    sample_phong(&m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32())
+                {
                     let w = (phong_brdf(&m, n, l, v).x * l.dot(n) / phong_pdf(&m, n, v, l)) as f64;
                     if ks == 0.0 {
                         assert!((w - kd as f64).abs() < 1e-5, "diffuse weight {w}");
@@ -383,8 +442,10 @@ mod tests {
                 }
             }
             albedo *= 2.0 * std::f64::consts::PI / (nc * nphi) as f64;
-            assert!((mean - albedo).abs() < 4.0 * se.max(1e-9) + 1e-4 * albedo, "α {alpha}: sampled {mean} ± {se} vs quadrature {albedo}");
+            assert!(
+                (mean - albedo).abs() < 4.0 * se.max(1e-9) + 1e-4 * albedo,
+                "α {alpha}: sampled {mean} ± {se} vs quadrature {albedo}"
+            );
         }
     }
-
 }

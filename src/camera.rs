@@ -53,7 +53,9 @@ impl Camera {
         // image up is local +y.
         let x = (1.0 - 2.0 * fx / self.width) * self.tan_half_x;
         let y = (1.0 - 2.0 * fy / self.height) * self.tan_half_y;
-        self.to_world.transform_vector3(Vec3::new(x, y, 1.0)).normalize()
+        self.to_world
+            .transform_vector3(Vec3::new(x, y, 1.0))
+            .normalize()
     }
 }
 

@@ -42,13 +42,22 @@ pub fn viridis(t: f32) -> [u8; 3] {
 
 impl Canvas {
     pub fn new(width: u32, height: u32, fill: [u8; 3]) -> Canvas {
-        let rgb = fill.iter().copied().cycle().take(width as usize * height as usize * 3).collect();
+        let rgb = fill
+            .iter()
+            .copied()
+            .cycle()
+            .take(width as usize * height as usize * 3)
+            .collect();
         Canvas { width, height, rgb }
     }
 
     /// A render shown through exposure, tone curve and sRGB (`image.rs`).
     pub fn from_image(img: &Image, exposure: f32, tonemap: Tonemap) -> Canvas {
-        Canvas { width: img.width, height: img.height, rgb: img.to_srgb8(exposure, tonemap) }
+        Canvas {
+            width: img.width,
+            height: img.height,
+            rgb: img.to_srgb8(exposure, tonemap),
+        }
     }
 
     pub fn put(&mut self, x: u32, y: u32, c: [u8; 3]) {
@@ -71,7 +80,11 @@ impl Canvas {
         for y in 0..other.height {
             for x in 0..other.width {
                 let i = (y as usize * other.width as usize + x as usize) * 3;
-                self.put(x0 + x, y0 + y, [other.rgb[i], other.rgb[i + 1], other.rgb[i + 2]]);
+                self.put(
+                    x0 + x,
+                    y0 + y,
+                    [other.rgb[i], other.rgb[i + 1], other.rgb[i + 2]],
+                );
             }
         }
     }
@@ -81,7 +94,11 @@ impl Canvas {
     pub fn text(&mut self, x0: u32, y0: u32, text: &str, scale: u32, c: [u8; 3]) -> u32 {
         let mut x = x0;
         for ch in text.chars() {
-            let glyph = font8x8::legacy::BASIC_LEGACY[if ch.is_ascii() { ch as usize } else { '?' as usize }];
+            let glyph = font8x8::legacy::BASIC_LEGACY[if ch.is_ascii() {
+                ch as usize
+            } else {
+                '?' as usize
+            }];
             for (row, bits) in glyph.iter().enumerate() {
                 for col in 0..8 {
                     if bits & (1 << col) != 0 {
@@ -104,12 +121,17 @@ impl Canvas {
         const LABEL: u32 = 28;
         const GAP: u32 = 4;
         let height = panels.iter().map(|(_, p)| p.height).max().unwrap_or(0) + LABEL;
-        let width = panels.iter().map(|(_, p)| p.width).sum::<u32>() + GAP * panels.len().saturating_sub(1) as u32;
+        let width = panels.iter().map(|(_, p)| p.width).sum::<u32>()
+            + GAP * panels.len().saturating_sub(1) as u32;
         let mut strip = Canvas::new(width, height, GREY);
         let mut x = 0;
         for (label, panel) in panels {
             // Scale the label down until it fits its panel.
-            let scale = if Canvas::text_width(label, 2) + 8 <= panel.width { 2 } else { 1 };
+            let scale = if Canvas::text_width(label, 2) + 8 <= panel.width {
+                2
+            } else {
+                1
+            };
             strip.text(x + 4, (LABEL - 8 * scale) / 2, label, scale, WHITE);
             strip.blit(panel, x, LABEL);
             x += panel.width + GAP;
@@ -137,7 +159,11 @@ impl Canvas {
 
     /// This canvas with `other` below it (left-aligned; the wider sets the width).
     pub fn above(&self, other: &Canvas) -> Canvas {
-        let mut out = Canvas::new(self.width.max(other.width), self.height + other.height, GREY);
+        let mut out = Canvas::new(
+            self.width.max(other.width),
+            self.height + other.height,
+            GREY,
+        );
         out.blit(self, 0, 0);
         out.blit(other, 0, self.height);
         out
@@ -147,8 +173,14 @@ impl Canvas {
     pub fn png_bytes(&self) -> Vec<u8> {
         let mut bytes = Vec::new();
         let encoder = ::image::codecs::png::PngEncoder::new(&mut bytes);
-        ::image::ImageEncoder::write_image(encoder, &self.rgb, self.width, self.height, ::image::ExtendedColorType::Rgb8)
-            .expect("encoding a PNG in memory cannot fail");
+        ::image::ImageEncoder::write_image(
+            encoder,
+            &self.rgb,
+            self.width,
+            self.height,
+            ::image::ExtendedColorType::Rgb8,
+        )
+        .expect("encoding a PNG in memory cannot fail");
         bytes
     }
 }
@@ -173,7 +205,10 @@ mod tests {
         let w = c.text(0, 0, "I", 1, WHITE);
         assert_eq!(w, 8);
         assert!(c.rgb.chunks(3).any(|p| p == WHITE));
-        assert!(c.rgb[8 * 3..].chunks(3).take(8).all(|p| p == BLACK), "second glyph cell untouched");
+        assert!(
+            c.rgb[8 * 3..].chunks(3).take(8).all(|p| p == BLACK),
+            "second glyph cell untouched"
+        );
     }
 
     #[test]

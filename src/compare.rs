@@ -21,6 +21,7 @@
 use crate::canvas::{Canvas, viridis};
 use crate::image::{Image, ImageError, Tonemap, write_image, write_png_rgb8};
 use crate::intersect::Ray;
+pub use crate::metrics::{ErrorFigures, error_figures};
 use crate::render::{Mode, Rendered, render_with};
 use crate::rng::Rng;
 use crate::scene::{Model, Rgb, Scene, Shading};
@@ -50,15 +51,6 @@ pub struct RenderSummary {
     pub mrays_per_second: f64,
     pub mean_radiance: [f64; 3],
     pub non_finite_samples: u64,
-}
-
-/// RMSE and relMSE of an image against the global one.
-#[derive(Clone, Copy, Debug, Serialize)]
-pub struct ErrorFigures {
-    /// sqrt(mean((a − b)²)) over all pixels and channels.
-    pub rmse: f64,
-    /// mean((a − b)² / (b² + 0.01)) over all pixels and channels.
-    pub relmse: f64,
 }
 
 /// One rung of the bounce ladder.
@@ -109,22 +101,10 @@ pub enum CompareError {
 
 fn mean3(img: &Image) -> [f64; 3] {
     let n = img.pixels.len().max(1) as f64;
-    let s = img.pixels.iter().fold([0.0f64; 3], |s, p| [s[0] + p.x as f64, s[1] + p.y as f64, s[2] + p.z as f64]);
+    let s = img.pixels.iter().fold([0.0f64; 3], |s, p| {
+        [s[0] + p.x as f64, s[1] + p.y as f64, s[2] + p.z as f64]
+    });
     s.map(|c| c / n)
-}
-
-/// RMSE and relMSE of `a` against the reference `b`.
-pub fn error_figures(a: &Image, b: &Image) -> ErrorFigures {
-    let (mut se, mut rel) = (0.0f64, 0.0f64);
-    for (pa, pb) in a.pixels.iter().zip(&b.pixels) {
-        for c in 0..3 {
-            let (x, y) = (pa[c] as f64, pb[c] as f64);
-            se += (x - y) * (x - y);
-            rel += (x - y) * (x - y) / (y * y + 0.01);
-        }
-    }
-    let n = (a.pixels.len() * 3).max(1) as f64;
-    ErrorFigures { rmse: (se / n).sqrt(), relmse: rel / n }
 }
 
 /// Ia* per channel: the least-squares fit of direct + K·Ia to global.
@@ -141,17 +121,33 @@ pub fn best_fit_ambient(direct: &Image, ka: &Image, global: &Image) -> [f64; 3] 
 }
 
 /// The standard error of `best_fit_ambient`: Var Ia* = Σ K²·(s²_G/n_G + s²_D/n_D) / (Σ K²)².
-pub fn best_fit_ambient_standard_error(direct: &Rendered, ka: &Image, global: &Rendered, spp: u32) -> [f64; 3] {
+pub fn best_fit_ambient_standard_error(
+    direct: &Rendered,
+    ka: &Image,
+    global: &Rendered,
+    spp: u32,
+) -> [f64; 3] {
     let mut num = [0.0f64; 3];
     let mut den = [0.0f64; 3];
-    for ((k, vg), vd) in ka.pixels.iter().zip(&global.variance.pixels).zip(&direct.variance.pixels) {
+    for ((k, vg), vd) in ka
+        .pixels
+        .iter()
+        .zip(&global.variance.pixels)
+        .zip(&direct.variance.pixels)
+    {
         for c in 0..3 {
             let k2 = k[c] as f64 * k[c] as f64;
             num[c] += k2 * (vg[c] as f64 + vd[c] as f64) / spp as f64;
             den[c] += k2;
         }
     }
-    [0, 1, 2].map(|c| if den[c] > 0.0 { num[c].sqrt() / den[c] } else { 0.0 })
+    [0, 1, 2].map(|c| {
+        if den[c] > 0.0 {
+            num[c].sqrt() / den[c]
+        } else {
+            0.0
+        }
+    })
 }
 
 /// The mean ka of the first hit over each pixel (what multiplies Ia there).
@@ -172,7 +168,13 @@ pub fn relative_error_map(local: &Image, global: &Image) -> Vec<f32> {
         .map(|(l, g)| {
             let diff = (*g - *l).abs().element_sum();
             let base = g.abs().element_sum();
-            if base > 0.0 { diff / base } else if diff > 0.0 { 1.0 } else { 0.0 }
+            if base > 0.0 {
+                diff / base
+            } else if diff > 0.0 {
+                1.0
+            } else {
+                0.0
+            }
         })
         .collect()
 }
@@ -186,7 +188,11 @@ fn error_canvas(map: &[f32], width: u32, height: u32) -> Canvas {
 }
 
 fn depth_label(d: i32) -> String {
-    if d < 0 { "no limit".into() } else { d.to_string() }
+    if d < 0 {
+        "no limit".into()
+    } else {
+        d.to_string()
+    }
 }
 
 fn file_depth(d: i32) -> String {
@@ -218,8 +224,10 @@ pub fn compare(
     dir: &Path,
     renderer: &mut dyn FnMut(&World, Mode, &str) -> Rendered,
 ) -> Result<CompareReport, CompareError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| CompareError::Io { path: dir.display().to_string(), message: e.to_string() })?;
+    std::fs::create_dir_all(dir).map_err(|e| CompareError::Io {
+        path: dir.display().to_string(),
+        message: e.to_string(),
+    })?;
     let mut notes = Vec::new();
     let mut scene = scene.clone();
     if scene.model != Model::Physical {
@@ -227,7 +235,10 @@ pub fn compare(
         scene.model = Model::Physical;
     }
     if scene.render.shading != Shading::Phong {
-        notes.push(format!("the scene asks for {:?} shading; the comparison uses Phong shading", scene.render.shading));
+        notes.push(format!(
+            "the scene asks for {:?} shading; the comparison uses Phong shading",
+            scene.render.shading
+        ));
         scene.render.shading = Shading::Phong;
     }
     if !scene.render.shadows {
@@ -247,13 +258,23 @@ pub fn compare(
     let mut renders = vec![
         summary("local", Mode::Local, None, &local),
         summary("direct", Mode::Local, None, &direct),
-        summary("global", Mode::Global, Some(scene.render.max_depth), &global),
+        summary(
+            "global",
+            Mode::Global,
+            Some(scene.render.max_depth),
+            &global,
+        ),
     ];
 
     let best = best_fit_ambient(&direct.image, &ka.image, &global.image);
     let best_rgb = Rgb::new(best[0] as f32, best[1] as f32, best[2] as f32);
     let best_local = direct.image.zip_map(&ka.image, |d, k| d + k * best_rgb);
-    let global_sum: f64 = global.image.pixels.iter().map(|p| p.element_sum() as f64).sum();
+    let global_sum: f64 = global
+        .image
+        .pixels
+        .iter()
+        .map(|p| p.element_sum() as f64)
+        .sum();
     let indirect_sum: f64 = indirect.pixels.iter().map(|p| p.element_sum() as f64).sum();
 
     // Files: the renders.
@@ -271,14 +292,33 @@ pub fn compare(
     let errors = error_canvas(&error_map, w, h);
     let bar = Canvas::colour_bar(w, "|global - local| / global", ["0", "50%", ">=100%"]);
     let error_with_bar = errors.above(&bar);
-    write_png_rgb8(&dir.join("error.png"), error_with_bar.width, error_with_bar.height, &error_with_bar.rgb)?;
+    write_png_rgb8(
+        &dir.join("error.png"),
+        error_with_bar.width,
+        error_with_bar.height,
+        &error_with_bar.rgb,
+    )?;
     let strip = Canvas::labelled_strip(&[
-        ("local".into(), Canvas::from_image(&local.image, exposure, tonemap)),
-        ("global".into(), Canvas::from_image(&global.image, exposure, tonemap)),
-        ("indirect".into(), Canvas::from_image(&indirect, exposure, tonemap)),
+        (
+            "local".into(),
+            Canvas::from_image(&local.image, exposure, tonemap),
+        ),
+        (
+            "global".into(),
+            Canvas::from_image(&global.image, exposure, tonemap),
+        ),
+        (
+            "indirect".into(),
+            Canvas::from_image(&indirect, exposure, tonemap),
+        ),
         ("error".into(), error_with_bar),
     ]);
-    write_png_rgb8(&dir.join("compare.png"), strip.width, strip.height, &strip.rgb)?;
+    write_png_rgb8(
+        &dir.join("compare.png"),
+        strip.width,
+        strip.height,
+        &strip.rgb,
+    )?;
 
     // The bounce ladder.
     let mut ladder = Vec::new();
@@ -287,7 +327,12 @@ pub fn compare(
     for &d in &options.ladder {
         world.settings.max_depth = d;
         let r = renderer(&world, Mode::Global, &format!("depth {}", depth_label(d)));
-        write_image(&r.image, &dir.join(format!("ladder_depth_{}.exr", file_depth(d))), exposure, tonemap)?;
+        write_image(
+            &r.image,
+            &dir.join(format!("ladder_depth_{}.exr", file_depth(d))),
+            exposure,
+            tonemap,
+        )?;
         let mean = mean3(&r.image);
         ladder.push(LadderStep {
             max_depth: d,
@@ -296,15 +341,32 @@ pub fn compare(
             fraction_of_last: 0.0,
         });
         previous = mean;
-        renders.push(summary(&format!("ladder depth {}", depth_label(d)), Mode::Global, Some(d), &r));
-        ladder_panels.push((format!("depth {}", depth_label(d)), Canvas::from_image(&r.image, exposure, tonemap)));
+        renders.push(summary(
+            &format!("ladder depth {}", depth_label(d)),
+            Mode::Global,
+            Some(d),
+            &r,
+        ));
+        ladder_panels.push((
+            format!("depth {}", depth_label(d)),
+            Canvas::from_image(&r.image, exposure, tonemap),
+        ));
     }
     if let Some(last) = ladder.last().map(|s| s.mean_radiance.iter().sum::<f64>()) {
         for step in &mut ladder {
-            step.fraction_of_last = if last > 0.0 { step.mean_radiance.iter().sum::<f64>() / last } else { 0.0 };
+            step.fraction_of_last = if last > 0.0 {
+                step.mean_radiance.iter().sum::<f64>() / last
+            } else {
+                0.0
+            };
         }
         let strip = Canvas::labelled_strip(&ladder_panels);
-        write_png_rgb8(&dir.join("ladder.png"), strip.width, strip.height, &strip.rgb)?;
+        write_png_rgb8(
+            &dir.join("ladder.png"),
+            strip.width,
+            strip.height,
+            &strip.rgb,
+        )?;
     }
 
     let report = CompareReport {
@@ -316,11 +378,20 @@ pub fn compare(
         seed: scene.render.seed,
         renders,
         scene_ambient: ambient.to_array().map(f64::from),
-        indirect_fraction: if global_sum > 0.0 { indirect_sum / global_sum } else { 0.0 },
+        indirect_fraction: if global_sum > 0.0 {
+            indirect_sum / global_sum
+        } else {
+            0.0
+        },
         local_vs_global: error_figures(&local.image, &global.image),
         direct_vs_global: error_figures(&direct.image, &global.image),
         best_fit_ambient: best,
-        best_fit_ambient_standard_error: best_fit_ambient_standard_error(&direct, &ka.image, &global, scene.render.spp),
+        best_fit_ambient_standard_error: best_fit_ambient_standard_error(
+            &direct,
+            &ka.image,
+            &global,
+            scene.render.spp,
+        ),
         best_fit_vs_global: error_figures(&best_local, &global.image),
         ladder,
         notes,
@@ -333,7 +404,10 @@ pub fn compare(
 
 /// Writes a text file whole or not at all (temporary name, then rename).
 fn write_text(path: &Path, text: &str) -> Result<(), CompareError> {
-    let io = |e: std::io::Error| CompareError::Io { path: path.display().to_string(), message: e.to_string() };
+    let io = |e: std::io::Error| CompareError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
     let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
     std::fs::write(&tmp, text).map_err(io)?;
     std::fs::rename(&tmp, path).map_err(|e| {
@@ -343,7 +417,10 @@ fn write_text(path: &Path, text: &str) -> Result<(), CompareError> {
 }
 
 fn escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 fn rgb(v: [f64; 3]) -> String {
@@ -354,8 +431,10 @@ fn rgb(v: [f64; 3]) -> String {
 fn report_html(r: &CompareReport, dir: &Path) -> Result<String, CompareError> {
     let embed = |name: &str| -> Result<String, CompareError> {
         let path = dir.join(name);
-        let bytes = std::fs::read(&path)
-            .map_err(|e| CompareError::Io { path: path.display().to_string(), message: e.to_string() })?;
+        let bytes = std::fs::read(&path).map_err(|e| CompareError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
         Ok(format!(
             "<img alt=\"{name}\" src=\"data:image/png;base64,{}\">",
             base64::engine::general_purpose::STANDARD.encode(bytes)
@@ -384,8 +463,14 @@ fn report_html(r: &CompareReport, dir: &Path) -> Result<String, CompareError> {
     }
     html += &embed("compare.png")?;
     html += "\n<h2>Numbers</h2>\n<table>\n<tr><th>figure</th><th>value</th></tr>\n";
-    html += &format!("<tr><td>indirect share of the global image's energy</td><td>{:.1} %</td></tr>\n", 100.0 * r.indirect_fraction);
-    html += &format!("<tr><td>ambient in the scene, Ia</td><td>{}</td></tr>\n", rgb(r.scene_ambient));
+    html += &format!(
+        "<tr><td>indirect share of the global image's energy</td><td>{:.1} %</td></tr>\n",
+        100.0 * r.indirect_fraction
+    );
+    html += &format!(
+        "<tr><td>ambient in the scene, Ia</td><td>{}</td></tr>\n",
+        rgb(r.scene_ambient)
+    );
     html += &format!(
         "<tr><td>best-fit ambient Ia* (± standard error)</td><td>{} (± {})</td></tr>\n",
         rgb(r.best_fit_ambient),
@@ -396,7 +481,10 @@ fn report_html(r: &CompareReport, dir: &Path) -> Result<String, CompareError> {
         ("direct (no ambient) vs global", r.direct_vs_global),
         ("local with Ia* vs global", r.best_fit_vs_global),
     ] {
-        html += &format!("<tr><td>{name}: RMSE / relMSE</td><td>{:.5} / {:.5}</td></tr>\n", e.rmse, e.relmse);
+        html += &format!(
+            "<tr><td>{name}: RMSE / relMSE</td><td>{:.5} / {:.5}</td></tr>\n",
+            e.rmse, e.relmse
+        );
     }
     html += "</table>\n<h2>Renders</h2>\n<table>\n<tr><th>render</th><th>mean radiance (R, G, B)</th><th>seconds</th><th>rays</th><th>Mrays/s</th></tr>\n";
     for s in &r.renders {

@@ -49,7 +49,11 @@ pub struct Estimate {
 
 impl Estimate {
     pub fn from_rendered(r: &Rendered, spp: u32) -> Estimate {
-        Estimate { image: r.image.clone(), variance: r.variance.clone(), spp }
+        Estimate {
+            image: r.image.clone(),
+            variance: r.variance.clone(),
+            spp,
+        }
     }
 
     /// `NAME.exr` (mean) and `NAME.var.exr` (per-pixel sample variance) as
@@ -57,7 +61,11 @@ impl Estimate {
     pub fn read(mean_exr: &Path, spp: u32) -> Result<Estimate, ImageError> {
         let image = read_exr(mean_exr)?;
         let variance = read_exr(&variance_path(mean_exr))?;
-        Ok(Estimate { image, variance, spp })
+        Ok(Estimate {
+            image,
+            variance,
+            spp,
+        })
     }
 }
 
@@ -116,14 +124,34 @@ impl Verdict {
 /// Compares estimate `a` (illum) with `b` (the reference).
 #[allow(clippy::needless_range_loop)] // channels index several arrays at once
 pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
-    assert_eq!((a.image.width, a.image.height), (b.image.width, b.image.height), "images of different sizes");
+    assert_eq!(
+        (a.image.width, a.image.height),
+        (b.image.width, b.image.height),
+        "images of different sizes"
+    );
     // A tiny variance floor: blocks that are exactly deterministic on both
     // sides (an emitter seen directly) may differ by float rounding alone.
     let mean = b.image.mean();
     let floor = (1e-6 * mean.max_element() as f64).powi(2);
-    let a = &Estimate { variance: a.variance.zip_map(&b.variance, zero_takes_other), ..a.clone() };
-    let b = &Estimate { variance: b.variance.zip_map(&a.variance, zero_takes_other), ..b.clone() };
-    let blocks = block_z_test(&a.image, &a.variance, a.spp, &b.image, &b.variance, b.spp, BLOCK, ALPHA, floor);
+    let a = &Estimate {
+        variance: a.variance.zip_map(&b.variance, zero_takes_other),
+        ..a.clone()
+    };
+    let b = &Estimate {
+        variance: b.variance.zip_map(&a.variance, zero_takes_other),
+        ..b.clone()
+    };
+    let blocks = block_z_test(
+        &a.image,
+        &a.variance,
+        a.spp,
+        &b.image,
+        &b.variance,
+        b.spp,
+        BLOCK,
+        ALPHA,
+        floor,
+    );
 
     // Whole-image means, per channel.
     let n = a.image.pixels.len() as f64;
@@ -138,7 +166,13 @@ pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
         }
         let var = (va + vb) / (n * n) + floor;
         let diff = (sa - sb) / n;
-        image_z[c] = if var > 0.0 { diff / var.sqrt() } else if diff == 0.0 { 0.0 } else { f64::INFINITY };
+        image_z[c] = if var > 0.0 {
+            diff / var.sqrt()
+        } else if diff == 0.0 {
+            0.0
+        } else {
+            f64::INFINITY
+        };
     }
 
     // Median relative noise of a block mean.
@@ -166,7 +200,13 @@ pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
 
     let tests = blocks.blocks * 3 + 3;
     let threshold = two_sided_z(1.0 - (1.0 - ALPHA).powf(1.0 / tests as f64));
-    let max_image_z = image_z.iter().fold(0.0f64, |m, z| if z.is_nan() { f64::INFINITY } else { m.max(z.abs()) });
+    let max_image_z = image_z.iter().fold(0.0f64, |m, z| {
+        if z.is_nan() {
+            f64::INFINITY
+        } else {
+            m.max(z.abs())
+        }
+    });
     Verdict {
         relmse: error_figures(&a.image, &b.image).relmse,
         max_abs_z: blocks.max_abs_z.max(max_image_z),
@@ -199,7 +239,11 @@ mod tests {
     use glam::Vec3;
 
     fn flat(value: f32, var: f32, spp: u32) -> Estimate {
-        Estimate { image: Image::filled(32, 32, Vec3::splat(value)), variance: Image::filled(32, 32, Vec3::splat(var)), spp }
+        Estimate {
+            image: Image::filled(32, 32, Vec3::splat(value)),
+            variance: Image::filled(32, 32, Vec3::splat(var)),
+            spp,
+        }
     }
 
     #[test]
@@ -211,11 +255,19 @@ mod tests {
         let same = compare(&flat(1.0, 1.0, 100), &b);
         assert!(same.passes(), "{}", same.summary());
         let biased = compare(&flat(1.03, 1.0, 100), &b);
-        assert!(biased.max_block_z < biased.threshold, "{}", biased.summary());
+        assert!(
+            biased.max_block_z < biased.threshold,
+            "{}",
+            biased.summary()
+        );
         assert!(!biased.passes(), "{}", biased.summary());
         assert!((biased.relative_bias - 0.03).abs() < 1e-6);
         // Of the grey (R + G + B) block mean: σ/(μ·√3) for three equal channels.
-        assert!((biased.median_block_noise - (2.0f64 / 100.0 / 64.0 / 3.0).sqrt()).abs() < 1e-6, "{}", biased.median_block_noise);
+        assert!(
+            (biased.median_block_noise - (2.0f64 / 100.0 / 64.0 / 3.0).sqrt()).abs() < 1e-6,
+            "{}",
+            biased.median_block_noise
+        );
     }
 
     #[test]

@@ -51,11 +51,21 @@ pub const SPOT_PLUGIN: &str = "illum_spot";
 pub enum ExportError {
     /// Features with no Mitsuba equivalent, one line each.
     #[error("{}: cannot export to Mitsuba 3: {}{hint}", path.display(), features.join("; "))]
-    Unsupported { path: PathBuf, features: Vec<String>, hint: &'static str },
+    Unsupported {
+        path: PathBuf,
+        features: Vec<String>,
+        hint: &'static str,
+    },
     #[error("{object}: {source}")]
-    Mesh { object: String, source: mesh::MeshError },
+    Mesh {
+        object: String,
+        source: mesh::MeshError,
+    },
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// What was exported, for the command's summary.
@@ -100,7 +110,12 @@ fn fmt_matrix(m: &Mat4) -> String {
 }
 
 fn xyz(name: &str, tag: &str, v: Vec3) -> String {
-    format!(r#"<{tag} name="{name}" x="{}" y="{}" z="{}"/>"#, fmt_f(v.x), fmt_f(v.y), fmt_f(v.z))
+    format!(
+        r#"<{tag} name="{name}" x="{}" y="{}" z="{}"/>"#,
+        fmt_f(v.x),
+        fmt_f(v.y),
+        fmt_f(v.z)
+    )
 }
 
 /// What cannot be exported (empty: everything can), and, under
@@ -113,15 +128,21 @@ fn check(scene: &Scene, global_mode: bool) -> (Vec<String>, Vec<String>) {
     }
     if scene.render.shading != Shading::Phong {
         let name = format!("{:?}", scene.render.shading).to_lowercase();
-        local_only(format!("shading = \"{name}\" (no Mitsuba equivalent: Mitsuba interpolates normals, as illum's phong shading)"));
+        local_only(format!(
+            "shading = \"{name}\" (no Mitsuba equivalent: Mitsuba interpolates normals, as illum's phong shading)"
+        ));
     }
     if !scene.render.shadows {
         local_only("shadows = false (Mitsuba always tests visibility)".into());
     }
     for (i, light) in scene.lights.iter().enumerate() {
         match light {
-            Light::Ambient { .. } => local_only(format!("lights[{i}]: ambient light (local mode only)")),
-            Light::Point { attenuation, .. } | Light::Spot { attenuation, .. } if *attenuation != [0.0, 0.0, 1.0] => {
+            Light::Ambient { .. } => {
+                local_only(format!("lights[{i}]: ambient light (local mode only)"))
+            }
+            Light::Point { attenuation, .. } | Light::Spot { attenuation, .. }
+                if *attenuation != [0.0, 0.0, 1.0] =>
+            {
                 refused.push(format!(
                     "lights[{i}]: attenuation {attenuation:?} (Mitsuba's lights fall off as 1/d², attenuation [0, 0, 1])"
                 ));
@@ -129,7 +150,11 @@ fn check(scene: &Scene, global_mode: bool) -> (Vec<String>, Vec<String>) {
             _ => {}
         }
     }
-    if global_mode { (refused, local) } else { (local.into_iter().chain(refused).collect(), Vec::new()) }
+    if global_mode {
+        (refused, local)
+    } else {
+        (local.into_iter().chain(refused).collect(), Vec::new())
+    }
 }
 
 /// Binary little-endian PLY of a world-space mesh: positions, normals when
@@ -143,7 +168,11 @@ fn ply(positions: &[Vec3], normals: Option<&[Vec3]>, indices: &[[u32; 3]]) -> Ve
     if normals.is_some() {
         header.push_str("property float nx\nproperty float ny\nproperty float nz\n");
     }
-    let _ = write!(header, "element face {}\nproperty list uchar int vertex_indices\nend_header\n", indices.len());
+    let _ = write!(
+        header,
+        "element face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        indices.len()
+    );
     let mut out = header.into_bytes();
     for (i, p) in positions.iter().enumerate() {
         for v in p.to_array() {
@@ -168,7 +197,10 @@ fn ply(positions: &[Vec3], normals: Option<&[Vec3]>, indices: &[[u32; 3]]) -> Ve
 fn obj_has_normals_or_uvs(text: &str) -> bool {
     text.lines().any(|l| {
         let l = l.trim_start();
-        l.starts_with("vn ") || l.starts_with("vt ") || l.starts_with("vn\t") || l.starts_with("vt\t")
+        l.starts_with("vn ")
+            || l.starts_with("vt ")
+            || l.starts_with("vn\t")
+            || l.starts_with("vt\t")
     })
 }
 
@@ -198,7 +230,10 @@ impl Writer {
         let m = &self.materials[index];
         let name = m.name.replace("--", "- -");
         let inner = if m.ks == Rgb::ZERO {
-            format!(r#"<bsdf type="diffuse"><rgb name="reflectance" value="{}"/></bsdf>"#, fmt_rgb(m.kd))
+            format!(
+                r#"<bsdf type="diffuse"><rgb name="reflectance" value="{}"/></bsdf>"#,
+                fmt_rgb(m.kd)
+            )
         } else {
             format!(
                 r#"<bsdf type="{PHONG_PLUGIN}"><rgb name="kd" value="{}"/><rgb name="ks" value="{}"/><float name="shininess" value="{}"/></bsdf>"#,
@@ -207,7 +242,9 @@ impl Writer {
                 fmt_f(m.shininess)
             )
         };
-        format!("    <!-- {name} -->\n    <bsdf type=\"twosided\" id=\"mat{index}\">{inner}</bsdf>\n")
+        format!(
+            "    <!-- {name} -->\n    <bsdf type=\"twosided\" id=\"mat{index}\">{inner}</bsdf>\n"
+        )
     }
 
     /// The `<shape>` body lines shared by every shape: material and emitter.
@@ -215,7 +252,11 @@ impl Writer {
         let mut s = format!("        {}\n", self.material_ref(index));
         let e = self.materials[index].emission;
         if e.max_element() > 0.0 {
-            let _ = writeln!(s, r#"        <emitter type="area"><rgb name="radiance" value="{}"/></emitter>"#, fmt_rgb(e));
+            let _ = writeln!(
+                s,
+                r#"        <emitter type="area"><rgb name="radiance" value="{}"/></emitter>"#,
+                fmt_rgb(e)
+            );
         }
         s
     }
@@ -236,14 +277,22 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
             " (local-mode features are tested against formulas instead; --global-mode exports what the \
              global mode renders, which drops the ambient light and reads every scene physically)"
         };
-        return Err(ExportError::Unsupported { path: scene.path.clone(), features: refused, hint });
+        return Err(ExportError::Unsupported {
+            path: scene.path.clone(),
+            features: refused,
+            hint,
+        });
     }
     let mut materials = scene.materials.clone();
     let default_material = materials.len();
     materials.push(Material::default_grey());
     let mut files: Vec<(String, Vec<u8>)> = Vec::new();
     let mut shapes_xml = String::new();
-    let mut w = Writer { used: Vec::new(), materials: Vec::new(), plugins: Vec::new() };
+    let mut w = Writer {
+        used: Vec::new(),
+        materials: Vec::new(),
+        plugins: Vec::new(),
+    };
 
     // Meshes first, since OBJ files add their MTL materials to the table.
     struct Pending {
@@ -251,10 +300,27 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         body: PendingBody,
     }
     enum PendingBody {
-        Canonical { kind: &'static str, to_world: Mat4, material: usize },
-        Sphere { center: Vec3, radius: f32, material: usize },
-        Ply { file: String, face_normals: bool, material: usize },
-        Obj { file: String, to_world: Mat4, face_normals: bool, material: usize },
+        Canonical {
+            kind: &'static str,
+            to_world: Mat4,
+            material: usize,
+        },
+        Sphere {
+            center: Vec3,
+            radius: f32,
+            material: usize,
+        },
+        Ply {
+            file: String,
+            face_normals: bool,
+            material: usize,
+        },
+        Obj {
+            file: String,
+            to_world: Mat4,
+            face_normals: bool,
+            material: usize,
+        },
     }
     let mut pending = Vec::new();
     for (oi, object) in scene.objects.iter().enumerate() {
@@ -262,16 +328,36 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         let mirror = Mat3::from_mat4(object.to_world).determinant() < 0.0;
         let mut push = |body| pending.push(Pending { object: oi, body });
         match &object.shape {
-            Shape::Rectangle => push(PendingBody::Canonical { kind: "rectangle", to_world: object.to_world, material }),
-            Shape::Disk => push(PendingBody::Canonical { kind: "disk", to_world: object.to_world, material }),
-            Shape::Cube if !mirror => push(PendingBody::Canonical { kind: "cube", to_world: object.to_world, material }),
+            Shape::Rectangle => push(PendingBody::Canonical {
+                kind: "rectangle",
+                to_world: object.to_world,
+                material,
+            }),
+            Shape::Disk => push(PendingBody::Canonical {
+                kind: "disk",
+                to_world: object.to_world,
+                material,
+            }),
+            Shape::Cube if !mirror => push(PendingBody::Canonical {
+                kind: "cube",
+                to_world: object.to_world,
+                material,
+            }),
             Shape::Cube => {
                 let m = shapes::cube(object.to_world, material as u32, &object.name);
                 let file = format!("meshes/object{oi}_cube.ply");
                 files.push((file.clone(), ply(&m.positions, None, &m.indices)));
-                push(PendingBody::Ply { file, face_normals: true, material });
+                push(PendingBody::Ply {
+                    file,
+                    face_normals: true,
+                    material,
+                });
             }
-            Shape::Sphere { center, radius, tessellate: None } => {
+            Shape::Sphere {
+                center,
+                radius,
+                tessellate: None,
+            } => {
                 let scale = object.to_world.transform_vector3(Vec3::X).length();
                 push(PendingBody::Sphere {
                     center: object.to_world.transform_point3(*center),
@@ -279,7 +365,11 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                     material,
                 });
             }
-            Shape::Sphere { center, radius, tessellate: Some((rings, segments)) } => {
+            Shape::Sphere {
+                center,
+                radius,
+                tessellate: Some((rings, segments)),
+            } => {
                 let m = shapes::tessellated_sphere(
                     *center,
                     *radius,
@@ -290,8 +380,15 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                     &object.name,
                 );
                 let file = format!("meshes/object{oi}_sphere.ply");
-                files.push((file.clone(), ply(&m.positions, m.normals.as_deref(), &m.indices)));
-                push(PendingBody::Ply { file, face_normals: m.normals.is_none(), material });
+                files.push((
+                    file.clone(),
+                    ply(&m.positions, m.normals.as_deref(), &m.indices),
+                ));
+                push(PendingBody::Ply {
+                    file,
+                    face_normals: m.normals.is_none(),
+                    material,
+                });
             }
             Shape::Mesh { path, face_normals } => {
                 let loaded = mesh::load_obj(
@@ -301,23 +398,52 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                     object.material.map(|m| m as u32),
                     &mut materials,
                 )
-                .map_err(|source| ExportError::Mesh { object: object.name.clone(), source })?;
-                let text = std::fs::read(path).map_err(|source| ExportError::Io { path: path.clone(), source })?;
+                .map_err(|source| ExportError::Mesh {
+                    object: object.name.clone(),
+                    source,
+                })?;
+                let text = std::fs::read(path).map_err(|source| ExportError::Io {
+                    path: path.clone(),
+                    source,
+                })?;
                 let plain = !obj_has_normals_or_uvs(&String::from_utf8_lossy(&text));
-                let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-                let stem: String =
-                    stem.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' { c } else { '_' }).collect();
+                let stem = path
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                let stem: String = stem
+                    .chars()
+                    .map(|c| {
+                        if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                            c
+                        } else {
+                            '_'
+                        }
+                    })
+                    .collect();
                 if loaded.meshes.len() == 1 && plain && !mirror {
                     // Mitsuba reads the file itself and computes its own normals.
                     let file = format!("meshes/object{oi}_{stem}.obj");
                     files.push((file.clone(), text));
                     let material = loaded.meshes[0].material as usize;
-                    push(PendingBody::Obj { file, to_world: object.to_world, face_normals: *face_normals, material });
+                    push(PendingBody::Obj {
+                        file,
+                        to_world: object.to_world,
+                        face_normals: *face_normals,
+                        material,
+                    });
                 } else {
                     for (k, m) in loaded.meshes.iter().enumerate() {
                         let file = format!("meshes/object{oi}_{stem}_{k}.ply");
-                        files.push((file.clone(), ply(&m.positions, m.normals.as_deref(), &m.indices)));
-                        push(PendingBody::Ply { file, face_normals: m.normals.is_none(), material: m.material as usize });
+                        files.push((
+                            file.clone(),
+                            ply(&m.positions, m.normals.as_deref(), &m.indices),
+                        ));
+                        push(PendingBody::Ply {
+                            file,
+                            face_normals: m.normals.is_none(),
+                            material: m.material as usize,
+                        });
                     }
                 }
             }
@@ -330,28 +456,69 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         let name = scene.objects[p.object].name.replace("--", "- -");
         let _ = writeln!(shapes_xml, "    <!-- {name} -->");
         match &p.body {
-            PendingBody::Canonical { kind, to_world, material } => {
+            PendingBody::Canonical {
+                kind,
+                to_world,
+                material,
+            } => {
                 let _ = writeln!(shapes_xml, "    <shape type=\"{kind}\">");
-                let _ = writeln!(shapes_xml, "        <transform name=\"to_world\"><matrix value=\"{}\"/></transform>", fmt_matrix(to_world));
+                let _ = writeln!(
+                    shapes_xml,
+                    "        <transform name=\"to_world\"><matrix value=\"{}\"/></transform>",
+                    fmt_matrix(to_world)
+                );
                 shapes_xml.push_str(&w.appearance(*material));
             }
-            PendingBody::Sphere { center, radius, material } => {
+            PendingBody::Sphere {
+                center,
+                radius,
+                material,
+            } => {
                 let _ = writeln!(shapes_xml, "    <shape type=\"sphere\">");
                 let _ = writeln!(shapes_xml, "        {}", xyz("center", "point", *center));
-                let _ = writeln!(shapes_xml, "        <float name=\"radius\" value=\"{}\"/>", fmt_f(*radius));
+                let _ = writeln!(
+                    shapes_xml,
+                    "        <float name=\"radius\" value=\"{}\"/>",
+                    fmt_f(*radius)
+                );
                 shapes_xml.push_str(&w.appearance(*material));
             }
-            PendingBody::Ply { file, face_normals, material } => {
+            PendingBody::Ply {
+                file,
+                face_normals,
+                material,
+            } => {
                 let _ = writeln!(shapes_xml, "    <shape type=\"ply\">");
-                let _ = writeln!(shapes_xml, "        <string name=\"filename\" value=\"{file}\"/>");
-                let _ = writeln!(shapes_xml, "        <boolean name=\"face_normals\" value=\"{face_normals}\"/>");
+                let _ = writeln!(
+                    shapes_xml,
+                    "        <string name=\"filename\" value=\"{file}\"/>"
+                );
+                let _ = writeln!(
+                    shapes_xml,
+                    "        <boolean name=\"face_normals\" value=\"{face_normals}\"/>"
+                );
                 shapes_xml.push_str(&w.appearance(*material));
             }
-            PendingBody::Obj { file, to_world, face_normals, material } => {
+            PendingBody::Obj {
+                file,
+                to_world,
+                face_normals,
+                material,
+            } => {
                 let _ = writeln!(shapes_xml, "    <shape type=\"obj\">");
-                let _ = writeln!(shapes_xml, "        <string name=\"filename\" value=\"{file}\"/>");
-                let _ = writeln!(shapes_xml, "        <boolean name=\"face_normals\" value=\"{face_normals}\"/>");
-                let _ = writeln!(shapes_xml, "        <transform name=\"to_world\"><matrix value=\"{}\"/></transform>", fmt_matrix(to_world));
+                let _ = writeln!(
+                    shapes_xml,
+                    "        <string name=\"filename\" value=\"{file}\"/>"
+                );
+                let _ = writeln!(
+                    shapes_xml,
+                    "        <boolean name=\"face_normals\" value=\"{face_normals}\"/>"
+                );
+                let _ = writeln!(
+                    shapes_xml,
+                    "        <transform name=\"to_world\"><matrix value=\"{}\"/></transform>",
+                    fmt_matrix(to_world)
+                );
                 shapes_xml.push_str(&w.appearance(*material));
             }
         }
@@ -362,7 +529,11 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
     for (i, light) in scene.lights.iter().enumerate() {
         match light {
             Light::Ambient { .. } => {} // dropped (global mode) or refused above
-            Light::Point { position, intensity, .. } => {
+            Light::Point {
+                position,
+                intensity,
+                ..
+            } => {
                 let _ = writeln!(
                     lights_xml,
                     "    <emitter type=\"point\"> <!-- lights[{i}] -->\n        {}\n        <rgb name=\"intensity\" value=\"{}\"/>\n    </emitter>",
@@ -370,7 +541,11 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                     fmt_rgb(*intensity)
                 );
             }
-            Light::Directional { direction, irradiance, .. } => {
+            Light::Directional {
+                direction,
+                irradiance,
+                ..
+            } => {
                 let _ = writeln!(
                     lights_xml,
                     "    <emitter type=\"directional\"> <!-- lights[{i}] -->\n        {}\n        <rgb name=\"irradiance\" value=\"{}\"/>\n    </emitter>",
@@ -378,7 +553,15 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                     fmt_rgb(*irradiance)
                 );
             }
-            Light::Spot { position, direction, intensity, cutoff, exponent, beam_width, .. } => {
+            Light::Spot {
+                position,
+                direction,
+                intensity,
+                cutoff,
+                exponent,
+                beam_width,
+                ..
+            } => {
                 match beam_width {
                     Some(beam) if *exponent == 0.0 && beam < cutoff => {
                         // Mitsuba's own spot: the cone along the local +z of a look_at.
@@ -398,7 +581,12 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                     _ => {
                         w.use_plugin(SPOT_PLUGIN);
                         let beam = beam_width
-                            .map(|b| format!("\n        <float name=\"beam_width\" value=\"{}\"/>", fmt_f(b)))
+                            .map(|b| {
+                                format!(
+                                    "\n        <float name=\"beam_width\" value=\"{}\"/>",
+                                    fmt_f(b)
+                                )
+                            })
                             .unwrap_or_default();
                         let _ = writeln!(
                             lights_xml,
@@ -425,10 +613,18 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         "<!-- Written by `illum export-mitsuba{}` from {}.\n     Needs the Python plugins {} (tests/mitsuba/illum_plugins.py) registered before loading. -->",
         if global_mode { " --global-mode" } else { "" },
         scene.path.display(),
-        if w.plugins.is_empty() { "(none)".to_string() } else { w.plugins.join(", ") }
+        if w.plugins.is_empty() {
+            "(none)".to_string()
+        } else {
+            w.plugins.join(", ")
+        }
     );
     for d in &dropped {
-        let _ = writeln!(xml, "<!-- dropped (the global mode ignores it): {} -->", d.replace("--", "- -"));
+        let _ = writeln!(
+            xml,
+            "<!-- dropped (the global mode ignores it): {} -->",
+            d.replace("--", "- -")
+        );
     }
     let _ = writeln!(xml, "<scene version=\"3.0.0\">");
     for (name, value) in [
@@ -445,11 +641,22 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         "    <integrator type=\"path\">\n        <integer name=\"max_depth\" value=\"$max_depth\"/>\n        <integer name=\"rr_depth\" value=\"$rr_depth\"/>\n        <boolean name=\"hide_emitters\" value=\"false\"/>\n    </integrator>\n",
     );
     let _ = writeln!(xml, "    <sensor type=\"perspective\">");
-    let _ = writeln!(xml, "        <float name=\"fov\" value=\"{}\"/>", fmt_f(cam.fov));
-    let _ = writeln!(xml, "        <string name=\"fov_axis\" value=\"{fov_axis}\"/>");
+    let _ = writeln!(
+        xml,
+        "        <float name=\"fov\" value=\"{}\"/>",
+        fmt_f(cam.fov)
+    );
+    let _ = writeln!(
+        xml,
+        "        <string name=\"fov_axis\" value=\"{fov_axis}\"/>"
+    );
     let _ = writeln!(xml, "        <float name=\"near_clip\" value=\"0.001\"/>");
     let _ = writeln!(xml, "        <float name=\"far_clip\" value=\"10000000\"/>");
-    let _ = writeln!(xml, "        <transform name=\"to_world\"><matrix value=\"{}\"/></transform>", fmt_matrix(&cam.to_world));
+    let _ = writeln!(
+        xml,
+        "        <transform name=\"to_world\"><matrix value=\"{}\"/></transform>",
+        fmt_matrix(&cam.to_world)
+    );
     xml.push_str(
         "        <sampler type=\"independent\">\n            <integer name=\"sample_count\" value=\"$spp\"/>\n            <integer name=\"seed\" value=\"$seed\"/>\n        </sampler>\n",
     );
@@ -465,11 +672,20 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
     xml.push_str(&shapes_xml);
     xml.push_str(&lights_xml);
     xml.push_str("</scene>\n");
-    Ok(Exported { xml, files, plugins: w.plugins, dropped })
+    Ok(Exported {
+        xml,
+        files,
+        plugins: w.plugins,
+        dropped,
+    })
 }
 
 /// Writes `scene` into `dir` (created if absent): `scene.xml` and `meshes/`.
-pub fn export_mitsuba(scene: &Scene, dir: &Path, global_mode: bool) -> Result<ExportSummary, ExportError> {
+pub fn export_mitsuba(
+    scene: &Scene,
+    dir: &Path,
+    global_mode: bool,
+) -> Result<ExportSummary, ExportError> {
     let exported = to_mitsuba(scene, global_mode)?;
     let io = |path: &Path| {
         let path = path.to_path_buf();
@@ -505,7 +721,11 @@ pub fn run_cli(scene_path: &Path, dir: &Path, global_mode: bool) -> Result<(), S
         "{} ({} mesh files; plugins: {}) -> {}",
         scene_path.display(),
         summary.mesh_files.len(),
-        if summary.plugins.is_empty() { "none".to_string() } else { summary.plugins.join(", ") },
+        if summary.plugins.is_empty() {
+            "none".to_string()
+        } else {
+            summary.plugins.join(", ")
+        },
         summary.scene_xml.display()
     );
     Ok(())
@@ -557,7 +777,12 @@ mod tests {
         let e = to_mitsuba(&s, true).unwrap();
         assert_eq!(e.dropped.len(), 2, "{:?}", e.dropped);
         assert!(!e.xml.contains("<emitter"), "{}", e.xml);
-        assert!(e.xml.contains("<!-- dropped (the global mode ignores it): lights[0]: ambient light"), "{}", e.xml);
+        assert!(
+            e.xml
+                .contains("<!-- dropped (the global mode ignores it): lights[0]: ambient light"),
+            "{}",
+            e.xml
+        );
     }
 
     #[test]
@@ -614,10 +839,17 @@ mod tests {
              [[lights]]\ntype = \"spot\"\nposition = [0, 2, 0]\ndirection = [0, -1, 0]\nintensity = [1, 1, 1]\n"
         ));
         let e = to_mitsuba(&s, false).unwrap();
-        assert!(e.xml.contains(r#"<emitter type="illum_spot">"#), "{}", e.xml);
+        assert!(
+            e.xml.contains(r#"<emitter type="illum_spot">"#),
+            "{}",
+            e.xml
+        );
         assert!(!e.xml.contains("beam_width"), "{}", e.xml);
         // The default grey material for an object that names none.
-        assert!(e.xml.contains(r#"<rgb name="reflectance" value="0.5, 0.5, 0.5"/>"#));
+        assert!(
+            e.xml
+                .contains(r#"<rgb name="reflectance" value="0.5, 0.5, 0.5"/>"#)
+        );
     }
 
     #[test]
@@ -625,9 +857,17 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("illum-export-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         // One material, no normals: Mitsuba reads the file and computes the normals.
-        std::fs::write(dir.join("plain.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n").unwrap();
+        std::fs::write(
+            dir.join("plain.obj"),
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n",
+        )
+        .unwrap();
         // Two MTL materials: split, one PLY each, in world space.
-        std::fs::write(dir.join("two.mtl"), "newmtl a\nKd 0.1 0.2 0.3\nnewmtl b\nKd 0.4 0.5 0.6\nKs 0.2 0.2 0.2\nNs 10\n").unwrap();
+        std::fs::write(
+            dir.join("two.mtl"),
+            "newmtl a\nKd 0.1 0.2 0.3\nnewmtl b\nKd 0.4 0.5 0.6\nKs 0.2 0.2 0.2\nNs 10\n",
+        )
+        .unwrap();
         std::fs::write(
             dir.join("two.obj"),
             "mtllib two.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nusemtl a\nf 1 2 3\nusemtl b\nf 2 4 3\n",
@@ -641,8 +881,14 @@ mod tests {
         let s = parse_scene(&toml, &dir.join("scene.toml")).expect("scene parses");
         let summary = export_mitsuba(&s, &dir.join("out"), false).unwrap();
         let xml = std::fs::read_to_string(&summary.scene_xml).unwrap();
-        assert!(xml.contains(r#"<shape type="obj">"#) && xml.contains("meshes/object0_plain.obj"), "{xml}");
-        assert!(xml.contains(r#"<matrix value="1 0 0 0 0 1 0 0 0 0 1 2 0 0 0 1"/>"#), "{xml}");
+        assert!(
+            xml.contains(r#"<shape type="obj">"#) && xml.contains("meshes/object0_plain.obj"),
+            "{xml}"
+        );
+        assert!(
+            xml.contains(r#"<matrix value="1 0 0 0 0 1 0 0 0 0 1 2 0 0 0 1"/>"#),
+            "{xml}"
+        );
         assert_eq!(
             std::fs::read(dir.join("out/meshes/object0_plain.obj")).unwrap(),
             std::fs::read(dir.join("plain.obj")).unwrap()
@@ -650,7 +896,10 @@ mod tests {
         assert_eq!(summary.mesh_files.len(), 3, "{:?}", summary.mesh_files);
         assert_eq!(xml.matches(r#"<shape type="ply">"#).count(), 2, "{xml}");
         // The MTL materials: diffuse for a, the Phong plugin for b.
-        assert!(xml.contains(r#"<rgb name="reflectance" value="0.1, 0.2, 0.3"/>"#), "{xml}");
+        assert!(
+            xml.contains(r#"<rgb name="reflectance" value="0.1, 0.2, 0.3"/>"#),
+            "{xml}"
+        );
         assert!(xml.contains(r#"<rgb name="kd" value="0.4, 0.5, 0.6"/><rgb name="ks" value="0.2, 0.2, 0.2"/><float name="shininess" value="10"/>"#), "{xml}");
         // The PLY is in world space (z = 3) with one triangle.
         let ply = std::fs::read(dir.join("out/meshes/object1_two_0.ply")).unwrap();
@@ -664,7 +913,11 @@ mod tests {
 
     #[test]
     fn ply_layout() {
-        let p = ply(&[Vec3::ZERO, Vec3::X, Vec3::Y], Some(&[Vec3::Z; 3]), &[[0, 1, 2]]);
+        let p = ply(
+            &[Vec3::ZERO, Vec3::X, Vec3::Y],
+            Some(&[Vec3::Z; 3]),
+            &[[0, 1, 2]],
+        );
         let header_end = p.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
         assert_eq!(p.len() - header_end, 3 * 6 * 4 + 1 + 3 * 4);
         let header = String::from_utf8_lossy(&p[..header_end]);

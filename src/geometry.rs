@@ -69,7 +69,11 @@ impl Disk {
         let m = to_world.as_dmat4();
         let inverse = m.inverse();
         let to_local = inverse.as_mat4();
-        let normal = inverse.transpose().transform_vector3(DVec3::Z).normalize().as_vec3();
+        let normal = inverse
+            .transpose()
+            .transform_vector3(DVec3::Z)
+            .normalize()
+            .as_vec3();
         let ex = m.transform_vector3(DVec3::X);
         let ey = m.transform_vector3(DVec3::Y);
         Disk {

@@ -462,6 +462,17 @@ fn check_size(
     })
 }
 
+/// Writes `bytes` to `path` whole or not at all (a temporary file beside it,
+/// renamed over it): the text files of the reports (CSV, JSON, HTML).
+pub fn write_bytes_atomically(path: &Path, bytes: &[u8]) -> Result<(), ImageError> {
+    write_atomically(path, |w| {
+        w.write_all(bytes).map_err(|source| ImageError::Write {
+            path: path.to_path_buf(),
+            source,
+        })
+    })
+}
+
 /// Runs `write` on a fresh temporary file `.NAME.tmp-PID-N` beside `path`,
 /// syncs it and renames it over `path`. On any error the temporary file is
 /// removed and `path` is untouched.

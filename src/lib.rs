@@ -12,6 +12,8 @@
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
 //! - `local.rs`, `path.rs`: the local model and the path tracer;
 //! - `render.rs`, `image.rs`: the image loop and image files;
+//! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
+//!   error, the error metrics, the sweep's chart;
 //! - `export_mitsuba.rs`, `crosscheck.rs`: the scene as a Mitsuba 3 scene, and the
 //!   noise-aware comparison of an illum render with a Mitsuba render of it.
 
@@ -33,10 +35,13 @@ pub mod intersect;
 pub mod lights;
 pub mod local;
 pub mod mesh;
+pub mod metrics;
 pub mod path;
+pub mod plot;
 pub mod render;
 pub mod rng;
 pub mod scene;
 pub mod shapes;
 pub mod stats;
+pub mod sweep;
 pub mod world;

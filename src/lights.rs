@@ -33,13 +33,22 @@ pub fn attenuation([a, b, c]: [f32; 3], d: f32) -> f32 {
 /// (θc − φs)/(θc − θb), linear in the angle as in Mitsuba's `spot`. Without a
 /// beam width there is no ramp (the lecture's and OpenGL's spot). Exactly at
 /// the cutoff the spot still lights (φs ≤ θc), with S = cos^e(θc) (0 with a ramp).
-pub fn spot_factor(cos_phi: f32, cutoff_deg: f32, exponent: f32, beam_width_deg: Option<f32>) -> f32 {
+pub fn spot_factor(
+    cos_phi: f32,
+    cutoff_deg: f32,
+    exponent: f32,
+    beam_width_deg: Option<f32>,
+) -> f32 {
     let cos_phi = cos_phi.clamp(-1.0, 1.0);
     let cutoff = cutoff_deg.to_radians();
     if cos_phi < cutoff.cos() {
         return 0.0;
     }
-    let falloff = if exponent == 0.0 { 1.0 } else { cos_phi.max(0.0).powf(exponent) };
+    let falloff = if exponent == 0.0 {
+        1.0
+    } else {
+        cos_phi.max(0.0).powf(exponent)
+    };
     let ramp = match beam_width_deg {
         Some(beam) if cos_phi < beam.to_radians().cos() => {
             let beam = beam.to_radians();
@@ -72,9 +81,22 @@ pub fn sample_light(light: &Light, p: Vec3) -> Option<LightSample> {
     };
     match light {
         Light::Ambient { .. } => None,
-        Light::Point { position, intensity, attenuation: abc, diffuse, specular } => {
+        Light::Point {
+            position,
+            intensity,
+            attenuation: abc,
+            diffuse,
+            specular,
+        } => {
             let (dir, distance) = from_position(*position)?;
-            sample(dir, distance, attenuation(*abc, distance), *intensity, diffuse, specular)
+            sample(
+                dir,
+                distance,
+                attenuation(*abc, distance),
+                *intensity,
+                diffuse,
+                specular,
+            )
         }
         Light::Spot {
             position,
@@ -90,11 +112,28 @@ pub fn sample_light(light: &Light, p: Vec3) -> Option<LightSample> {
             let (dir, distance) = from_position(*position)?;
             // φs is measured at the light, between its axis and P − P0 = −dir.
             let s = spot_factor(direction.dot(-dir), *cutoff, *exponent, *beam_width);
-            sample(dir, distance, s * attenuation(*abc, distance), *intensity, diffuse, specular)
+            sample(
+                dir,
+                distance,
+                s * attenuation(*abc, distance),
+                *intensity,
+                diffuse,
+                specular,
+            )
         }
-        Light::Directional { direction, irradiance, diffuse, specular } => {
-            sample(-*direction, f32::INFINITY, 1.0, *irradiance, diffuse, specular)
-        }
+        Light::Directional {
+            direction,
+            irradiance,
+            diffuse,
+            specular,
+        } => sample(
+            -*direction,
+            f32::INFINITY,
+            1.0,
+            *irradiance,
+            diffuse,
+            specular,
+        ),
     }
 }
 
@@ -173,7 +212,10 @@ mod tests {
             specular: None,
         };
         // Straight below at distance 1: S = 1, A = 1.
-        assert_eq!(sample_light(&light, Vec3::ZERO).unwrap().intensity, Vec3::splat(10.0));
+        assert_eq!(
+            sample_light(&light, Vec3::ZERO).unwrap().intensity,
+            Vec3::splat(10.0)
+        );
         // At 20° off axis on the plane y = 0: d = 1/cos 20°, S = cos² 20°, A = cos² 20°.
         let p = Vec3::new((20f32).to_radians().tan(), 0.0, 0.0);
         let c2 = (20f32).to_radians().cos().powi(2);

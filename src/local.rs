@@ -19,12 +19,12 @@
 //! flat or Gouraud shading).
 
 use crate::brdf;
+use crate::geometry::facing;
 use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::rng::Rng;
 use crate::scene::{Material, Model, Rgb, Shading};
 use crate::world::{PrimRef, SpawnSide, World, barycentric_error};
-use crate::geometry::facing;
 use glam::Vec3;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
@@ -37,7 +37,11 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
     let sp = world.surface_point(ray, &hit);
     let m = &world.materials[sp.material as usize];
     // Le leaves the front side only (Mitsuba's `area`).
-    let emitted = if sp.ng.dot(ray.dir) < 0.0 { m.emission } else { Rgb::ZERO };
+    let emitted = if sp.ng.dot(ray.dir) < 0.0 {
+        m.emission
+    } else {
+        Rgb::ZERO
+    };
     let eye = world.camera.eye;
 
     let triangle = match sp.prim {
@@ -52,7 +56,18 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
             let centroid = a * third + b * third + c * third;
             let error = barycentric_error(a, b, c, third, third, third);
             let v = (eye - centroid).normalize();
-            shade_point(world, m, centroid, error, sp.ng, SpawnSide::TowardRay, sp.ng, v, rng, rays)
+            shade_point(
+                world,
+                m,
+                centroid,
+                error,
+                sp.ng,
+                SpawnSide::TowardRay,
+                sp.ng,
+                v,
+                rng,
+                rays,
+            )
         }
         (Shading::Gouraud, Some((mesh, tri))) => {
             let corners = mesh.corners(tri);
@@ -64,11 +79,33 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
                 let v = (eye - corner).normalize();
                 // A vertex is exact: no rounding error to step over.
                 let viewer_side = facing(sp.ng, v);
-                sum += w * shade_point(world, m, corner, Vec3::ZERO, sp.ng, SpawnSide::Fixed(viewer_side), ns, v, rng, rays);
+                sum += w * shade_point(
+                    world,
+                    m,
+                    corner,
+                    Vec3::ZERO,
+                    sp.ng,
+                    SpawnSide::Fixed(viewer_side),
+                    ns,
+                    v,
+                    rng,
+                    rays,
+                );
             }
             sum
         }
-        _ => shade_point(world, m, sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, sp.ns, -ray.dir, rng, rays),
+        _ => shade_point(
+            world,
+            m,
+            sp.p,
+            sp.p_error,
+            sp.ng,
+            SpawnSide::TowardRay,
+            sp.ns,
+            -ray.dir,
+            rng,
+            rays,
+        ),
     };
     emitted + reflected
 }
@@ -111,12 +148,15 @@ pub fn shade_point(
     let mut radiance = m.ka * world.ambient;
 
     for light in &world.lights {
-        let Some(ls) = sample_light(light, p) else { continue };
+        let Some(ls) = sample_light(light, p) else {
+            continue;
+        };
         let term = brdf::reflected(classic, m, n, ls.dir, v, ls.diffuse, ls.specular);
         if term == Rgb::ZERO || !term.is_finite() {
             continue;
         }
-        if !shadows || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays) {
+        if !shadows || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays)
+        {
             radiance += term;
         }
     }
@@ -126,14 +166,19 @@ pub fn shade_point(
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
-            let Some(lp) = light.sample_from(p, rng.next_f32(), rng.next_f32(), rng.next_f32()) else { continue };
+            let Some(lp) = light.sample_from(p, rng.next_f32(), rng.next_f32(), rng.next_f32())
+            else {
+                continue;
+            };
             let s = lp.sample;
-            let e = light.emission * (lp.cos_light / (lp.distance_squared * s.pdf_area * samples as f32));
+            let e = light.emission
+                * (lp.cos_light / (lp.distance_squared * s.pdf_area * samples as f32));
             let term = brdf::reflected(classic, m, n, lp.dir, v, e, e);
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if !shadows || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays) {
+            if !shadows || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
+            {
                 radiance += term;
             }
         }

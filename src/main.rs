@@ -6,13 +6,18 @@ use illum::image::{Tonemap, write_image};
 use illum::render::{Mode, Rendered, render};
 use illum::scene::file::check_render;
 use illum::scene::{Scene, Shading, load_scene};
+use illum::sweep::{SweepOptions, SweepReport, expand_spp, sweep};
 use illum::world::World;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "illum", version, about = "Phong local illumination against global illumination, checked against Mitsuba 3")]
+#[command(
+    name = "illum",
+    version,
+    about = "Phong local illumination against global illumination, checked against Mitsuba 3"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -24,6 +29,9 @@ enum Command {
     Render(RenderArgs),
     /// Render local and global side by side, with the difference and a report.
     Compare(CompareArgs),
+    /// Speed against error: render at rising spp, each mode and depth, against a reference;
+    /// writes sweep.csv, sweep.json and the chart sweep.png.
+    Sweep(SweepArgs),
     /// Describe a scene: objects, triangles, lights, materials, BVH.
     Info {
         /// The scene file (TOML).
@@ -128,6 +136,51 @@ struct CompareArgs {
     tonemap: TonemapArg,
 }
 
+#[derive(Args)]
+struct SweepArgs {
+    /// The scene file (TOML).
+    scene: PathBuf,
+    /// Folder for sweep.csv, sweep.json, sweep.png (created if absent).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// The truth, as a linear EXR of the scene's size. Without it the sweep renders
+    /// one first: global mode, no depth limit, --reference-spp samples.
+    #[arg(long)]
+    reference: Option<PathBuf>,
+    /// Samples per pixel of the reference the sweep renders.
+    #[arg(long, default_value_t = 1024)]
+    reference_spp: u32,
+    /// Samples per pixel, rising; `...` goes on doubling: 1,2,4,...,1024.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,...,256")]
+    spp: Vec<String>,
+    /// The modes to sweep.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "local,global"
+    )]
+    modes: Vec<ModeArg>,
+    /// The global mode's max_depth values, one curve each (default: the scene's).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    max_depth: Vec<i32>,
+    /// Seconds each curve may spend; its larger spp are skipped once it has.
+    #[arg(long)]
+    time_budget: Option<f64>,
+    /// Mitsuba's curve (CSV: variant,spp,seconds,error), drawn on the same axes.
+    #[arg(long)]
+    mitsuba_csv: Option<PathBuf>,
+    #[arg(long)]
+    width: Option<u32>,
+    #[arg(long)]
+    height: Option<u32>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: all cores). The images do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
 impl TonemapArg {
     fn tonemap(self) -> Tonemap {
         match self {
@@ -161,7 +214,11 @@ impl Overrides {
         }
         check_render(r).map_err(|(field, message)| {
             let flag = field.replace('_', "-");
-            if flag.is_empty() { message } else { format!("--{flag}: {message}") }
+            if flag.is_empty() {
+                message
+            } else {
+                format!("--{flag}: {message}")
+            }
         })?;
         illum::render::check_memory(r.width, r.height, illum::render::machine_memory())
     }
@@ -216,7 +273,10 @@ fn report_non_finite(label: &str, r: &Rendered) {
     let s = &r.stats;
     if s.non_finite_samples > 0 {
         let (x, y) = s.first_non_finite.unwrap_or_default();
-        eprintln!("warning: {label}: {} samples were NaN or infinite and were dropped (first at pixel {x}, {y})", s.non_finite_samples);
+        eprintln!(
+            "warning: {label}: {} samples were NaN or infinite and were dropped (first at pixel {x}, {y})",
+            s.non_finite_samples
+        );
     }
 }
 
@@ -225,11 +285,17 @@ fn run_compare(args: &CompareArgs) -> Result<(), String> {
     args.overrides.apply(&mut scene)?;
     for &d in &args.ladder {
         if d == 0 || d < -1 {
-            return Err(format!("--ladder: each max_depth must be -1 (no limit) or ≥ 1, got {d}"));
+            return Err(format!(
+                "--ladder: each max_depth must be -1 (no limit) or ≥ 1, got {d}"
+            ));
         }
     }
     let pool = thread_pool(args.overrides.threads)?;
-    let options = CompareOptions { ladder: args.ladder.clone(), exposure: args.exposure, tonemap: args.tonemap.tonemap() };
+    let options = CompareOptions {
+        ladder: args.ladder.clone(),
+        exposure: args.exposure,
+        tonemap: args.tonemap.tonemap(),
+    };
     let mut warned = false;
     let report = pool
         .install(|| {
@@ -252,16 +318,159 @@ fn run_compare(args: &CompareArgs) -> Result<(), String> {
     Ok(())
 }
 
+fn run_sweep(args: &SweepArgs) -> Result<(), String> {
+    let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
+    let overrides = Overrides {
+        width: args.width,
+        height: args.height,
+        spp: None,
+        max_depth: None,
+        shading: None,
+        no_shadows: false,
+        seed: args.seed,
+        threads: args.threads,
+    };
+    overrides.apply(&mut scene)?;
+    let spp = expand_spp(&args.spp).map_err(|e| format!("--spp: {e}"))?;
+    for &d in &args.max_depth {
+        if d == 0 || d < -1 {
+            return Err(format!(
+                "--max-depth: each value must be -1 (no limit) or ≥ 1, got {d}"
+            ));
+        }
+    }
+    if args.reference_spp == 0 {
+        return Err("--reference-spp must be at least 1".into());
+    }
+    if let Some(t) = args.time_budget.filter(|t| !(*t > 0.0 && t.is_finite())) {
+        return Err(format!(
+            "--time-budget must be a number of seconds above 0, got {t}"
+        ));
+    }
+    let mut modes: Vec<Mode> = Vec::new();
+    for m in &args.modes {
+        let m = match m {
+            ModeArg::Local => Mode::Local,
+            ModeArg::Global => Mode::Global,
+        };
+        if !modes.contains(&m) {
+            modes.push(m);
+        }
+    }
+    let options = SweepOptions {
+        spp,
+        modes,
+        max_depths: args.max_depth.clone(),
+        time_budget: args.time_budget,
+        reference: args.reference.clone(),
+        reference_spp: args.reference_spp,
+        mitsuba_csv: args.mitsuba_csv.clone(),
+    };
+    if options.reference.is_none() {
+        eprintln!(
+            "no --reference: rendering one first (global mode, no depth limit, {} spp, seed {}) to {}",
+            options.reference_spp,
+            illum::sweep::reference_seed(scene.render.seed),
+            args.output.join("reference.exr").display()
+        );
+    }
+    let pool = thread_pool(args.threads)?;
+    let mut warned = false;
+    let report = pool
+        .install(|| {
+            sweep(&scene, &options, &args.output, &mut |world, mode, label| {
+                if !warned {
+                    for w in &world.warnings {
+                        eprintln!("warning: {w}");
+                    }
+                    warn_energy(world);
+                    warned = true;
+                }
+                let r = render_with_progress(world, mode, label);
+                report_non_finite(label, &r);
+                r
+            })
+        })
+        .map_err(|e| format!("{}: {e}", scene.path.display()))?;
+    print_sweep_table(&report);
+    println!("-> {}", args.output.join("sweep.png").display());
+    Ok(())
+}
+
+fn print_sweep_table(r: &SweepReport) {
+    println!(
+        "{:<24} {:>6} {:>9} {:>9} {:>11} {:>11} {:>8}",
+        "curve", "spp", "seconds", "Mrays/s", "RMSE", "relMSE", "FLIP"
+    );
+    for p in &r.points {
+        let label = illum::sweep::curve_label(
+            if p.mode == "local" {
+                Mode::Local
+            } else {
+                Mode::Global
+            },
+            p.max_depth,
+        );
+        println!(
+            "{label:<24} {:>6} {:>9.3} {:>9.2} {:>11.3e} {:>11.3e} {:>8.4}",
+            p.spp, p.seconds, p.mrays_per_second, p.rmse, p.relmse, p.flip
+        );
+    }
+    for c in &r.curves {
+        let slope = c
+            .slope
+            .map(|s| format!("{s:.2}"))
+            .unwrap_or_else(|| "-".into());
+        let flat = c
+            .flattens_at_spp
+            .map(|n| format!(", flat from {n} spp"))
+            .unwrap_or_default();
+        println!(
+            "{:<24} bias left at {} spp: RMSE {:.3e}{flat}; log-log slope {slope}",
+            c.label, c.last_spp, c.bias_rmse
+        );
+    }
+    for (label, seconds, spp) in &r.global_beats_local {
+        println!(
+            "{label} is closer to the truth than the local model ever gets after {seconds:.3} s ({spp} spp)"
+        );
+    }
+    if let Some(n) = r.reference.noise_rmse {
+        println!("the reference's own noise: RMSE {n:.3e}");
+    }
+    for n in &r.notes {
+        println!("note: {n}");
+    }
+}
+
 fn print_compare_table(r: &CompareReport) {
     let rgb = |v: [f64; 3]| format!("{:>8.4} {:>8.4} {:>8.4}", v[0], v[1], v[2]);
-    println!("{:<22} {:>26} {:>9} {:>9}", "render", "mean radiance R G B", "seconds", "Mrays/s");
+    println!(
+        "{:<22} {:>26} {:>9} {:>9}",
+        "render", "mean radiance R G B", "seconds", "Mrays/s"
+    );
     for s in &r.renders {
-        println!("{:<22} {} {:>9.3} {:>9.2}", s.name, rgb(s.mean_radiance), s.seconds, s.mrays_per_second);
+        println!(
+            "{:<22} {} {:>9.3} {:>9.2}",
+            s.name,
+            rgb(s.mean_radiance),
+            s.seconds,
+            s.mrays_per_second
+        );
     }
-    println!("indirect share of global energy  {:.1} %", 100.0 * r.indirect_fraction);
+    println!(
+        "indirect share of global energy  {:.1} %",
+        100.0 * r.indirect_fraction
+    );
     println!("ambient in the scene Ia          {}", rgb(r.scene_ambient));
-    println!("best-fit ambient Ia*             {}", rgb(r.best_fit_ambient));
-    println!("  its standard error             {}", rgb(r.best_fit_ambient_standard_error));
+    println!(
+        "best-fit ambient Ia*             {}",
+        rgb(r.best_fit_ambient)
+    );
+    println!(
+        "  its standard error             {}",
+        rgb(r.best_fit_ambient_standard_error)
+    );
     for (name, e) in [
         ("local vs global", r.local_vs_global),
         ("direct vs global", r.direct_vs_global),
@@ -270,10 +479,22 @@ fn print_compare_table(r: &CompareReport) {
         println!("{name:<22} RMSE {:.5}  relMSE {:.5}", e.rmse, e.relmse);
     }
     if !r.ladder.is_empty() {
-        println!("{:<10} {:>26} {:>26} {:>8}", "max_depth", "mean radiance", "added", "of last");
+        println!(
+            "{:<10} {:>26} {:>26} {:>8}",
+            "max_depth", "mean radiance", "added", "of last"
+        );
         for s in &r.ladder {
-            let d = if s.max_depth < 0 { "no limit".to_string() } else { s.max_depth.to_string() };
-            println!("{d:<10} {} {} {:>7.1}%", rgb(s.mean_radiance), rgb(s.added), 100.0 * s.fraction_of_last);
+            let d = if s.max_depth < 0 {
+                "no limit".to_string()
+            } else {
+                s.max_depth.to_string()
+            };
+            println!(
+                "{d:<10} {} {} {:>7.1}%",
+                rgb(s.mean_radiance),
+                rgb(s.added),
+                100.0 * s.fraction_of_last
+            );
         }
     }
     for n in &r.notes {
@@ -291,7 +512,8 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
     let pool = thread_pool(args.overrides.threads)?;
     // The output's folder is made if absent (README: `-o out/cornell.png` on a fresh clone).
     if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
     }
     let world = build(&scene)?;
     if mode == Mode::Global {
@@ -302,7 +524,13 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         Mode::Global => "global",
     };
     let rendered = pool.install(|| render_with_progress(&world, mode, label));
-    write_image(&rendered.image, &args.output, args.exposure, args.tonemap.tonemap()).map_err(|e| e.to_string())?;
+    write_image(
+        &rendered.image,
+        &args.output,
+        args.exposure,
+        args.tonemap.tonemap(),
+    )
+    .map_err(|e| e.to_string())?;
     report_non_finite(label, &rendered);
     let s = &rendered.stats;
     println!(
@@ -323,7 +551,15 @@ fn run_info(path: &std::path::Path) -> Result<(), String> {
     let r = &scene.render;
     println!(
         "render      {}×{}, {} spp, max_depth {}, rr_depth {}, shading {:?}, shadows {}, light_samples {}, seed {}",
-        r.width, r.height, r.spp, r.max_depth, r.rr_depth, r.shading, r.shadows, r.light_samples, r.seed
+        r.width,
+        r.height,
+        r.spp,
+        r.max_depth,
+        r.rr_depth,
+        r.shading,
+        r.shadows,
+        r.light_samples,
+        r.seed
     );
     println!("objects     {}", scene.objects.len());
     for o in &scene.objects {
@@ -336,9 +572,19 @@ fn run_info(path: &std::path::Path) -> Result<(), String> {
         world.spheres.len(),
         world.disks.len()
     );
-    println!("lights      {} (+ {} area lights), ambient {:?}", world.lights.len(), world.area_lights.len(), world.ambient.to_array());
+    println!(
+        "lights      {} (+ {} area lights), ambient {:?}",
+        world.lights.len(),
+        world.area_lights.len(),
+        world.ambient.to_array()
+    );
     for l in &world.area_lights {
-        println!("  area {:<15} Le {:?}, area {:.4}", l.name, l.emission.to_array(), l.area);
+        println!(
+            "  area {:<15} Le {:?}, area {:.4}",
+            l.name,
+            l.emission.to_array(),
+            l.area
+        );
     }
     // The default grey is only listed when something uses it.
     println!("materials   {}", world.materials.len());
@@ -368,8 +614,13 @@ fn shape_name(shape: &illum::scene::Shape) -> String {
         Shape::Rectangle => "rectangle".into(),
         Shape::Disk => "disk".into(),
         Shape::Cube => "cube".into(),
-        Shape::Sphere { tessellate: None, .. } => "sphere".into(),
-        Shape::Sphere { tessellate: Some((r, s)), .. } => format!("sphere, tessellated {r}×{s}"),
+        Shape::Sphere {
+            tessellate: None, ..
+        } => "sphere".into(),
+        Shape::Sphere {
+            tessellate: Some((r, s)),
+            ..
+        } => format!("sphere, tessellated {r}×{s}"),
         Shape::Mesh { path, .. } => format!("mesh {}", path.display()),
     }
 }
@@ -379,8 +630,13 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Render(args) => run_render(args),
         Command::Compare(args) => run_compare(args),
+        Command::Sweep(args) => run_sweep(args),
         Command::Info { scene } => run_info(scene),
-        Command::ExportMitsuba { scene, output, global_mode } => illum::export_mitsuba::run_cli(scene, output, *global_mode),
+        Command::ExportMitsuba {
+            scene,
+            output,
+            global_mode,
+        } => illum::export_mitsuba::run_cli(scene, output, *global_mode),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2064,8 +2064,19 @@ mod tests {
     /// measured by `cargo bench --bench render`, `build/dragon_871k_scene`.)
     #[test]
     fn dragon_loads_with_its_triangle_count() {
-        let o = load_obj(&assets().join("dragon.obj"), Mat4::IDENTITY, false, None, &mut Vec::new()).unwrap();
+        let o = load_obj(
+            &assets().join("dragon.obj"),
+            Mat4::IDENTITY,
+            false,
+            None,
+            &mut Vec::new(),
+        )
+        .unwrap();
         assert_eq!(tri_count(&o), 871_414 - 108);
-        assert!(o.meshes.iter().all(|m| m.normals.as_ref().is_some_and(|n| n.len() == m.positions.len())));
+        assert!(o.meshes.iter().all(|m| {
+            m.normals
+                .as_ref()
+                .is_some_and(|n| n.len() == m.positions.len())
+        }));
     }
 }

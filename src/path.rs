@@ -70,7 +70,9 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
 
     loop {
         *rays += 1;
-        let Some(hit) = world.bvh.closest_hit(&ray) else { break };
+        let Some(hit) = world.bvh.closest_hit(&ray) else {
+            break;
+        };
         let sp = world.surface_point(&ray, &hit);
         let m = &world.materials[sp.material as usize];
 
@@ -85,7 +87,8 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
                         1.0
                     } else {
                         let cos_light = -sp.ng.dot(ray.dir);
-                        let light_pdf = hit.t * hit.t / (cos_light * world.area_lights[light as usize].area);
+                        let light_pdf =
+                            hit.t * hit.t / (cos_light * world.area_lights[light as usize].area);
                         power_heuristic(brdf_pdf, light_pdf)
                     }
                 }
@@ -105,18 +108,31 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
 
         // Next-event estimation: delta lights.
         for light in &world.lights {
-            let Some(ls) = sample_light(light, sp.p) else { continue };
+            let Some(ls) = sample_light(light, sp.p) else {
+                continue;
+            };
             let term = brdf::reflected(false, m, n, ls.dir, v, ls.intensity, ls.intensity);
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if world.shadow_ray_visibility(sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, ls.dir, ls.distance, rays) {
+            if world.shadow_ray_visibility(
+                sp.p,
+                sp.p_error,
+                sp.ng,
+                SpawnSide::TowardRay,
+                ls.dir,
+                ls.distance,
+                rays,
+            ) {
                 add(&mut radiance, throughput * term);
             }
         }
         // Next-event estimation: one point on each area light, MIS-weighted.
         for light in &world.area_lights {
-            let Some(lp) = light.sample_from(sp.p, rng.next_f32(), rng.next_f32(), rng.next_f32()) else { continue };
+            let Some(lp) = light.sample_from(sp.p, rng.next_f32(), rng.next_f32(), rng.next_f32())
+            else {
+                continue;
+            };
             let (s, l) = (lp.sample, lp.dir);
             let f = brdf::phong_brdf(m, n, l, v);
             let cos_theta = l.dot(n);
@@ -126,13 +142,25 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
             let light_pdf = s.pdf_area * lp.distance_squared / lp.cos_light;
             let weight = power_heuristic(light_pdf, brdf::phong_pdf(m, n, v, l));
             let contribution = f * light.emission * (cos_theta * weight / light_pdf);
-            if contribution.is_finite() && world.mutual_visibility(sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, s.p, s.p_error, s.n, rays) {
+            if contribution.is_finite()
+                && world.mutual_visibility(
+                    sp.p,
+                    sp.p_error,
+                    sp.ng,
+                    SpawnSide::TowardRay,
+                    s.p,
+                    s.p_error,
+                    s.n,
+                    rays,
+                )
+            {
                 add(&mut radiance, throughput * contribution);
             }
         }
 
         // BRDF sampling: the next segment of the path.
-        let Some(l) = brdf::sample_phong(m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32()) else {
+        let Some(l) = brdf::sample_phong(m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32())
+        else {
             break;
         };
         let pdf = brdf::phong_pdf(m, n, v, l);
@@ -141,7 +169,11 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         }
         throughput *= brdf::phong_brdf(m, n, l, v) * (l.dot(n) / pdf);
         prev_brdf_pdf = Some(pdf);
-        ray = Ray { origin: spawn_origin(sp.p, sp.p_error, facing(sp.ng, l)), dir: l, tmax: f32::INFINITY };
+        ray = Ray {
+            origin: spawn_origin(sp.p, sp.p_error, facing(sp.ng, l)),
+            dir: l,
+            tmax: f32::INFINITY,
+        };
 
         depth += 1;
         // Russian roulette (Mitsuba's rule).

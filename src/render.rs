@@ -6,8 +6,8 @@
 //! threads. The pixel is the mean over its square (1-pixel box filter): each
 //! sample jitters the film position uniformly within the pixel.
 
-use crate::intersect::Ray;
 use crate::image::Image;
+use crate::intersect::Ray;
 use crate::rng::Rng;
 use crate::scene::Rgb;
 use crate::world::World;
@@ -75,7 +75,11 @@ where
                     let mut rng = Rng::new(settings.seed, pixel, s as u64);
                     let (jx, jy) = rng.next_2d();
                     let dir = world.camera.direction(x as f32 + jx, y as f32 + jy);
-                    let ray = Ray { origin: world.camera.eye, dir, tmax: f32::INFINITY };
+                    let ray = Ray {
+                        origin: world.camera.eye,
+                        dir,
+                        tmax: f32::INFINITY,
+                    };
                     let l = radiance(world, &ray, &mut rng, &mut rays);
                     if l.is_finite() {
                         sum += l;
@@ -87,7 +91,11 @@ where
                 }
                 let n = spp as f32;
                 let mean = sum / n;
-                let variance = if spp > 1 { ((sum_sq - sum * mean) / (n - 1.0)).max(Rgb::ZERO) } else { Rgb::ZERO };
+                let variance = if spp > 1 {
+                    ((sum_sq - sum * mean) / (n - 1.0)).max(Rgb::ZERO)
+                } else {
+                    Rgb::ZERO
+                };
                 mean_row.push(mean);
                 var_row.push(variance);
             }
@@ -112,7 +120,8 @@ where
             wall: start.elapsed(),
             rays: total_rays.load(Ordering::Relaxed),
             non_finite_samples: bad_count.load(Ordering::Relaxed),
-            first_non_finite: (first != u64::MAX).then(|| ((first % width as u64) as u32, (first / width as u64) as u32)),
+            first_non_finite: (first != u64::MAX)
+                .then(|| ((first % width as u64) as u32, (first / width as u64) as u32)),
         },
     }
 }

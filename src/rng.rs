@@ -38,7 +38,10 @@ impl Rng {
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
         self.counter += 1;
-        mix64(self.key.wrapping_add(self.counter.wrapping_mul(GOLDEN_GAMMA)))
+        mix64(
+            self.key
+                .wrapping_add(self.counter.wrapping_mul(GOLDEN_GAMMA)),
+        )
     }
 
     /// Uniform in [0, 1): the top 24 bits, so every value is exact in f32 and 1 is never returned.
@@ -60,9 +63,24 @@ mod tests {
 
     #[test]
     fn same_key_same_stream_and_different_keys_differ() {
-        let a: Vec<u64> = (0..8).map({ let mut r = Rng::new(1, 2, 3); move |_| r.next_u64() }).collect();
-        let b: Vec<u64> = (0..8).map({ let mut r = Rng::new(1, 2, 3); move |_| r.next_u64() }).collect();
-        let c: Vec<u64> = (0..8).map({ let mut r = Rng::new(1, 2, 4); move |_| r.next_u64() }).collect();
+        let a: Vec<u64> = (0..8)
+            .map({
+                let mut r = Rng::new(1, 2, 3);
+                move |_| r.next_u64()
+            })
+            .collect();
+        let b: Vec<u64> = (0..8)
+            .map({
+                let mut r = Rng::new(1, 2, 3);
+                move |_| r.next_u64()
+            })
+            .collect();
+        let c: Vec<u64> = (0..8)
+            .map({
+                let mut r = Rng::new(1, 2, 4);
+                move |_| r.next_u64()
+            })
+            .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
     }

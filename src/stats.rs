@@ -36,14 +36,17 @@ impl BlockComparison {
 pub fn erfc(x: f64) -> f64 {
     let z = x.abs();
     let t = 1.0 / (1.0 + 0.5 * z);
-    let r = t * (-z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-        .exp();
+    let r = t
+        * (-z * z - 1.265_512_23
+            + t * (1.000_023_68
+                + t * (0.374_091_96
+                    + t * (0.096_784_18
+                        + t * (-0.186_288_06
+                            + t * (0.278_868_07
+                                + t * (-1.135_203_98
+                                    + t * (1.488_515_87
+                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+            .exp();
     if x >= 0.0 { r } else { 2.0 - r }
 }
 
@@ -52,7 +55,11 @@ pub fn two_sided_z(p: f64) -> f64 {
     let (mut lo, mut hi) = (0.0f64, 40.0f64);
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
-        if erfc(mid / std::f64::consts::SQRT_2) > p { lo = mid } else { hi = mid }
+        if erfc(mid / std::f64::consts::SQRT_2) > p {
+            lo = mid
+        } else {
+            hi = mid
+        }
     }
     0.5 * (lo + hi)
 }
@@ -75,7 +82,11 @@ pub fn block_z_test(
     alpha: f64,
     floor: f64,
 ) -> BlockComparison {
-    assert_eq!((a.width, a.height), (b.width, b.height), "images of different sizes");
+    assert_eq!(
+        (a.width, a.height),
+        (b.width, b.height),
+        "images of different sizes"
+    );
     let (bw, bh) = (a.width / block, a.height / block);
     let per_block = (block * block) as f64;
     let mut max_abs_z = 0.0f64;
@@ -97,7 +108,13 @@ pub fn block_z_test(
             for c in 0..3 {
                 let diff = (sums[0][c] - sums[2][c]) / per_block;
                 let var = (sums[1][c] + sums[3][c]) / (per_block * per_block) + floor;
-                let z = if var > 0.0 { diff / var.sqrt() } else if diff == 0.0 { 0.0 } else { f64::INFINITY };
+                let z = if var > 0.0 {
+                    diff / var.sqrt()
+                } else if diff == 0.0 {
+                    0.0
+                } else {
+                    f64::INFINITY
+                };
                 if z.abs() > 4.0 {
                     beyond += 1;
                 }
@@ -111,15 +128,23 @@ pub fn block_z_test(
     let tests = (bw * bh * 3) as f64;
     // Šidák: each test at level 1 − (1 − alpha)^(1/tests).
     let per_test = 1.0 - (1.0 - alpha).powf(1.0 / tests);
-    let (sum_a, sum_b) = a.pixels.iter().zip(&b.pixels).fold((0.0f64, 0.0f64), |(sa, sb), (pa, pb)| {
-        (sa + pa.element_sum() as f64, sb + pb.element_sum() as f64)
-    });
+    let (sum_a, sum_b) = a
+        .pixels
+        .iter()
+        .zip(&b.pixels)
+        .fold((0.0f64, 0.0f64), |(sa, sb), (pa, pb)| {
+            (sa + pa.element_sum() as f64, sb + pb.element_sum() as f64)
+        });
     BlockComparison {
         blocks: (bw * bh) as usize,
         max_abs_z,
         worst_block: worst,
         fraction_beyond_4_sigma: beyond as f64 / tests,
-        relative_bias: if sum_b != 0.0 { (sum_a - sum_b) / sum_b } else { 0.0 },
+        relative_bias: if sum_b != 0.0 {
+            (sum_a - sum_b) / sum_b
+        } else {
+            0.0
+        },
         threshold: two_sided_z(per_test),
     }
 }

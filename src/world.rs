@@ -5,9 +5,9 @@
 
 use crate::area_light::AreaLight;
 use crate::bvh::Bvh;
-use crate::intersect::{Hit, Primitive, Ray};
 use crate::camera::Camera;
 use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
+use crate::intersect::{Hit, Primitive, Ray};
 use crate::mesh;
 use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape};
 use crate::shapes;
@@ -44,8 +44,13 @@ pub struct SurfacePoint {
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
     #[error("{object}: {source}")]
-    Mesh { object: String, source: mesh::MeshError },
-    #[error("{object}: reaches {extent:.3e} from the origin; geometry must lie within ±{MAX_COORDINATE:e}")]
+    Mesh {
+        object: String,
+        source: mesh::MeshError,
+    },
+    #[error(
+        "{object}: reaches {extent:.3e} from the origin; geometry must lie within ±{MAX_COORDINATE:e}"
+    )]
     OutOfRange { object: String, extent: f64 },
 }
 
@@ -106,7 +111,8 @@ impl World {
         let mut disks = Vec::new();
         let mut warnings = Vec::new();
         // Which object each mesh/sphere/disk came from, for area-light names.
-        let (mut mesh_owner, mut sphere_owner, mut disk_owner) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut mesh_owner, mut sphere_owner, mut disk_owner) =
+            (Vec::new(), Vec::new(), Vec::new());
         for (index, object) in scene.objects.iter().enumerate() {
             let material = object.material.map_or(default_material, |m| m as u32);
             let name = object.name.as_str();
@@ -117,7 +123,11 @@ impl World {
                     disks.push(Disk::new(object.to_world, material));
                     disk_owner.push(index);
                 }
-                Shape::Sphere { center, radius, tessellate: None } => {
+                Shape::Sphere {
+                    center,
+                    radius,
+                    tessellate: None,
+                } => {
                     // A similarity (checked on loading): the centre moves, the radius scales.
                     let scale = object.to_world.transform_vector3(Vec3::X).length();
                     spheres.push(Sphere {
@@ -127,12 +137,31 @@ impl World {
                     });
                     sphere_owner.push(index);
                 }
-                Shape::Sphere { center, radius, tessellate: Some((rings, segments)) } => meshes.push(
-                    shapes::tessellated_sphere(*center, *radius, *rings, *segments, object.to_world, material, name),
-                ),
+                Shape::Sphere {
+                    center,
+                    radius,
+                    tessellate: Some((rings, segments)),
+                } => meshes.push(shapes::tessellated_sphere(
+                    *center,
+                    *radius,
+                    *rings,
+                    *segments,
+                    object.to_world,
+                    material,
+                    name,
+                )),
                 Shape::Mesh { path, face_normals } => {
-                    let loaded = mesh::load_obj(path, object.to_world, *face_normals, object.material.map(|m| m as u32), &mut materials)
-                        .map_err(|source| BuildError::Mesh { object: object.name.clone(), source })?;
+                    let loaded = mesh::load_obj(
+                        path,
+                        object.to_world,
+                        *face_normals,
+                        object.material.map(|m| m as u32),
+                        &mut materials,
+                    )
+                    .map_err(|source| BuildError::Mesh {
+                        object: object.name.clone(),
+                        source,
+                    })?;
                     warnings.extend(loaded.warnings);
                     mesh_owner.extend(std::iter::repeat_n(index, loaded.meshes.len()));
                     meshes.extend(loaded.meshes);
@@ -146,23 +175,32 @@ impl World {
         // Refuse geometry the BVH builder cannot take (see MAX_COORDINATE).
         let name_of = |i: usize| scene.objects[i].name.clone();
         let reach = |lo: Vec3, hi: Vec3| lo.abs().max(hi.abs()).max_element() as f64;
-        let out_of_range = |object: String, extent: f64| Err(BuildError::OutOfRange { object, extent });
+        let out_of_range =
+            |object: String, extent: f64| Err(BuildError::OutOfRange { object, extent });
         for (m, mesh) in meshes.iter().enumerate() {
-            let extent = mesh.positions.iter().filter(|p| p.is_finite()).map(|p| p.abs().max_element() as f64).fold(0.0, f64::max);
+            let extent = mesh
+                .positions
+                .iter()
+                .filter(|p| p.is_finite())
+                .map(|p| p.abs().max_element() as f64)
+                .fold(0.0, f64::max);
             if extent > MAX_COORDINATE {
                 return out_of_range(name_of(mesh_owner[m]), extent);
             }
         }
         for (i, s) in spheres.iter().enumerate() {
-            if let Some((lo, hi)) = crate::intersect::primitive_bounds(&Primitive::Sphere { center: s.center, radius: s.radius })
-                && reach(lo, hi) > MAX_COORDINATE
+            if let Some((lo, hi)) = crate::intersect::primitive_bounds(&Primitive::Sphere {
+                center: s.center,
+                radius: s.radius,
+            }) && reach(lo, hi) > MAX_COORDINATE
             {
                 return out_of_range(name_of(sphere_owner[i]), reach(lo, hi));
             }
         }
         for (i, d) in disks.iter().enumerate() {
-            if let Some((lo, hi)) = crate::intersect::primitive_bounds(&Primitive::Disk { to_local: d.to_local })
-                && reach(lo, hi) > MAX_COORDINATE
+            if let Some((lo, hi)) = crate::intersect::primitive_bounds(&Primitive::Disk {
+                to_local: d.to_local,
+            }) && reach(lo, hi) > MAX_COORDINATE
             {
                 return out_of_range(name_of(disk_owner[i]), reach(lo, hi));
             }
@@ -173,17 +211,25 @@ impl World {
         let mut geometry = Vec::new();
         for (m, mesh) in meshes.iter().enumerate() {
             for tri in 0..mesh.indices.len() {
-                prims.push(PrimRef::Triangle { mesh: m as u32, tri: tri as u32 });
+                prims.push(PrimRef::Triangle {
+                    mesh: m as u32,
+                    tri: tri as u32,
+                });
                 geometry.push(Primitive::Triangle(mesh.corners(tri)));
             }
         }
         for (i, s) in spheres.iter().enumerate() {
             prims.push(PrimRef::Sphere(i as u32));
-            geometry.push(Primitive::Sphere { center: s.center, radius: s.radius });
+            geometry.push(Primitive::Sphere {
+                center: s.center,
+                radius: s.radius,
+            });
         }
         for (i, d) in disks.iter().enumerate() {
             prims.push(PrimRef::Disk(i as u32));
-            geometry.push(Primitive::Disk { to_local: d.to_local });
+            geometry.push(Primitive::Disk {
+                to_local: d.to_local,
+            });
         }
         let bvh_start = Instant::now();
         let bvh = Bvh::build(&geometry);
@@ -200,7 +246,9 @@ impl World {
             let emission = materials[mesh.material as usize].emission;
             if emission.max_element() > 0.0 {
                 let corners = (0..count).map(|t| mesh.corners(t)).collect();
-                if let Some(light) = AreaLight::from_triangles(object_name(mesh_owner[m]), emission, corners) {
+                if let Some(light) =
+                    AreaLight::from_triangles(object_name(mesh_owner[m]), emission, corners)
+                {
                     light_of_prim[first_prim..first_prim + count].fill(area_lights.len() as u32);
                     area_lights.push(light);
                 }
@@ -211,7 +259,11 @@ impl World {
             let emission = materials[s.material as usize].emission;
             if emission.max_element() > 0.0 {
                 light_of_prim[first_prim + i] = area_lights.len() as u32;
-                area_lights.push(AreaLight::from_sphere(object_name(sphere_owner[i]), emission, *s));
+                area_lights.push(AreaLight::from_sphere(
+                    object_name(sphere_owner[i]),
+                    emission,
+                    *s,
+                ));
             }
         }
         first_prim += spheres.len();
@@ -219,16 +271,31 @@ impl World {
             let emission = materials[d.material as usize].emission;
             if emission.max_element() > 0.0 {
                 light_of_prim[first_prim + i] = area_lights.len() as u32;
-                area_lights.push(AreaLight::from_disk(object_name(disk_owner[i]), emission, *d));
+                area_lights.push(AreaLight::from_disk(
+                    object_name(disk_owner[i]),
+                    emission,
+                    *d,
+                ));
             }
         }
 
         let ambient = scene
             .lights
             .iter()
-            .map(|l| if let Light::Ambient { intensity } = l { *intensity } else { Rgb::ZERO })
+            .map(|l| {
+                if let Light::Ambient { intensity } = l {
+                    *intensity
+                } else {
+                    Rgb::ZERO
+                }
+            })
             .sum();
-        let lights = scene.lights.iter().filter(|l| !matches!(l, Light::Ambient { .. })).cloned().collect();
+        let lights = scene
+            .lights
+            .iter()
+            .filter(|l| !matches!(l, Light::Ambient { .. }))
+            .cloned()
+            .collect();
 
         Ok(World {
             scene_path: scene.path.clone(),
@@ -246,7 +313,10 @@ impl World {
             area_lights,
             light_of_prim,
             warnings,
-            times: BuildTimes { geometry: geometry_time, bvh: bvh_time },
+            times: BuildTimes {
+                geometry: geometry_time,
+                bvh: bvh_time,
+            },
         })
     }
 
@@ -289,14 +359,29 @@ impl World {
                 let ns = match &m.normals {
                     Some(normals) => {
                         let [i, j, k] = m.indices[tri as usize];
-                        let n = normals[i as usize] * b0 + normals[j as usize] * b1 + normals[k as usize] * b2;
+                        let n = normals[i as usize] * b0
+                            + normals[j as usize] * b1
+                            + normals[k as usize] * b2;
                         let len = n.length();
-                        if len > 0.0 && len.is_finite() { n / len } else { ng }
+                        if len > 0.0 && len.is_finite() {
+                            n / len
+                        } else {
+                            ng
+                        }
                     }
                     None => ng,
                 };
                 let p_error = barycentric_error(a, b, c, b0, b1, b2);
-                SurfacePoint { p, ng, ns, material: m.material, prim, b1, b2, p_error }
+                SurfacePoint {
+                    p,
+                    ng,
+                    ns,
+                    material: m.material,
+                    prim,
+                    b1,
+                    b2,
+                    p_error,
+                }
             }
             PrimRef::Sphere(i) => {
                 let s = &self.spheres[i as usize];
@@ -308,7 +393,16 @@ impl World {
                 // Re-project onto the sphere to remove the error of t: c + r·n is
                 // within γ₆(|c| + r) of the sphere per coordinate (n is unit to 3u).
                 let p_error = gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
-                SurfacePoint { p: s.center + s.radius * n, ng: n, ns: n, material: s.material, prim, b1: 0.0, b2: 0.0, p_error }
+                SurfacePoint {
+                    p: s.center + s.radius * n,
+                    ng: n,
+                    ns: n,
+                    material: s.material,
+                    prim,
+                    b1: 0.0,
+                    b2: 0.0,
+                    p_error,
+                }
             }
             PrimRef::Disk(i) => {
                 let d = &self.disks[i as usize];
@@ -322,7 +416,16 @@ impl World {
                 let q = (ray.origin + ray.dir * hit.t).as_dvec3();
                 let p = (q - n * (q - c.as_dvec3()).dot(n)).as_vec3();
                 let p_error = gamma(8) * (p.abs() + c.abs() + Vec3::splat((p - c).length()));
-                SurfacePoint { p, ng: d.normal, ns: d.normal, material: d.material, prim, b1: 0.0, b2: 0.0, p_error }
+                SurfacePoint {
+                    p,
+                    ng: d.normal,
+                    ns: d.normal,
+                    material: d.material,
+                    prim,
+                    b1: 0.0,
+                    b2: 0.0,
+                    p_error,
+                }
             }
         }
     }
@@ -418,7 +521,11 @@ impl World {
     ) -> bool {
         *rays += 1;
         let origin = spawn_origin(p, p_error, side.normal(ng, dir));
-        let tmax = if distance.is_finite() { (p + dir * distance - origin).length() } else { f32::INFINITY };
+        let tmax = if distance.is_finite() {
+            (p + dir * distance - origin).length()
+        } else {
+            f32::INFINITY
+        };
         !self.bvh.occluded(&Ray { origin, dir, tmax })
     }
 
@@ -447,6 +554,10 @@ impl World {
         if !(tmax > 0.0 && tmax.is_finite()) {
             return false;
         }
-        !self.bvh.occluded(&Ray { origin, dir: to_target / tmax, tmax })
+        !self.bvh.occluded(&Ray {
+            origin,
+            dir: to_target / tmax,
+            tmax,
+        })
     }
 }

@@ -5,7 +5,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn illum(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_illum")).args(args).output().expect("illum runs")
+    Command::new(env!("CARGO_BIN_EXE_illum"))
+        .args(args)
+        .output()
+        .expect("illum runs")
 }
 
 /// A fresh folder for one test.
@@ -44,8 +47,18 @@ fn render_error(dir: &Path, toml: &str) -> String {
     let scene = dir.join("scene.toml");
     std::fs::write(&scene, toml).unwrap();
     let out = dir.join("out.png");
-    let o = illum(&["render", scene.to_str().unwrap(), "-o", out.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(1), "stderr: {}", String::from_utf8_lossy(&o.stderr));
+    let o = illum(&[
+        "render",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "stderr: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(!out.exists(), "no image is written for a bad scene");
     String::from_utf8(o.stderr).unwrap()
 }
@@ -62,29 +75,52 @@ fn scene_errors_name_the_file_the_line_and_the_field() {
             format!("{f}:16: objects[0].radiuss: unknown field `radiuss`"),
         ),
         // A wrong type.
-        (GOOD.replace("spp = 2", "spp = \"many\""), format!("{f}:4: render.spp: invalid type: string \"many\"")),
+        (
+            GOOD.replace("spp = 2", "spp = \"many\""),
+            format!("{f}:4: render.spp: invalid type: string \"many\""),
+        ),
         // A negative shininess.
-        (GOOD.replace("shininess = 10", "shininess = -1"), format!("{f}:12: materials.white.shininess: must be ≥ 0, got -1")),
+        (
+            GOOD.replace("shininess = 10", "shininess = -1"),
+            format!("{f}:12: materials.white.shininess: must be ≥ 0, got -1"),
+        ),
         // A zero-length direction.
         (
-            GOOD.replace("type = \"point\"\nposition = [2, 2, 2]", "type = \"directional\"\ndirection = [0, 0, 0]")
-                .replace("intensity = [10, 10, 10]", "irradiance = [1, 1, 1]"),
+            GOOD.replace(
+                "type = \"point\"\nposition = [2, 2, 2]",
+                "type = \"directional\"\ndirection = [0, 0, 0]",
+            )
+            .replace("intensity = [10, 10, 10]", "irradiance = [1, 1, 1]"),
             format!("{f}:20: lights[0].direction: must not be zero-length, got [0, 0, 0]"),
         ),
         // A missing mesh file.
         (
-            GOOD.replace("shape = \"sphere\"", "shape = \"mesh\"\nfile = \"meshes/nothere.obj\""),
-            format!("{f}:16: objects[0].file: mesh file not found: {}", dir.join("meshes/nothere.obj").display()),
+            GOOD.replace(
+                "shape = \"sphere\"",
+                "shape = \"mesh\"\nfile = \"meshes/nothere.obj\"",
+            ),
+            format!(
+                "{f}:16: objects[0].file: mesh file not found: {}",
+                dir.join("meshes/nothere.obj").display()
+            ),
         ),
         // A non-uniform scale on an analytic sphere.
         (
-            GOOD.replace("material = \"white\"\n\n[[lights]]", "material = \"white\"\ntransform = { scale = [1, 2, 1] }\n\n[[lights]]"),
-            format!("{f}:17: objects[0].transform: non-uniform scale or shear on an analytic sphere"),
+            GOOD.replace(
+                "material = \"white\"\n\n[[lights]]",
+                "material = \"white\"\ntransform = { scale = [1, 2, 1] }\n\n[[lights]]",
+            ),
+            format!(
+                "{f}:17: objects[0].transform: non-uniform scale or shear on an analytic sphere"
+            ),
         ),
     ];
     for (toml, expect) in cases {
         let stderr = render_error(&dir, &toml);
-        assert!(stderr.starts_with(&format!("error: {expect}")), "expected `{expect}`, got `{stderr}`");
+        assert!(
+            stderr.starts_with(&format!("error: {expect}")),
+            "expected `{expect}`, got `{stderr}`"
+        );
     }
 }
 
@@ -97,15 +133,33 @@ fn bad_command_lines_are_refused_with_a_message() {
     let out = dir.join("x.png");
     let o = illum(&["render", s, "-o", out.to_str().unwrap(), "--spp", "0"]);
     assert_eq!(o.status.code(), Some(1));
-    assert_eq!(String::from_utf8_lossy(&o.stderr).trim(), "error: --spp: must be ≥ 1, got 0");
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: --spp: must be ≥ 1, got 0"
+    );
     let o = illum(&["render", s, "-o", out.to_str().unwrap(), "--max-depth", "0"]);
-    assert_eq!(String::from_utf8_lossy(&o.stderr).trim(), "error: --max-depth: must be -1 (no limit) or ≥ 1, got 0");
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: --max-depth: must be -1 (no limit) or ≥ 1, got 0"
+    );
     let o = illum(&["render", s, "-o", dir.join("x.jpg").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("x.jpg"));
-    let o = illum(&["render", s, "-o", out.to_str().unwrap(), "--tonemap", "sepia"]);
+    let o = illum(&[
+        "render",
+        s,
+        "-o",
+        out.to_str().unwrap(),
+        "--tonemap",
+        "sepia",
+    ]);
     assert_eq!(o.status.code(), Some(2), "clap refuses an unknown value");
-    let o = illum(&["render", dir.join("none.toml").to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    let o = illum(&[
+        "render",
+        dir.join("none.toml").to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("none.toml"));
     assert!(!out.exists());
@@ -120,15 +174,33 @@ fn threads_1_and_2_give_byte_identical_exr_files() {
         let mut files = Vec::new();
         for threads in ["1", "2"] {
             let out = dir.join(format!("{mode}-{threads}.exr"));
-            let o = illum(&["render", scene.to_str().unwrap(), "-o", out.to_str().unwrap(), "--mode", mode, "--threads", threads]);
+            let o = illum(&[
+                "render",
+                scene.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--mode",
+                mode,
+                "--threads",
+                threads,
+            ]);
             assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
             let stdout = String::from_utf8_lossy(&o.stdout);
             // The closing line: time, rays, Mrays/s, the output path.
-            assert!(stdout.contains(" rays, ") && stdout.contains("Mrays/s -> "), "{stdout}");
-            assert!(stdout.trim_end().ends_with(out.to_str().unwrap()), "{stdout}");
+            assert!(
+                stdout.contains(" rays, ") && stdout.contains("Mrays/s -> "),
+                "{stdout}"
+            );
+            assert!(
+                stdout.trim_end().ends_with(out.to_str().unwrap()),
+                "{stdout}"
+            );
             files.push(std::fs::read(&out).unwrap());
         }
-        assert_eq!(files[0], files[1], "{mode}: --threads 1 and --threads 2 differ");
+        assert_eq!(
+            files[0], files[1],
+            "{mode}: --threads 1 and --threads 2 differ"
+        );
         // No temporary file is left beside the output.
         let leftovers: Vec<_> = std::fs::read_dir(&dir)
             .unwrap()
@@ -146,9 +218,15 @@ fn info_describes_the_scene() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     // mi.cornell_box(): 6 rectangles (2 triangles each) and 2 cubes (12 each).
-    assert!(stdout.contains("primitives  36 triangles in 8 meshes, 0 spheres, 0 disks"), "{stdout}");
+    assert!(
+        stdout.contains("primitives  36 triangles in 8 meshes, 0 spheres, 0 disks"),
+        "{stdout}"
+    );
     assert!(stdout.contains("(+ 1 area lights)"), "{stdout}");
-    assert!(stdout.contains("bvh ") && stdout.contains(" nodes, depth "), "{stdout}");
+    assert!(
+        stdout.contains("bvh ") && stdout.contains(" nodes, depth "),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -157,7 +235,12 @@ fn render_makes_the_output_folder() {
     let scene = dir.join("scene.toml");
     std::fs::write(&scene, GOOD).unwrap();
     let out = dir.join("new/deeper/image.png");
-    let o = illum(&["render", scene.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    let o = illum(&[
+        "render",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.metadata().unwrap().len() > 0);
 }

@@ -36,22 +36,46 @@ fn compare_writes_every_file_and_recovers_the_uniform_ambient() {
     std::fs::write(&scene, uniform_indirect_box()).unwrap();
     let out = dir.join("out");
     let o = Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args(["compare", scene.to_str().unwrap(), "-o", out.to_str().unwrap(), "--ladder", "2,3,-1"])
+        .args([
+            "compare",
+            scene.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--ladder",
+            "2,3,-1",
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for f in [
-        "local.exr", "local.png", "global.exr", "global.png", "direct.exr", "indirect.exr", "error.png",
-        "compare.png", "report.json", "report.html", "ladder.png", "ladder_depth_2.exr", "ladder_depth_3.exr",
+        "local.exr",
+        "local.png",
+        "global.exr",
+        "global.png",
+        "direct.exr",
+        "indirect.exr",
+        "error.png",
+        "compare.png",
+        "report.json",
+        "report.html",
+        "ladder.png",
+        "ladder_depth_2.exr",
+        "ladder_depth_3.exr",
         "ladder_depth_inf.exr",
     ] {
         let path = out.join(f);
-        assert!(path.metadata().map(|m| m.len() > 0).unwrap_or(false), "{f} missing or empty");
+        assert!(
+            path.metadata().map(|m| m.len() > 0).unwrap_or(false),
+            "{f} missing or empty"
+        );
     }
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     for c in 0..3 {
         let ia = report["best_fit_ambient"][c].as_f64().unwrap();
-        let se = report["best_fit_ambient_standard_error"][c].as_f64().unwrap();
+        let se = report["best_fit_ambient_standard_error"][c]
+            .as_f64()
+            .unwrap();
         assert!(se > 0.0 && se < 0.05, "standard error {se}");
         assert!((ia - 1.0).abs() < 4.0 * se, "Ia* {ia} ± {se}, expected 1");
     }
@@ -78,14 +102,23 @@ fn compare_runs_on_the_cornell_box() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = temp_dir("cornell");
     let o = Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args(["compare", root.join("scenes/cornell.toml").to_str().unwrap(), "-o", out.to_str().unwrap()])
+        .args([
+            "compare",
+            root.join("scenes/cornell.toml").to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ])
         .args(["--width", "64", "--height", "64", "--spp", "16"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     // Mitsuba's Cornell box has no ambient light: local = direct, and a fair share of the light is indirect.
-    assert_eq!(report["local_vs_global"]["rmse"], report["direct_vs_global"]["rmse"]);
+    assert_eq!(
+        report["local_vs_global"]["rmse"],
+        report["direct_vs_global"]["rmse"]
+    );
     let share = report["indirect_fraction"].as_f64().unwrap();
     assert!(share > 0.15 && share < 0.4, "indirect fraction {share}");
 }

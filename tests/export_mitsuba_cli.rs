@@ -16,7 +16,10 @@ fn out_dir(tag: &str) -> PathBuf {
 
 fn export(scene: &str, dir: &PathBuf, global_mode: bool) -> std::process::Output {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_illum"));
-    cmd.arg("export-mitsuba").arg(root().join(scene)).arg("-o").arg(dir);
+    cmd.arg("export-mitsuba")
+        .arg(root().join(scene))
+        .arg("-o")
+        .arg(dir);
     if global_mode {
         cmd.arg("--global-mode");
     }
@@ -27,7 +30,11 @@ fn export(scene: &str, dir: &PathBuf, global_mode: bool) -> std::process::Output
 fn cornell_exports_with_its_settings() {
     let dir = out_dir("cornell");
     let out = export("scenes/cornell.toml", &dir, false);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains("scene.xml"));
     let xml = std::fs::read_to_string(dir.join("scene.xml")).unwrap();
     for needle in [
@@ -50,14 +57,26 @@ fn a_classic_scene_with_ambient_light_is_refused_by_name_unless_global_mode() {
     let out = export("scenes/lecture.toml", &dir, false);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    for needle in ["cannot export to Mitsuba 3", "model = \"classic\"", "lights[0]: ambient light", "--global-mode"] {
+    for needle in [
+        "cannot export to Mitsuba 3",
+        "model = \"classic\"",
+        "lights[0]: ambient light",
+        "--global-mode",
+    ] {
         assert!(err.contains(needle), "`{needle}` not in: {err}");
     }
     assert!(!dir.join("scene.xml").exists());
     let out = export("scenes/lecture.toml", &dir, true);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let xml = std::fs::read_to_string(dir.join("scene.xml")).unwrap();
-    assert!(xml.contains("illum_phong") && xml.contains("illum_spot"), "{xml}");
+    assert!(
+        xml.contains("illum_phong") && xml.contains("illum_spot"),
+        "{xml}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -67,5 +86,8 @@ fn attenuation_is_refused_even_in_global_mode() {
     let out = export("scenes/attenuation.toml", &dir, true);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("attenuation [1.0, 0.0, 0.0]") && err.contains("1/d²"), "{err}");
+    assert!(
+        err.contains("attenuation [1.0, 0.0, 0.0]") && err.contains("1/d²"),
+        "{err}"
+    );
 }

@@ -64,12 +64,19 @@ fn assert_converges_to(r: &Rendered, spp: u32, expect: f32, what: &str) {
     let mut sum = 0.0f64;
     for p in &r.image.pixels {
         let z = (p.x as f64 - expect as f64) / pixel_se;
-        assert!(z.abs() < 5.0, "{what}: pixel {} vs {expect} (se {pixel_se:e})", p.x);
+        assert!(
+            z.abs() < 5.0,
+            "{what}: pixel {} vs {expect} (se {pixel_se:e})",
+            p.x
+        );
         sum += p.x as f64;
     }
     let mean = sum / n;
     let mean_se = (pixel_se / n.sqrt()).max(floor);
-    assert!(((mean - expect as f64) / mean_se).abs() < 4.0, "{what}: mean {mean} vs {expect} (se {mean_se:e})");
+    assert!(
+        ((mean - expect as f64) / mean_se).abs() < 4.0,
+        "{what}: mean {mean} vs {expect} (se {mean_se:e})"
+    );
 }
 
 #[test]
@@ -117,13 +124,31 @@ fn emitting_furnace(kd: f32, ks: f32, alpha: f32, spp: u32) -> String {
 fn phong_with_kd_plus_ks_one_creates_no_energy() {
     let white = rendered(&scene(&emitting_furnace(1.0, 0.0, 1.0, 64)), Mode::Global);
     assert_converges_to(&white, 64, 6.0, "kd 1");
-    for (kd, ks, alpha) in [(0.5f32, 0.5f32, 1.0f32), (0.2, 0.8, 10.0), (0.0, 1.0, 100.0), (0.7, 0.3, 1000.0)] {
+    for (kd, ks, alpha) in [
+        (0.5f32, 0.5f32, 1.0f32),
+        (0.2, 0.8, 10.0),
+        (0.0, 1.0, 100.0),
+        (0.7, 0.3, 1000.0),
+    ] {
         let r = rendered(&scene(&emitting_furnace(kd, ks, alpha, 64)), Mode::Global);
         let n = r.image.pixels.len() as f64;
         let mean: f64 = r.image.pixels.iter().map(|p| p.x as f64).sum::<f64>() / n;
-        let se = r.variance.pixels.iter().map(|v| v.x as f64 / 64.0).sum::<f64>().sqrt() / n;
-        assert!(mean <= 6.0 + 4.0 * se, "kd {kd} ks {ks} α {alpha}: mean {mean} > 6 (se {se})");
-        assert!(mean > 1.0, "kd {kd} ks {ks} α {alpha}: mean {mean}: the emission alone is 1");
+        let se = r
+            .variance
+            .pixels
+            .iter()
+            .map(|v| v.x as f64 / 64.0)
+            .sum::<f64>()
+            .sqrt()
+            / n;
+        assert!(
+            mean <= 6.0 + 4.0 * se,
+            "kd {kd} ks {ks} α {alpha}: mean {mean} > 6 (se {se})"
+        );
+        assert!(
+            mean > 1.0,
+            "kd {kd} ks {ks} α {alpha}: mean {mean}: the emission alone is 1"
+        );
     }
 }
 
@@ -134,7 +159,9 @@ fn assert_identity_1(mut scene: Scene, width: u32, height: u32, spp_local: u32, 
     scene.render.width = width;
     scene.render.height = height;
     scene.render.max_depth = 2;
-    scene.lights.retain(|l| !matches!(l, illum::scene::Light::Ambient { .. }));
+    scene
+        .lights
+        .retain(|l| !matches!(l, illum::scene::Light::Ambient { .. }));
     scene.model = illum::scene::Model::Physical;
     scene.render.shading = illum::scene::Shading::Phong;
     scene.render.shadows = true;
@@ -156,7 +183,11 @@ fn assert_identity_1(mut scene: Scene, width: u32, height: u32, spp_local: u32, 
         1e-12,
     );
     assert!(cmp.passes(), "{}: {cmp:?}", scene.path.display());
-    assert!(cmp.relative_bias.abs() < 0.01, "{}: {cmp:?}", scene.path.display());
+    assert!(
+        cmp.relative_bias.abs() < 0.01,
+        "{}: {cmp:?}",
+        scene.path.display()
+    );
 }
 
 #[test]

@@ -16,7 +16,8 @@ use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
 fn scene(toml: &str) -> Scene {
-    parse_scene(toml, Path::new("hard_cases.toml")).unwrap_or_else(|e| panic!("scene parses: {e}\n{toml}"))
+    parse_scene(toml, Path::new("hard_cases.toml"))
+        .unwrap_or_else(|e| panic!("scene parses: {e}\n{toml}"))
 }
 
 fn world(toml: &str) -> World {
@@ -29,7 +30,11 @@ fn rendered(w: &World, mode: Mode) -> Rendered {
 
 /// Every pixel finite and no sample dropped as NaN/∞ by the image loop.
 fn assert_all_finite(r: &Rendered, what: &str) {
-    assert_eq!(r.stats.non_finite_samples, 0, "{what}: NaN/∞ samples, first at {:?}", r.stats.first_non_finite);
+    assert_eq!(
+        r.stats.non_finite_samples, 0,
+        "{what}: NaN/∞ samples, first at {:?}",
+        r.stats.first_non_finite
+    );
     assert!(r.image.is_finite(), "{what}: non-finite pixel");
 }
 
@@ -73,7 +78,11 @@ impl Grazing {
     /// Unit vector towards the sun: 89.5° from +y, from the −x side.
     fn sun() -> DVec3 {
         let (theta, phi) = (89.5f64.to_radians(), 15f64.to_radians());
-        DVec3::new(-theta.sin() * phi.cos(), theta.cos(), -theta.sin() * phi.sin())
+        DVec3::new(
+            -theta.sin() * phi.cos(),
+            theta.cos(),
+            -theta.sin() * phi.sin(),
+        )
     }
     fn fov() -> f64 {
         50.0
@@ -190,7 +199,10 @@ mod grazing_ref {
     pub fn lights(p: DVec3) -> [(DVec3, f64, f64); 2] {
         let to_lamp = Grazing::lamp() - p;
         let dist = to_lamp.length();
-        [(Grazing::sun(), f64::INFINITY, SUN_E), (to_lamp / dist, dist, LAMP_I / (dist * dist))]
+        [
+            (Grazing::sun(), f64::INFINITY, SUN_E),
+            (to_lamp / dist, dist, LAMP_I / (dist * dist)),
+        ]
     }
 
     /// Whether the shadow ray from `o` along `l` (to distance `dist`) is blocked
@@ -228,13 +240,19 @@ fn check_grazing(g: &Grazing) -> (usize, usize) {
     let w = world(&g.toml());
     let r = rendered(&w, Mode::Local);
     assert_all_finite(&r, "grazing");
-    let biggest = [g.w(Grazing::eye()), g.w(DVec3::new(20.0, 1.0, 20.0)), g.w(DVec3::new(-20.0, 0.0, -20.0)), g.w(Grazing::lamp())]
-        .iter()
-        .map(|p| p.abs().max_element())
-        .fold(0.0f64, f64::max);
+    let biggest = [
+        g.w(Grazing::eye()),
+        g.w(DVec3::new(20.0, 1.0, 20.0)),
+        g.w(DVec3::new(-20.0, 0.0, -20.0)),
+        g.w(Grazing::lamp()),
+    ]
+    .iter()
+    .map(|p| p.abs().max_element())
+    .fold(0.0f64, f64::max);
     let m_world = 16.0 * ulp32(biggest);
     // The floor's edges are 40·s long, the box's s.
-    let cos_err = |surf: u32| 4.0 * ulp32(biggest) / (g.s * if surf == 0 { 40.0 } else { 1.0 }) + 1e-5;
+    let cos_err =
+        |surf: u32| 4.0 * ulp32(biggest) / (g.s * if surf == 0 { 40.0 } else { 1.0 }) + 1e-5;
 
     // The exact camera (Mitsuba's look_at, fov along x).
     let eye = Grazing::eye();
@@ -261,10 +279,18 @@ fn check_grazing(g: &Grazing) -> (usize, usize) {
                 continue;
             };
             let m = m_world / g.s + 1e-5 * t;
-            let corners = (0..8).map(|c| DVec3::new(if c & 1 == 0 { -m } else { m }, if c & 2 == 0 { -m } else { m }, if c & 4 == 0 { -m } else { m }));
+            let corners = (0..8).map(|c| {
+                DVec3::new(
+                    if c & 1 == 0 { -m } else { m },
+                    if c & 2 == 0 { -m } else { m },
+                    if c & 4 == 0 { -m } else { m },
+                )
+            });
             let p = eye + t * d;
             let lights = grazing_ref::lights(p);
-            let mut is_marginal = corners.clone().any(|c| grazing_ref::hit(eye + c, d).map(|h| h.1) != Some(surf));
+            let mut is_marginal = corners
+                .clone()
+                .any(|c| grazing_ref::hit(eye + c, d).map(|h| h.1) != Some(surf));
             let mut expect = 0.0;
             let mut tol = 0.0;
             let mut dark = false;
@@ -276,7 +302,12 @@ fn check_grazing(g: &Grazing) -> (usize, usize) {
                 let blocked = surf == 0 && grazing_ref::blocked(p, l, dist);
                 // A spawned ray may start up to m off its surface, on the side it
                 // leaves into (the floor's +y), never below it: that is the leak.
-                if surf == 0 && corners.clone().any(|c| grazing_ref::blocked(p + DVec3::new(c.x, c.y.max(0.0), c.z), l, dist) != blocked) {
+                if surf == 0
+                    && corners.clone().any(|c| {
+                        grazing_ref::blocked(p + DVec3::new(c.x, c.y.max(0.0), c.z), l, dist)
+                            != blocked
+                    })
+                {
                     is_marginal = true;
                 }
                 dark |= blocked;
@@ -291,9 +322,14 @@ fn check_grazing(g: &Grazing) -> (usize, usize) {
             }
             checked += 1;
             shadowed += usize::from(surf == 0 && dark);
-            if surf == 0 && grazing_ref::blocked(p, lights[0].0, lights[0].1) { sun_shadowed += 1; }
+            if surf == 0 && grazing_ref::blocked(p, lights[0].0, lights[0].1) {
+                sun_shadowed += 1;
+            }
             if (got.x - expect).abs() > tol {
-                failures.push(format!("pixel ({x}, {y}) surface {surf}: {} vs exact {expect} (tol {tol:e})", got.x));
+                failures.push(format!(
+                    "pixel ({x}, {y}) surface {surf}: {} vs exact {expect} (tol {tol:e})",
+                    got.x
+                ));
             }
         }
     }
@@ -305,40 +341,63 @@ fn check_grazing(g: &Grazing) -> (usize, usize) {
         failures.len(),
         failures[..failures.len().min(8)].join("\n")
     );
-    eprintln!("translation {} scale {}: {checked} samples checked, {shadowed} of them in shadow ({sun_shadowed} sun), {marginal} marginal", g.t, g.s);
+    eprintln!(
+        "translation {} scale {}: {checked} samples checked, {shadowed} of them in shadow ({sun_shadowed} sun), {marginal} marginal",
+        g.t, g.s
+    );
     // The margins are a few pixels wide along every edge at 10⁵ (m = 0.125
     // units, a pixel 0.07): most samples must still be checked, and among them
     // the sun's shadow, whose rays pass the box within 0.1 of the floor.
-    assert!(checked > 3 * (checked + marginal) / 4, "only {checked} samples checked, {marginal} marginal");
-    assert!(sun_shadowed >= 100 && shadowed > sun_shadowed + 100, "{sun_shadowed} samples in the sun's shadow, {shadowed} in any");
+    assert!(
+        checked > 3 * (checked + marginal) / 4,
+        "only {checked} samples checked, {marginal} marginal"
+    );
+    assert!(
+        sun_shadowed >= 100 && shadowed > sun_shadowed + 100,
+        "{sun_shadowed} samples in the sun's shadow, {shadowed} in any"
+    );
     (checked, shadowed)
 }
 
 #[test]
 fn self_intersection_grazing_light_at_the_origin() {
-    check_grazing(&Grazing { t: DVec3::ZERO, s: 1.0 });
+    check_grazing(&Grazing {
+        t: DVec3::ZERO,
+        s: 1.0,
+    });
 }
 
 #[test]
 fn self_intersection_translated_1e4() {
-    check_grazing(&Grazing { t: 1e4 * DVec3::new(0.6, 1.0, -0.8), s: 1.0 });
+    check_grazing(&Grazing {
+        t: 1e4 * DVec3::new(0.6, 1.0, -0.8),
+        s: 1.0,
+    });
 }
 
 #[test]
 fn self_intersection_translated_1e5() {
-    check_grazing(&Grazing { t: 1e5 * DVec3::new(0.6, 1.0, -0.8), s: 1.0 });
+    check_grazing(&Grazing {
+        t: 1e5 * DVec3::new(0.6, 1.0, -0.8),
+        s: 1.0,
+    });
 }
 
 #[test]
 fn self_intersection_scale_1e_minus_4() {
-    check_grazing(&Grazing { t: DVec3::ZERO, s: 1e-4 });
+    check_grazing(&Grazing {
+        t: DVec3::ZERO,
+        s: 1e-4,
+    });
 }
 
 #[test]
 fn self_intersection_scale_1e4() {
-    check_grazing(&Grazing { t: DVec3::ZERO, s: 1e4 });
+    check_grazing(&Grazing {
+        t: DVec3::ZERO,
+        s: 1e4,
+    });
 }
-
 
 // ---------------------------------------------------------------------------
 // 2. Watertightness
@@ -347,7 +406,11 @@ fn self_intersection_scale_1e4() {
 /// A uniform random unit vector.
 fn random_unit(rng: &mut Rng) -> DVec3 {
     loop {
-        let v = DVec3::new(rng.next_f32() as f64 * 2.0 - 1.0, rng.next_f32() as f64 * 2.0 - 1.0, rng.next_f32() as f64 * 2.0 - 1.0);
+        let v = DVec3::new(
+            rng.next_f32() as f64 * 2.0 - 1.0,
+            rng.next_f32() as f64 * 2.0 - 1.0,
+            rng.next_f32() as f64 * 2.0 - 1.0,
+        );
         let l = v.length();
         if l > 1e-3 && l <= 1.0 {
             return v / l;
@@ -409,14 +472,21 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
         for t in 0..mesh.indices.len() {
             let [a, b, c] = mesh.corners(t);
             let f = (b - a).cross(c - a).as_dvec3().normalize();
-            normals.push(if f.dot(a.as_dvec3() - centre) >= 0.0 { f } else { -f });
+            normals.push(if f.dot(a.as_dvec3() - centre) >= 0.0 {
+                f
+            } else {
+                -f
+            });
             for v in [a, b, c] {
                 faces_at.entry(key(v)).or_default().push(t);
             }
         }
         // Every mesh here is convex and holds the ball of half its smallest
         // centre–face distance.
-        let inner = (0..mesh.indices.len()).map(|t| normals[t].dot(mesh.corners(t)[0].as_dvec3() - centre)).fold(f64::INFINITY, f64::min) * 0.5;
+        let inner = (0..mesh.indices.len())
+            .map(|t| normals[t].dot(mesh.corners(t)[0].as_dvec3() - centre))
+            .fold(f64::INFINITY, f64::min)
+            * 0.5;
         assert!(inner > 0.0);
         let mut made = 0;
         while made < count {
@@ -426,8 +496,19 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
             let (target, faces): (Vec3, Vec<usize>) = match rng.next_u64() % 3 {
                 0 => (p, faces_at[&key(p)].clone()),
                 r => {
-                    let x = if r == 1 { 0.5 * (p + q) } else { p + rng.next_f32() * (q - p) };
-                    (x, faces_at[&key(p)].iter().filter(|t| faces_at[&key(q)].contains(t)).copied().collect())
+                    let x = if r == 1 {
+                        0.5 * (p + q)
+                    } else {
+                        p + rng.next_f32() * (q - p)
+                    };
+                    (
+                        x,
+                        faces_at[&key(p)]
+                            .iter()
+                            .filter(|t| faces_at[&key(q)].contains(t))
+                            .copied()
+                            .collect(),
+                    )
                 }
             };
             assert!(faces.len() >= 2, "an open edge in a closed mesh");
@@ -445,7 +526,10 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
             let o = origin.as_vec3();
             let d = target - o;
             let dd = d.as_dvec3();
-            let cos_min = faces.iter().map(|&t| (dd.normalize().dot(normals[t])).abs()).fold(1.0, f64::min);
+            let cos_min = faces
+                .iter()
+                .map(|&t| (dd.normalize().dot(normals[t])).abs())
+                .fold(1.0, f64::min);
             let enters = faces.iter().all(|&t| dd.dot(normals[t]) < 0.0);
             if cos_min < 0.1 || enters != from_outside {
                 continue; // too grazing, or (rounded) not entering/leaving every face at X
@@ -457,13 +541,21 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
             let hit = w.bvh.closest_hit(&ray);
             let ok = hit.is_some_and(|h| (h.t as f64 - 1.0).abs() <= tol);
             if !ok || !w.bvh.occluded(&ray) {
-                failures.push(format!("{} ray {ray:?}: {hit:?}, tol {tol:e}", if from_outside { "outside" } else { "inside" }));
+                failures.push(format!(
+                    "{} ray {ray:?}: {hit:?}, tol {tol:e}",
+                    if from_outside { "outside" } else { "inside" }
+                ));
             }
         }
         tested += made;
     }
     assert_eq!(tested, 1_000_000);
-    assert!(failures.is_empty(), "{} rays through cracks, e.g.\n{}", failures.len(), failures[..failures.len().min(5)].join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} rays through cracks, e.g.\n{}",
+        failures.len(),
+        failures[..failures.len().min(5)].join("\n")
+    );
 }
 
 // ---------------------------------------------------------------------------
@@ -472,7 +564,9 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
 
 /// A scratch folder under the target directory, emptied first.
 fn scratch(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hard_cases").join(name);
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("hard_cases")
+        .join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -530,22 +624,53 @@ fn degenerate_triangles_warn_and_change_nothing() {
     };
     let (a, b) = (build("clean.obj"), build("junk.obj"));
     assert!(a.warnings.is_empty(), "{:?}", a.warnings);
-    assert_eq!(b.warnings.len(), 2, "one warning per mesh: {:?}", b.warnings);
-    assert!(b.warnings[0].contains("dropped 4 triangles"), "{}", b.warnings[0]);
-    assert!(b.warnings[0].contains("non-finite") && b.warnings[0].contains("zero-area"), "{}", b.warnings[0]);
-    assert!(b.warnings[0].contains("replaced 1 zero-length"), "{}", b.warnings[0]);
-    assert!(b.warnings[1].contains("dropped 2 triangles"), "{}", b.warnings[1]);
+    assert_eq!(
+        b.warnings.len(),
+        2,
+        "one warning per mesh: {:?}",
+        b.warnings
+    );
+    assert!(
+        b.warnings[0].contains("dropped 4 triangles"),
+        "{}",
+        b.warnings[0]
+    );
+    assert!(
+        b.warnings[0].contains("non-finite") && b.warnings[0].contains("zero-area"),
+        "{}",
+        b.warnings[0]
+    );
+    assert!(
+        b.warnings[0].contains("replaced 1 zero-length"),
+        "{}",
+        b.warnings[0]
+    );
+    assert!(
+        b.warnings[1].contains("dropped 2 triangles"),
+        "{}",
+        b.warnings[1]
+    );
     assert_eq!(a.triangle_count(), b.triangle_count());
     for mode in [Mode::Local, Mode::Global] {
         let (ra, rb) = (rendered(&a, mode), rendered(&b, mode));
         assert_all_finite(&rb, "junk");
         assert!(ra.image.mean().x > 0.01, "the quad is lit");
-        assert_eq!(ra.image.pixels, rb.image.pixels, "{mode:?}: the junk changed the image");
+        assert_eq!(
+            ra.image.pixels, rb.image.pixels,
+            "{mode:?}: the junk changed the image"
+        );
     }
 
-    std::fs::write(dir.join("oob.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 7\n").unwrap();
+    std::fs::write(
+        dir.join("oob.obj"),
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 7\n",
+    )
+    .unwrap();
     let s = parse_scene(&toml("oob.obj"), &dir.join("scene.toml")).unwrap();
-    let e = World::build(&s).err().expect("an index out of range is an error").to_string();
+    let e = World::build(&s)
+        .err()
+        .expect("an index out of range is an error")
+        .to_string();
     assert!(e.contains("oob.obj:5"), "{e}");
 }
 
@@ -630,12 +755,25 @@ fn scale_invariance_to_the_ends_of_f32() {
     for (triangles, small) in [(false, -66), (true, -40)] {
         for mode in [Mode::Local, Mode::Global] {
             let reference = rendered(&world(&toml(0, triangles)), mode);
-            assert!(reference.image.mean().x > 0.02, "{}", reference.image.mean());
+            assert!(
+                reference.image.mean().x > 0.02,
+                "{}",
+                reference.image.mean()
+            );
             for k in [small, 40] {
                 let r = rendered(&world(&toml(k, triangles)), mode);
                 assert_all_finite(&r, "scaled");
-                let differ = r.image.pixels.iter().zip(&reference.image.pixels).filter(|(a, b)| a != b).count();
-                assert_eq!(differ, 0, "{mode:?}, scale 2^{k}, triangles {triangles}: {differ} pixels differ from scale 1");
+                let differ = r
+                    .image
+                    .pixels
+                    .iter()
+                    .zip(&reference.image.pixels)
+                    .filter(|(a, b)| a != b)
+                    .count();
+                assert_eq!(
+                    differ, 0,
+                    "{mode:?}, scale 2^{k}, triangles {triangles}: {differ} pixels differ from scale 1"
+                );
             }
         }
     }
@@ -651,9 +789,17 @@ fn huge_geometry_is_refused() {
         "shape = \"cube\"\ntransform = { scale = 1e20 }",
         "shape = \"disk\"\ntransform = { translate = [0, -1e30, 0] }",
     ] {
-        let toml = format!("[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nname = \"big\"\n{object}\n");
-        let e = World::build(&scene(&toml)).err().unwrap_or_else(|| panic!("{object}: accepted")).to_string();
-        assert!(e.starts_with("big: reaches") && e.contains("must lie within ±1e13"), "{e}");
+        let toml = format!(
+            "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nname = \"big\"\n{object}\n"
+        );
+        let e = World::build(&scene(&toml))
+            .err()
+            .unwrap_or_else(|| panic!("{object}: accepted"))
+            .to_string();
+        assert!(
+            e.starts_with("big: reaches") && e.contains("must lie within ±1e13"),
+            "{e}"
+        );
     }
 }
 
@@ -737,7 +883,10 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
         let r = rendered(&w, Mode::Local);
         assert_all_finite(&r, "low-poly sphere");
         let mesh = &w.meshes[0];
-        let normals = mesh.normals.as_ref().expect("a tessellated sphere has vertex normals");
+        let normals = mesh
+            .normals
+            .as_ref()
+            .expect("a tessellated sphere has vertex normals");
         let eye = w.camera.eye.as_dvec3();
         let (mut checked, mut band, mut flipped) = (0, 0, 0);
         for y in 0..96u32 {
@@ -762,7 +911,10 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
                 let [a, b, c] = mesh.corners(t).map(|p| p.as_dvec3());
                 let ng = (b - a).cross(c - a).normalize(); // outward (the front)
                 let [i, j, k] = mesh.indices[t];
-                let ns = ((1.0 - b1 - b2) * normals[i as usize].as_dvec3() + b1 * normals[j as usize].as_dvec3() + b2 * normals[k as usize].as_dvec3()).normalize();
+                let ns = ((1.0 - b1 - b2) * normals[i as usize].as_dvec3()
+                    + b1 * normals[j as usize].as_dvec3()
+                    + b2 * normals[k as usize].as_dvec3())
+                .normalize();
                 let v = -d;
                 let n = if ns.dot(v) < 0.0 { -ns } else { ns };
                 if b1.min(b2).min(1.0 - b1 - b2) < 1e-6 || (shadows && l.dot(ng).abs() < 1e-5) {
@@ -770,7 +922,12 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
                 }
                 let lit = !shadows || l.dot(ng) > 0.0;
                 let expect = if lit { scale * n.dot(l).max(0.0) } else { 0.0 };
-                assert!((got - expect).abs() <= 1e-5 * scale, "shadows {shadows}, pixel ({x}, {y}): {got} vs the rule's {expect} (l·ng {}, l·n' {})", l.dot(ng), l.dot(n));
+                assert!(
+                    (got - expect).abs() <= 1e-5 * scale,
+                    "shadows {shadows}, pixel ({x}, {y}): {got} vs the rule's {expect} (l·ng {}, l·n' {})",
+                    l.dot(ng),
+                    l.dot(n)
+                );
                 checked += 1;
                 band += usize::from(!lit && n.dot(l) > 0.0);
                 flipped += usize::from(ns.dot(v) < 0.0);
@@ -782,7 +939,9 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
             // the light by their shading normal but lie below it by their facet.
             assert!(band > 20, "only {band} samples in the terminator band");
         }
-        eprintln!("shadows {shadows}: {checked} samples, {band} in the terminator band, {flipped} with ns away from the eye");
+        eprintln!(
+            "shadows {shadows}: {checked} samples, {band} in the terminator band, {flipped} with ns away from the eye"
+        );
     }
 }
 
@@ -791,7 +950,14 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
 // ---------------------------------------------------------------------------
 
 fn phong_material(kd: f32, ks: f32, alpha: f32) -> illum::scene::Material {
-    illum::scene::Material { name: "m".into(), ka: Vec3::splat(kd), kd: Vec3::splat(kd), ks: Vec3::splat(ks), shininess: alpha, emission: Vec3::ZERO }
+    illum::scene::Material {
+        name: "m".into(),
+        ka: Vec3::splat(kd),
+        kd: Vec3::splat(kd),
+        ks: Vec3::splat(ks),
+        shininess: alpha,
+        emission: Vec3::ZERO,
+    }
 }
 
 /// ∫ g(θ)·2π sin θ dθ over the lobe around the normal by Simpson's rule on
@@ -805,7 +971,13 @@ fn lobe_integral(alpha: f32, g: impl Fn(Vec3) -> f64) -> f64 {
     for i in 0..=n {
         let theta = i as f64 * h;
         let l = DVec3::new(theta.sin(), 0.0, theta.cos()).as_vec3();
-        let w = if i == 0 || i == n { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 };
+        let w = if i == 0 || i == n {
+            1.0
+        } else if i % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
         sum += w * g(l) * 2.0 * PI * theta.sin();
     }
     sum * h / 3.0
@@ -843,9 +1015,14 @@ fn extreme_shininess_lobe_integrates_and_samples_stay_valid() {
             for j in 0..64 {
                 let (u1, u2) = ((i as f32 + 0.5) / 64.0, (j as f32 + 0.5) / 64.0);
                 for u0 in [0.1, 0.9] {
-                    let Some(l) = sample_phong(&m, n, v, u0, u1, u2) else { continue };
+                    let Some(l) = sample_phong(&m, n, v, u0, u1, u2) else {
+                        continue;
+                    };
                     accepted += 1;
-                    assert!(l.is_finite() && (l.length() - 1.0).abs() < 1e-5 && l.z > 0.0, "α {alpha}: l {l}");
+                    assert!(
+                        l.is_finite() && (l.length() - 1.0).abs() < 1e-5 && l.z > 0.0,
+                        "α {alpha}: l {l}"
+                    );
                     let p = phong_pdf(&m, n, v, l);
                     let f = phong_brdf(&m, n, l, v);
                     assert!(p.is_finite() && p > 0.0, "α {alpha}: pdf {p} at {l}");
@@ -864,7 +1041,11 @@ fn extreme_shininess_lobe_integrates_and_samples_stay_valid() {
 /// Renders the floor z = 0 (|x|, |y| ≤ 4, kd = 0.5) seen from 1 above with
 /// `lights`, and checks every sample against `expect(p)` (the radiance at the
 /// floor point p, in f64, and its tolerance; `None` leaves a sample out).
-fn check_floor_lights(lights: &str, expect: impl Fn(DVec3) -> Option<(f64, f64)>, what: &str) -> usize {
+fn check_floor_lights(
+    lights: &str,
+    expect: impl Fn(DVec3) -> Option<(f64, f64)>,
+    what: &str,
+) -> usize {
     let w = world(&format!(
         r#"
         [render]
@@ -911,7 +1092,11 @@ fn check_floor_lights(lights: &str, expect: impl Fn(DVec3) -> Option<(f64, f64)>
             }
             let want = sum / 2.0;
             let got = r.image.get(x, y).x as f64;
-            assert!((got - want).abs() <= tol / 2.0, "{what}: pixel ({x}, {y}): {got} vs {want} (tol {:e})", tol / 2.0);
+            assert!(
+                (got - want).abs() <= tol / 2.0,
+                "{what}: pixel ({x}, {y}): {got} vs {want} (tol {:e})",
+                tol / 2.0
+            );
             checked += 1;
         }
     }
@@ -940,10 +1125,22 @@ fn lights_at_the_singularity() {
             Some((v, v * (1e-5 + 6e-6 / d2.sqrt())))
         }
     };
-    let n = check_floor_lights("[[lights]]\ntype = \"point\"\nposition = [0, 0, 1e-6]\nintensity = 3", point(1e-6), "point 1e-6 above");
+    let n = check_floor_lights(
+        "[[lights]]\ntype = \"point\"\nposition = [0, 0, 1e-6]\nintensity = 3",
+        point(1e-6),
+        "point 1e-6 above",
+    );
     assert!(n > 2000);
-    check_floor_lights("[[lights]]\ntype = \"point\"\nposition = [0, 0, 0]\nintensity = 3", |_| Some((0.0, 0.0)), "point on the floor");
-    check_floor_lights("[[lights]]\ntype = \"point\"\nposition = [0.3, -0.2, 0]\nintensity = 3", |_| Some((0.0, 0.0)), "point on the floor, off centre");
+    check_floor_lights(
+        "[[lights]]\ntype = \"point\"\nposition = [0, 0, 0]\nintensity = 3",
+        |_| Some((0.0, 0.0)),
+        "point on the floor",
+    );
+    check_floor_lights(
+        "[[lights]]\ntype = \"point\"\nposition = [0.3, -0.2, 0]\nintensity = 3",
+        |_| Some((0.0, 0.0)),
+        "point on the floor, off centre",
+    );
 
     let (cutoff, beam, e) = (20f64.to_radians(), 12f64.to_radians(), 5.0);
     let spot = |ramp: bool| {
@@ -955,25 +1152,48 @@ fn lights_at_the_singularity() {
                 return None;
             }
             let falloff = if phi > cutoff { 0.0 } else { phi.cos().powf(e) };
-            let ramp = if ramp && phi > beam { (cutoff - phi) / (cutoff - beam) } else { 1.0 };
+            let ramp = if ramp && phi > beam {
+                (cutoff - phi) / (cutoff - beam)
+            } else {
+                1.0
+            };
             let lit = kd_pi * 3.0 * falloff * (1.0 / d) / (d * d);
             // f32 evaluation, 1e-4 relative; the hit point is ≤ 2e-6 off (see
             // above), which moves φ by ≤ 3e-6 and the ramp by 3e-6/(θc − θb).
             Some((lit * ramp, lit * (1e-4 + 3e-6 / (cutoff - beam))))
         }
     };
-    let light = |extra: &str| format!("[[lights]]\ntype = \"spot\"\nposition = [0, 0, 1]\ndirection = [0, 0, -1]\nintensity = 3\ncutoff = 20\nexponent = 5\n{extra}");
+    let light = |extra: &str| {
+        format!(
+            "[[lights]]\ntype = \"spot\"\nposition = [0, 0, 1]\ndirection = [0, 0, -1]\nintensity = 3\ncutoff = 20\nexponent = 5\n{extra}"
+        )
+    };
     let n = check_floor_lights(&light(""), spot(false), "spot");
     assert!(n > 1000);
     check_floor_lights(&light("beam_width = 12"), spot(true), "spot with a ramp");
     // Exactly at the cutoff (the f32 cosine of 20°): S = cos⁵ 20° without a ramp, 0 with one.
     let c = 20f32.to_radians().cos();
     assert_eq!(illum::lights::spot_factor(c, 20.0, 5.0, None), c.powf(5.0));
-    assert!(illum::lights::spot_factor(c, 20.0, 5.0, Some(12.0)) <= 1e-3, "the ramp ends at the cutoff");
-    assert_eq!(illum::lights::spot_factor(c.next_down(), 20.0, 5.0, None), 0.0, "one ulp past the cutoff");
+    assert!(
+        illum::lights::spot_factor(c, 20.0, 5.0, Some(12.0)) <= 1e-3,
+        "the ramp ends at the cutoff"
+    );
+    assert_eq!(
+        illum::lights::spot_factor(c.next_down(), 20.0, 5.0, None),
+        0.0,
+        "one ulp past the cutoff"
+    );
 
-    check_floor_lights("[[lights]]\ntype = \"directional\"\ndirection = [1, 0, 0]\nirradiance = 2", |_| Some((0.0, 0.0)), "directional, parallel");
-    check_floor_lights("[[lights]]\ntype = \"directional\"\ndirection = [1, 0, -1e-7]\nirradiance = 2", |_| Some((kd_pi * 2.0 * 1e-7, kd_pi * 2.0 * 1e-7 * 1e-5)), "directional, 1e-7 from parallel");
+    check_floor_lights(
+        "[[lights]]\ntype = \"directional\"\ndirection = [1, 0, 0]\nirradiance = 2",
+        |_| Some((0.0, 0.0)),
+        "directional, parallel",
+    );
+    check_floor_lights(
+        "[[lights]]\ntype = \"directional\"\ndirection = [1, 0, -1e-7]\nirradiance = 2",
+        |_| Some((kd_pi * 2.0 * 1e-7, kd_pi * 2.0 * 1e-7 * 1e-5)),
+        "directional, 1e-7 from parallel",
+    );
 }
 
 // ---------------------------------------------------------------------------
@@ -1015,7 +1235,11 @@ fn energy_creating_materials_warn_and_stay_finite() {
         let w = world(&furnace(kd, ks, 10.0, -1, 16));
         let warnings = w.energy_warnings();
         assert_eq!(warnings.len(), 1, "{warnings:?}");
-        assert!(warnings[0].contains("`wall` has kd + ks > 1"), "{}", warnings[0]);
+        assert!(
+            warnings[0].contains("`wall` has kd + ks > 1"),
+            "{}",
+            warnings[0]
+        );
         let r = rendered(&w, Mode::Global);
         assert_all_finite(&r, &format!("kd {kd} ks {ks}, max_depth -1"));
     }
@@ -1046,7 +1270,11 @@ fn furnace_with_kd_plus_ks_one_converges_to_its_analytic_value() {
     let r = rendered(&world(&furnace(kd, ks, alpha, 2, 4)), Mode::Global);
     assert_all_finite(&r, "furnace depth 2");
     for p in &r.image.pixels {
-        assert!((p.x as f64 - direct).abs() < 1e-5 * direct, "depth 2: {} vs {direct}", p.x);
+        assert!(
+            (p.x as f64 - direct).abs() < 1e-5 * direct,
+            "depth 2: {} vs {direct}",
+            p.x
+        );
     }
     let spp = 256;
     let r = rendered(&world(&furnace(kd, ks, alpha, 3, spp)), Mode::Global);
@@ -1056,7 +1284,11 @@ fn furnace_with_kd_plus_ks_one_converges_to_its_analytic_value() {
     let variance = r.variance.pixels.iter().map(|v| v.x as f64).sum::<f64>() / n;
     let se = (variance / (spp as f64 * n)).sqrt();
     let z = (mean - (direct + bounce)) / se;
-    assert!(z.abs() < 4.0, "depth 3: {mean} vs {} (se {se:e}, z {z})", direct + bounce);
+    assert!(
+        z.abs() < 4.0,
+        "depth 3: {mean} vs {} (se {se:e}, z {z})",
+        direct + bounce
+    );
 }
 
 // ---------------------------------------------------------------------------
@@ -1101,42 +1333,115 @@ fn degenerate_cameras() {
         )
     };
     let expect = 0.5 / PI;
-    let r = rendered(&world(&inside("eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]")), Mode::Local);
+    let r = rendered(
+        &world(&inside("eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]")),
+        Mode::Local,
+    );
     assert_all_finite(&r, "inside");
     for p in &r.image.pixels {
-        assert!((p.x as f64 - expect).abs() < 1e-5 * expect, "inside the sphere: {} vs {expect}", p.x);
+        assert!(
+            (p.x as f64 - expect).abs() < 1e-5 * expect,
+            "inside the sphere: {} vs {expect}",
+            p.x
+        );
     }
     // Off centre inside, the image is no longer uniform, but nothing is black.
-    let r = rendered(&world(&inside("eye = [1.2, -0.5, 0.3]\ntarget = [0, 1, 0]")), Mode::Local);
-    assert!(r.image.pixels.iter().all(|p| p.x > 0.0), "a black pixel inside the sphere");
+    let r = rendered(
+        &world(&inside("eye = [1.2, -0.5, 0.3]\ntarget = [0, 1, 0]")),
+        Mode::Local,
+    );
+    assert!(
+        r.image.pixels.iter().all(|p| p.x > 0.0),
+        "a black pixel inside the sphere"
+    );
 
     for (camera, field, text) in [
-        ("eye = [0, 0, 0]\ntarget = [0, 0, 1]\nup = [0, 0, 2]", "camera.up", "parallel to the view direction"),
-        ("eye = [0, 5, 0]\ntarget = [0, 0, 0]", "camera.up", "parallel to the view direction"),
-        ("eye = [0, 0, 0]\ntarget = [0, 0, 1]\nup = [0, 0, -1]", "camera.up", "parallel"),
-        ("eye = [0, 0, 0]\ntarget = [0, 0, 0]", "camera.target", "zero-length"),
-        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 0", "camera.fov", "(0, 180)"),
-        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 180", "camera.fov", "(0, 180)"),
-        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 270", "camera.fov", "(0, 180)"),
-        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = -30", "camera.fov", "(0, 180)"),
-        ("eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = nan", "camera.fov", "finite"),
-        ("matrix = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]", "camera.matrix", "singular"),
-        ("matrix = [[1, 0, 0, 0], [0, 1, 0, 0], [1, 1, 0, 0], [0, 0, 0, 1]]", "camera.matrix", "singular"),
-        ("matrix = [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]]", "camera.matrix", "scale"),
+        (
+            "eye = [0, 0, 0]\ntarget = [0, 0, 1]\nup = [0, 0, 2]",
+            "camera.up",
+            "parallel to the view direction",
+        ),
+        (
+            "eye = [0, 5, 0]\ntarget = [0, 0, 0]",
+            "camera.up",
+            "parallel to the view direction",
+        ),
+        (
+            "eye = [0, 0, 0]\ntarget = [0, 0, 1]\nup = [0, 0, -1]",
+            "camera.up",
+            "parallel",
+        ),
+        (
+            "eye = [0, 0, 0]\ntarget = [0, 0, 0]",
+            "camera.target",
+            "zero-length",
+        ),
+        (
+            "eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 0",
+            "camera.fov",
+            "(0, 180)",
+        ),
+        (
+            "eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 180",
+            "camera.fov",
+            "(0, 180)",
+        ),
+        (
+            "eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = 270",
+            "camera.fov",
+            "(0, 180)",
+        ),
+        (
+            "eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = -30",
+            "camera.fov",
+            "(0, 180)",
+        ),
+        (
+            "eye = [0, 0, 0]\ntarget = [1, 0, 0]\nfov = nan",
+            "camera.fov",
+            "finite",
+        ),
+        (
+            "matrix = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]",
+            "camera.matrix",
+            "singular",
+        ),
+        (
+            "matrix = [[1, 0, 0, 0], [0, 1, 0, 0], [1, 1, 0, 0], [0, 0, 0, 1]]",
+            "camera.matrix",
+            "singular",
+        ),
+        (
+            "matrix = [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]]",
+            "camera.matrix",
+            "scale",
+        ),
     ] {
-        let e = parse_scene(&inside(camera), Path::new("cam.toml")).err().unwrap_or_else(|| panic!("accepted: {camera}")).to_string();
-        assert!(e.starts_with("cam.toml:") && e.contains(&format!(": {field}: ")) && e.contains(text), "{camera}: {e}");
+        let e = parse_scene(&inside(camera), Path::new("cam.toml"))
+            .err()
+            .unwrap_or_else(|| panic!("accepted: {camera}"))
+            .to_string();
+        assert!(
+            e.starts_with("cam.toml:") && e.contains(&format!(": {field}: ")) && e.contains(text),
+            "{camera}: {e}"
+        );
     }
 
     let tilted = 1e-4f64;
     for camera in [
         "eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]\nfov = 1e-6".to_string(),
         "eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]\nfov = 179.999".to_string(),
-        format!("eye = [0.1, 0.2, 0.3]\ntarget = [0.1, 0.2, 2]\nup = [{:e}, 0, 1]", tilted.tan()),
+        format!(
+            "eye = [0.1, 0.2, 0.3]\ntarget = [0.1, 0.2, 2]\nup = [{:e}, 0, 1]",
+            tilted.tan()
+        ),
     ] {
         let r = rendered(&world(&inside(&camera)), Mode::Local);
         assert_all_finite(&r, &camera);
-        assert!(r.image.pixels.iter().all(|p| p.x > 0.0), "{camera}: black pixels");
+        assert!(
+            r.image.pixels.iter().all(|p| p.x > 0.0),
+            "{camera}: black pixels"
+        );
     }
 }
 
@@ -1150,39 +1455,70 @@ fn world_primitives(w: &World) -> Vec<Primitive> {
     w.prims
         .iter()
         .map(|p| match *p {
-            PrimRef::Triangle { mesh, tri } => Primitive::Triangle(w.meshes[mesh as usize].corners(tri as usize)),
-            PrimRef::Sphere(i) => Primitive::Sphere { center: w.spheres[i as usize].center, radius: w.spheres[i as usize].radius },
-            PrimRef::Disk(i) => Primitive::Disk { to_local: w.disks[i as usize].to_local },
+            PrimRef::Triangle { mesh, tri } => {
+                Primitive::Triangle(w.meshes[mesh as usize].corners(tri as usize))
+            }
+            PrimRef::Sphere(i) => Primitive::Sphere {
+                center: w.spheres[i as usize].center,
+                radius: w.spheres[i as usize].radius,
+            },
+            PrimRef::Disk(i) => Primitive::Disk {
+                to_local: w.disks[i as usize].to_local,
+            },
         })
         .collect()
 }
 
 mod world_vs_brute_force {
-    use super::{Primitive, Ray, Scene, Vec3, World, closest_hit_brute_force, occluded_brute_force, random_unit, scene, world_primitives};
+    use super::{
+        Primitive, Ray, Scene, Vec3, World, closest_hit_brute_force, occluded_brute_force,
+        random_unit, scene, world_primitives,
+    };
     use glam::{Mat4, Quat};
     use illum::rng::Rng;
     use illum::scene::{Object, Shape};
     use proptest::prelude::*;
 
     fn random_scene(rng: &mut Rng, n: usize, scale: f32, offset: Vec3) -> Scene {
-        let mut s = scene("[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"cube\"\n");
+        let mut s =
+            scene("[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"cube\"\n");
         s.objects.clear();
         let mut u = || rng.next_f32();
         for i in 0..n {
-            let centre = offset + scale * Vec3::new(u() * 2.0 - 1.0, u() * 2.0 - 1.0, u() * 2.0 - 1.0);
+            let centre =
+                offset + scale * Vec3::new(u() * 2.0 - 1.0, u() * 2.0 - 1.0, u() * 2.0 - 1.0);
             let size = scale * 10f32.powf(-2.0 * u());
             let axis = Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5 + 1e-3).normalize();
             let rot = Quat::from_axis_angle(axis, u() * std::f32::consts::TAU);
             let stretch = Vec3::new(size, size * (0.1 + u()), size * (0.1 + u()));
             let to_world = Mat4::from_scale_rotation_translation(stretch, rot, centre);
             let (shape, to_world) = match i % 5 {
-                0 => (Shape::Sphere { center: centre, radius: size, tessellate: None }, Mat4::IDENTITY),
-                1 => (Shape::Sphere { center: Vec3::ZERO, radius: 1.0, tessellate: Some((3 + (u() * 6.0) as u32, 3 + (u() * 9.0) as u32)) }, to_world),
+                0 => (
+                    Shape::Sphere {
+                        center: centre,
+                        radius: size,
+                        tessellate: None,
+                    },
+                    Mat4::IDENTITY,
+                ),
+                1 => (
+                    Shape::Sphere {
+                        center: Vec3::ZERO,
+                        radius: 1.0,
+                        tessellate: Some((3 + (u() * 6.0) as u32, 3 + (u() * 9.0) as u32)),
+                    },
+                    to_world,
+                ),
                 2 => (Shape::Disk, to_world),
                 3 => (Shape::Rectangle, to_world),
                 _ => (Shape::Cube, to_world),
             };
-            s.objects.push(Object { name: format!("o{i}"), shape, material: None, to_world });
+            s.objects.push(Object {
+                name: format!("o{i}"),
+                shape,
+                material: None,
+                to_world,
+            });
         }
         s
     }
@@ -1249,35 +1585,67 @@ mod world_vs_brute_force {
 fn oversized_images_are_refused_before_allocating() {
     use illum::render::{PEAK_BYTES_PER_PIXEL, check_memory};
     use illum::scene::file::check_render;
-    let mut r = illum::scene::RenderSettings { width: 16384, height: 16384, ..Default::default() };
+    let mut r = illum::scene::RenderSettings {
+        width: 16384,
+        height: 16384,
+        ..Default::default()
+    };
     assert!(check_render(&r).is_ok(), "2^28 pixels are allowed");
     r.height += 1;
     assert!(check_render(&r).unwrap_err().1.contains("image too large"));
-    let r = illum::scene::RenderSettings { width: 1024, height: 1024, spp: 1 << 21, ..Default::default() };
+    let r = illum::scene::RenderSettings {
+        width: 1024,
+        height: 1024,
+        spp: 1 << 21,
+        ..Default::default()
+    };
     assert!(check_render(&r).unwrap_err().1.contains("samples"));
     // A machine of 1 GiB takes 1024² pixels (60 MiB), not 8192² (3.75 GiB).
     assert!(check_memory(1024, 1024, Some(1 << 30)).is_ok());
     let e = check_memory(8192, 8192, Some(1 << 30)).unwrap_err();
     assert!(e.contains("need about 3.8 GiB, it has 1.0 GiB"), "{e}");
-    assert_eq!(check_memory(8192, 8192, None), Ok(()), "unknown memory: the scene limits alone");
+    assert_eq!(
+        check_memory(8192, 8192, None),
+        Ok(()),
+        "unknown memory: the scene limits alone"
+    );
     const { assert!(16384u64 * 16384 * PEAK_BYTES_PER_PIXEL < 16 << 30) };
 
     let dir = scratch("oversized");
     let file = dir.join("s.toml");
-    std::fs::write(&file, "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\n").unwrap();
+    std::fs::write(
+        &file,
+        "[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\n",
+    )
+    .unwrap();
     for (args, text) in [
-        (vec!["--width", "65536", "--height", "65536"], "image too large"),
+        (
+            vec!["--width", "65536", "--height", "65536"],
+            "image too large",
+        ),
         (vec!["--spp", "4294967295"], "samples"),
     ] {
         let start = std::time::Instant::now();
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_illum"))
-            .args(["render", file.to_str().unwrap(), "-o", dir.join("o.png").to_str().unwrap()])
+            .args([
+                "render",
+                file.to_str().unwrap(),
+                "-o",
+                dir.join("o.png").to_str().unwrap(),
+            ])
             .args(&args)
             .output()
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success() && stderr.contains(text), "{args:?}: {stderr}");
-        assert!(start.elapsed().as_secs() < 20, "{args:?}: took {:?}", start.elapsed());
+        assert!(
+            !out.status.success() && stderr.contains(text),
+            "{args:?}: {stderr}"
+        );
+        assert!(
+            start.elapsed().as_secs() < 20,
+            "{args:?}: took {:?}",
+            start.elapsed()
+        );
     }
     std::fs::write(&file, "[render]\nwidth = 100000\nheight = 100000\n[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\n").unwrap();
     let e = illum::scene::load_scene(&file).unwrap_err().to_string();
@@ -1301,11 +1669,16 @@ fn spawned_rays_never_hit_their_own_surface() {
     let mut failures = Vec::new();
     for i in 0..300_000 {
         let size = 10f64.powf(uniform(-4.0, 5.0));
-        let dist = if i % 8 == 0 { 0.0 } else { 10f64.powf(uniform(-4.0, 5.0)) };
+        let dist = if i % 8 == 0 {
+            0.0
+        } else {
+            10f64.powf(uniform(-4.0, 5.0))
+        };
         let mut r2 = Rng::new(12, i, 0);
         let centre = random_unit(&mut r2) * dist;
         let (e1, e2) = (random_unit(&mut r2) * size, random_unit(&mut r2) * size);
-        let [a, b, c, d] = [centre, centre + e1, centre + e1 + e2, centre + e2].map(|p| p.as_vec3());
+        let [a, b, c, d] =
+            [centre, centre + e1, centre + e1 + e2, centre + e2].map(|p| p.as_vec3());
         let n64 = (b - a).as_dvec3().cross((c - a).as_dvec3());
         if !(n64.length() > 1e-2 * (b - a).length() as f64 * (c - a).length() as f64) {
             continue; // a sliver after rounding
@@ -1313,7 +1686,11 @@ fn spawned_rays_never_hit_their_own_surface() {
         let n = n64.normalize();
         // The point, as World::surface_point computes it.
         let (b1, b2) = (r2.next_f32(), r2.next_f32());
-        let (b1, b2) = if b1 + b2 > 1.0 { (1.0 - b1, 1.0 - b2) } else { (b1, b2) };
+        let (b1, b2) = if b1 + b2 > 1.0 {
+            (1.0 - b1, 1.0 - b2)
+        } else {
+            (b1, b2)
+        };
         let b0 = 1.0 - b1 - b2;
         let p = a * b0 + b * b1 + c * b2;
         let err = barycentric_error(a, b, c, b0, b1, b2);
@@ -1330,9 +1707,15 @@ fn spawned_rays_never_hit_their_own_surface() {
         }
         let o = spawn_origin(p, err, side.as_vec3());
         let ray = Ray::infinite(o, dir.as_vec3());
-        let quad = [Primitive::Triangle([a, b, c]), Primitive::Triangle([a, c, d])];
+        let quad = [
+            Primitive::Triangle([a, b, c]),
+            Primitive::Triangle([a, c, d]),
+        ];
         if let Some(h) = closest_hit_brute_force(&quad, &ray) {
-            failures.push(format!("triangle {:?} p {p} o {o} dir {dir}: {h:?}", [a, b, c]));
+            failures.push(format!(
+                "triangle {:?} p {p} o {o} dir {dir}: {h:?}",
+                [a, b, c]
+            ));
         }
         tested += 1;
     }
@@ -1341,16 +1724,25 @@ fn spawned_rays_never_hit_their_own_surface() {
     // Spheres, through the world (surface_point re-projects the hit).
     for i in 0..100_000u64 {
         let mut r2 = Rng::new(13, i, 0);
-        let dist = if i % 8 == 0 { 0.0 } else { 10f64.powf(-4.0 + 9.0 * r2.next_f32() as f64) };
+        let dist = if i % 8 == 0 {
+            0.0
+        } else {
+            10f64.powf(-4.0 + 9.0 * r2.next_f32() as f64)
+        };
         let centre = (random_unit(&mut r2) * dist).as_vec3();
         let radius = (10f64.powf(-4.0 + 9.0 * r2.next_f32() as f64)).max(1e-3 * dist) as f32;
-        let w = world(&format!("[camera]\neye = [0, 0, 1]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\ncenter = [{:e}, {:e}, {:e}]\nradius = {radius:e}\n", centre.x, centre.y, centre.z));
+        let w = world(&format!(
+            "[camera]\neye = [0, 0, 1]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\ncenter = [{:e}, {:e}, {:e}]\nradius = {radius:e}\n",
+            centre.x, centre.y, centre.z
+        ));
         let s = w.spheres[0];
         // A camera ray from outside to a random point of the sphere.
         let target = s.center.as_dvec3() + random_unit(&mut r2) * s.radius as f64;
         let from = target + random_unit(&mut r2) * s.radius as f64 * 3.0;
         let ray = Ray::infinite(from.as_vec3(), (target - from).as_vec3());
-        let Some(hit) = w.bvh.closest_hit(&ray) else { continue };
+        let Some(hit) = w.bvh.closest_hit(&ray) else {
+            continue;
+        };
         let sp = w.surface_point(&ray, &hit);
         let outwards = i % 2 == 0;
         let side = if outwards { sp.ng } else { -sp.ng };
@@ -1363,13 +1755,23 @@ fn spawned_rays_never_hit_their_own_surface() {
         let ok = match h {
             None => outwards,
             // Inwards, the far side: at least a chord of length 2r·cos θ away.
-            Some(h) => !outwards && h.t as f64 >= 0.5 * 2.0 * s.radius as f64 * dir.dot(side) as f64,
+            Some(h) => {
+                !outwards && h.t as f64 >= 0.5 * 2.0 * s.radius as f64 * dir.dot(side) as f64
+            }
         };
         if !ok {
-            failures.push(format!("sphere {s:?} p {} o {o} dir {dir} outwards {outwards}: {h:?}", sp.p));
+            failures.push(format!(
+                "sphere {s:?} p {} o {o} dir {dir} outwards {outwards}: {h:?}",
+                sp.p
+            ));
         }
     }
-    assert!(failures.is_empty(), "{} self-hits, e.g.\n{}", failures.len(), failures[..failures.len().min(5)].join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} self-hits, e.g.\n{}",
+        failures.len(),
+        failures[..failures.len().min(5)].join("\n")
+    );
 }
 
 /// No input makes a render run without end. Before rr_depth only max_depth
@@ -1382,13 +1784,34 @@ fn spawned_rays_never_hit_their_own_surface() {
 /// samples.
 #[test]
 fn path_length_and_shadow_ray_count_are_bounded() {
-    let text = furnace(1.0, 0.0, 1.0, -1, 1).replace("max_depth = -1", "max_depth = -1\nrr_depth = 1000\nwidth = 4\nheight = 4");
-    let text = text.replacen("width = 16\n", "", 1).replacen("height = 16\n", "", 1);
+    let text = furnace(1.0, 0.0, 1.0, -1, 1).replace(
+        "max_depth = -1",
+        "max_depth = -1\nrr_depth = 1000\nwidth = 4\nheight = 4",
+    );
+    let text = text
+        .replacen("width = 16\n", "", 1)
+        .replacen("height = 16\n", "", 1);
     let r = rendered(&world(&text), Mode::Global);
     assert_all_finite(&r, "albedo-1 furnace, rr_depth 1000");
-    assert!(r.image.pixels.iter().all(|p| p.x >= 999.0), "{:?}", r.image.pixels[0]);
-    let e = parse_scene(&text.replace("rr_depth = 1000", "rr_depth = 1001"), Path::new("f.toml")).unwrap_err().to_string();
+    assert!(
+        r.image.pixels.iter().all(|p| p.x >= 999.0),
+        "{:?}",
+        r.image.pixels[0]
+    );
+    let e = parse_scene(
+        &text.replace("rr_depth = 1000", "rr_depth = 1001"),
+        Path::new("f.toml"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("render.rr_depth: must be at most 1000"), "{e}");
-    let e = parse_scene(&text.replace("rr_depth = 1000", "light_samples = 4000000000").replace("spp = 1\n", "spp = 1000\n"), Path::new("f.toml")).unwrap_err().to_string();
+    let e = parse_scene(
+        &text
+            .replace("rr_depth = 1000", "light_samples = 4000000000")
+            .replace("spp = 1\n", "spp = 1000\n"),
+        Path::new("f.toml"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("render.light_samples: too large"), "{e}");
 }

@@ -71,7 +71,10 @@ fn lambert_sphere_matches_the_closed_form_pixel_by_pixel() {
             } else {
                 // Near the terminator, the same absolute error bound.
                 let abs = (got - expect).abs().max_element();
-                assert!(abs < 1e-4 * 0.8 * 2.0 / std::f64::consts::PI, "pixel ({x}, {y}): {got} vs {expect}");
+                assert!(
+                    abs < 1e-4 * 0.8 * 2.0 / std::f64::consts::PI,
+                    "pixel ({x}, {y}): {got} vs {expect}"
+                );
                 near_terminator += 1;
             }
         }
@@ -148,7 +151,11 @@ fn classic_model_on_a_floor_matches_the_formula() {
         // point: A = 1/(1 + 0.5 d + 0.25 d²)
         let to_point = Vec3::new(1.0, 2.0, 0.0) - p;
         let dist = to_point.length();
-        expect += phong(p, to_point / dist, 3.0 / (1.0 + 0.5 * dist + 0.25 * dist * dist));
+        expect += phong(
+            p,
+            to_point / dist,
+            3.0 / (1.0 + 0.5 * dist + 0.25 * dist * dist),
+        );
         // spot: S = cos^4 φs inside 40°, inverse square
         let to_spot = Vec3::new(0.0, 3.0, 0.0) - p;
         let ds = to_spot.length();
@@ -159,7 +166,10 @@ fn classic_model_on_a_floor_matches_the_formula() {
         // directional: l = −direction
         expect += phong(p, Vec3::new(0.0, 1.0, 1.0).normalize(), 0.5);
         let got = image.get(x, y).x;
-        assert!((got - expect).abs() < 1e-5 * expect.max(1.0), "pixel ({x}, {y}): {got} vs {expect}");
+        assert!(
+            (got - expect).abs() < 1e-5 * expect.max(1.0),
+            "pixel ({x}, {y}): {got} vs {expect}"
+        );
     }
 }
 
@@ -199,14 +209,22 @@ fn image_is_bit_identical_for_any_thread_count() {
         "#,
     );
     let run = |threads: usize, mode: Mode| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| render(&w, mode, &|| {}).image)
     };
     for mode in [Mode::Local, Mode::Global] {
         let one = run(1, mode);
         let two = run(2, mode);
         let five = run(5, mode);
-        let bits = |img: &illum::image::Image| img.pixels.iter().flat_map(|p| p.to_array().map(f32::to_bits)).collect::<Vec<_>>();
+        let bits = |img: &illum::image::Image| {
+            img.pixels
+                .iter()
+                .flat_map(|p| p.to_array().map(f32::to_bits))
+                .collect::<Vec<_>>()
+        };
         assert_eq!(bits(&one), bits(&two), "{mode:?}");
         assert_eq!(bits(&one), bits(&five), "{mode:?}");
         assert!(one.mean().x > 0.0);
@@ -223,7 +241,12 @@ fn image_is_bit_identical_for_any_thread_count() {
 #[test]
 fn convex_mesh_does_not_shadow_itself_in_gouraud_and_flat_shading() {
     for shading in ["gouraud", "flat"] {
-        for direction in ["[-1, -0.3, -0.4]", "[0.2, 1, -0.1]", "[1, 0, 0.05]", "[0, 0, 1]"] {
+        for direction in [
+            "[-1, -0.3, -0.4]",
+            "[0.2, 1, -0.1]",
+            "[1, 0, 0.05]",
+            "[0, 0, 1]",
+        ] {
             let toml = format!(
                 r#"
                 [render]
@@ -257,8 +280,16 @@ fn convex_mesh_does_not_shadow_itself_in_gouraud_and_flat_shading() {
             let with_shadows = render(&World::build(&scene).unwrap(), Mode::Local, &|| {}).image;
             scene.render.shadows = false;
             let without = render(&World::build(&scene).unwrap(), Mode::Local, &|| {}).image;
-            let differ = with_shadows.pixels.iter().zip(&without.pixels).filter(|(a, b)| a != b).count();
-            assert_eq!(differ, 0, "{shading}, light {direction}: {differ} pixels self-shadowed");
+            let differ = with_shadows
+                .pixels
+                .iter()
+                .zip(&without.pixels)
+                .filter(|(a, b)| a != b)
+                .count();
+            assert_eq!(
+                differ, 0,
+                "{shading}, light {direction}: {differ} pixels self-shadowed"
+            );
             assert!(with_shadows.mean().x > 0.01);
         }
     }

@@ -23,7 +23,9 @@ fn root() -> PathBuf {
 }
 
 fn assets_present() -> bool {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets")).join("bunny.obj").exists()
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets"))
+        .join("bunny.obj")
+        .exists()
 }
 
 struct Case {
@@ -35,21 +37,31 @@ struct Case {
 fn case(name: &'static str) -> Case {
     let dir = root().join("tests/references");
     let meta: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap_or_else(|e| panic!("{name}.json: {e}")),
+        &std::fs::read_to_string(dir.join(format!("{name}.json")))
+            .unwrap_or_else(|e| panic!("{name}.json: {e}")),
     )
     .unwrap_or_else(|e| panic!("{name}.json: {e}"));
     let spp = meta["spp"].as_u64().expect("spp") as u32;
-    let reference = Estimate::read(&dir.join(format!("{name}.exr")), spp).unwrap_or_else(|e| panic!("{name}: {e}"));
-    assert_eq!(reference.image.width as u64, meta["width"].as_u64().unwrap());
+    let reference = Estimate::read(&dir.join(format!("{name}.exr")), spp)
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert_eq!(
+        reference.image.width as u64,
+        meta["width"].as_u64().unwrap()
+    );
     assert_eq!(reference.variance.width, reference.image.width);
-    Case { name, meta, reference }
+    Case {
+        name,
+        meta,
+        reference,
+    }
 }
 
 impl Case {
     /// The scene illum renders for this case, at the reference's settings.
     fn scene(&self) -> Scene {
         let m = &self.meta;
-        let mut scene = load_scene(&root().join(m["illum_scene"].as_str().unwrap())).expect("scene loads");
+        let mut scene =
+            load_scene(&root().join(m["illum_scene"].as_str().unwrap())).expect("scene loads");
         let r = &mut scene.render;
         r.width = m["width"].as_u64().unwrap() as u32;
         r.height = m["height"].as_u64().unwrap() as u32;
@@ -63,8 +75,17 @@ impl Case {
     fn verdict(&self, scene: &Scene) -> Verdict {
         let rendered = render_global(scene).expect("scene builds");
         assert_eq!(rendered.stats.non_finite_samples, 0);
-        let v = compare(&Estimate::from_rendered(&rendered, scene.render.spp), &self.reference);
-        eprintln!("{} ({} at max_depth {}): {}", self.name, self.meta["illum_scene"], scene.render.max_depth, v.summary());
+        let v = compare(
+            &Estimate::from_rendered(&rendered, scene.render.spp),
+            &self.reference,
+        );
+        eprintln!(
+            "{} ({} at max_depth {}): {}",
+            self.name,
+            self.meta["illum_scene"],
+            scene.render.max_depth,
+            v.summary()
+        );
         v
     }
 }
@@ -76,7 +97,11 @@ fn matches(name: &'static str) {
         panic!("../shared/assets/bunny.obj is missing");
     }
     let v = c.verdict(&c.scene());
-    assert!(v.passes(), "{name}: illum differs from Mitsuba: {}", v.summary());
+    assert!(
+        v.passes(),
+        "{name}: illum differs from Mitsuba: {}",
+        v.summary()
+    );
 }
 
 #[test]
@@ -150,7 +175,11 @@ fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
 fn cornell_with_the_light_2_percent_brighter_fails() {
     let c = case("cornell_d3");
     let mut scene = c.scene();
-    let lamp = scene.materials.iter_mut().find(|m| m.emission.max_element() > 0.0).expect("an emitter");
+    let lamp = scene
+        .materials
+        .iter_mut()
+        .find(|m| m.emission.max_element() > 0.0)
+        .expect("an emitter");
     lamp.emission *= 1.02;
     let v = c.verdict(&scene);
     assert!(!v.passes(), "a 2 % brighter light passed: {}", v.summary());
@@ -167,7 +196,11 @@ fn cornell_seen_from_a_camera_moved_by_one_pixel_fails() {
     let pixel = 2.0 * 4.9 * (0.5 * fov).tan() / scene.render.width as f32;
     scene.camera.to_world *= Mat4::from_translation(Vec3::new(pixel, 0.0, 0.0));
     let v = c.verdict(&scene);
-    assert!(!v.passes(), "a camera moved by one pixel passed: {}", v.summary());
+    assert!(
+        !v.passes(),
+        "a camera moved by one pixel passed: {}",
+        v.summary()
+    );
 }
 
 #[test]
@@ -180,5 +213,9 @@ fn specular_with_the_point_light_2_percent_brighter_fails() {
         }
     }
     let v = c.verdict(&scene);
-    assert!(!v.passes(), "a 2 % brighter point light passed: {}", v.summary());
+    assert!(
+        !v.passes(),
+        "a 2 % brighter point light passed: {}",
+        v.summary()
+    );
 }

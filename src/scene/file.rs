@@ -177,7 +177,10 @@ pub fn check_render(r: &RenderSettings) -> Result<(), (&'static str, String)> {
     if r.rr_depth > MAX_RR_DEPTH {
         return Err((
             "rr_depth",
-            format!("must be at most {MAX_RR_DEPTH} (paths are never that long; a larger one could run without end), got {}", r.rr_depth),
+            format!(
+                "must be at most {MAX_RR_DEPTH} (paths are never that long; a larger one could run without end), got {}",
+                r.rr_depth
+            ),
         ));
     }
     let pixels = u64::from(r.width) * u64::from(r.height);
@@ -882,11 +885,19 @@ impl Cx<'_> {
         // ask for a terabyte.
         let mut quads = 0u64;
         for (i, o) in objects.iter().enumerate() {
-            if let Shape::Sphere { tessellate: Some((rings, segments)), .. } = o.shape {
+            if let Shape::Sphere {
+                tessellate: Some((rings, segments)),
+                ..
+            } = o.shape
+            {
                 quads += u64::from(rings) * u64::from(segments);
                 if quads > 1 << 24 {
                     let o = &raw.objects[i];
-                    let span = o.get_ref().tessellate.as_ref().map_or(o.span(), |t| t.span());
+                    let span = o
+                        .get_ref()
+                        .tessellate
+                        .as_ref()
+                        .map_or(o.span(), |t| t.span());
                     return Err(self.err(
                         span,
                         &format!("objects[{i}].tessellate"),

@@ -139,7 +139,11 @@ pub enum Shape {
     Cube,
     /// A sphere; analytic unless `tessellate = [rings, segments]` is given.
     /// `to_world` of a sphere is a similarity (uniform scale), checked on loading.
-    Sphere { center: Vec3, radius: f32, tessellate: Option<(u32, u32)> },
+    Sphere {
+        center: Vec3,
+        radius: f32,
+        tessellate: Option<(u32, u32)>,
+    },
     /// A Wavefront OBJ file; `path` is resolved against the scene file's folder
     /// and was checked to exist when the scene was loaded.
     Mesh { path: PathBuf, face_normals: bool },

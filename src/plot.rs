@@ -1,0 +1,319 @@
+//! The sweep's chart, `sweep.png`: error against time on log-log axes, one
+//! curve per mode and depth, each point labelled with its spp, the 1/√time
+//! slope of unbiased Monte Carlo, the local model's bias (where its curve
+//! goes flat), the reference's own noise when known, and Mitsuba's curve
+//! when given.
+//!
+//! Drawn with plotters into an RGB buffer; its text uses DejaVu Sans, bundled
+//! in `assets/fonts/` (Bitstream Vera licence, `assets/fonts/LICENSE`), so the
+//! labels are the same on a machine without fonts.
+
+use crate::canvas::Canvas;
+use crate::sweep::{SweepPoint, SweepReport};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use std::sync::Once;
+
+const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+pub const CHART_WIDTH: u32 = 1280;
+pub const CHART_HEIGHT: u32 = 860;
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).unwrap_or_else(
+            |_| panic!("the bundled font assets/fonts/DejaVuSans.ttf is a valid TrueType font"),
+        );
+    });
+}
+
+/// Colours: the local model red, the global curves blue → green, Mitsuba black.
+fn curve_colour(index: usize, local: bool) -> RGBColor {
+    const GLOBAL: [RGBColor; 5] = [
+        RGBColor(31, 119, 180),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+        RGBColor(23, 190, 207),
+        RGBColor(140, 86, 75),
+    ];
+    if local {
+        RGBColor(214, 39, 40)
+    } else {
+        GLOBAL[index % GLOBAL.len()]
+    }
+}
+
+/// The chart as an RGB canvas of CHART_WIDTH × CHART_HEIGHT.
+pub fn sweep_chart(report: &SweepReport) -> Canvas {
+    register_font();
+    let mut canvas = Canvas::new(CHART_WIDTH, CHART_HEIGHT, [255, 255, 255]);
+    draw(report, &mut canvas.rgb).expect("drawing into a memory buffer cannot fail");
+    canvas
+}
+
+type DrawResult = Result<(), Box<dyn std::error::Error>>;
+
+fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
+    let root = BitMapBackend::with_buffer(buffer, (CHART_WIDTH, CHART_HEIGHT)).into_drawing_area();
+    root.fill(&WHITE)?;
+
+    // Axis ranges over everything drawn (positive values only: log axes).
+    let mut xs: Vec<f64> = report.points.iter().map(|p| p.seconds).collect();
+    xs.extend(report.mitsuba.iter().map(|m| m.seconds));
+    let mut ys: Vec<f64> = report.points.iter().map(|p| p.rmse).collect();
+    ys.extend(report.mitsuba.iter().map(|m| m.error));
+    ys.extend(
+        report
+            .curves
+            .iter()
+            .filter(|c| c.mode == "local")
+            .map(|c| c.bias_rmse),
+    );
+    ys.extend(report.reference.noise_rmse);
+    let positive = |v: &Vec<f64>| {
+        v.iter()
+            .copied()
+            .filter(|x| *x > 0.0 && x.is_finite())
+            .collect::<Vec<f64>>()
+    };
+    let (xs, ys) = (positive(&xs), positive(&ys));
+    // Whole decades, so that plotters puts its labels from the first one on.
+    let range = |v: &[f64]| {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(0.0, f64::max);
+        if lo.is_finite() && hi > 0.0 {
+            // (0.999: 10^k must fall inside the range despite rounding.)
+            (
+                0.999 * 10f64.powf((lo.log10() - 0.05).floor()),
+                1.001 * 10f64.powf((hi.log10() + 0.05).ceil()),
+            )
+        } else {
+            (1e-3, 1.0)
+        }
+    };
+    let (x0, x1) = range(&xs);
+    let (y0, y1) = range(&ys);
+
+    let title = format!(
+        "speed against error: {} ({}×{}), reference {}",
+        short_name(&report.scene),
+        report.width,
+        report.height,
+        match (report.reference.rendered, report.reference.spp) {
+            (true, Some(n)) => format!("illum global, no depth limit, {n} spp"),
+            _ => short_name(&report.reference.path),
+        }
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(56)
+        .y_label_area_size(84)
+        .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("wall-clock seconds (log)")
+        .y_desc("RMSE against the reference (log)")
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .light_line_style(TRANSPARENT)
+        .bold_line_style(RGBColor(225, 225, 225))
+        .x_labels(60)
+        .y_labels(60)
+        .x_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(&|v| tick_label(*v))
+        .draw()?;
+
+    // Each curve, with its spp on its points.
+    let mut global_index = 0;
+    let mut slope_anchor: Option<((f64, f64), f64)> = None;
+    for curve in &report.curves {
+        let local = curve.mode == "local";
+        let colour = curve_colour(global_index, local);
+        if !local {
+            global_index += 1;
+        }
+        let pts: Vec<&SweepPoint> = report
+            .points
+            .iter()
+            .filter(|p| p.mode == curve.mode && p.max_depth == curve.max_depth && p.rmse > 0.0)
+            .collect();
+        let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.seconds, p.rmse)).collect();
+        chart
+            .draw_series(LineSeries::new(line.clone(), colour.stroke_width(3)))?
+            .label(curve.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+            });
+        // A dot, its spp just above and to the right of it.
+        chart.draw_series(pts.iter().map(|p| {
+            EmptyElement::at((p.seconds, p.rmse))
+                + Circle::new((0, 0), 5, colour.filled())
+                + Text::new(
+                    p.spp.to_string(),
+                    (6, -18),
+                    ("sans-serif", 14).into_font().color(&colour),
+                )
+        }))?;
+        // The slope line goes through the least biased global curve.
+        if !local && !line.is_empty() && slope_anchor.is_none_or(|(_, bias)| curve.bias_rmse < bias)
+        {
+            slope_anchor = Some((line[line.len() / 2], curve.bias_rmse));
+        }
+        if local && curve.bias_rmse > 0.0 {
+            let flat = match curve.flattens_at_spp {
+                Some(n) => format!(", flat from {n} spp"),
+                None => String::new(),
+            };
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x0, curve.bias_rmse), (x1, curve.bias_rmse)],
+                    10,
+                    6,
+                    colour.stroke_width(2),
+                ))?
+                .label(format!(
+                    "local model's bias: RMSE {}{flat}",
+                    format_number(curve.bias_rmse)
+                ))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2))
+                });
+            if let Some(p) = curve
+                .flattens_at_spp
+                .and_then(|n| pts.iter().find(|p| p.spp == n))
+            {
+                chart.draw_series(std::iter::once(Circle::new(
+                    (p.seconds, p.rmse),
+                    11,
+                    colour.stroke_width(2),
+                )))?;
+            }
+        }
+    }
+
+    // Monte Carlo's 1/√time through the middle of the first global curve.
+    if let Some(((tx, ty), _)) = slope_anchor {
+        let at = |x: f64| ty * (x / tx).powf(-0.5);
+        let grey = RGBColor(110, 110, 110);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(x0, at(x0)), (x1, at(x1))],
+                4,
+                6,
+                grey.stroke_width(2),
+            ))?
+            .label("∝ 1/√time (unbiased Monte Carlo)")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], grey.stroke_width(2))
+            });
+    }
+    if let Some(noise) = report.reference.noise_rmse.filter(|n| *n > 0.0) {
+        let grey = RGBColor(120, 120, 120);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(x0, noise), (x1, noise)],
+                2,
+                4,
+                grey.stroke_width(2),
+            ))?
+            .label(format!(
+                "the reference's own noise: RMSE {}",
+                format_number(noise)
+            ))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], grey.stroke_width(1))
+            });
+    }
+
+    // Mitsuba's curve.
+    if !report.mitsuba.is_empty() {
+        let m: Vec<(f64, f64)> = report
+            .mitsuba
+            .iter()
+            .filter(|p| p.error > 0.0)
+            .map(|p| (p.seconds, p.error))
+            .collect();
+        let variant = report.mitsuba[0].variant.clone();
+        chart
+            .draw_series(DashedLineSeries::new(
+                m.clone(),
+                12,
+                5,
+                BLACK.stroke_width(2),
+            ))?
+            .label(format!("Mitsuba 3 ({variant})"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2)));
+        chart.draw_series(report.mitsuba.iter().filter(|p| p.error > 0.0).map(|p| {
+            EmptyElement::at((p.seconds, p.error))
+                + TriangleMarker::new((0, 0), 6, BLACK.filled())
+                + Text::new(
+                    p.spp.to_string(),
+                    (7, 4),
+                    ("sans-serif", 14).into_font().color(&BLACK),
+                )
+        }))?;
+    }
+
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(200, 200, 200))
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn short_name(path: &str) -> String {
+    std::path::Path::new(path)
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.to_string())
+}
+
+/// A log axis has a grid line at every 1…9 × 10^k; only 1, 2 and 5 are written.
+fn tick_label(v: f64) -> String {
+    if !(v > 0.0) {
+        return String::new();
+    }
+    let mantissa = v / 10f64.powf(v.log10().floor());
+    let m = mantissa.round();
+    // (A mantissa just under 10 is the next decade's label written again.)
+    if (mantissa - m).abs() < 1e-6 * m && [1.0, 2.0, 5.0].contains(&m) {
+        format_number(v)
+    } else {
+        String::new()
+    }
+}
+
+/// Axis labels: 0.001, 0.25, 3, 1.2e-5.
+fn format_number(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e4).contains(&v.abs()) {
+        format!("{v:.1e}")
+    } else {
+        let s = format!("{v:.4}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_on_the_axes() {
+        assert_eq!(format_number(0.25), "0.25");
+        assert_eq!(format_number(3.0), "3");
+        assert_eq!(format_number(0.0012), "0.0012");
+        assert_eq!(format_number(0.00002), "2.0e-5");
+        assert_eq!(tick_label(0.02), "0.02");
+        assert_eq!(tick_label(0.5), "0.5");
+        assert_eq!(tick_label(0.03), "");
+        assert_eq!(tick_label(100.0), "100");
+    }
+}

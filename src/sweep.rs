@@ -1,0 +1,696 @@
+//! `illum sweep`: speed against error. The scene is rendered in each mode
+//! (and, for the global mode, at each max_depth) at a rising number of
+//! samples per pixel; every render's wall time, rays and error against a
+//! reference go into `sweep.csv`, `sweep.json` and the chart `sweep.png`.
+//!
+//! - The reference is an EXR the user gives (read by [`read_exr`], the same
+//!   code as everywhere else), or one the sweep renders first: global mode,
+//!   max_depth −1, `reference_spp` samples, with a seed of its own so that its
+//!   noise is independent of the renders it judges.
+//! - As in `illum compare`, both modes use the physical reading, Phong
+//!   shading and shadow rays, so the local mode's error is its distance from
+//!   the truth, not a difference of conventions.
+//! - Before the timed renders, each mode renders once at 1 spp, untimed
+//!   (the first render of a process pays for the thread pool and cold caches).
+//! - Each render's noise is known from its per-pixel sample variance:
+//!   noise² = mean(variance) / spp (over pixels and channels), and so is the
+//!   reference's when the sweep renders it. Since error² = bias² + noise² +
+//!   reference noise² (independent samples), the bias left at a curve's last
+//!   point is sqrt(max(0, rmse² − noise² − reference noise²)). For the local
+//!   model this is its distance from the truth: the curve flattens where its
+//!   own noise falls below that bias, and more samples no longer help.
+
+use crate::image::{ImageError, Tonemap, read_exr, write_bytes_atomically, write_image};
+use crate::metrics::{error_figures, flip_mean};
+use crate::render::{Mode, Rendered};
+use crate::scene::{Model, Scene, Shading};
+use crate::world::{BuildError, World};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// What `illum sweep` takes besides the scene.
+#[derive(Clone, Debug)]
+pub struct SweepOptions {
+    /// Samples per pixel, rendered in this order for every curve.
+    pub spp: Vec<u32>,
+    pub modes: Vec<Mode>,
+    /// The global mode's max_depth values (one curve each); empty: the scene's.
+    pub max_depths: Vec<i32>,
+    /// Seconds one curve may spend: once its renders add up to this, its
+    /// larger spp are skipped (and listed in the notes).
+    pub time_budget: Option<f64>,
+    /// An EXR of the truth; `None`: render one first.
+    pub reference: Option<PathBuf>,
+    /// Samples per pixel of the reference the sweep renders.
+    pub reference_spp: u32,
+    /// Mitsuba's curve (variant, spp, seconds, error), as the cross-check script writes it.
+    pub mitsuba_csv: Option<PathBuf>,
+}
+
+/// One render of the sweep.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepPoint {
+    pub mode: &'static str,
+    /// Global mode only.
+    pub max_depth: Option<i32>,
+    pub spp: u32,
+    pub seconds: f64,
+    pub rays: u64,
+    pub mrays_per_second: f64,
+    /// Camera samples (pixels × spp) per second.
+    pub samples_per_second: f64,
+    pub rmse: f64,
+    pub relmse: f64,
+    /// Mean LDR-FLIP of the PNG a user would see (metrics.rs).
+    pub flip: f64,
+    /// sqrt(mean(variance) / spp): the render's own noise, in RMSE units
+    /// (None at 1 spp, where one sample says nothing of its variance).
+    pub noise_rmse: Option<f64>,
+}
+
+/// One point of Mitsuba's curve.
+#[derive(Clone, Debug, Serialize)]
+pub struct MitsubaPoint {
+    pub variant: String,
+    pub spp: u32,
+    pub seconds: f64,
+    /// RMSE against the same reference.
+    pub error: f64,
+}
+
+/// Where the reference came from.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReferenceInfo {
+    pub path: String,
+    /// True when the sweep rendered it.
+    pub rendered: bool,
+    pub spp: Option<u32>,
+    pub max_depth: Option<i32>,
+    pub seconds: Option<f64>,
+    /// Its own noise in RMSE units, when known (the sweep rendered it).
+    pub noise_rmse: Option<f64>,
+}
+
+/// A curve's summary: its last point, the bias left there, and (local mode)
+/// where it flattens.
+#[derive(Clone, Debug, Serialize)]
+pub struct CurveSummary {
+    pub label: String,
+    pub mode: &'static str,
+    pub max_depth: Option<i32>,
+    pub last_spp: u32,
+    pub last_rmse: f64,
+    /// sqrt(max(0, rmse² − noise² − reference noise²)) at the last point
+    /// (noise taken as 0 when unknown: a sweep that ends at 1 spp).
+    pub bias_rmse: f64,
+    /// The first spp whose own noise is below the bias: from there on the
+    /// curve is flat (None: it never got there).
+    pub flattens_at_spp: Option<u32>,
+    /// Slope of log(rmse) against log(seconds) over the curve's points past
+    /// its first (Monte Carlo without bias: −0.5).
+    pub slope: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepReport {
+    pub scene: String,
+    pub width: u32,
+    pub height: u32,
+    pub seed: u64,
+    pub reference: ReferenceInfo,
+    pub points: Vec<SweepPoint>,
+    pub curves: Vec<CurveSummary>,
+    /// For each global curve, the first time at which it is closer to the
+    /// reference than the local model ever gets (its last RMSE): (label, seconds, spp).
+    pub global_beats_local: Vec<(String, f64, u32)>,
+    pub mitsuba: Vec<MitsubaPoint>,
+    pub notes: Vec<String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("{0}")]
+    Build(#[from] BuildError),
+    #[error("{0}")]
+    Image(#[from] ImageError),
+    #[error("{path}: {message}")]
+    Input { path: String, message: String },
+}
+
+fn mode_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Local => "local",
+        Mode::Global => "global",
+    }
+}
+
+/// A curve's label: "local", "global d8", "global d∞".
+pub fn curve_label(mode: Mode, max_depth: Option<i32>) -> String {
+    match (mode, max_depth) {
+        (Mode::Global, Some(d)) if d < 0 => "global, no depth limit".into(),
+        (Mode::Global, Some(d)) => format!("global, max_depth {d}"),
+        _ => mode_name(mode).into(),
+    }
+}
+
+/// sqrt(mean over pixels and channels of variance / spp); None at 1 spp.
+fn noise_rmse(r: &Rendered, spp: u32) -> Option<f64> {
+    let sum: f64 = r
+        .variance
+        .pixels
+        .iter()
+        .map(|v| v.element_sum() as f64)
+        .sum();
+    (spp > 1).then(|| (sum / (3 * r.variance.pixels.len().max(1)) as f64 / spp as f64).sqrt())
+}
+
+/// Parses a spp list already split at commas: numbers, and `...` to go on
+/// doubling (or by the ratio of the two numbers before it) up to the next
+/// number: `1,2,4,...,1024`.
+pub fn expand_spp(items: &[String]) -> Result<Vec<u32>, String> {
+    let mut out: Vec<u32> = Vec::new();
+    let mut pending_ellipsis = false;
+    for item in items.iter().map(|s| s.trim()) {
+        if item == "..." {
+            if out.is_empty() || pending_ellipsis {
+                return Err("`...` must follow a number".into());
+            }
+            pending_ellipsis = true;
+            continue;
+        }
+        let n: u32 = item
+            .parse()
+            .map_err(|_| format!("{item:?} is not a whole number of samples"))?;
+        if n == 0 {
+            return Err("samples per pixel must be at least 1".into());
+        }
+        if pending_ellipsis {
+            let last = *out.last().expect("checked above");
+            let ratio = match out.len() {
+                1 => 2,
+                k => (last / out[k - 2].max(1)).max(2),
+            };
+            let mut next = last.saturating_mul(ratio);
+            while next < n {
+                out.push(next);
+                next = next.saturating_mul(ratio);
+            }
+            pending_ellipsis = false;
+        }
+        if out.last().is_some_and(|&last| n <= last) {
+            return Err(format!(
+                "the list must rise: {n} after {}",
+                out.last().unwrap()
+            ));
+        }
+        out.push(n);
+    }
+    if pending_ellipsis {
+        return Err("`...` must be followed by the last number".into());
+    }
+    if out.is_empty() {
+        return Err("no samples per pixel given".into());
+    }
+    Ok(out)
+}
+
+/// Reads Mitsuba's curve: a header `variant,spp,seconds,error` and one row per render.
+pub fn read_mitsuba_csv(path: &Path) -> Result<Vec<MitsubaPoint>, SweepError> {
+    let err = |line: usize, message: String| SweepError::Input {
+        path: format!("{}:{line}", path.display()),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| SweepError::Input {
+        path: path.display().to_string(),
+        message: format!("cannot read: {e}"),
+    })?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let Some((_, header)) = lines.next() else {
+        return Err(err(
+            1,
+            "empty file; expected the header variant,spp,seconds,error".into(),
+        ));
+    };
+    let columns: Vec<&str> = header.split(',').map(str::trim).collect();
+    if columns != ["variant", "spp", "seconds", "error"] {
+        return Err(err(
+            1,
+            format!("header must be variant,spp,seconds,error, got {header:?}"),
+        ));
+    }
+    let mut points = Vec::new();
+    for (i, line) in lines {
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != 4 {
+            return Err(err(
+                i + 1,
+                format!("expected 4 fields, got {}", fields.len()),
+            ));
+        }
+        let number = |k: usize, name: &str| -> Result<f64, SweepError> {
+            match fields[k].parse::<f64>() {
+                Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+                _ => Err(err(
+                    i + 1,
+                    format!("{name}: {:?} is not a finite number ≥ 0", fields[k]),
+                )),
+            }
+        };
+        let spp = fields[1]
+            .parse::<u32>()
+            .map_err(|_| err(i + 1, format!("spp: {:?} is not a whole number", fields[1])))?;
+        let (seconds, error) = (number(2, "seconds")?, number(3, "error")?);
+        if seconds <= 0.0 {
+            return Err(err(
+                i + 1,
+                "seconds: must be above 0 (the chart's axis is logarithmic)".into(),
+            ));
+        }
+        points.push(MitsubaPoint {
+            variant: fields[0].to_string(),
+            spp,
+            seconds,
+            error,
+        });
+    }
+    Ok(points)
+}
+
+/// The seed of the reference the sweep renders: not the renders' own, so
+/// that its noise is independent of theirs.
+pub fn reference_seed(seed: u64) -> u64 {
+    seed ^ 0x5EED_0F7E_F00D
+}
+
+/// Runs the sweep and writes DIR/sweep.{csv,json,png} (and DIR/reference.exr
+/// when it renders the reference). `renderer` renders a world in a mode with
+/// a label (the command line puts a progress bar around it).
+pub fn sweep(
+    scene: &Scene,
+    options: &SweepOptions,
+    dir: &Path,
+    renderer: &mut dyn FnMut(&World, Mode, &str) -> Rendered,
+) -> Result<SweepReport, SweepError> {
+    std::fs::create_dir_all(dir).map_err(|e| SweepError::Input {
+        path: dir.display().to_string(),
+        message: format!("cannot create folder: {e}"),
+    })?;
+    let mut notes = Vec::new();
+    let mut scene = scene.clone();
+    if scene.model != Model::Physical {
+        notes.push("the scene asks for the classic model; the sweep uses the physical reading, as the global mode must".into());
+        scene.model = Model::Physical;
+    }
+    if scene.render.shading != Shading::Phong {
+        notes.push(format!(
+            "the scene asks for {:?} shading; the sweep uses Phong shading",
+            scene.render.shading
+        ));
+        scene.render.shading = Shading::Phong;
+    }
+    if !scene.render.shadows {
+        notes.push("the scene turns shadows off; the sweep traces shadow rays".into());
+        scene.render.shadows = true;
+    }
+    let mitsuba = match &options.mitsuba_csv {
+        Some(p) => read_mitsuba_csv(p)?,
+        None => Vec::new(),
+    };
+    let mut world = World::build(&scene)?;
+    let (width, height) = (world.settings.width, world.settings.height);
+
+    // The reference.
+    let (reference, reference_info) = match &options.reference {
+        Some(path) => {
+            let img = read_exr(path)?;
+            if (img.width, img.height) != (width, height) {
+                return Err(SweepError::Input {
+                    path: path.display().to_string(),
+                    message: format!(
+                        "the reference is {}×{} pixels but the scene renders {width}×{height}; pass --width {} --height {} or another reference",
+                        img.width, img.height, img.width, img.height
+                    ),
+                });
+            }
+            if let Some(i) = img.pixels.iter().position(|p| !p.is_finite()) {
+                return Err(SweepError::Input {
+                    path: path.display().to_string(),
+                    message: format!(
+                        "pixel ({}, {}) is not finite",
+                        i as u32 % width,
+                        i as u32 / width
+                    ),
+                });
+            }
+            let info = ReferenceInfo {
+                path: path.display().to_string(),
+                rendered: false,
+                spp: None,
+                max_depth: None,
+                seconds: None,
+                noise_rmse: None,
+            };
+            (img, info)
+        }
+        None => {
+            let (spp, seed) = (world.settings.spp, world.settings.seed);
+            world.settings.spp = options.reference_spp;
+            world.settings.max_depth = -1;
+            world.settings.seed = reference_seed(seed);
+            let r = renderer(&world, Mode::Global, "reference");
+            world.settings.spp = spp;
+            world.settings.seed = seed;
+            let path = dir.join("reference.exr");
+            write_image(&r.image, &path, 0.0, Tonemap::Clamp)?;
+            let info = ReferenceInfo {
+                path: path.display().to_string(),
+                rendered: true,
+                spp: Some(options.reference_spp),
+                max_depth: Some(-1),
+                seconds: Some(r.stats.wall.as_secs_f64()),
+                noise_rmse: noise_rmse(&r, options.reference_spp),
+            };
+            (r.image, info)
+        }
+    };
+
+    // The curves.
+    let mut curves: Vec<(Mode, Option<i32>)> = Vec::new();
+    for &mode in &options.modes {
+        match mode {
+            Mode::Local => curves.push((Mode::Local, None)),
+            Mode::Global if options.max_depths.is_empty() => {
+                curves.push((Mode::Global, Some(scene.render.max_depth)))
+            }
+            Mode::Global => {
+                curves.extend(options.max_depths.iter().map(|&d| (Mode::Global, Some(d))))
+            }
+        }
+    }
+    // One untimed 1-spp render per mode first: the first render of a process
+    // also pays for the thread pool's start and cold caches, which would
+    // bend the curves at their first point.
+    world.settings.spp = 1;
+    for &mode in &options.modes {
+        renderer(&world, mode, &format!("{} warm-up", mode_name(mode)));
+    }
+    let pixels = f64::from(width) * f64::from(height);
+    let mut points = Vec::new();
+    for &(mode, max_depth) in &curves {
+        let label = curve_label(mode, max_depth);
+        world.settings.max_depth = max_depth.unwrap_or(scene.render.max_depth);
+        let mut spent = 0.0;
+        for (k, &spp) in options.spp.iter().enumerate() {
+            if let Some(budget) = options.time_budget
+                && spent >= budget
+            {
+                notes.push(format!("{label}: the time budget ({budget} s) was spent after {spent:.2} s; skipped spp {:?}", &options.spp[k..]));
+                break;
+            }
+            world.settings.spp = spp;
+            let r = renderer(&world, mode, &format!("{label}, {spp} spp"));
+            let seconds = r.stats.wall.as_secs_f64();
+            spent += seconds;
+            let e = error_figures(&r.image, &reference);
+            points.push(SweepPoint {
+                mode: mode_name(mode),
+                max_depth,
+                spp,
+                seconds,
+                rays: r.stats.rays,
+                mrays_per_second: r.stats.mrays_per_second(),
+                samples_per_second: pixels * f64::from(spp) / seconds.max(1e-9),
+                rmse: e.rmse,
+                relmse: e.relmse,
+                flip: flip_mean(&r.image, &reference, 0.0, Tonemap::Clamp),
+                noise_rmse: noise_rmse(&r, spp),
+            });
+        }
+    }
+    let curve_summaries: Vec<CurveSummary> = curves
+        .iter()
+        .filter_map(|&(mode, d)| {
+            summarise(&points, mode, d, reference_info.noise_rmse.unwrap_or(0.0))
+        })
+        .collect();
+    let global_beats_local = match curve_summaries.iter().find(|c| c.mode == "local") {
+        Some(local) => curves
+            .iter()
+            .filter(|(m, _)| *m == Mode::Global)
+            .filter_map(|&(m, d)| {
+                let first = points
+                    .iter()
+                    .find(|p| p.mode == "global" && p.max_depth == d && p.rmse < local.last_rmse)?;
+                Some((curve_label(m, d), first.seconds, first.spp))
+            })
+            .collect(),
+        None => Vec::new(),
+    };
+
+    let report = SweepReport {
+        scene: scene.path.display().to_string(),
+        width,
+        height,
+        seed: scene.render.seed,
+        reference: reference_info,
+        points,
+        curves: curve_summaries,
+        global_beats_local,
+        mitsuba,
+        notes,
+    };
+    write_bytes_atomically(&dir.join("sweep.csv"), sweep_csv(&report).as_bytes())?;
+    let json = serde_json::to_string_pretty(&report).expect("the report serialises");
+    write_bytes_atomically(&dir.join("sweep.json"), json.as_bytes())?;
+    let png = crate::plot::sweep_chart(&report);
+    crate::image::write_png_rgb8(&dir.join("sweep.png"), png.width, png.height, &png.rgb)?;
+    Ok(report)
+}
+
+/// A curve's last point, its bias and where it flattens.
+fn summarise(
+    points: &[SweepPoint],
+    mode: Mode,
+    max_depth: Option<i32>,
+    reference_noise: f64,
+) -> Option<CurveSummary> {
+    let own: Vec<&SweepPoint> = points
+        .iter()
+        .filter(|p| p.mode == mode_name(mode) && p.max_depth == max_depth)
+        .collect();
+    let last = own.last()?;
+    let bias =
+        (last.rmse.powi(2) - last.noise_rmse.unwrap_or(0.0).powi(2) - reference_noise.powi(2))
+            .max(0.0)
+            .sqrt();
+    let flattens_at_spp = own
+        .iter()
+        .find(|p| p.noise_rmse.is_some_and(|n| n < bias))
+        .map(|p| p.spp);
+    // Least-squares slope in log-log over the points past the first (the
+    // first render pays the thread pool's start).
+    let fit: Vec<(f64, f64)> = own
+        .iter()
+        .skip(1)
+        .filter(|p| p.rmse > 0.0)
+        .map(|p| (p.seconds.max(1e-9).ln(), p.rmse.ln()))
+        .collect();
+    let slope = (fit.len() >= 2).then(|| {
+        let n = fit.len() as f64;
+        let (mx, my) = (
+            fit.iter().map(|p| p.0).sum::<f64>() / n,
+            fit.iter().map(|p| p.1).sum::<f64>() / n,
+        );
+        let sxx: f64 = fit.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        let sxy: f64 = fit.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        if sxx > 0.0 { sxy / sxx } else { f64::NAN }
+    });
+    Some(CurveSummary {
+        label: curve_label(mode, max_depth),
+        mode: mode_name(mode),
+        max_depth,
+        last_spp: last.spp,
+        last_rmse: last.rmse,
+        bias_rmse: bias,
+        flattens_at_spp,
+        slope: slope.filter(|s| s.is_finite()),
+    })
+}
+
+/// sweep.csv: one row per render.
+pub fn sweep_csv(report: &SweepReport) -> String {
+    let mut s = String::from(
+        "mode,max_depth,spp,seconds,rays,mrays_per_second,samples_per_second,rmse,relmse,flip,noise_rmse\n",
+    );
+    for p in &report.points {
+        let depth = p.max_depth.map(|d| d.to_string()).unwrap_or_default();
+        s += &format!(
+            "{},{depth},{},{:.6},{},{:.3},{:.1},{:.6e},{:.6e},{:.6},{}\n",
+            p.mode,
+            p.spp,
+            p.seconds,
+            p.rays,
+            p.mrays_per_second,
+            p.samples_per_second,
+            p.rmse,
+            p.relmse,
+            p.flip,
+            p.noise_rmse.map(|n| format!("{n:.6e}")).unwrap_or_default()
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn strings(s: &str) -> Vec<String> {
+        s.split(',').map(String::from).collect()
+    }
+
+    #[test]
+    fn spp_lists_expand_their_ellipsis() {
+        assert_eq!(
+            expand_spp(&strings("1,2,4,...,64")).unwrap(),
+            vec![1, 2, 4, 8, 16, 32, 64]
+        );
+        assert_eq!(expand_spp(&strings("1,...,8")).unwrap(), vec![1, 2, 4, 8]);
+        assert_eq!(
+            expand_spp(&strings("1,4,...,64")).unwrap(),
+            vec![1, 4, 16, 64]
+        );
+        assert_eq!(
+            expand_spp(&strings("1,2,...,100")).unwrap(),
+            vec![1, 2, 4, 8, 16, 32, 64, 100]
+        );
+        assert_eq!(expand_spp(&strings("3, 5")).unwrap(), vec![3, 5]);
+        assert!(
+            expand_spp(&strings("...,4"))
+                .unwrap_err()
+                .contains("must follow a number")
+        );
+        assert!(
+            expand_spp(&strings("1,2,..."))
+                .unwrap_err()
+                .contains("followed by the last number")
+        );
+        assert!(
+            expand_spp(&strings("4,2"))
+                .unwrap_err()
+                .contains("must rise")
+        );
+        assert!(
+            expand_spp(&strings("0,2"))
+                .unwrap_err()
+                .contains("at least 1")
+        );
+        assert!(
+            expand_spp(&strings("1,x"))
+                .unwrap_err()
+                .contains("\"x\" is not a whole number")
+        );
+    }
+
+    fn point(
+        mode: &'static str,
+        spp: u32,
+        seconds: f64,
+        rmse: f64,
+        noise: Option<f64>,
+    ) -> SweepPoint {
+        SweepPoint {
+            mode,
+            max_depth: None,
+            spp,
+            seconds,
+            rays: 0,
+            mrays_per_second: 0.0,
+            samples_per_second: 0.0,
+            rmse,
+            relmse: 0.0,
+            flip: 0.0,
+            noise_rmse: noise,
+        }
+    }
+
+    #[test]
+    fn a_biased_curve_reports_its_bias_and_where_it_flattens() {
+        // bias 0.1, noise 0.4 / sqrt(spp): rmse² = 0.01 + 0.16 / spp.
+        let pts: Vec<SweepPoint> = [1u32, 4, 16, 64, 256]
+            .iter()
+            .map(|&n| {
+                let noise = 0.4 / (n as f64).sqrt();
+                point(
+                    "local",
+                    n,
+                    n as f64,
+                    (0.01 + noise * noise).sqrt(),
+                    (n > 1).then_some(noise),
+                )
+            })
+            .collect();
+        let c = summarise(&pts, Mode::Local, None, 0.0).unwrap();
+        assert!((c.bias_rmse - 0.1).abs() < 1e-12, "{}", c.bias_rmse);
+        // Noise (unknown at 1 spp) 0.2, 0.1, 0.05: first below 0.1 at 64 spp.
+        assert_eq!(c.flattens_at_spp, Some(64));
+        assert!(c.slope.unwrap() > -0.5 && c.slope.unwrap() < 0.0);
+    }
+
+    #[test]
+    fn an_unbiased_curve_falls_as_one_over_root_time() {
+        let pts: Vec<SweepPoint> = [1u32, 2, 4, 8, 16]
+            .iter()
+            .map(|&n| {
+                point(
+                    "global",
+                    n,
+                    0.1 * n as f64,
+                    0.3 / (n as f64).sqrt(),
+                    Some(0.3 / (n as f64).sqrt()),
+                )
+            })
+            .collect();
+        let c = summarise(&pts, Mode::Global, None, 0.0).unwrap();
+        assert!((c.slope.unwrap() + 0.5).abs() < 1e-9);
+        assert!(c.bias_rmse < 1e-6);
+        assert_eq!(c.flattens_at_spp, None);
+    }
+
+    #[test]
+    fn mitsuba_csv_errors_name_the_line_and_column() {
+        let dir = std::env::temp_dir().join(format!("illum-sweep-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let good = write(
+            "good.csv",
+            "variant,spp,seconds,error\nllvm_ad_rgb,4,0.12,0.05\nllvm_ad_rgb,16,0.3,0.025\n",
+        );
+        let pts = read_mitsuba_csv(&good).unwrap();
+        assert_eq!(pts.len(), 2);
+        assert_eq!((pts[1].spp, pts[1].seconds, pts[1].error), (16, 0.3, 0.025));
+        let bad = write(
+            "bad.csv",
+            "variant,spp,seconds,error\nllvm_ad_rgb,4,0.12,0.05\nllvm_ad_rgb,16,fast,0.025\n",
+        );
+        let e = read_mitsuba_csv(&bad).unwrap_err().to_string();
+        assert!(
+            e.ends_with("bad.csv:3: seconds: \"fast\" is not a finite number ≥ 0"),
+            "{e}"
+        );
+        let header = write("header.csv", "spp,seconds\n1,2\n");
+        let e = read_mitsuba_csv(&header).unwrap_err().to_string();
+        assert!(
+            e.contains("header.csv:1: header must be variant,spp,seconds,error"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
