@@ -77,31 +77,27 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
             .collect::<Vec<f64>>()
     };
     let (xs, ys) = (positive(&xs), positive(&ys));
-    // Whole decades, so that plotters puts its labels from the first one on.
     let range = |v: &[f64]| {
         let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = v.iter().copied().fold(0.0, f64::max);
         if lo.is_finite() && hi > 0.0 {
-            // (0.999: 10^k must fall inside the range despite rounding.)
-            (
-                0.999 * 10f64.powf((lo.log10() - 0.05).floor()),
-                1.001 * 10f64.powf((hi.log10() + 0.05).ceil()),
-            )
+            (lo / 1.5, hi * 1.5)
         } else {
             (1e-3, 1.0)
         }
     };
     let (x0, x1) = range(&xs);
     let (y0, y1) = range(&ys);
+    let ((x_labelled, x_grid), (y_labelled, y_grid)) = (log_ticks(x0, x1), log_ticks(y0, y1));
 
     let title = format!(
         "speed against error: {} ({}×{}), reference {}",
         short_name(&report.scene),
         report.width,
         report.height,
-        match (report.reference.rendered, report.reference.spp) {
-            (true, Some(n)) => format!("illum global, no depth limit, {n} spp"),
-            _ => short_name(&report.reference.path),
+        match report.reference.spp {
+            Some(n) => format!("illum global, no depth limit, {n} spp"),
+            None => short_name(&report.reference.path),
         }
     );
     let mut chart = ChartBuilder::on(&root)
@@ -109,19 +105,26 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         .margin(16)
         .x_label_area_size(56)
         .y_label_area_size(84)
-        .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
+        .build_cartesian_2d(
+            (x0..x1)
+                .log_scale()
+                .with_key_points(x_labelled)
+                .with_light_points(x_grid),
+            (y0..y1)
+                .log_scale()
+                .with_key_points(y_labelled)
+                .with_light_points(y_grid),
+        )?;
     chart
         .configure_mesh()
         .x_desc("wall-clock seconds (log)")
         .y_desc("RMSE against the reference (log)")
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
-        .light_line_style(TRANSPARENT)
-        .bold_line_style(RGBColor(225, 225, 225))
-        .x_labels(60)
-        .y_labels(60)
-        .x_label_formatter(&|v| tick_label(*v))
-        .y_label_formatter(&|v| tick_label(*v))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(200, 200, 200))
+        .x_label_formatter(&|v| format_number(*v))
+        .y_label_formatter(&|v| format_number(*v))
         .draw()?;
 
     // Each curve, with its spp on its points.
@@ -273,19 +276,27 @@ fn short_name(path: &str) -> String {
         .unwrap_or_else(|| path.to_string())
 }
 
-/// A log axis has a grid line at every 1…9 × 10^k; only 1, 2 and 5 are written.
-fn tick_label(v: f64) -> String {
-    if !(v > 0.0) {
-        return String::new();
+/// A log axis from `lo` to `hi`: labels at 1, 2 and 5 × 10^k, grid lines at
+/// every 1…9 × 10^k (only 1 × 10^k when the axis spans more than 4 decades).
+fn log_ticks(lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
+    let (first, last) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let dense = last - first <= 4;
+    let (mut labelled, mut grid) = (Vec::new(), Vec::new());
+    for k in first..=last {
+        let decade = 10f64.powi(k);
+        for m in 1..=9 {
+            let v = m as f64 * decade;
+            if v < lo || v > hi {
+                continue;
+            }
+            if m == 1 || (dense && (m == 2 || m == 5)) {
+                labelled.push(v);
+            } else if dense {
+                grid.push(v);
+            }
+        }
     }
-    let mantissa = v / 10f64.powf(v.log10().floor());
-    let m = mantissa.round();
-    // (A mantissa just under 10 is the next decade's label written again.)
-    if (mantissa - m).abs() < 1e-6 * m && [1.0, 2.0, 5.0].contains(&m) {
-        format_number(v)
-    } else {
-        String::new()
-    }
+    (labelled, grid)
 }
 
 /// Axis labels: 0.001, 0.25, 3, 1.2e-5.
@@ -311,9 +322,16 @@ mod tests {
         assert_eq!(format_number(3.0), "3");
         assert_eq!(format_number(0.0012), "0.0012");
         assert_eq!(format_number(0.00002), "2.0e-5");
-        assert_eq!(tick_label(0.02), "0.02");
-        assert_eq!(tick_label(0.5), "0.5");
-        assert_eq!(tick_label(0.03), "");
-        assert_eq!(tick_label(100.0), "100");
+    }
+
+    #[test]
+    fn log_axes_label_one_two_five() {
+        let (labelled, grid) = log_ticks(0.015, 0.6);
+        assert_eq!(labelled.len(), 5, "{labelled:?}"); // 0.02 0.05 0.1 0.2 0.5
+        assert!((labelled[0] - 0.02).abs() < 1e-12 && (labelled[4] - 0.5).abs() < 1e-12);
+        assert_eq!(grid.len(), 8, "{grid:?}"); // 0.03 0.04 0.06 0.07 0.08 0.09 0.3 0.4
+        let (labelled, grid) = log_ticks(1e-6, 1e3);
+        assert_eq!(labelled.len(), 10);
+        assert!(grid.is_empty());
     }
 }

@@ -78,11 +78,13 @@ pub struct MitsubaPoint {
     pub error: f64,
 }
 
-/// Where the reference came from.
-#[derive(Clone, Debug, Serialize)]
+/// Where the reference came from. A sweep that renders its reference also
+/// writes this beside it (DIR/reference.json), and a later sweep given that
+/// EXR reads it back, so the reference's noise stays known.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct ReferenceInfo {
     pub path: String,
-    /// True when the sweep rendered it.
+    /// True when this sweep rendered it.
     pub rendered: bool,
     pub spp: Option<u32>,
     pub max_depth: Option<i32>,
@@ -120,8 +122,8 @@ pub struct SweepReport {
     pub reference: ReferenceInfo,
     pub points: Vec<SweepPoint>,
     pub curves: Vec<CurveSummary>,
-    /// For each global curve, the first time at which it is closer to the
-    /// reference than the local model ever gets (its last RMSE): (label, seconds, spp).
+    /// For each global curve, the first of its renders that is closer to the
+    /// reference than the local model can ever get (its bias): (label, seconds, spp).
     pub global_beats_local: Vec<(String, f64, u32)>,
     pub mitsuba: Vec<MitsubaPoint>,
     pub notes: Vec<String>,
@@ -345,14 +347,24 @@ pub fn sweep(
                     ),
                 });
             }
-            let info = ReferenceInfo {
-                path: path.display().to_string(),
-                rendered: false,
-                spp: None,
-                max_depth: None,
-                seconds: None,
-                noise_rmse: None,
-            };
+            // A reference that an earlier sweep rendered says how noisy it is
+            // in the REF.json beside it.
+            let info = std::fs::read_to_string(path.with_extension("json"))
+                .ok()
+                .and_then(|text| serde_json::from_str::<ReferenceInfo>(&text).ok())
+                .map(|saved| ReferenceInfo {
+                    path: path.display().to_string(),
+                    rendered: false,
+                    ..saved
+                })
+                .unwrap_or(ReferenceInfo {
+                    path: path.display().to_string(),
+                    rendered: false,
+                    spp: None,
+                    max_depth: None,
+                    seconds: None,
+                    noise_rmse: None,
+                });
             (img, info)
         }
         None => {
@@ -373,6 +385,9 @@ pub fn sweep(
                 seconds: Some(r.stats.wall.as_secs_f64()),
                 noise_rmse: noise_rmse(&r, options.reference_spp),
             };
+            let json =
+                serde_json::to_string_pretty(&info).expect("the reference's figures serialise");
+            write_bytes_atomically(&path.with_extension("json"), json.as_bytes())?;
             (r.image, info)
         }
     };
@@ -443,7 +458,7 @@ pub fn sweep(
             .filter_map(|&(m, d)| {
                 let first = points
                     .iter()
-                    .find(|p| p.mode == "global" && p.max_depth == d && p.rmse < local.last_rmse)?;
+                    .find(|p| p.mode == "global" && p.max_depth == d && p.rmse < local.bias_rmse)?;
                 Some((curve_label(m, d), first.seconds, first.spp))
             })
             .collect(),
