@@ -1,5 +1,7 @@
-//! Benchmarks of issue #2: the local-mode frame on the kitchen, and the scene
-//! build (loading, normals, BVH) of the 871k-triangle dragon.
+//! Benchmarks of issues #2 and #5: the local-mode frame on the kitchen, the
+//! global mode's samples per second on the Cornell box, and the scene build
+//! (loading, normals, BVH) of the 871k-triangle dragon. Ray casting alone:
+//! `benches/rays.rs`.
 //!
 //! Run: `cargo bench --bench render`. Mrays/s figures: `illum render
 //! scenes/kitchen.toml -o out/kitchen.png` prints them.
@@ -39,6 +41,8 @@ fn global_cornell(c: &mut Criterion) {
     group
         .sample_size(10)
         .measurement_time(Duration::from_secs(20));
+    // Throughput: camera samples (pixels × spp) per second.
+    group.throughput(criterion::Throughput::Elements(256 * 256 * 16));
     group.bench_function("cornell_256x256_16spp_depth8", |b| {
         b.iter(|| render(&world, Mode::Global, &|| {}))
     });

@@ -7,6 +7,7 @@
 //! - `scene/`: the scene file parsed into plain data (`file.rs`), built-in materials (`presets.rs`);
 //! - `geometry.rs`, `shapes.rs`, `mesh.rs`: world-space geometry, Mitsuba's canonical shapes, OBJ files;
 //! - `bvh.rs`, `intersect.rs`: the ray-casting core (one BVH over every primitive);
+//!   `ray_sets.rs`: the benchmarks' rays and obvhs's traversal as their baseline;
 //! - `world.rs`: a scene built for rendering; shadow rays;
 //! - `camera.rs`, `rng.rs`: the pinhole camera, the counter-based random numbers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
@@ -38,6 +39,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod path;
 pub mod plot;
+pub mod ray_sets;
 pub mod render;
 pub mod rng;
 pub mod scene;

@@ -1,0 +1,113 @@
+//! Ray casting (issue #5): BVH build times, and Mrays/s for camera,
+//! diffuse-bounce and shadow rays (`illum::ray_sets`) on the kitchen and the
+//! full dragon, at 1 and 2 threads, for our traversal (`Bvh::closest_hit`,
+//! `Bvh::occluded`) and for obvhs's own over the same CWBVH (the baseline).
+//!
+//! Run: `cargo bench --bench rays`; criterion's "thrpt" is rays per second.
+//! Threads: `std::thread::scope`, blocks of 1024 rays handed out by an atomic
+//! counter (no rayon, so the thread count is exact).
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use illum::bvh::Bvh;
+use illum::intersect::{Primitive, Ray};
+use illum::ray_sets::{ObvhsBaseline, load_triangles, ray_sets};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+fn asset(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/assets")
+        .join(name)
+}
+
+fn load(name: &str) -> Vec<Primitive> {
+    load_triangles(&asset(name)).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Runs `f` on every ray on `threads` threads; returns a checksum.
+fn trace_all(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> usize {
+    const BLOCK: usize = 1024;
+    let next = AtomicUsize::new(0);
+    let sum = AtomicUsize::new(0);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                let mut local = 0;
+                loop {
+                    let start = next.fetch_add(BLOCK, Ordering::Relaxed);
+                    if start >= rays.len() {
+                        break;
+                    }
+                    for r in &rays[start..(start + BLOCK).min(rays.len())] {
+                        local += f(r);
+                    }
+                }
+                sum.fetch_add(local, Ordering::Relaxed);
+            });
+        }
+    });
+    sum.load(Ordering::Relaxed)
+}
+
+fn bvh_build(c: &mut Criterion) {
+    let mut group = c.benchmark_group("bvh_build");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(8));
+    for name in ["bunny.obj", "dragon_res2.obj", "dragon.obj", "kitchen.obj"] {
+        let prims = load(name);
+        group.bench_function(format!("{name} ({} triangles)", prims.len()), |b| {
+            b.iter(|| Bvh::build(&prims))
+        });
+    }
+    group.finish();
+}
+
+fn ray_throughput(c: &mut Criterion) {
+    for name in ["kitchen.obj", "dragon.obj"] {
+        let prims = load(name);
+        let bvh = Bvh::build(&prims);
+        let obvhs = ObvhsBaseline::new(&bvh, &prims);
+        let sets = ray_sets(&prims, &bvh, 512);
+        let ours_closest = |r: &Ray| bvh.closest_hit(r).map_or(0, |h| h.prim as usize & 1);
+        let ours_occluded = |r: &Ray| bvh.occluded(r) as usize;
+        let obvhs_closest = |r: &Ray| obvhs.closest_hit(r).map_or(0, |h| h.0 as usize & 1);
+        let obvhs_occluded = |r: &Ray| obvhs.occluded(r) as usize;
+        let kinds: [(
+            &str,
+            &[Ray],
+            &(dyn Fn(&Ray) -> usize + Sync),
+            &(dyn Fn(&Ray) -> usize + Sync),
+        ); 3] = [
+            ("camera", &sets.camera, &ours_closest, &obvhs_closest),
+            ("diffuse", &sets.diffuse, &ours_closest, &obvhs_closest),
+            ("shadow", &sets.shadow, &ours_occluded, &obvhs_occluded),
+        ];
+        for (kind, rays, ours, theirs) in kinds {
+            let mut group =
+                c.benchmark_group(format!("rays/{}/{kind}", name.trim_end_matches(".obj")));
+            group
+                .sample_size(10)
+                .measurement_time(Duration::from_secs(3))
+                .warm_up_time(Duration::from_secs(1));
+            group.throughput(Throughput::Elements(rays.len() as u64));
+            for threads in [1, 2] {
+                group.bench_with_input(
+                    BenchmarkId::new("ours", format!("{threads} threads")),
+                    &threads,
+                    |b, &t| b.iter(|| trace_all(rays, t, ours)),
+                );
+                group.bench_with_input(
+                    BenchmarkId::new("obvhs", format!("{threads} threads")),
+                    &threads,
+                    |b, &t| b.iter(|| trace_all(rays, t, theirs)),
+                );
+            }
+            group.finish();
+        }
+    }
+}
+
+criterion_group!(benches, bvh_build, ray_throughput);
+criterion_main!(benches);
