@@ -25,8 +25,11 @@ fn load(name: &str) -> Vec<Primitive> {
     load_triangles(&asset(name)).unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// One query on one ray, returning something to sum (so it is not optimised away).
+type Trace<'a> = &'a (dyn Fn(&Ray) -> usize + Sync);
+
 /// Runs `f` on every ray on `threads` threads; returns a checksum.
-fn trace_all(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> usize {
+fn trace_all(rays: &[Ray], threads: usize, f: Trace) -> usize {
     const BLOCK: usize = 1024;
     let next = AtomicUsize::new(0);
     let sum = AtomicUsize::new(0);
@@ -74,12 +77,7 @@ fn ray_throughput(c: &mut Criterion) {
         let ours_occluded = |r: &Ray| bvh.occluded(r) as usize;
         let obvhs_closest = |r: &Ray| obvhs.closest_hit(r).map_or(0, |h| h.0 as usize & 1);
         let obvhs_occluded = |r: &Ray| obvhs.occluded(r) as usize;
-        let kinds: [(
-            &str,
-            &[Ray],
-            &(dyn Fn(&Ray) -> usize + Sync),
-            &(dyn Fn(&Ray) -> usize + Sync),
-        ); 3] = [
+        let kinds: [(&str, &[Ray], Trace, Trace); 3] = [
             ("camera", &sets.camera, &ours_closest, &obvhs_closest),
             ("diffuse", &sets.diffuse, &ours_closest, &obvhs_closest),
             ("shadow", &sets.shadow, &ours_occluded, &obvhs_occluded),
