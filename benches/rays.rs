@@ -107,5 +107,11 @@ fn ray_throughput(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bvh_build, ray_throughput);
+// No plots: plotters is built with its `ab_glyph` font backend (for
+// sweep.png), under which criterion's charts find no system font.
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = bvh_build, ray_throughput
+}
 criterion_main!(benches);

@@ -66,5 +66,11 @@ fn build_dragon(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, local_frame_kitchen, global_cornell, build_dragon);
+// No plots: plotters is built with its `ab_glyph` font backend (for
+// sweep.png), under which criterion's charts find no system font.
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = local_frame_kitchen, global_cornell, build_dragon
+}
 criterion_main!(benches);
