@@ -218,6 +218,34 @@ fn summary(name: &str, mode: Mode, max_depth: Option<i32>, r: &Rendered) -> Rend
 /// Renders the comparison of `scene` (its `[render]` already carries the
 /// command line's overrides) and writes every file into `dir`. `renderer`
 /// renders one image (the command line wraps it in a progress bar).
+/// The scene as both modes can render it alike: the physical reading, Phong
+/// shading and shadow rays (what the global mode must use), with a note for
+/// each setting of the scene's this overrides; `who` names the command in them.
+pub fn comparable(scene: &Scene, who: &str) -> (Scene, Vec<String>) {
+    let mut notes = Vec::new();
+    let mut scene = scene.clone();
+    if scene.model != Model::Physical {
+        notes.push(format!(
+            "the scene asks for the classic model; {who} uses the physical reading on both sides"
+        ));
+        scene.model = Model::Physical;
+    }
+    if scene.render.shading != Shading::Phong {
+        notes.push(format!(
+            "the scene asks for {:?} shading; {who} uses Phong shading",
+            scene.render.shading
+        ));
+        scene.render.shading = Shading::Phong;
+    }
+    if !scene.render.shadows {
+        notes.push(format!(
+            "the scene turns shadows off; {who} traces shadow rays, as the global mode must"
+        ));
+        scene.render.shadows = true;
+    }
+    (scene, notes)
+}
+
 pub fn compare(
     scene: &Scene,
     options: &CompareOptions,
@@ -228,23 +256,7 @@ pub fn compare(
         path: dir.display().to_string(),
         message: e.to_string(),
     })?;
-    let mut notes = Vec::new();
-    let mut scene = scene.clone();
-    if scene.model != Model::Physical {
-        notes.push("the scene asks for the classic model; the comparison uses the physical reading on both sides".into());
-        scene.model = Model::Physical;
-    }
-    if scene.render.shading != Shading::Phong {
-        notes.push(format!(
-            "the scene asks for {:?} shading; the comparison uses Phong shading",
-            scene.render.shading
-        ));
-        scene.render.shading = Shading::Phong;
-    }
-    if !scene.render.shadows {
-        notes.push("the scene turns shadows off; the comparison traces shadow rays, as the global mode must".into());
-        scene.render.shadows = true;
-    }
+    let (scene, notes) = comparable(scene, "the comparison");
     let mut world = World::build(&scene)?;
     let ambient = world.ambient;
 

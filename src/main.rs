@@ -280,6 +280,25 @@ fn report_non_finite(label: &str, r: &Rendered) {
     }
 }
 
+/// The renderer of the commands that render several images: a progress bar
+/// per render, the scene's warnings once (with the first render), and a
+/// warning for a render that dropped NaN or infinite samples.
+fn console_renderer() -> impl FnMut(&World, Mode, &str) -> Rendered {
+    let mut warned = false;
+    move |world, mode, label| {
+        if !warned {
+            for w in &world.warnings {
+                eprintln!("warning: {w}");
+            }
+            warn_energy(world);
+            warned = true;
+        }
+        let r = render_with_progress(world, mode, label);
+        report_non_finite(label, &r);
+        r
+    }
+}
+
 fn run_compare(args: &CompareArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
@@ -296,22 +315,8 @@ fn run_compare(args: &CompareArgs) -> Result<(), String> {
         exposure: args.exposure,
         tonemap: args.tonemap.tonemap(),
     };
-    let mut warned = false;
     let report = pool
-        .install(|| {
-            compare(&scene, &options, &args.output, &mut |world, mode, label| {
-                if !warned {
-                    for w in &world.warnings {
-                        eprintln!("warning: {w}");
-                    }
-                    warn_energy(world);
-                    warned = true;
-                }
-                let r = render_with_progress(world, mode, label);
-                report_non_finite(label, &r);
-                r
-            })
-        })
+        .install(|| compare(&scene, &options, &args.output, &mut console_renderer()))
         .map_err(|e| format!("{}: {e}", scene.path.display()))?;
     print_compare_table(&report);
     println!("-> {}", args.output.join("report.html").display());
@@ -375,22 +380,8 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
         );
     }
     let pool = thread_pool(args.threads)?;
-    let mut warned = false;
     let report = pool
-        .install(|| {
-            sweep(&scene, &options, &args.output, &mut |world, mode, label| {
-                if !warned {
-                    for w in &world.warnings {
-                        eprintln!("warning: {w}");
-                    }
-                    warn_energy(world);
-                    warned = true;
-                }
-                let r = render_with_progress(world, mode, label);
-                report_non_finite(label, &r);
-                r
-            })
-        })
+        .install(|| sweep(&scene, &options, &args.output, &mut console_renderer()))
         .map_err(|e| format!("{}: {e}", scene.path.display()))?;
     print_sweep_table(&report);
     println!("-> {}", args.output.join("sweep.png").display());

@@ -23,7 +23,7 @@
 use crate::image::{ImageError, Tonemap, read_exr, write_bytes_atomically, write_image};
 use crate::metrics::{error_figures, flip_mean};
 use crate::render::{Mode, Rendered};
-use crate::scene::{Model, Scene, Shading};
+use crate::scene::Scene;
 use crate::world::{BuildError, World};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -300,23 +300,7 @@ pub fn sweep(
         path: dir.display().to_string(),
         message: format!("cannot create folder: {e}"),
     })?;
-    let mut notes = Vec::new();
-    let mut scene = scene.clone();
-    if scene.model != Model::Physical {
-        notes.push("the scene asks for the classic model; the sweep uses the physical reading, as the global mode must".into());
-        scene.model = Model::Physical;
-    }
-    if scene.render.shading != Shading::Phong {
-        notes.push(format!(
-            "the scene asks for {:?} shading; the sweep uses Phong shading",
-            scene.render.shading
-        ));
-        scene.render.shading = Shading::Phong;
-    }
-    if !scene.render.shadows {
-        notes.push("the scene turns shadows off; the sweep traces shadow rays".into());
-        scene.render.shadows = true;
-    }
+    let (scene, mut notes) = crate::compare::comparable(scene, "the sweep");
     let mitsuba = match &options.mitsuba_csv {
         Some(p) => read_mitsuba_csv(p)?,
         None => Vec::new(),
