@@ -280,8 +280,7 @@ impl Bvh {
     /// a NaN or infinite origin or direction, a zero direction, or `tmax ≤ 0`).
     /// Between hits at exactly the same `t` the one found first wins.
     pub fn closest_hit(&self, ray: &Ray) -> Option<Hit> {
-        let r = PreparedRay::new(ray)?;
-        let (slot, t, b1, b2) = self.traverse::<false>(&r)?;
+        let (slot, t, b1, b2) = self.traverse::<false>(ray)?;
         Some(Hit {
             t,
             prim: self.cwbvh.primitive_indices[slot as usize],
@@ -294,10 +293,7 @@ impl Bvh {
     /// shadow ray to a light at distance `tmax` is not blocked by the light's
     /// own surface there). Stops at the first blocker found.
     pub fn occluded(&self, ray: &Ray) -> bool {
-        match PreparedRay::new(ray) {
-            Some(r) => self.traverse::<true>(&r).is_some(),
-            None => false,
-        }
+        self.traverse::<true>(ray).is_some()
     }
 
     /// The number of (8-wide) nodes.
@@ -412,26 +408,33 @@ impl Bvh {
 
     /// Closest hit (`ANY = false`) or first hit (`ANY = true`) in slot terms.
     #[inline(always)]
-    fn traverse<const ANY: bool>(&self, r: &PreparedRay) -> Option<(u32, f32, f32, f32)> {
+    fn traverse<const ANY: bool>(&self, ray: &Ray) -> Option<(u32, f32, f32, f32)> {
         if self.cwbvh.nodes.is_empty() {
             return None;
         }
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: `avx2` is only set when the CPU has AVX2 and FMA.
-            return unsafe { self.traverse_avx2::<ANY>(r) };
+            return unsafe { self.traverse_avx2::<ANY>(ray) };
         }
-        self.traverse_stack::<ANY, false>(r)
+        self.traverse_ray::<ANY, false>(ray)
     }
 
-    /// The traversal compiled for AVX2 + FMA (everything inlined into it).
+    /// The traversal compiled for AVX2 + FMA (everything inlined into it,
+    /// the ray's preparation too: its constants stay in registers).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn traverse_avx2<const ANY: bool>(
+    unsafe fn traverse_avx2<const ANY: bool>(&self, ray: &Ray) -> Option<(u32, f32, f32, f32)> {
+        self.traverse_ray::<ANY, true>(ray)
+    }
+
+    #[inline(always)]
+    fn traverse_ray<const ANY: bool, const AVX2: bool>(
         &self,
-        r: &PreparedRay,
+        ray: &Ray,
     ) -> Option<(u32, f32, f32, f32)> {
-        self.traverse_stack::<ANY, true>(r)
+        let r = PreparedRay::new(ray)?;
+        self.traverse_stack::<ANY, AVX2>(&r)
     }
 
     #[inline(always)]
@@ -827,20 +830,18 @@ mod sse {
         pub(super) fn new(r: &PreparedRay, root: &CwBvhNode) -> NodeRay {
             let inv = r.inv_dir.to_array();
             let d = super::scalar::distance_bound(root, r.origin.to_array());
-            let e = |i: f32| {
-                if i.abs() < f32::INFINITY {
-                    d * (i.abs() * SLAB_SLACK)
-                } else {
-                    0.0
-                }
-            };
             let neg = inv.map(|i| i.is_sign_negative());
             // SAFETY: SSE2 is part of the x86_64 baseline.
             unsafe {
+                // d·(|inv_d|·SLAB_SLACK) per lane, 0 where inv_d is infinite.
+                let inv4 = _mm_setr_ps(inv[0], inv[1], inv[2], 0.0);
+                let abs = _mm_and_ps(inv4, _mm_castsi128_ps(_mm_set1_epi32(0x7fff_ffff)));
+                let finite = _mm_cmplt_ps(abs, _mm_set1_ps(f32::INFINITY));
+                let slack = _mm_mul_ps(_mm_set1_ps(d), _mm_mul_ps(abs, _mm_set1_ps(SLAB_SLACK)));
                 NodeRay {
                     o: _mm_setr_ps(r.origin.x, r.origin.y, r.origin.z, 0.0),
-                    inv: _mm_setr_ps(inv[0], inv[1], inv[2], 0.0),
-                    err: _mm_setr_ps(e(inv[0]), e(inv[1]), e(inv[2]), 0.0),
+                    inv: inv4,
+                    err: _mm_and_ps(finite, slack),
                     near: [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 8 } else { 0 }),
                     far: [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 0 } else { 8 }),
                 }
@@ -1702,7 +1703,7 @@ mod tests {
             check(&bvh, &prims, &ray).unwrap();
             if let Some(r) = PreparedRay::new(&ray) {
                 let mut heap: Vec<Group> = Vec::new();
-                let fixed = bvh.traverse::<false>(&r);
+                let fixed = bvh.traverse::<false>(&ray);
                 assert_eq!(bvh.traverse_with::<false, false, _>(&r, &mut heap), fixed);
                 assert!(
                     heap.capacity() <= bvh.depth().max(4),

@@ -181,15 +181,19 @@ impl PreparedRay {
         } else {
             2
         };
-        let mut kx = (kz + 1) % 3;
-        let mut ky = (kx + 1) % 3;
-        if d[kz] < 0.0 {
+        // Arrays, not `Vec3`'s indexing (a branch per access on this
+        // unpredictable axis choice).
+        let (oa, da) = (o.to_array(), d.to_array());
+        let mut kx = [1, 2, 0][kz];
+        let mut ky = [2, 0, 1][kz];
+        if da[kz] < 0.0 {
             std::mem::swap(&mut kx, &mut ky);
         }
         let oct_inv4 = (if d.x < 0.0 { 0 } else { 0x0404_0404 })
             | (if d.y < 0.0 { 0 } else { 0x0202_0202 })
             | (if d.z < 0.0 { 0 } else { 0x0101_0101 });
         let inv_dir = Vec3::ONE / d;
+        let inv_kz = inv_dir.to_array()[kz];
         Some(PreparedRay {
             origin: o,
             dir: d,
@@ -199,14 +203,14 @@ impl PreparedRay {
             kx,
             ky,
             kz,
-            okx: o[kx],
-            oky: o[ky],
-            okz: o[kz],
+            okx: oa[kx],
+            oky: oa[ky],
+            okz: oa[kz],
             // The paper divides; multiplying by 1/dz is as watertight (the
             // constants are per ray, shared by all triangles) and cheaper.
-            sx: d[kx] * inv_dir[kz],
-            sy: d[ky] * inv_dir[kz],
-            sz: inv_dir[kz],
+            sx: da[kx] * inv_kz,
+            sy: da[ky] * inv_kz,
+            sz: inv_kz,
         })
     }
 }
