@@ -23,7 +23,7 @@ use crate::image::{Image, ImageError, Tonemap, write_image, write_png_rgb8};
 use crate::intersect::Ray;
 pub use crate::metrics::{ErrorFigures, error_figures};
 use crate::render::{Mode, Rendered, render_with};
-use crate::rng::Rng;
+use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Scene, Shading};
 use crate::world::{BuildError, World};
 use base64::Engine;
@@ -151,7 +151,7 @@ pub fn best_fit_ambient_standard_error(
 }
 
 /// The mean ka of the first hit over each pixel (what multiplies Ia there).
-fn ambient_coefficient(world: &World, ray: &Ray, _rng: &mut Rng, rays: &mut u64) -> Rgb {
+fn ambient_coefficient(world: &World, ray: &Ray, _sampler: &mut Sampler, rays: &mut u64) -> Rgb {
     *rays += 1;
     match world.bvh.closest_hit(ray) {
         Some(hit) => world.materials[world.surface_point(ray, &hit).material as usize].ka,

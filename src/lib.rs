@@ -9,7 +9,8 @@
 //! - `bvh.rs`, `intersect.rs`: the ray-casting core (one BVH over every primitive);
 //!   `ray_sets.rs`: the benchmarks' rays and obvhs's traversal as their baseline;
 //! - `world.rs`: a scene built for rendering; shadow rays;
-//! - `camera.rs`, `rng.rs`: the pinhole camera, the counter-based random numbers;
+//! - `camera.rs`, `rng.rs`, `sampler.rs`: the pinhole camera, the counter-based random
+//!   numbers, the independent and Owen-scrambled Sobol samplers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
 //! - `local.rs`, `path.rs`: the local model and the path tracer;
 //! - `render.rs`, `image.rs`: the image loop and image files;
@@ -42,6 +43,7 @@ pub mod plot;
 pub mod ray_sets;
 pub mod render;
 pub mod rng;
+pub mod sampler;
 pub mod scene;
 pub mod shapes;
 pub mod stats;

@@ -22,14 +22,14 @@ use crate::brdf;
 use crate::geometry::facing;
 use crate::intersect::Ray;
 use crate::lights::sample_light;
-use crate::rng::Rng;
+use crate::sampler::Sampler;
 use crate::scene::{Material, Model, Rgb, Shading};
 use crate::world::{PrimRef, SpawnSide, World, barycentric_error};
 use glam::Vec3;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
 /// rays cast (this camera ray included).
-pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -> Rgb {
+pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mut u64) -> Rgb {
     *rays += 1;
     let Some(hit) = world.bvh.closest_hit(ray) else {
         return Rgb::ZERO; // no environment: black, as Mitsuba without an envmap
@@ -65,7 +65,7 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
                 SpawnSide::TowardRay,
                 sp.ng,
                 v,
-                rng,
+                sampler,
                 rays,
             )
         }
@@ -88,7 +88,7 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
                     SpawnSide::Fixed(viewer_side),
                     ns,
                     v,
-                    rng,
+                    sampler,
                     rays,
                 );
             }
@@ -103,7 +103,7 @@ pub fn local_radiance(world: &World, ray: &Ray, rng: &mut Rng, rays: &mut u64) -
             SpawnSide::TowardRay,
             sp.ns,
             -ray.dir,
-            rng,
+            sampler,
             rays,
         ),
     };
@@ -139,7 +139,7 @@ pub fn shade_point(
     side: SpawnSide,
     ns: Vec3,
     v: Vec3,
-    rng: &mut Rng,
+    sampler: &mut Sampler,
     rays: &mut u64,
 ) -> Rgb {
     let n = facing(ns, v);
@@ -166,8 +166,9 @@ pub fn shade_point(
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
-            let Some(lp) = light.sample_from(p, rng.next_f32(), rng.next_f32(), rng.next_f32())
-            else {
+            let u0 = sampler.next_1d();
+            let (u1, u2) = sampler.next_2d();
+            let Some(lp) = light.sample_from(p, u0, u1, u2) else {
                 continue;
             };
             let s = lp.sample;

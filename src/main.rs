@@ -4,6 +4,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use illum::compare::{CompareOptions, CompareReport, compare};
 use illum::image::{Tonemap, write_image};
 use illum::render::{Mode, Rendered, render};
+use illum::sampler::SamplerKind;
 use illum::scene::file::check_render;
 use illum::scene::{Scene, Shading, load_scene};
 use illum::sweep::{SweepOptions, SweepReport, expand_spp, sweep};
@@ -66,6 +67,23 @@ enum ShadingArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum SamplerArg {
+    /// Independent uniform numbers (Mitsuba's `independent`).
+    Independent,
+    /// Owen-scrambled Sobol, padded (low discrepancy; best at power-of-two spp).
+    Sobol,
+}
+
+impl SamplerArg {
+    fn kind(self) -> SamplerKind {
+        match self {
+            SamplerArg::Independent => SamplerKind::Independent,
+            SamplerArg::Sobol => SamplerKind::Sobol,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum TonemapArg {
     Clamp,
     Reinhard,
@@ -92,6 +110,9 @@ struct Overrides {
     no_shadows: bool,
     #[arg(long)]
     seed: Option<u64>,
+    /// Where the samples' random numbers come from (default independent).
+    #[arg(long, value_enum)]
+    sampler: Option<SamplerArg>,
     /// Worker threads (default: all cores). The image does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -167,6 +188,9 @@ struct SweepArgs {
     /// Seconds each curve may spend; its larger spp are skipped once it has.
     #[arg(long)]
     time_budget: Option<f64>,
+    /// Samplers to sweep, one curve each (the reference always uses the independent one).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "independent")]
+    sampler: Vec<SamplerArg>,
     /// Mitsuba's curve (CSV: variant,spp,seconds,error), drawn on the same axes.
     #[arg(long)]
     mitsuba_csv: Option<PathBuf>,
@@ -201,6 +225,9 @@ impl Overrides {
         r.spp = self.spp.unwrap_or(r.spp);
         r.max_depth = self.max_depth.unwrap_or(r.max_depth);
         r.seed = self.seed.unwrap_or(r.seed);
+        if let Some(s) = self.sampler {
+            r.sampler = s.kind();
+        }
         if let Some(s) = self.shading {
             r.shading = match s {
                 ShadingArg::None => Shading::None,
@@ -333,6 +360,7 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
         shading: None,
         no_shadows: false,
         seed: args.seed,
+        sampler: None,
         threads: args.threads,
     };
     overrides.apply(&mut scene)?;
@@ -366,6 +394,7 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
         spp,
         modes,
         max_depths: args.max_depth.clone(),
+        samplers: args.sampler.iter().map(|s| s.kind()).collect(),
         time_budget: args.time_budget,
         reference: args.reference.clone(),
         reference_spp: args.reference_spp,
@@ -390,20 +419,13 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
 
 fn print_sweep_table(r: &SweepReport) {
     println!(
-        "{:<24} {:>6} {:>9} {:>9} {:>11} {:>11} {:>8}",
+        "{:<30} {:>6} {:>9} {:>9} {:>11} {:>11} {:>8}",
         "curve", "spp", "seconds", "Mrays/s", "RMSE", "relMSE", "FLIP"
     );
     for p in &r.points {
-        let label = illum::sweep::curve_label(
-            if p.mode == "local" {
-                Mode::Local
-            } else {
-                Mode::Global
-            },
-            p.max_depth,
-        );
+        let label = &p.curve;
         println!(
-            "{label:<24} {:>6} {:>9.3} {:>9.2} {:>11.3e} {:>11.3e} {:>8.4}",
+            "{label:<30} {:>6} {:>9.3} {:>9.2} {:>11.3e} {:>11.3e} {:>8.4}",
             p.spp, p.seconds, p.mrays_per_second, p.rmse, p.relmse, p.flip
         );
     }
@@ -417,7 +439,7 @@ fn print_sweep_table(r: &SweepReport) {
             .map(|n| format!(", flat from {n} spp"))
             .unwrap_or_default();
         println!(
-            "{:<24} bias left at {} spp: RMSE {:.3e}{flat}; log-log slope {slope}",
+            "{:<30} bias left at {} spp: RMSE {:.3e}{flat}; log-log slope {slope}",
             c.label, c.last_spp, c.bias_rmse
         );
     }

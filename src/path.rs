@@ -28,7 +28,7 @@ use crate::brdf;
 use crate::geometry::facing;
 use crate::intersect::Ray;
 use crate::lights::sample_light;
-use crate::rng::Rng;
+use crate::sampler::Sampler;
 use crate::scene::Rgb;
 use crate::world::{NO_LIGHT, SpawnSide, World, spawn_origin};
 
@@ -56,7 +56,12 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
 
 /// The radiance arriving along `ray` by paths of at most `max_depth`
 /// segments; `rays` counts every ray cast.
-pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut u64) -> Rgb {
+pub fn path_radiance(
+    world: &World,
+    camera_ray: &Ray,
+    sampler: &mut Sampler,
+    rays: &mut u64,
+) -> Rgb {
     let max_depth = world.settings.max_depth;
     let rr_depth = world.settings.rr_depth;
     let within_depth = |segments: u32| max_depth < 0 || (segments as i64) < max_depth as i64;
@@ -129,8 +134,9 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         }
         // Next-event estimation: one point on each area light, MIS-weighted.
         for light in &world.area_lights {
-            let Some(lp) = light.sample_from(sp.p, rng.next_f32(), rng.next_f32(), rng.next_f32())
-            else {
+            let u0 = sampler.next_1d();
+            let (u1, u2) = sampler.next_2d();
+            let Some(lp) = light.sample_from(sp.p, u0, u1, u2) else {
                 continue;
             };
             let (s, l) = (lp.sample, lp.dir);
@@ -159,8 +165,9 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         }
 
         // BRDF sampling: the next segment of the path.
-        let Some(l) = brdf::sample_phong(m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32())
-        else {
+        let u0 = sampler.next_1d();
+        let (u1, u2) = sampler.next_2d();
+        let Some(l) = brdf::sample_phong(m, n, v, u0, u1, u2) else {
             break;
         };
         let pdf = brdf::phong_pdf(m, n, v, l);
@@ -183,7 +190,7 @@ pub fn path_radiance(world: &World, camera_ray: &Ray, rng: &mut Rng, rays: &mut 
         }
         if depth >= rr_depth {
             let q = throughput_max.min(0.95);
-            if rng.next_f32() >= q {
+            if sampler.next_1d() >= q {
                 break;
             }
             throughput /= q;

@@ -139,7 +139,7 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         let pts: Vec<&SweepPoint> = report
             .points
             .iter()
-            .filter(|p| p.mode == curve.mode && p.max_depth == curve.max_depth && p.rmse > 0.0)
+            .filter(|p| p.curve == curve.label && p.rmse > 0.0)
             .collect();
         let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.seconds, p.rmse)).collect();
         chart

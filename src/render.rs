@@ -1,14 +1,14 @@
 //! The image loop: every pixel, every sample, in parallel over rows.
 //!
 //! Determinism: sample s of pixel (x, y) draws its random numbers from
-//! `Rng::new(seed, y·width + x, s)` alone and the samples of a pixel are summed
+//! `Sampler::new(kind, seed, y·width + x, s)` alone and the samples of a pixel are summed
 //! in order by one thread, so the image is bit-identical for any number of
 //! threads. The pixel is the mean over its square (1-pixel box filter): each
 //! sample jitters the film position uniformly within the pixel.
 
 use crate::image::Image;
 use crate::intersect::Ray;
-use crate::rng::Rng;
+use crate::sampler::Sampler;
 use crate::scene::Rgb;
 use crate::world::World;
 use rayon::prelude::*;
@@ -53,7 +53,7 @@ impl RenderStats {
 /// each finished row (for a progress bar), from any thread.
 pub fn render_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + Sync)) -> Rendered
 where
-    F: Fn(&World, &Ray, &mut Rng, &mut u64) -> Rgb + Sync,
+    F: Fn(&World, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
 {
     let start = Instant::now();
     let settings = &world.settings;
@@ -72,15 +72,16 @@ where
                 let pixel = y as u64 * width as u64 + x as u64;
                 let (mut sum, mut sum_sq) = (Rgb::ZERO, Rgb::ZERO);
                 for s in 0..spp {
-                    let mut rng = Rng::new(settings.seed, pixel, s as u64);
-                    let (jx, jy) = rng.next_2d();
+                    let mut sampler =
+                        Sampler::new(settings.sampler, settings.seed, pixel, s as u64);
+                    let (jx, jy) = sampler.next_2d();
                     let dir = world.camera.direction(x as f32 + jx, y as f32 + jy);
                     let ray = Ray {
                         origin: world.camera.eye,
                         dir,
                         tmax: f32::INFINITY,
                     };
-                    let l = radiance(world, &ray, &mut rng, &mut rays);
+                    let l = radiance(world, &ray, &mut sampler, &mut rays);
                     if l.is_finite() {
                         sum += l;
                         sum_sq += l * l;

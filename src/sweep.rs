@@ -23,6 +23,7 @@
 use crate::image::{ImageError, Tonemap, read_exr, write_bytes_atomically, write_image};
 use crate::metrics::{error_figures, flip_mean};
 use crate::render::{Mode, Rendered};
+use crate::sampler::SamplerKind;
 use crate::scene::Scene;
 use crate::world::{BuildError, World};
 use serde::Serialize;
@@ -36,6 +37,8 @@ pub struct SweepOptions {
     pub modes: Vec<Mode>,
     /// The global mode's max_depth values (one curve each); empty: the scene's.
     pub max_depths: Vec<i32>,
+    /// The samplers (one curve each per mode and depth); empty: the independent one.
+    pub samplers: Vec<SamplerKind>,
     /// Seconds one curve may spend: once its renders add up to this, its
     /// larger spp are skipped (and listed in the notes).
     pub time_budget: Option<f64>,
@@ -50,9 +53,12 @@ pub struct SweepOptions {
 /// One render of the sweep.
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepPoint {
+    /// Its curve's label ([`Curve::label`]).
+    pub curve: String,
     pub mode: &'static str,
     /// Global mode only.
     pub max_depth: Option<i32>,
+    pub sampler: &'static str,
     pub spp: u32,
     pub seconds: f64,
     pub rays: u64,
@@ -100,6 +106,7 @@ pub struct CurveSummary {
     pub label: String,
     pub mode: &'static str,
     pub max_depth: Option<i32>,
+    pub sampler: &'static str,
     pub last_spp: u32,
     pub last_rmse: f64,
     /// sqrt(max(0, rmse² − noise² − reference noise²)) at the last point
@@ -146,12 +153,33 @@ fn mode_name(mode: Mode) -> &'static str {
     }
 }
 
-/// A curve's label: "local", "global d8", "global d∞".
-pub fn curve_label(mode: Mode, max_depth: Option<i32>) -> String {
-    match (mode, max_depth) {
-        (Mode::Global, Some(d)) if d < 0 => "global, no depth limit".into(),
-        (Mode::Global, Some(d)) => format!("global, max_depth {d}"),
-        _ => mode_name(mode).into(),
+/// One curve of the sweep: a mode, its depth (global mode) and a sampler.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Curve {
+    pub mode: Mode,
+    pub max_depth: Option<i32>,
+    pub sampler: SamplerKind,
+}
+
+fn sampler_name(kind: SamplerKind) -> &'static str {
+    match kind {
+        SamplerKind::Independent => "independent",
+        SamplerKind::Sobol => "sobol",
+    }
+}
+
+impl Curve {
+    /// "local", "global, max_depth 8", "global, no depth limit, sobol".
+    pub fn label(&self) -> String {
+        let mut label = match (self.mode, self.max_depth) {
+            (Mode::Global, Some(d)) if d < 0 => "global, no depth limit".to_string(),
+            (Mode::Global, Some(d)) => format!("global, max_depth {d}"),
+            _ => mode_name(self.mode).to_string(),
+        };
+        if self.sampler != SamplerKind::Independent {
+            label += &format!(", {}", sampler_name(self.sampler));
+        }
+        label
     }
 }
 
@@ -356,6 +384,7 @@ pub fn sweep(
             world.settings.spp = options.reference_spp;
             world.settings.max_depth = -1;
             world.settings.seed = reference_seed(seed);
+            world.settings.sampler = SamplerKind::Independent;
             let r = renderer(&world, Mode::Global, "reference");
             world.settings.spp = spp;
             world.settings.seed = seed;
@@ -377,16 +406,24 @@ pub fn sweep(
     };
 
     // The curves.
-    let mut curves: Vec<(Mode, Option<i32>)> = Vec::new();
+    let samplers = if options.samplers.is_empty() {
+        vec![SamplerKind::Independent]
+    } else {
+        options.samplers.clone()
+    };
+    let mut curves: Vec<Curve> = Vec::new();
     for &mode in &options.modes {
-        match mode {
-            Mode::Local => curves.push((Mode::Local, None)),
-            Mode::Global if options.max_depths.is_empty() => {
-                curves.push((Mode::Global, Some(scene.render.max_depth)))
-            }
-            Mode::Global => {
-                curves.extend(options.max_depths.iter().map(|&d| (Mode::Global, Some(d))))
-            }
+        let depths: Vec<Option<i32>> = match mode {
+            Mode::Local => vec![None],
+            Mode::Global if options.max_depths.is_empty() => vec![Some(scene.render.max_depth)],
+            Mode::Global => options.max_depths.iter().map(|&d| Some(d)).collect(),
+        };
+        for max_depth in depths {
+            curves.extend(samplers.iter().map(|&sampler| Curve {
+                mode,
+                max_depth,
+                sampler,
+            }));
         }
     }
     // One untimed 1-spp render per mode first: the first render of a process
@@ -398,9 +435,10 @@ pub fn sweep(
     }
     let pixels = f64::from(width) * f64::from(height);
     let mut points = Vec::new();
-    for &(mode, max_depth) in &curves {
-        let label = curve_label(mode, max_depth);
+    for curve in &curves {
+        let (mode, max_depth, label) = (curve.mode, curve.max_depth, curve.label());
         world.settings.max_depth = max_depth.unwrap_or(scene.render.max_depth);
+        world.settings.sampler = curve.sampler;
         let mut spent = 0.0;
         for (k, &spp) in options.spp.iter().enumerate() {
             if let Some(budget) = options.time_budget
@@ -415,8 +453,10 @@ pub fn sweep(
             spent += seconds;
             let e = error_figures(&r.image, &reference);
             points.push(SweepPoint {
+                curve: label.clone(),
                 mode: mode_name(mode),
                 max_depth,
+                sampler: sampler_name(curve.sampler),
                 spp,
                 seconds,
                 rays: r.stats.rays,
@@ -431,19 +471,17 @@ pub fn sweep(
     }
     let curve_summaries: Vec<CurveSummary> = curves
         .iter()
-        .filter_map(|&(mode, d)| {
-            summarise(&points, mode, d, reference_info.noise_rmse.unwrap_or(0.0))
-        })
+        .filter_map(|c| summarise(&points, c, reference_info.noise_rmse.unwrap_or(0.0)))
         .collect();
     let global_beats_local = match curve_summaries.iter().find(|c| c.mode == "local") {
-        Some(local) => curves
+        Some(local) => curve_summaries
             .iter()
-            .filter(|(m, _)| *m == Mode::Global)
-            .filter_map(|&(m, d)| {
+            .filter(|c| c.mode == "global")
+            .filter_map(|c| {
                 let first = points
                     .iter()
-                    .find(|p| p.mode == "global" && p.max_depth == d && p.rmse < local.bias_rmse)?;
-                Some((curve_label(m, d), first.seconds, first.spp))
+                    .find(|p| p.curve == c.label && p.rmse < local.bias_rmse)?;
+                Some((c.label.clone(), first.seconds, first.spp))
             })
             .collect(),
         None => Vec::new(),
@@ -470,16 +508,9 @@ pub fn sweep(
 }
 
 /// A curve's last point, its bias and where it flattens.
-fn summarise(
-    points: &[SweepPoint],
-    mode: Mode,
-    max_depth: Option<i32>,
-    reference_noise: f64,
-) -> Option<CurveSummary> {
-    let own: Vec<&SweepPoint> = points
-        .iter()
-        .filter(|p| p.mode == mode_name(mode) && p.max_depth == max_depth)
-        .collect();
+fn summarise(points: &[SweepPoint], curve: &Curve, reference_noise: f64) -> Option<CurveSummary> {
+    let label = curve.label();
+    let own: Vec<&SweepPoint> = points.iter().filter(|p| p.curve == label).collect();
     let last = own.last()?;
     let bias =
         (last.rmse.powi(2) - last.noise_rmse.unwrap_or(0.0).powi(2) - reference_noise.powi(2))
@@ -508,9 +539,10 @@ fn summarise(
         if sxx > 0.0 { sxy / sxx } else { f64::NAN }
     });
     Some(CurveSummary {
-        label: curve_label(mode, max_depth),
-        mode: mode_name(mode),
-        max_depth,
+        label,
+        mode: mode_name(curve.mode),
+        max_depth: curve.max_depth,
+        sampler: sampler_name(curve.sampler),
         last_spp: last.spp,
         last_rmse: last.rmse,
         bias_rmse: bias,
@@ -522,13 +554,14 @@ fn summarise(
 /// sweep.csv: one row per render.
 pub fn sweep_csv(report: &SweepReport) -> String {
     let mut s = String::from(
-        "mode,max_depth,spp,seconds,rays,mrays_per_second,samples_per_second,rmse,relmse,flip,noise_rmse\n",
+        "mode,max_depth,sampler,spp,seconds,rays,mrays_per_second,samples_per_second,rmse,relmse,flip,noise_rmse\n",
     );
     for p in &report.points {
         let depth = p.max_depth.map(|d| d.to_string()).unwrap_or_default();
         s += &format!(
-            "{},{depth},{},{:.6},{},{:.3},{:.1},{:.6e},{:.6e},{:.6},{}\n",
+            "{},{depth},{},{},{:.6},{},{:.3},{:.1},{:.6e},{:.6e},{:.6},{}\n",
             p.mode,
+            p.sampler,
             p.spp,
             p.seconds,
             p.rays,
@@ -602,8 +635,10 @@ mod tests {
         noise: Option<f64>,
     ) -> SweepPoint {
         SweepPoint {
+            curve: mode.to_string(),
             mode,
             max_depth: None,
+            sampler: "independent",
             spp,
             seconds,
             rays: 0,
@@ -632,7 +667,16 @@ mod tests {
                 )
             })
             .collect();
-        let c = summarise(&pts, Mode::Local, None, 0.0).unwrap();
+        let c = summarise(
+            &pts,
+            &Curve {
+                mode: Mode::Local,
+                max_depth: None,
+                sampler: SamplerKind::Independent,
+            },
+            0.0,
+        )
+        .unwrap();
         assert!((c.bias_rmse - 0.1).abs() < 1e-12, "{}", c.bias_rmse);
         // Noise (unknown at 1 spp) 0.2, 0.1, 0.05: first below 0.1 at 64 spp.
         assert_eq!(c.flattens_at_spp, Some(64));
@@ -653,7 +697,16 @@ mod tests {
                 )
             })
             .collect();
-        let c = summarise(&pts, Mode::Global, None, 0.0).unwrap();
+        let c = summarise(
+            &pts,
+            &Curve {
+                mode: Mode::Global,
+                max_depth: None,
+                sampler: SamplerKind::Independent,
+            },
+            0.0,
+        )
+        .unwrap();
         assert!((c.slope.unwrap() + 0.5).abs() < 1e-9);
         assert!(c.bias_rmse < 1e-6);
         assert_eq!(c.flattens_at_spp, None);

@@ -169,6 +169,57 @@ fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
     matches("far_d3");
 }
 
+// ---- The Sobol sampler (`--sampler sobol`) converges to the same images. Its
+// per-pixel sample variance overstates the error of a stratified mean, so the
+// test is conservative about noise; the 2 % brighter light shows that it
+// still sees a bias.
+
+fn sobol_scene(c: &Case) -> Scene {
+    let mut scene = c.scene();
+    scene.render.sampler = illum::sampler::SamplerKind::Sobol;
+    scene
+}
+
+#[test]
+fn cornell_depth_3_with_the_sobol_sampler() {
+    let c = case("cornell_d3");
+    let v = c.verdict(&sobol_scene(&c));
+    assert!(
+        v.passes(),
+        "sobol: illum differs from Mitsuba: {}",
+        v.summary()
+    );
+}
+
+#[test]
+fn cornell_depth_8_with_the_sobol_sampler() {
+    let c = case("cornell_d8");
+    let v = c.verdict(&sobol_scene(&c));
+    assert!(
+        v.passes(),
+        "sobol: illum differs from Mitsuba: {}",
+        v.summary()
+    );
+}
+
+#[test]
+fn cornell_with_the_sobol_sampler_and_the_light_2_percent_brighter_fails() {
+    let c = case("cornell_d3");
+    let mut scene = sobol_scene(&c);
+    let lamp = scene
+        .materials
+        .iter_mut()
+        .find(|m| m.emission.max_element() > 0.0)
+        .expect("an emitter");
+    lamp.emission *= 1.02;
+    let v = c.verdict(&scene);
+    assert!(
+        !v.passes(),
+        "sobol: a 2 % brighter light passed: {}",
+        v.summary()
+    );
+}
+
 // ---- Sensitivity: the comparison must be able to fail.
 
 #[test]

@@ -56,6 +56,9 @@ pub struct RenderSettings {
     /// Shadow rays per area light per sample (local mode).
     pub light_samples: u32,
     pub seed: u64,
+    /// Where the samples' random numbers come from. Not a scene-file field
+    /// (SCENE_FORMAT.md has none): the command line's `--sampler`.
+    pub sampler: crate::sampler::SamplerKind,
 }
 
 impl Default for RenderSettings {
@@ -70,6 +73,7 @@ impl Default for RenderSettings {
             shadows: true,
             light_samples: 1,
             seed: 0,
+            sampler: crate::sampler::SamplerKind::Independent,
         }
     }
 }

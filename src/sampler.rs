@@ -1,0 +1,305 @@
+//! The random numbers of one sample of one pixel: independent (the default,
+//! Mitsuba's `independent`, which the statistical tests against Mitsuba use)
+//! or Owen-scrambled Sobol (`--sampler sobol`, a low-discrepancy option).
+//!
+//! Both are pure functions of (seed, pixel, sample index, dimension), so the
+//! image stays bit-identical for any thread count.
+//!
+//! **Sobol** follows Burley, "Practical hash-based Owen scrambling" (JCGT
+//! 2020), padded as pbrt-v4's `PaddedSobolSampler`: every request draws a
+//! fresh dimension d (1D or 2D); the sample index is shuffled by a nested
+//! uniform scramble seeded by (pixel, d), which maps the indices 0..2^k to an
+//! aligned block of 2^k indices, so that the spp points of a pixel are a
+//! (0, k, 2)-net whenever spp = 2^k; then the point of the first two Sobol
+//! dimensions (van der Corput and its companion) at that index is
+//! Owen-scrambled with seeds of its own. Each point is uniform on [0,1)^2, so
+//! the estimator stays unbiased; the points of one pixel are stratified in
+//! every pair of dimensions that one request draws, which is where direct
+//! lighting and BRDF sampling spend their two numbers. For spp that is not a
+//! power of two the points are still unbiased, with less stratification.
+
+use crate::rng::{Rng, mix64};
+
+/// Which sequence the samples draw from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SamplerKind {
+    #[default]
+    Independent,
+    Sobol,
+}
+
+/// The random numbers of one sample of one pixel.
+#[derive(Clone, Debug)]
+pub struct Sampler {
+    rng: Rng,
+    sobol: Option<SobolState>,
+}
+
+#[derive(Clone, Debug)]
+struct SobolState {
+    /// The pixel's key (from the seed and the pixel index).
+    key: u64,
+    index: u32,
+    dimension: u32,
+}
+
+impl Sampler {
+    /// Sample `sample` of pixel `pixel` (row-major index) under `seed`.
+    pub fn new(kind: SamplerKind, seed: u64, pixel: u64, sample: u64) -> Sampler {
+        let rng = Rng::new(seed, pixel, sample);
+        let sobol = match kind {
+            SamplerKind::Independent => None,
+            SamplerKind::Sobol => Some(SobolState {
+                key: mix64(mix64(seed ^ 0x0005_0b01) ^ pixel),
+                index: sample as u32,
+                dimension: 0,
+            }),
+        };
+        Sampler { rng, sobol }
+    }
+
+    /// One number, uniform in [0, 1).
+    #[inline]
+    pub fn next_1d(&mut self) -> f32 {
+        match &mut self.sobol {
+            None => self.rng.next_f32(),
+            Some(s) => {
+                let seed = s.next_dimension_seed();
+                let index = nested_uniform_scramble(s.index, seed as u32);
+                to_unit(nested_uniform_scramble(
+                    index.reverse_bits(),
+                    (seed >> 32) as u32,
+                ))
+            }
+        }
+    }
+
+    /// Two numbers, uniform in [0, 1)^2 (stratified together under Sobol).
+    #[inline]
+    pub fn next_2d(&mut self) -> (f32, f32) {
+        match &mut self.sobol {
+            None => self.rng.next_2d(),
+            Some(s) => {
+                let seed = s.next_dimension_seed();
+                let index = nested_uniform_scramble(s.index, seed as u32);
+                let more = mix64(seed);
+                (
+                    to_unit(nested_uniform_scramble(
+                        index.reverse_bits(),
+                        (seed >> 32) as u32,
+                    )),
+                    to_unit(nested_uniform_scramble(
+                        sobol_second_dimension(index),
+                        more as u32,
+                    )),
+                )
+            }
+        }
+    }
+}
+
+impl SobolState {
+    #[inline]
+    fn next_dimension_seed(&mut self) -> u64 {
+        self.dimension += 1;
+        mix64(self.key ^ u64::from(self.dimension).wrapping_mul(0x9e37_79b9_7f4a_7c15))
+    }
+}
+
+/// A 32-bit fixed-point fraction as an f32 in [0, 1) (its top 24 bits, exact).
+#[inline]
+fn to_unit(v: u32) -> f32 {
+    (v >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
+/// Sobol's second dimension's direction numbers: v_0 = 2^31 and
+/// v_k = v_{k−1} ⊕ (v_{k−1} >> 1) (primitive polynomial x + 1).
+const SOBOL_DIRECTIONS: [u32; 32] = {
+    let mut v = [0u32; 32];
+    v[0] = 1 << 31;
+    let mut k = 1;
+    while k < 32 {
+        v[k] = v[k - 1] ^ (v[k - 1] >> 1);
+        k += 1;
+    }
+    v
+};
+
+/// The XOR of the direction numbers of every set bit of each byte value, per
+/// byte of the index: four lookups instead of a loop over 32 bits.
+const SOBOL_BYTE_TABLES: [[u32; 256]; 4] = {
+    let mut t = [[0u32; 256]; 4];
+    let mut byte = 0;
+    while byte < 4 {
+        let mut value = 0;
+        while value < 256 {
+            let mut x = 0u32;
+            let mut bit = 0;
+            while bit < 8 {
+                if value & (1 << bit) != 0 {
+                    x ^= SOBOL_DIRECTIONS[8 * byte + bit];
+                }
+                bit += 1;
+            }
+            t[byte][value] = x;
+            value += 1;
+        }
+        byte += 1;
+    }
+    t
+};
+
+/// Sobol's second dimension at `index`, as a 32-bit fraction: the XOR of the
+/// direction numbers of the index's set bits.
+#[inline]
+fn sobol_second_dimension(index: u32) -> u32 {
+    let [b0, b1, b2, b3] = index.to_le_bytes();
+    SOBOL_BYTE_TABLES[0][b0 as usize]
+        ^ SOBOL_BYTE_TABLES[1][b1 as usize]
+        ^ SOBOL_BYTE_TABLES[2][b2 as usize]
+        ^ SOBOL_BYTE_TABLES[3][b3 as usize]
+}
+
+/// Burley's hash-based Laine–Karras permutation: bit j of the result depends
+/// only on bits ≤ j of `x` (and the seed).
+#[inline]
+fn laine_karras_permutation(mut x: u32, seed: u32) -> u32 {
+    x = x.wrapping_add(seed);
+    x ^= x.wrapping_mul(0x6c50_b47c);
+    x ^= x.wrapping_mul(0xb82f_1e52);
+    x ^= x.wrapping_mul(0xc7af_e638);
+    x ^= x.wrapping_mul(0x8d22_f6e6);
+    x
+}
+
+/// Owen scrambling of a 32-bit fraction (its top bit is 1/2): each bit is
+/// flipped by a hash of the bits above it.
+#[inline]
+fn nested_uniform_scramble(x: u32, seed: u32) -> u32 {
+    laine_karras_permutation(x.reverse_bits(), seed).reverse_bits()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_byte_tables_are_the_direction_numbers() {
+        for index in [0u32, 1, 2, 3, 255, 256, 0x1234_5678, u32::MAX] {
+            let mut x = 0;
+            for (k, v) in SOBOL_DIRECTIONS.iter().enumerate() {
+                if index & (1 << k) != 0 {
+                    x ^= v;
+                }
+            }
+            assert_eq!(sobol_second_dimension(index), x, "index {index}");
+        }
+    }
+
+    #[test]
+    fn sobol_second_dimension_by_hand() {
+        // v_0 = 1/2 = 0.1b, v_1 = 0.1b ⊕ 0.01b = 0.11b = 3/4, v_2 = 0.11b ⊕ 0.011b = 0.101b = 5/8;
+        // index 3 = v_0 ⊕ v_1 = 1/4, 5 = v_0 ⊕ v_2 = 1/8, 6 = v_1 ⊕ v_2 = 3/8, 7 = all three = 7/8.
+        let want = [0.0, 0.5, 0.75, 0.25, 0.625, 0.125, 0.375, 0.875];
+        for (i, w) in want.iter().enumerate() {
+            assert_eq!(
+                sobol_second_dimension(i as u32) as f64 / 2f64.powi(32),
+                *w,
+                "index {i}"
+            );
+        }
+    }
+
+    /// 2^k points of one pixel in one 2D request: one in each cell of every
+    /// 2^a × 2^b grid with a + b = k (a (0, k, 2)-net), for many pixels and dimensions.
+    #[test]
+    fn each_request_of_a_power_of_two_spp_is_a_net() {
+        for k in [2u32, 4, 6] {
+            let n = 1u32 << k;
+            for pixel in 0..20 {
+                for request in 0..6 {
+                    let points: Vec<(f32, f32)> = (0..n)
+                        .map(|s| {
+                            let mut sampler = Sampler::new(SamplerKind::Sobol, 7, pixel, s as u64);
+                            for _ in 0..request {
+                                sampler.next_2d();
+                            }
+                            sampler.next_2d()
+                        })
+                        .collect();
+                    for a in 0..=k {
+                        let (cols, rows) = (1u32 << a, 1u32 << (k - a));
+                        let mut seen = vec![false; n as usize];
+                        for &(x, y) in &points {
+                            let cell = (y * rows as f32) as u32 * cols + (x * cols as f32) as u32;
+                            assert!(
+                                !seen[cell as usize],
+                                "spp {n}, pixel {pixel}, request {request}: two points in a {cols}×{rows} cell"
+                            );
+                            seen[cell as usize] = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// 1D requests are stratified too: 2^k samples, one in each 1/2^k interval.
+    #[test]
+    fn each_1d_request_is_stratified() {
+        let n = 32u32;
+        for pixel in 0..20 {
+            let mut seen = vec![false; n as usize];
+            for s in 0..n {
+                let mut sampler = Sampler::new(SamplerKind::Sobol, 3, pixel, s as u64);
+                sampler.next_2d();
+                let u = sampler.next_1d();
+                let cell = (u * n as f32) as usize;
+                assert!(!seen[cell], "pixel {pixel}: two samples in interval {cell}");
+                seen[cell] = true;
+            }
+        }
+    }
+
+    /// Over many pixels, every dimension is uniform: the mean of u and of u² are 1/2 and 1/3.
+    #[test]
+    fn sobol_numbers_are_uniform_across_pixels() {
+        let (mut sum, mut sum_sq, mut count) = ([0.0f64; 6], [0.0f64; 6], 0.0);
+        for pixel in 0..4000 {
+            for s in 0..4 {
+                let mut sampler = Sampler::new(SamplerKind::Sobol, 1, pixel, s);
+                let (a, b) = sampler.next_2d();
+                let c = sampler.next_1d();
+                let (d, e) = sampler.next_2d();
+                let f = sampler.next_1d();
+                for (i, u) in [a, b, c, d, e, f].into_iter().enumerate() {
+                    assert!((0.0..1.0).contains(&u));
+                    sum[i] += u as f64;
+                    sum_sq[i] += (u * u) as f64;
+                }
+                count += 1.0;
+            }
+        }
+        for i in 0..6 {
+            // Standard errors: 0.29/√16000 ≈ 0.0023 and 0.30/√16000 ≈ 0.0024; 5 of them.
+            assert!(
+                (sum[i] / count - 0.5).abs() < 0.012,
+                "dimension {i}: mean {}",
+                sum[i] / count
+            );
+            assert!(
+                (sum_sq[i] / count - 1.0 / 3.0).abs() < 0.012,
+                "dimension {i}: mean of u² {}",
+                sum_sq[i] / count
+            );
+        }
+    }
+
+    #[test]
+    fn the_independent_sampler_is_the_counter_based_stream() {
+        let mut sampler = Sampler::new(SamplerKind::Independent, 4, 5, 6);
+        let mut rng = Rng::new(4, 5, 6);
+        assert_eq!(sampler.next_1d(), rng.next_f32());
+        assert_eq!(sampler.next_2d(), rng.next_2d());
+    }
+}
