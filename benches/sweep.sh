@@ -4,25 +4,45 @@
 # one machine.
 #
 #   bash benches/sweep.sh [SCENE] [OUT]        (default scenes/cornell.toml, out/sweep)
-#   SPP=1,2,4,...,256 DEPTHS=2,3,8 REFERENCE_SPP=1024 bash benches/sweep.sh
+#   SPP=1,2,4,...,256 DEPTHS=3,8 SAMPLERS=independent,sobol REFERENCE_SPP=1024 bash benches/sweep.sh
 #
-# 1. illum sweep renders the reference (global, no depth limit) and the curves;
+# 1. illum sweep renders the reference (global, no depth limit);
 # 2. tests/mitsuba/sweep_mitsuba.py renders the scene in Mitsuba (llvm_ad_rgb
-#    after its JIT warm-up) at the same spp and max_depth, against that reference;
-# 3. illum sweep again, against the same reference, with Mitsuba's curve:
-#    OUT/sweep.png, sweep.csv, sweep.json, mitsuba.csv.
+#    after its JIT warm-up) at the same spp and the last max_depth, against it;
+# 3. illum sweep renders its curves against the same reference and draws
+#    Mitsuba's beside them: OUT/sweep.png, sweep.csv, sweep.json, mitsuba.csv;
+#    then the speed ratio at equal spp is printed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scene=${1:-scenes/cornell.toml}
 out=${2:-out/sweep}
 spp=${SPP:-1,2,4,...,256}
-depths=${DEPTHS:-2,3,8}
+depths=${DEPTHS:-3,8}
+samplers=${SAMPLERS:-independent,sobol}
 mitsuba_depth=${depths##*,}
 source tests/mitsuba/setup.sh
 cargo build --release --quiet --bin illum --example mitsuba_compare
 illum=./target/release/illum
-"$illum" sweep "$scene" -o "$out" --spp "$spp" --max-depth "$depths" --reference-spp "${REFERENCE_SPP:-1024}"
+# 1. The reference (the one cheap curve beside it is thrown away).
+"$illum" sweep "$scene" -o "$out" --modes global --max-depth 1 --spp 1 --reference-spp "${REFERENCE_SPP:-1024}"
+# 2. Mitsuba's curve against it.
 python3 tests/mitsuba/sweep_mitsuba.py "$scene" --reference "$out/reference.exr" -o "$out/mitsuba.csv" \
-    --spp "$spp" --max-depth "$mitsuba_depth" --illum-json "$out/sweep.json" --no-build
-"$illum" sweep "$scene" -o "$out" --spp "$spp" --max-depth "$depths" --reference "$out/reference.exr" \
-    --mitsuba-csv "$out/mitsuba.csv"
+    --spp "$spp" --max-depth "$mitsuba_depth" --no-build
+# 3. illum's curves against the same reference, with Mitsuba's on the chart.
+"$illum" sweep "$scene" -o "$out" --spp "$spp" --max-depth "$depths" --sampler "$samplers" \
+    --reference "$out/reference.exr" --mitsuba-csv "$out/mitsuba.csv"
+# Samples per second at equal spp, illum (independent sampler) over Mitsuba.
+python3 - "$out" "$mitsuba_depth" <<'PY'
+import csv, json, sys
+out, depth = sys.argv[1], int(sys.argv[2])
+report = json.load(open(f"{out}/sweep.json"))
+ours = {p["spp"]: p for p in report["points"]
+        if p["mode"] == "global" and p["max_depth"] == depth and p["sampler"] == "independent"}
+print(f"global mode at max_depth {depth}: illum (independent) against Mitsuba at equal spp")
+print(f"{'spp':>6} {'illum s':>9} {'Mitsuba s':>10} {'speed ratio':>12} {'illum RMSE':>11} {'Mitsuba RMSE':>13}")
+for row in csv.DictReader(open(f"{out}/mitsuba.csv")):
+    spp = int(row["spp"])
+    if spp in ours:
+        p, m = ours[spp], float(row["seconds"])
+        print(f"{spp:6d} {p['seconds']:9.3f} {m:10.3f} {m / p['seconds']:12.2f} {p['rmse']:11.4e} {float(row['error']):13.4e}")
+PY

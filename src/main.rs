@@ -438,14 +438,43 @@ fn print_sweep_table(r: &SweepReport) {
             .flattens_at_spp
             .map(|n| format!(", flat from {n} spp"))
             .unwrap_or_default();
-        println!(
-            "{:<30} bias left at {} spp: RMSE {:.3e}{flat}; log-log slope {slope}",
-            c.label, c.last_spp, c.bias_rmse
-        );
+        if c.mode == "local" {
+            println!(
+                "{:<30} its bias, left at {} spp: RMSE {:.3e}{flat}; log-log slope {slope}",
+                c.label, c.last_spp, c.bias_rmse
+            );
+        } else {
+            println!(
+                "{:<30} log-log slope {slope} (unbiased Monte Carlo: -0.5)",
+                c.label
+            );
+        }
     }
     for (label, seconds, spp) in &r.global_beats_local {
         println!(
-            "{label} is closer to the truth than the local model ever gets after {seconds:.3} s ({spp} spp)"
+            "{label} is closer to the truth than the local model can get (its bias) from {spp} spp, {seconds:.3} s"
+        );
+    }
+    for c in r.curves.iter().filter(|c| c.mode == "global") {
+        let mut ratios: Vec<(f64, u32)> = r
+            .time_to_mitsuba_error
+            .iter()
+            .filter(|e| e.curve == c.label)
+            .map(|e| (e.mitsuba_seconds / e.seconds, e.mitsuba_spp))
+            .collect();
+        if ratios.is_empty() {
+            continue;
+        }
+        let list: Vec<String> = ratios
+            .iter()
+            .map(|(q, spp)| format!("{q:.2} at {spp}"))
+            .collect();
+        ratios.sort_by(|a, b| a.0.total_cmp(&b.0));
+        println!(
+            "{}: speed to equal error over Mitsuba's, median {:.2}× ({} spp of Mitsuba's)",
+            c.label,
+            ratios[ratios.len() / 2].0,
+            list.join(", ")
         );
     }
     if let Some(n) = r.reference.noise_rmse {

@@ -27,8 +27,9 @@ fn register_font() {
     });
 }
 
-/// Colours: the local model red, the global curves blue → green, Mitsuba black.
-fn curve_colour(index: usize, local: bool) -> RGBColor {
+/// Colours: the local model red, the global depths blue, green, purple, …;
+/// a curve of the Sobol sampler takes its independent twin's colour, dashed.
+fn group_colour(index: usize, local: bool) -> RGBColor {
     const GLOBAL: [RGBColor; 5] = [
         RGBColor(31, 119, 180),
         RGBColor(44, 160, 44),
@@ -128,26 +129,53 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         .draw()?;
 
     // Each curve, with its spp on its points.
-    let mut global_index = 0;
+    let mut groups: Vec<(&str, Option<i32>)> = Vec::new();
     let mut slope_anchor: Option<((f64, f64), f64)> = None;
+    let mut bias_drawn = false;
     for curve in &report.curves {
         let local = curve.mode == "local";
-        let colour = curve_colour(global_index, local);
-        if !local {
-            global_index += 1;
+        let group = (curve.mode, curve.max_depth);
+        if !groups.contains(&group) {
+            groups.push(group);
         }
+        let global_index = groups
+            .iter()
+            .filter(|g| g.0 == "global")
+            .position(|g| *g == group)
+            .unwrap_or(0);
+        let colour = group_colour(global_index, local);
+        let dashed = curve.sampler != "independent";
         let pts: Vec<&SweepPoint> = report
             .points
             .iter()
             .filter(|p| p.curve == curve.label && p.rmse > 0.0)
             .collect();
         let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.seconds, p.rmse)).collect();
-        chart
-            .draw_series(LineSeries::new(line.clone(), colour.stroke_width(3)))?
-            .label(curve.label.clone())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
-            });
+        if dashed {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    line.clone(),
+                    7,
+                    5,
+                    colour.stroke_width(3),
+                ))?
+                .label(curve.label.clone())
+                .legend(move |(x, y)| {
+                    plotters::element::DashedPathElement::new(
+                        vec![(x, y), (x + 24, y)],
+                        7,
+                        5,
+                        colour.stroke_width(3),
+                    )
+                });
+        } else {
+            chart
+                .draw_series(LineSeries::new(line.clone(), colour.stroke_width(3)))?
+                .label(curve.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+                });
+        }
         // A dot, its spp just above and to the right of it.
         chart.draw_series(pts.iter().map(|p| {
             EmptyElement::at((p.seconds, p.rmse))
@@ -163,7 +191,8 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         {
             slope_anchor = Some((line[line.len() / 2], curve.bias_rmse));
         }
-        if local && curve.bias_rmse > 0.0 {
+        if local && curve.bias_rmse > 0.0 && !bias_drawn {
+            bias_drawn = true;
             let flat = match curve.flattens_at_spp {
                 Some(n) => format!(", flat from {n} spp"),
                 None => String::new(),

@@ -84,6 +84,32 @@ pub struct MitsubaPoint {
     pub error: f64,
 }
 
+/// The time a curve takes to reach an error of Mitsuba's.
+#[derive(Clone, Debug, Serialize)]
+pub struct EqualError {
+    pub curve: String,
+    pub mitsuba_spp: u32,
+    pub mitsuba_seconds: f64,
+    /// Mitsuba's RMSE there.
+    pub error: f64,
+    /// When the curve first gets that low: interpolated in log-log between
+    /// the two renders around the crossing.
+    pub seconds: f64,
+}
+
+/// When the points (in rising spp) first reach `error`: log-log interpolation
+/// between the last render above it and the first at or below it; None if
+/// none gets there.
+pub fn seconds_to_error(points: &[&SweepPoint], error: f64) -> Option<f64> {
+    let k = points.iter().position(|p| p.rmse <= error)?;
+    let at = points[k];
+    let Some(before) = k.checked_sub(1).map(|j| points[j]) else {
+        return Some(at.seconds);
+    };
+    let f = (before.rmse.ln() - error.ln()) / (before.rmse.ln() - at.rmse.ln());
+    Some((before.seconds.ln() + f * (at.seconds.ln() - before.seconds.ln())).exp())
+}
+
 /// Where the reference came from. A sweep that renders its reference also
 /// writes this beside it (DIR/reference.json), and a later sweep given that
 /// EXR reads it back, so the reference's noise stays known.
@@ -132,6 +158,10 @@ pub struct SweepReport {
     /// For each global curve, the first of its renders that is closer to the
     /// reference than the local model can ever get (its bias): (label, seconds, spp).
     pub global_beats_local: Vec<(String, f64, u32)>,
+    /// For each global curve of the deepest max_depth (Mitsuba's) and each of
+    /// Mitsuba's renders, the time the curve takes to reach that render's
+    /// error (when given Mitsuba's curve).
+    pub time_to_mitsuba_error: Vec<EqualError>,
     pub mitsuba: Vec<MitsubaPoint>,
     pub notes: Vec<String>,
 }
@@ -487,6 +517,31 @@ pub fn sweep(
         None => Vec::new(),
     };
 
+    // Mitsuba's curve is of the deepest global curve's depth (benches/sweep.sh
+    // renders it so): the shallower curves end at their own bias instead.
+    let deepest = curve_summaries
+        .iter()
+        .filter_map(|c| c.max_depth)
+        .max_by_key(|&d| if d < 0 { i32::MAX } else { d });
+    let mut time_to_mitsuba_error = Vec::new();
+    for c in curve_summaries
+        .iter()
+        .filter(|c| c.mode == "global" && c.max_depth == deepest)
+    {
+        let own: Vec<&SweepPoint> = points.iter().filter(|p| p.curve == c.label).collect();
+        for m in &mitsuba {
+            if let Some(seconds) = seconds_to_error(&own, m.error) {
+                time_to_mitsuba_error.push(EqualError {
+                    curve: c.label.clone(),
+                    mitsuba_spp: m.spp,
+                    mitsuba_seconds: m.seconds,
+                    error: m.error,
+                    seconds,
+                });
+            }
+        }
+    }
+
     let report = SweepReport {
         scene: scene.path.display().to_string(),
         width,
@@ -496,6 +551,7 @@ pub fn sweep(
         points,
         curves: curve_summaries,
         global_beats_local,
+        time_to_mitsuba_error,
         mitsuba,
         notes,
     };
@@ -710,6 +766,19 @@ mod tests {
         assert!((c.slope.unwrap() + 0.5).abs() < 1e-9);
         assert!(c.bias_rmse < 1e-6);
         assert_eq!(c.flattens_at_spp, None);
+    }
+
+    #[test]
+    fn the_time_to_an_error_is_interpolated_in_log_log() {
+        // rmse = 0.4/√t: 0.1 is reached at t = 16, between the renders at 8 and 32.
+        let pts: Vec<SweepPoint> = [2.0f64, 8.0, 32.0]
+            .iter()
+            .map(|&t| point("global", 1, t, 0.4 / t.sqrt(), None))
+            .collect();
+        let refs: Vec<&SweepPoint> = pts.iter().collect();
+        assert!((seconds_to_error(&refs, 0.1).unwrap() - 16.0).abs() < 1e-9);
+        assert_eq!(seconds_to_error(&refs, 0.5), Some(2.0));
+        assert_eq!(seconds_to_error(&refs, 0.01), None);
     }
 
     #[test]

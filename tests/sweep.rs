@@ -95,7 +95,10 @@ fn sweep_finds_the_local_models_bias_against_the_exact_answer() {
     assert_eq!(report["points"].as_array().unwrap().len(), 8);
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
     assert_eq!(csv.lines().count(), 9, "{csv}");
-    assert!(csv.starts_with("mode,max_depth,sampler,spp,seconds,rays,"), "{csv}");
+    assert!(
+        csv.starts_with("mode,max_depth,sampler,spp,seconds,rays,"),
+        "{csv}"
+    );
     assert_eq!(report["mitsuba"].as_array().unwrap().len(), 2);
 
     let curve = |mode: &str| {
