@@ -136,8 +136,9 @@ def render_estimate(scene, variant, spp, max_depth, rr_depth, seed=0, pass_spp=N
 
 
 def time_plain(scene, spp, seed=0):
-    """Seconds for a plain ``path`` render at ``spp`` (after a 1-spp warm-up that compiles the kernel)."""
-    mi.render(scene, spp=1, seed=seed + 999)
+    """Seconds for a plain ``path`` render at ``spp``, after the same call once untimed: Dr.Jit
+    compiles a kernel per (spp, seed), and its compilation is not Mitsuba's rendering time."""
+    np.array(mi.render(scene, spp=spp, seed=seed))  # waits for the kernel, unlike dr.eval
     start = time.perf_counter()
     img = mi.render(scene, spp=spp, seed=seed)
     dr.eval(img)

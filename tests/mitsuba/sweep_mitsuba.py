@@ -8,8 +8,8 @@ Exports the scene (``illum export-mitsuba --global-mode``), renders it in
 Mitsuba 3.9.1 (``llvm_ad_rgb`` when it loads, else ``scalar_rgb``; the
 variant is in the file) with the ``path`` integrator at the reference's size,
 once per spp, and writes ``variant,spp,seconds,error``: the wall time of the
-render (each spp is rendered once untimed first, so that Dr.Jit's kernel
-compilation is not counted: Mitsuba "after its JIT warm-up") and its RMSE
+render (each spp is rendered once untimed first with the same seed, so that
+Dr.Jit's kernel compilation is not counted: Mitsuba "after its JIT warm-up") and its RMSE
 against the reference over all pixels and channels, the same formula as
 illum's (src/metrics.rs).
 
@@ -86,7 +86,11 @@ def main():
     print(f'Mitsuba {mi.__version__} {variant}, {w}x{h}, max_depth {depth}')
     print(f"{'spp':>6} {'seconds':>9} {'RMSE':>11} {'Msamples/s':>11} {'illum/Mitsuba':>14}")
     for spp in expand_spp(args.spp):
-        mi.render(scene, spp=spp, seed=args.seed + 10_000)  # the JIT warm-up at this spp
+        # The JIT warm-up: the same call once untimed. (Dr.Jit compiles a kernel
+        # per (spp, seed): a warm-up with another seed leaves the compilation
+        # in the timed call, which doubles Mitsuba's time at 64 spp here.)
+        # np.array waits for the kernel: dr.eval alone returns before it has run.
+        np.array(mi.render(scene, spp=spp, seed=args.seed))
         start = time.perf_counter()
         img = mi.render(scene, spp=spp, seed=args.seed)
         dr.eval(img)
