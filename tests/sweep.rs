@@ -235,3 +235,53 @@ fn bad_sweep_arguments_are_named() {
             .contains("m.csv:2: expected 4 fields, got 3")
     );
 }
+
+#[test]
+fn a_spent_time_budget_skips_the_larger_spp_and_says_so() {
+    let dir = temp_dir("budget");
+    let scene = uniform_box(&dir);
+    let reference = dir.join("truth.exr");
+    write_image(
+        &Image::filled(16, 16, glam::Vec3::splat(2.0)),
+        &reference,
+        0.0,
+        Tonemap::Clamp,
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let o = illum(&[
+        "sweep",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--reference",
+        reference.to_str().unwrap(),
+        "--spp",
+        "1,2,4",
+        "--time-budget",
+        "1e-9",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = read_json(&out.join("sweep.json"));
+    // Any render outlasts a nanosecond: each curve keeps its first spp only.
+    let points = report["points"].as_array().unwrap();
+    assert_eq!(points.len(), 2, "{points:?}");
+    assert!(points.iter().all(|p| p["spp"] == 1));
+    let notes: Vec<&str> = report["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    assert!(
+        notes.iter().any(
+            |n| n.starts_with("local: the time budget (0.000000001 s) was spent")
+                && n.ends_with("skipped spp [2, 4]")
+        ),
+        "{notes:?}"
+    );
+    assert!(
+        String::from_utf8_lossy(&o.stdout)
+            .contains("note: global, no depth limit: the time budget")
+    );
+}
