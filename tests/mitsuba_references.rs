@@ -174,45 +174,48 @@ fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
 // test is conservative about noise; the 2 % brighter light shows that it
 // still sees a bias.
 
+/// The scene with its (first) emitter's Le scaled by `factor`.
+fn with_brighter_light(mut scene: Scene, factor: f32) -> Scene {
+    let lamp = scene
+        .materials
+        .iter_mut()
+        .find(|m| m.emission.max_element() > 0.0)
+        .expect("an emitter");
+    lamp.emission *= factor;
+    scene
+}
+
 fn sobol_scene(c: &Case) -> Scene {
     let mut scene = c.scene();
     scene.render.sampler = illum::sampler::SamplerKind::Sobol;
     scene
 }
 
-#[test]
-fn cornell_depth_3_with_the_sobol_sampler() {
-    let c = case("cornell_d3");
+/// illum with the Sobol sampler matches the reference.
+fn matches_with_sobol(name: &'static str) {
+    let c = case(name);
     let v = c.verdict(&sobol_scene(&c));
     assert!(
         v.passes(),
-        "sobol: illum differs from Mitsuba: {}",
+        "{name}, sobol: illum differs from Mitsuba: {}",
         v.summary()
     );
 }
 
 #[test]
+fn cornell_depth_3_with_the_sobol_sampler() {
+    matches_with_sobol("cornell_d3");
+}
+
+#[test]
 fn cornell_depth_8_with_the_sobol_sampler() {
-    let c = case("cornell_d8");
-    let v = c.verdict(&sobol_scene(&c));
-    assert!(
-        v.passes(),
-        "sobol: illum differs from Mitsuba: {}",
-        v.summary()
-    );
+    matches_with_sobol("cornell_d8");
 }
 
 #[test]
 fn cornell_with_the_sobol_sampler_and_the_light_2_percent_brighter_fails() {
     let c = case("cornell_d3");
-    let mut scene = sobol_scene(&c);
-    let lamp = scene
-        .materials
-        .iter_mut()
-        .find(|m| m.emission.max_element() > 0.0)
-        .expect("an emitter");
-    lamp.emission *= 1.02;
-    let v = c.verdict(&scene);
+    let v = c.verdict(&with_brighter_light(sobol_scene(&c), 1.02));
     assert!(
         !v.passes(),
         "sobol: a 2 % brighter light passed: {}",
@@ -225,14 +228,7 @@ fn cornell_with_the_sobol_sampler_and_the_light_2_percent_brighter_fails() {
 #[test]
 fn cornell_with_the_light_2_percent_brighter_fails() {
     let c = case("cornell_d3");
-    let mut scene = c.scene();
-    let lamp = scene
-        .materials
-        .iter_mut()
-        .find(|m| m.emission.max_element() > 0.0)
-        .expect("an emitter");
-    lamp.emission *= 1.02;
-    let v = c.verdict(&scene);
+    let v = c.verdict(&with_brighter_light(c.scene(), 1.02));
     assert!(!v.passes(), "a 2 % brighter light passed: {}", v.summary());
 }
 

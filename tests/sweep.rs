@@ -31,6 +31,19 @@ fn uniform_box(dir: &Path) -> PathBuf {
     path
 }
 
+/// The box's exact global image (2 in every pixel and channel), as an EXR.
+fn exact_reference(dir: &Path) -> PathBuf {
+    let path = dir.join("truth.exr");
+    write_image(
+        &Image::filled(16, 16, glam::Vec3::splat(2.0)),
+        &path,
+        0.0,
+        Tonemap::Clamp,
+    )
+    .unwrap();
+    path
+}
+
 fn illum(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_illum"))
         .args(args)
@@ -46,14 +59,7 @@ fn read_json(path: &Path) -> serde_json::Value {
 fn sweep_finds_the_local_models_bias_against_the_exact_answer() {
     let dir = temp_dir("bias");
     let scene = uniform_box(&dir);
-    let reference = dir.join("truth.exr");
-    write_image(
-        &Image::filled(16, 16, glam::Vec3::splat(2.0)),
-        &reference,
-        0.0,
-        Tonemap::Clamp,
-    )
-    .unwrap();
+    let reference = exact_reference(&dir);
     let mitsuba = dir.join("mitsuba.csv");
     std::fs::write(
         &mitsuba,
@@ -240,14 +246,7 @@ fn bad_sweep_arguments_are_named() {
 fn a_spent_time_budget_skips_the_larger_spp_and_says_so() {
     let dir = temp_dir("budget");
     let scene = uniform_box(&dir);
-    let reference = dir.join("truth.exr");
-    write_image(
-        &Image::filled(16, 16, glam::Vec3::splat(2.0)),
-        &reference,
-        0.0,
-        Tonemap::Clamp,
-    )
-    .unwrap();
+    let reference = exact_reference(&dir);
     let out = dir.join("out");
     let o = illum(&[
         "sweep",
