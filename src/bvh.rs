@@ -406,6 +406,41 @@ impl Bvh {
         best
     }
 
+    /// Whether the `n` blocks from block `b` hold only triangles.
+    #[inline(always)]
+    fn triangles_only(&self, b: usize, n: usize) -> bool {
+        !self.has_others || self.kinds[b..b + n].iter().all(|&k| k == 0)
+    }
+
+    /// The closest hit `(lane, t, b1, b2)` with `t < tmax` among the `lanes`
+    /// (8-bit mask: bits 0..4 block `b`, bits 4..8 block `b + 1`) of two
+    /// blocks of triangles, tested in one 8-lane AVX2 vector. The same result
+    /// as `intersect_block` on block `b`, then on block `b + 1` with `tmax`
+    /// lowered to the first one's hit (the first one's hit wins ties).
+    /// Only called from the AVX2 traversal.
+    #[inline(always)]
+    fn intersect_pair<const ANY: bool>(
+        &self,
+        b: usize,
+        lanes: u32,
+        r: &PreparedRay,
+        tr: &triangles::TriRay,
+        tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let pair = &self.blocks[b..b + 2];
+            // SAFETY: only reached from `traverse_avx2`, i.e. where the CPU
+            // has AVX2 and FMA.
+            unsafe { triangles::avx2::pair::<ANY>(&pair[0], &pair[1], lanes, r, tr, tmax) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (b, lanes, r, tr, tmax);
+            unreachable!("no AVX2 traversal off x86_64")
+        }
+    }
+
     /// Closest hit (`ANY = false`) or first hit (`ANY = true`) in slot terms.
     #[inline(always)]
     fn traverse<const ANY: bool>(&self, ray: &Ray) -> Option<(u32, f32, f32, f32)> {
@@ -414,16 +449,20 @@ impl Bvh {
         }
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
-            // SAFETY: `avx2` is only set when the CPU has AVX2 and FMA.
+            // SAFETY: `avx2` is only set when the CPU has all the features
+            // `traverse_avx2` is compiled for (`avx2_available`).
             return unsafe { self.traverse_avx2::<ANY>(ray) };
         }
         self.traverse_ray::<ANY, false>(ray)
     }
 
     /// The traversal compiled for AVX2 + FMA (everything inlined into it,
-    /// the ray's preparation too: its constants stay in registers).
+    /// the ray's preparation too: its constants stay in registers), and for
+    /// the bit instructions every AVX2 CPU also has (POPCNT, LZCNT, BMI1/2:
+    /// one instruction for the child index's popcount instead of five,
+    /// shifts without moves).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    #[target_feature(enable = "avx2,fma,popcnt,lzcnt,bmi1,bmi2")]
     unsafe fn traverse_avx2<const ANY: bool>(&self, ray: &Ray) -> Option<(u32, f32, f32, f32)> {
         self.traverse_ray::<ANY, true>(ray)
     }
@@ -483,18 +522,35 @@ impl Bvh {
         let mut prim_bits = 0u32;
         loop {
             while prim_bits != 0 {
-                // The block of the lowest primitive, and its lanes that are hit.
+                // The block of the lowest primitive, and the lanes hit in it
+                // and in the next block (bits 0..4 and 4..8 of `lanes`).
                 let first = (prim_base + prim_bits.trailing_zeros()) & !3;
                 let shift = first as i64 - prim_base as i64; // -3..=23
-                let (lanes, clear) = if shift >= 0 {
-                    ((prim_bits >> shift) & 0xf, 0xfu32 << shift)
+                // `clear1`, `clear2`: the bits of one block, of the two.
+                let (lanes, clear1, clear2) = if shift >= 0 {
+                    (
+                        (prim_bits >> shift) & 0xff,
+                        0xfu32 << shift,
+                        0xffu32 << shift,
+                    )
                 } else {
-                    ((prim_bits << -shift) & 0xf, 0xfu32 >> -shift)
+                    (
+                        (prim_bits << -shift) & 0xff,
+                        0xfu32 >> -shift,
+                        0xffu32 >> -shift,
+                    )
                 };
-                prim_bits &= !clear;
-                if let Some((l, t, b1, b2)) =
-                    self.intersect_block((first / 4) as usize, lanes, r, &tr, tmax)
-                {
+                let b = (first / 4) as usize;
+                // With AVX2, two blocks of triangles that are both hit are
+                // tested at once (8 lanes); otherwise one block (4 lanes).
+                let hit = if AVX2 && lanes > 0xf && self.triangles_only(b, 2) {
+                    prim_bits &= !clear2;
+                    self.intersect_pair::<ANY>(b, lanes, r, &tr, tmax)
+                } else {
+                    prim_bits &= !clear1;
+                    self.intersect_block(b, lanes & 0xf, r, &tr, tmax)
+                };
+                if let Some((l, t, b1, b2)) = hit {
                     best = Some((first + l, t, b1, b2));
                     if ANY {
                         return best;
@@ -543,11 +599,18 @@ struct Group {
     bits: u32,
 }
 
-/// Whether the AVX2 + FMA node test can run on this CPU.
+/// Whether the AVX2 traversal can run on this CPU (AVX2, FMA, and the bit
+/// instructions it is compiled for, which all AVX2 CPUs have).
 fn avx2_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        use std::arch::is_x86_feature_detected as has;
+        has!("avx2")
+            && has!("fma")
+            && has!("popcnt")
+            && has!("lzcnt")
+            && has!("bmi1")
+            && has!("bmi2")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -1085,6 +1148,199 @@ mod triangles {
     #[cfg(target_arch = "x86_64")]
     pub(super) use sse::{TriRay, block};
 
+    /// Two adjacent blocks in one 8-lane AVX2 vector: lanes 0..4 are the
+    /// first block's, lanes 4..8 the second's. Each of the 9 vertex
+    /// coordinates is one 256-bit vector made of the two blocks' 128-bit rows
+    /// (`v[vertex][axis]`), and every operation of `sse::block` is done
+    /// once on 8 lanes instead of twice on 4: the same `f32` operations (no
+    /// fused multiply-adds), hence the same bits per lane.
+    #[cfg(target_arch = "x86_64")]
+    pub(super) mod avx2 {
+        use std::arch::x86_64::*;
+
+        use super::sse::{TriRay, block};
+        use super::{Block, PreparedRay};
+        use crate::intersect::gamma;
+
+        /// Block `a`, then block `b` with `tmax` lowered to `a`'s hit: the
+        /// exact sequence of the 4-lane traversal, for a pair where an active
+        /// lane needs the scalar fallback (an edge function exactly 0).
+        #[cold]
+        #[inline(never)]
+        fn sequential(
+            a: &Block,
+            b: &Block,
+            lanes: u32,
+            r: &PreparedRay,
+            tmax: f32,
+        ) -> Option<(u32, f32, f32, f32)> {
+            // Rebuilt here (cheap, and rare) rather than passed: the caller
+            // keeps its copy in registers.
+            let tr = &TriRay::new(r);
+            let first = block(a, lanes & 0xf, r, tr, tmax);
+            let tmax = first.map_or(tmax, |h| h.1);
+            match block(b, lanes >> 4, r, tr, tmax) {
+                Some((l, t, b1, b2)) => Some((l + 4, t, b1, b2)),
+                None => first,
+            }
+        }
+
+        /// The nearest hit `(lane, t, b1, b2)` among `lanes` (8 bits; lane
+        /// `l < 4` is lane `l` of `a`, lane `l ≥ 4` lane `l − 4` of `b`), as
+        /// `block(a)` then `block(b)` with `tmax` lowered to `a`'s hit (ties:
+        /// the lowest lane). With `ANY`, some hit (whichever), or `None`
+        /// exactly when that sequence finds none.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 and FMA.
+        #[target_feature(enable = "avx2,fma")]
+        #[inline]
+        pub(in super::super) unsafe fn pair<const ANY: bool>(
+            a: &Block,
+            b: &Block,
+            lanes: u32,
+            r: &PreparedRay,
+            tr: &TriRay,
+            tmax: f32,
+        ) -> Option<(u32, f32, f32, f32)> {
+            // SAFETY: `Block` is 16-aligned; AVX2 is the caller's contract.
+            unsafe {
+                let (kx, ky, kz) = (r.kx.min(2), r.ky.min(2), r.kz.min(2));
+                // Row `v[vertex][k]` of `a` in the low half, of `b` in the high.
+                let v = |vertex: usize, k: usize| {
+                    _mm256_set_m128(
+                        _mm_load_ps(b.v[vertex][k].as_ptr()),
+                        _mm_load_ps(a.v[vertex][k].as_ptr()),
+                    )
+                };
+                let bc = |x: __m128| _mm256_broadcastss_ps(x);
+                let (okx, oky, okz) = (bc(tr.okx), bc(tr.oky), bc(tr.okz));
+                let (sx, sy, sz) = (bc(tr.sx), bc(tr.sy), bc(tr.sz));
+                let (sub, mul, add) = (
+                    |a, b| _mm256_sub_ps(a, b),
+                    |a, b| _mm256_mul_ps(a, b),
+                    |a, b| _mm256_add_ps(a, b),
+                );
+                // Ordered, quiet comparisons: the results of SSE's
+                // cmpeq/cmplt/cmpgt (false for NaN).
+                let (eq, lt, gt) = (
+                    |a, b| _mm256_cmp_ps::<_CMP_EQ_OQ>(a, b),
+                    |a, b| _mm256_cmp_ps::<_CMP_LT_OQ>(a, b),
+                    |a, b| _mm256_cmp_ps::<_CMP_GT_OQ>(a, b),
+                );
+                let (and, or) = (|a, b| _mm256_and_ps(a, b), |a, b| _mm256_or_ps(a, b));
+                let bits = |x| _mm256_movemask_ps(x) as u32;
+                let a_z = sub(v(0, kz), okz);
+                let b_z = sub(v(1, kz), okz);
+                let c_z = sub(v(2, kz), okz);
+                let ax = sub(sub(v(0, kx), okx), mul(sx, a_z));
+                let ay = sub(sub(v(0, ky), oky), mul(sy, a_z));
+                let bx = sub(sub(v(1, kx), okx), mul(sx, b_z));
+                let by = sub(sub(v(1, ky), oky), mul(sy, b_z));
+                let cx = sub(sub(v(2, kx), okx), mul(sx, c_z));
+                let cy = sub(sub(v(2, ky), oky), mul(sy, c_z));
+                let u = sub(mul(cx, by), mul(cy, bx));
+                let w1 = sub(mul(ax, cy), mul(ay, cx));
+                let w2 = sub(mul(bx, ay), mul(by, ax));
+                let z = _mm256_setzero_ps();
+                if bits(or(or(eq(u, z), eq(w1, z)), eq(w2, z))) & lanes != 0 {
+                    return sequential(a, b, lanes, r, tmax);
+                }
+                let pos = and(and(gt(u, z), gt(w1, z)), gt(w2, z));
+                let neg = and(and(lt(u, z), lt(w1, z)), lt(w2, z));
+                let mut m = bits(or(pos, neg)) & lanes;
+                if m == 0 {
+                    return None;
+                }
+                let det = add(add(u, w1), w2);
+                let az = mul(sz, a_z);
+                let bz = mul(sz, b_z);
+                let cz = mul(sz, c_z);
+                let ts = add(add(mul(u, az), mul(w1, bz)), mul(w2, cz));
+                let same_sign = or(and(gt(det, z), gt(ts, z)), and(lt(det, z), lt(ts, z)));
+                let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+                let abs = |x| _mm256_and_ps(x, abs_mask);
+                let tmax8 = _mm256_set1_ps(tmax);
+                let (abs_t, abs_det) = (abs(ts), abs(det));
+                m &= bits(and(same_sign, lt(abs_t, mul(tmax8, abs_det))));
+                if m == 0 {
+                    return None;
+                }
+                // Conservative t > 0, as `triangle_finish`.
+                let max3 = |a, b, c| _mm256_max_ps(_mm256_max_ps(abs(a), abs(b)), abs(c));
+                let max_zt = max3(az, bz, cz);
+                let max_z = max3(a_z, b_z, c_z);
+                let max_xt = max3(ax, bx, cx);
+                let max_yt = max3(ay, by, cy);
+                let g = |n| _mm256_set1_ps(gamma(n));
+                let delta_z = mul(g(3), max_zt);
+                let delta_x = mul(g(5), add(max_xt, max_z));
+                let delta_y = mul(g(5), add(max_yt, max_z));
+                let delta_e = mul(
+                    _mm256_set1_ps(2.0),
+                    add(
+                        add(mul(mul(g(2), max_xt), max_yt), mul(delta_y, max_xt)),
+                        mul(delta_x, max_yt),
+                    ),
+                );
+                let max_e = max3(u, w1, w2);
+                let delta_t_det = mul(
+                    _mm256_set1_ps(3.0),
+                    add(
+                        add(mul(mul(g(3), max_e), max_zt), mul(delta_e, max_zt)),
+                        mul(delta_z, max_e),
+                    ),
+                );
+                m &= bits(gt(abs_t, delta_t_det));
+                if m == 0 {
+                    return None;
+                }
+                let rcp = _mm256_div_ps(_mm256_set1_ps(1.0), det);
+                let t = mul(ts, rcp);
+                m &= bits(lt(t, tmax8));
+                if m == 0 {
+                    return None;
+                }
+                let lane = |x: __m256, l: u32| -> f32 {
+                    std::mem::transmute::<__m256, [f32; 8]>(x)[l as usize]
+                };
+                if ANY {
+                    // Any hit will do (the 4-lane sequence also finds one).
+                    let l = m.trailing_zeros();
+                    return Some((l, lane(t, l), 0.0, 0.0));
+                }
+                if m & 0xf != 0 && m > 0xf {
+                    // `b` is tested with `tmax` lowered to `a`'s nearest hit
+                    // `t1`: redo its two `tmax` tests with `t1` (the rest of
+                    // the test does not depend on `tmax`).
+                    let mut ma = m & 0xf;
+                    let mut t1 = f32::INFINITY;
+                    while ma != 0 {
+                        t1 = t1.min(lane(t, ma.trailing_zeros()));
+                        ma &= ma - 1;
+                    }
+                    let t1v = _mm256_set1_ps(t1);
+                    m &= bits(and(lt(abs_t, mul(t1v, abs_det)), lt(t, t1v))) | 0xf;
+                }
+                let mut best = m.trailing_zeros();
+                let mut rest = m & (m - 1);
+                while rest != 0 {
+                    let l = rest.trailing_zeros();
+                    rest &= rest - 1;
+                    if lane(t, l) < lane(t, best) {
+                        best = l;
+                    }
+                }
+                Some((
+                    best,
+                    lane(t, best),
+                    lane(mul(w1, rcp), best),
+                    lane(mul(w2, rcp), best),
+                ))
+            }
+        }
+    }
+
     #[cfg(target_arch = "x86_64")]
     mod sse {
         use std::arch::x86_64::*;
@@ -1094,12 +1350,12 @@ mod triangles {
 
         /// The per-ray constants of the test, broadcast.
         pub(in super::super) struct TriRay {
-            okx: __m128,
-            oky: __m128,
-            okz: __m128,
-            sx: __m128,
-            sy: __m128,
-            sz: __m128,
+            pub(super) okx: __m128,
+            pub(super) oky: __m128,
+            pub(super) okz: __m128,
+            pub(super) sx: __m128,
+            pub(super) sy: __m128,
+            pub(super) sz: __m128,
         }
 
         impl TriRay {
@@ -1709,6 +1965,63 @@ mod tests {
                     heap.capacity() <= bvh.depth().max(4),
                     "stack grew beyond the depth"
                 );
+            }
+        }
+    }
+
+    /// The AVX2 traversal (8-lane tests of two blocks at once) and the SSE2
+    /// one (one block at a time) give the same hits to the bit: same
+    /// primitive, t and barycentrics, and the same occlusion answers, on a
+    /// dense mesh (many leaves over two blocks), with rays through its
+    /// vertices and edges (the exact-zero edge fallback) and random rays,
+    /// and on a soup of triangles, spheres and disks.
+    #[test]
+    fn avx2_and_sse2_hits_are_bit_identical() {
+        let bits =
+            |h: Option<Hit>| h.map(|h| (h.prim, h.t.to_bits(), h.b1.to_bits(), h.b2.to_bits()));
+        let mut rng = Rng(23);
+        let n = 48;
+        let rot = rng.rotation();
+        let mut verts = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let z = rng.range(-0.3, 0.3);
+                verts.push((rot * DVec3::new(i as f64, j as f64, z)).as_vec3());
+            }
+        }
+        let v = |i: usize, j: usize| verts[j * (n + 1) + i];
+        let mut mesh = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                mesh.push(tri(v(i, j), v(i + 1, j), v(i + 1, j + 1)));
+                mesh.push(tri(v(i, j), v(i + 1, j + 1), v(i, j + 1)));
+            }
+        }
+        let soup = random_scene(&mut rng, 3000, 10.0, DVec3::ZERO);
+        for prims in [&mesh, &soup] {
+            let bvh = Bvh::build(prims);
+            for k in 0..30000 {
+                let ray = if std::ptr::eq(prims, &mesh) && k % 2 == 0 {
+                    let (i, j) = (
+                        (rng.u64() % n as u64) as usize,
+                        (rng.u64() % n as u64) as usize,
+                    );
+                    let target = match k % 3 {
+                        0 => v(i, j),
+                        1 => 0.5 * (v(i, j) + v(i + 1, j)),
+                        _ => 0.5 * (v(i, j) + v(i + 1, j + 1)),
+                    };
+                    let o = (target.as_dvec3() + rng.unit() * rng.log_range(0.5, 100.0)).as_vec3();
+                    Ray::infinite(o, target - o)
+                } else {
+                    random_ray(&mut rng, prims, 10.0, DVec3::ZERO)
+                };
+                assert_eq!(
+                    bits(bvh.closest_hit(&ray)),
+                    bits(closest_hit_sse(&bvh, &ray)),
+                    "ray {ray:?}"
+                );
+                assert_eq!(bvh.occluded(&ray), occluded_sse(&bvh, &ray), "ray {ray:?}");
             }
         }
     }

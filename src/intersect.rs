@@ -184,8 +184,9 @@ impl PreparedRay {
         // Arrays, not `Vec3`'s indexing (a branch per access on this
         // unpredictable axis choice).
         let (oa, da) = (o.to_array(), d.to_array());
-        let mut kx = [1, 2, 0][kz];
-        let mut ky = [2, 0, 1][kz];
+        // kx = (kz + 1) mod 3, ky = (kz + 2) mod 3, without a table in memory.
+        let mut kx = if kz == 2 { 0 } else { kz + 1 };
+        let mut ky = if kz == 0 { 2 } else { kz - 1 };
         if da[kz] < 0.0 {
             std::mem::swap(&mut kx, &mut ky);
         }
