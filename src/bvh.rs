@@ -109,8 +109,7 @@ use obvhs::{
 };
 
 use crate::intersect::{
-    Hit, PreparedRay, Primitive, Ray, intersect_disk, intersect_sphere, intersect_triangle,
-    primitive_bounds,
+    Hit, PreparedRay, Primitive, Ray, disk, intersect_triangle, primitive_bounds, sphere,
 };
 
 /// Trees at most this deep (node levels, root = 1) use the fixed stack.
@@ -342,28 +341,26 @@ impl Bvh {
                 tmax,
             )
         } else {
-            self.intersect_other(b, l, r, tmax)
+            self.intersect_other(b, l, &Ray::new(r.origin, r.dir, r.tmax), tmax)
         }
     }
 
-    /// A sphere or disk slot (block `b`, lane `l`).
+    /// A sphere or disk slot (block `b`, lane `l`). Takes the plain ray (its
+    /// origin and direction are all these tests read), so that the
+    /// traversal's [`PreparedRay`] can stay in registers.
     #[inline(never)]
-    fn intersect_other(
-        &self,
-        b: usize,
-        l: usize,
-        r: &PreparedRay,
-        tmax: f32,
-    ) -> Option<(f32, f32, f32)> {
+    fn intersect_other(&self, b: usize, l: usize, ray: &Ray, tmax: f32) -> Option<(f32, f32, f32)> {
         let v = &self.blocks[b].v;
+        let (o, d) = (ray.origin, ray.dir);
         let t = match ((self.kinds[b] >> (2 * l)) & 3) as u32 {
-            KIND_SPHERE => intersect_sphere(
-                r,
+            KIND_SPHERE => sphere(
+                o,
+                d,
                 Vec3::new(v[0][0][l], v[0][1][l], v[0][2][l]),
                 v[1][0][l],
                 tmax,
             ),
-            KIND_DISK => intersect_disk(r, &self.disks[v[1][0][l] as usize], tmax),
+            KIND_DISK => disk(o, d, &self.disks[v[1][0][l] as usize], tmax),
             _ => unreachable!("not a sphere or disk"),
         };
         t.map(|t| (t, 0.0, 0.0))
@@ -376,6 +373,7 @@ impl Bvh {
         &self,
         b: usize,
         mut lanes: u32,
+        ray: &Ray,
         r: &PreparedRay,
         tr: &triangles::TriRay,
         mut tmax: f32,
@@ -392,14 +390,14 @@ impl Bvh {
             while o != 0 {
                 let l = o.trailing_zeros();
                 o &= o - 1;
-                if let Some((t, b1, b2)) = self.intersect_other(b, l as usize, r, tmax) {
+                if let Some((t, b1, b2)) = self.intersect_other(b, l as usize, ray, tmax) {
                     best = Some((l, t, b1, b2));
                     tmax = t;
                 }
             }
         }
         if lanes != 0
-            && let Some(h) = triangles::block(&self.blocks[b], lanes, r, tr, tmax)
+            && let Some(h) = triangles::block(&self.blocks[b], lanes, ray, r, tr, tmax)
         {
             best = Some(h);
         }
@@ -423,6 +421,7 @@ impl Bvh {
         &self,
         b: usize,
         lanes: u32,
+        ray: &Ray,
         r: &PreparedRay,
         tr: &triangles::TriRay,
         tmax: f32,
@@ -432,11 +431,11 @@ impl Bvh {
             let pair = &self.blocks[b..b + 2];
             // SAFETY: only reached from `traverse_avx2`, i.e. where the CPU
             // has AVX2 and FMA.
-            unsafe { triangles::avx2::pair::<ANY>(&pair[0], &pair[1], lanes, r, tr, tmax) }
+            unsafe { triangles::avx2::pair::<ANY>(&pair[0], &pair[1], lanes, ray, r, tr, tmax) }
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
-            let _ = (b, lanes, r, tr, tmax);
+            let _ = (b, lanes, ray, r, tr, tmax);
             unreachable!("no AVX2 traversal off x86_64")
         }
     }
@@ -473,19 +472,24 @@ impl Bvh {
         ray: &Ray,
     ) -> Option<(u32, f32, f32, f32)> {
         let r = PreparedRay::new(ray)?;
-        self.traverse_stack::<ANY, AVX2>(&r)
+        self.traverse_stack::<ANY, AVX2>(ray, &r)
     }
 
+    /// `r` is `PreparedRay::new(ray)`. The rare paths (the deep-tree stack,
+    /// spheres and disks, the exact-zero triangle fallback) take `ray`, which
+    /// is in memory anyway, and prepare it again if they need to: were they
+    /// handed `r`, it would have to be stored for every ray.
     #[inline(always)]
     fn traverse_stack<const ANY: bool, const AVX2: bool>(
         &self,
+        ray: &Ray,
         r: &PreparedRay,
     ) -> Option<(u32, f32, f32, f32)> {
         if self.depth <= FIXED_STACK_DEPTH {
             let mut stack = FixedStack::new();
-            self.traverse_with::<ANY, AVX2, _>(r, &mut stack)
+            self.traverse_with::<ANY, AVX2, _>(ray, r, &mut stack)
         } else {
-            self.traverse_deep::<ANY, AVX2>(r)
+            self.traverse_deep::<ANY, AVX2>(ray)
         }
     }
 
@@ -493,15 +497,17 @@ impl Bvh {
     #[inline(never)]
     fn traverse_deep<const ANY: bool, const AVX2: bool>(
         &self,
-        r: &PreparedRay,
+        ray: &Ray,
     ) -> Option<(u32, f32, f32, f32)> {
+        let r = PreparedRay::new(ray)?;
         let mut stack: Vec<Group> = Vec::with_capacity(self.depth);
-        self.traverse_with::<ANY, AVX2, _>(r, &mut stack)
+        self.traverse_with::<ANY, AVX2, _>(ray, &r, &mut stack)
     }
 
     #[inline(always)]
     fn traverse_with<const ANY: bool, const AVX2: bool, S: TraversalStack>(
         &self,
+        ray: &Ray,
         r: &PreparedRay,
         stack: &mut S,
     ) -> Option<(u32, f32, f32, f32)> {
@@ -545,10 +551,10 @@ impl Bvh {
                 // tested at once (8 lanes); otherwise one block (4 lanes).
                 let hit = if AVX2 && lanes > 0xf && self.triangles_only(b, 2) {
                     prim_bits &= !clear2;
-                    self.intersect_pair::<ANY>(b, lanes, r, &tr, tmax)
+                    self.intersect_pair::<ANY>(b, lanes, ray, r, &tr, tmax)
                 } else {
                     prim_bits &= !clear1;
-                    self.intersect_block(b, lanes & 0xf, r, &tr, tmax)
+                    self.intersect_block(b, lanes & 0xf, ray, r, &tr, tmax)
                 };
                 if let Some((l, t, b1, b2)) = hit {
                     best = Some((first + l, t, b1, b2));
@@ -1097,7 +1103,7 @@ mod avx2 {
 /// which also handles (per lane) a block where an active lane has an edge
 /// function exactly 0 (the `f64` fallback and the tie break).
 mod triangles {
-    use super::{Block, PreparedRay, intersect_triangle};
+    use super::{Block, PreparedRay, Ray, intersect_triangle};
 
     /// The scalar test on the `lanes` of a block, nearest first-found.
     #[cold]
@@ -1122,6 +1128,20 @@ mod triangles {
         best
     }
 
+    /// `block_scalar` for the plain ray, prepared here (the rare fallback of
+    /// the SIMD tests, which keep their `PreparedRay` in registers).
+    #[cfg(target_arch = "x86_64")]
+    #[cold]
+    #[inline(never)]
+    fn block_scalar_ray(
+        blk: &Block,
+        lanes: u32,
+        ray: &Ray,
+        tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        block_scalar(blk, lanes, &PreparedRay::new(ray)?, tmax)
+    }
+
     #[cfg(not(target_arch = "x86_64"))]
     pub(super) struct TriRay;
 
@@ -1138,6 +1158,7 @@ mod triangles {
     pub(super) fn block(
         blk: &Block,
         lanes: u32,
+        _: &Ray,
         r: &PreparedRay,
         _: &TriRay,
         tmax: f32,
@@ -1159,7 +1180,7 @@ mod triangles {
         use std::arch::x86_64::*;
 
         use super::sse::{TriRay, block};
-        use super::{Block, PreparedRay};
+        use super::{Block, PreparedRay, Ray};
         use crate::intersect::gamma;
 
         /// Block `a`, then block `b` with `tmax` lowered to `a`'s hit: the
@@ -1171,15 +1192,16 @@ mod triangles {
             a: &Block,
             b: &Block,
             lanes: u32,
-            r: &PreparedRay,
+            ray: &Ray,
             tmax: f32,
         ) -> Option<(u32, f32, f32, f32)> {
-            // Rebuilt here (cheap, and rare) rather than passed: the caller
-            // keeps its copy in registers.
+            // Prepared here (rare) rather than passed: the caller keeps its
+            // copies in registers.
+            let r = &PreparedRay::new(ray)?;
             let tr = &TriRay::new(r);
-            let first = block(a, lanes & 0xf, r, tr, tmax);
+            let first = block(a, lanes & 0xf, ray, r, tr, tmax);
             let tmax = first.map_or(tmax, |h| h.1);
-            match block(b, lanes >> 4, r, tr, tmax) {
+            match block(b, lanes >> 4, ray, r, tr, tmax) {
                 Some((l, t, b1, b2)) => Some((l + 4, t, b1, b2)),
                 None => first,
             }
@@ -1192,13 +1214,15 @@ mod triangles {
         /// exactly when that sequence finds none.
         ///
         /// # Safety
-        /// The CPU must have AVX2 and FMA.
-        #[target_feature(enable = "avx2,fma")]
-        #[inline]
+        /// The CPU must have AVX2 and FMA. Not a `target_feature` function
+        /// but always inlined, into `traverse_avx2` (which has the features):
+        /// as a call it would force the ray's constants through memory.
+        #[inline(always)]
         pub(in super::super) unsafe fn pair<const ANY: bool>(
             a: &Block,
             b: &Block,
             lanes: u32,
+            ray: &Ray,
             r: &PreparedRay,
             tr: &TriRay,
             tmax: f32,
@@ -1244,7 +1268,7 @@ mod triangles {
                 let w2 = sub(mul(bx, ay), mul(by, ax));
                 let z = _mm256_setzero_ps();
                 if bits(or(or(eq(u, z), eq(w1, z)), eq(w2, z))) & lanes != 0 {
-                    return sequential(a, b, lanes, r, tmax);
+                    return sequential(a, b, lanes, ray, tmax);
                 }
                 let pos = and(and(gt(u, z), gt(w1, z)), gt(w2, z));
                 let neg = and(and(lt(u, z), lt(w1, z)), lt(w2, z));
@@ -1345,7 +1369,7 @@ mod triangles {
     mod sse {
         use std::arch::x86_64::*;
 
-        use super::{Block, PreparedRay, block_scalar};
+        use super::{Block, PreparedRay, Ray, block_scalar_ray};
         use crate::intersect::gamma;
 
         /// The per-ray constants of the test, broadcast.
@@ -1381,6 +1405,7 @@ mod triangles {
         pub(in super::super) fn block(
             blk: &Block,
             lanes: u32,
+            ray: &Ray,
             r: &PreparedRay,
             tr: &TriRay,
             tmax: f32,
@@ -1412,7 +1437,7 @@ mod triangles {
                     _mm_cmpeq_ps(w2, z),
                 );
                 if _mm_movemask_ps(zero) as u32 & lanes != 0 {
-                    return block_scalar(blk, lanes, r, tmax);
+                    return block_scalar_ray(blk, lanes, ray, tmax);
                 }
                 let pos = _mm_and_ps(
                     _mm_and_ps(_mm_cmpgt_ps(u, z), _mm_cmpgt_ps(w1, z)),
@@ -1520,7 +1545,7 @@ mod tests {
         if bvh.cwbvh.nodes.is_empty() {
             return None;
         }
-        let (slot, t, b1, b2) = bvh.traverse_stack::<false, false>(&r)?;
+        let (slot, t, b1, b2) = bvh.traverse_stack::<false, false>(ray, &r)?;
         Some(Hit {
             t,
             prim: bvh.cwbvh.primitive_indices[slot as usize],
@@ -1531,7 +1556,7 @@ mod tests {
 
     fn occluded_sse(bvh: &Bvh, ray: &Ray) -> bool {
         PreparedRay::new(ray).is_some_and(|r| {
-            !bvh.cwbvh.nodes.is_empty() && bvh.traverse_stack::<true, false>(&r).is_some()
+            !bvh.cwbvh.nodes.is_empty() && bvh.traverse_stack::<true, false>(ray, &r).is_some()
         })
     }
 
@@ -1960,7 +1985,10 @@ mod tests {
             if let Some(r) = PreparedRay::new(&ray) {
                 let mut heap: Vec<Group> = Vec::new();
                 let fixed = bvh.traverse::<false>(&ray);
-                assert_eq!(bvh.traverse_with::<false, false, _>(&r, &mut heap), fixed);
+                assert_eq!(
+                    bvh.traverse_with::<false, false, _>(&ray, &r, &mut heap),
+                    fixed
+                );
                 assert!(
                     heap.capacity() <= bvh.depth().max(4),
                     "stack grew beyond the depth"

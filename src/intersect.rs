@@ -391,8 +391,15 @@ fn triangle_finish(
 /// far side.
 #[inline]
 pub fn intersect_sphere(r: &PreparedRay, center: Vec3, radius: f32, tmax: f32) -> Option<f32> {
-    let d = r.dir.as_dvec3();
-    let f = r.origin.as_dvec3() - center.as_dvec3();
+    sphere(r.origin, r.dir, center, radius, tmax)
+}
+
+/// [`intersect_sphere`] for the ray `origin + t·dir` (all it reads of the
+/// prepared ray).
+#[inline]
+pub(crate) fn sphere(origin: Vec3, dir: Vec3, center: Vec3, radius: f32, tmax: f32) -> Option<f32> {
+    let d = dir.as_dvec3();
+    let f = origin.as_dvec3() - center.as_dvec3();
     let rr = radius as f64 * radius as f64;
     let a = d.dot(d);
     let bh = -f.dot(d); // b' = −f·d: the roots are (b' ± √(b'² − a·c)) / a
@@ -420,9 +427,16 @@ pub fn intersect_sphere(r: &PreparedRay, center: Vec3, radius: f32, tmax: f32) -
 /// if `x² + y² ≤ 1`. In `f64`; `to_local` is read as an affine map.
 #[inline]
 pub fn intersect_disk(r: &PreparedRay, to_local: &Mat4, tmax: f32) -> Option<f32> {
+    disk(r.origin, r.dir, to_local, tmax)
+}
+
+/// [`intersect_disk`] for the ray `origin + t·dir` (all it reads of the
+/// prepared ray).
+#[inline]
+pub(crate) fn disk(origin: Vec3, dir: Vec3, to_local: &Mat4, tmax: f32) -> Option<f32> {
     let m = to_local.as_dmat4();
-    let o = m.transform_point3(r.origin.as_dvec3());
-    let d = m.transform_vector3(r.dir.as_dvec3());
+    let o = m.transform_point3(origin.as_dvec3());
+    let d = m.transform_vector3(dir.as_dvec3());
     let t = -o.z / d.z; // ±∞ or NaN when parallel: refused below
     let t32 = t as f32;
     if !(t32 > 0.0 && t32 < tmax) {
