@@ -776,7 +776,10 @@ mod scalar {
         let p = node.p.to_array();
         let e = node.e.map(|e| f32::from_bits((e as u32) << 23));
         let d = [0, 1, 2].map(|k| (p[k] - o[k]).abs() + e[k] * 256.0);
-        d[0].max(d[1]).max(d[2])
+        // Not NaN (finite `o` and `p`), so a plain `maxss` will do: the
+        // NaN-aware `f32::max` costs two more instructions per operand.
+        let max = |a: f32, b: f32| if a > b { a } else { b };
+        max(max(d[0], d[1]), d[2])
     }
 
     /// obvhs's hit mask: inner children at `24 + (slot ^ octant)`, leaf

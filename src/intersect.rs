@@ -170,7 +170,12 @@ impl PreparedRay {
     #[inline(always)]
     pub fn new(ray: &Ray) -> Option<PreparedRay> {
         let (o, d) = (ray.origin, ray.dir);
-        if !(ray.tmax > 0.0) || !o.is_finite() || !d.is_finite() || d == Vec3::ZERO {
+        // `x − x` is 0 exactly for finite `x` and NaN for ±∞ and NaN, so the
+        // sum below is 0 iff all six coordinates are finite (one comparison
+        // of the sum instead of six finiteness tests and their branches).
+        #[allow(clippy::eq_op)] // `x − x` on purpose: the finiteness test
+        let finite = (o - o) + (d - d) == Vec3::ZERO;
+        if !(ray.tmax > 0.0) || !finite || d == Vec3::ZERO {
             return None;
         }
         let ad = d.abs();
@@ -1094,6 +1099,26 @@ pub(crate) mod tests {
         let (lo, hi) = primitive_bounds(&disk[0]).unwrap();
         assert!((lo - Vec3::new(-2.0, -0.5, 3.0)).abs().max_element() < 1e-5);
         assert!((hi - Vec3::new(2.0, 0.5, 3.0)).abs().max_element() < 1e-5);
+    }
+
+    /// Rays with a non-finite coordinate, a zero direction or `tmax ≤ 0` (or
+    /// NaN) are refused; the largest finite ones are not.
+    #[test]
+    fn prepared_ray_refuses_non_finite_rays() {
+        let ok = |o: Vec3, d: Vec3, tmax: f32| PreparedRay::new(&Ray::new(o, d, tmax)).is_some();
+        let (o, d) = (Vec3::new(1.0, -2.0, 3.0), Vec3::new(0.5, 0.0, -1.0));
+        assert!(ok(o, d, 1.0) && ok(o, d, f32::INFINITY));
+        assert!(ok(Vec3::splat(f32::MAX), Vec3::splat(-f32::MAX), 1.0));
+        assert!(!ok(o, d, 0.0) && !ok(o, d, -1.0) && !ok(o, d, f32::NAN));
+        assert!(!ok(o, Vec3::ZERO, 1.0) && !ok(o, -Vec3::ZERO, 1.0));
+        for bad in [f32::INFINITY, f32::NEG_INFINITY, f32::NAN] {
+            for k in 0..3 {
+                let (mut ob, mut db) = (o, d);
+                ob[k] = bad;
+                db[k] = bad;
+                assert!(!ok(ob, d, 1.0) && !ok(o, db, 1.0), "{bad} at {k}");
+            }
+        }
     }
 
     #[test]
