@@ -575,7 +575,10 @@ impl Bvh {
                 // the inner children before it (imask is in the low byte).
                 let slot_index = (child_bit - 24) ^ (oct_inv4 & 0xff);
                 let relative = (bits & !(u32::MAX << slot_index)).count_ones();
-                let node = &nodes[(group.base + relative) as usize];
+                // SAFETY: this is `child_node_index` of a child of a node
+                // reached from the root, and `tree_depth` (run by `build`, the
+                // tree is never changed after) indexed all of those, checked.
+                let node = unsafe { nodes.get_unchecked((group.base + relative) as usize) };
                 let hits = node_hits::<AVX2>(node, &nr, oct_inv4, tmax);
                 group = Group {
                     base: node.child_base_idx,
@@ -642,6 +645,8 @@ fn node_hits<const AVX2: bool>(
 }
 
 /// Node levels on the longest path from the root (iterative: no recursion).
+/// Indexes (with bounds checks) every child of every node reached from the
+/// root: the traversal relies on it to skip its own.
 fn tree_depth(bvh: &CwBvh) -> usize {
     if bvh.nodes.is_empty() {
         return 0;
