@@ -109,8 +109,7 @@ use obvhs::{
 };
 
 use crate::intersect::{
-    Hit, PreparedRay, Primitive, Ray, intersect_disk, intersect_sphere, intersect_triangle,
-    primitive_bounds,
+    Hit, PreparedRay, Primitive, Ray, disk, intersect_triangle, primitive_bounds, sphere,
 };
 
 /// Trees at most this deep (node levels, root = 1) use the fixed stack.
@@ -342,28 +341,26 @@ impl Bvh {
                 tmax,
             )
         } else {
-            self.intersect_other(b, l, r, tmax)
+            self.intersect_other(b, l, &Ray::new(r.origin, r.dir, r.tmax), tmax)
         }
     }
 
-    /// A sphere or disk slot (block `b`, lane `l`).
+    /// A sphere or disk slot (block `b`, lane `l`). Takes the plain ray (its
+    /// origin and direction are all these tests read), so that the
+    /// traversal's [`PreparedRay`] can stay in registers.
     #[inline(never)]
-    fn intersect_other(
-        &self,
-        b: usize,
-        l: usize,
-        r: &PreparedRay,
-        tmax: f32,
-    ) -> Option<(f32, f32, f32)> {
+    fn intersect_other(&self, b: usize, l: usize, ray: &Ray, tmax: f32) -> Option<(f32, f32, f32)> {
         let v = &self.blocks[b].v;
+        let (o, d) = (ray.origin, ray.dir);
         let t = match ((self.kinds[b] >> (2 * l)) & 3) as u32 {
-            KIND_SPHERE => intersect_sphere(
-                r,
+            KIND_SPHERE => sphere(
+                o,
+                d,
                 Vec3::new(v[0][0][l], v[0][1][l], v[0][2][l]),
                 v[1][0][l],
                 tmax,
             ),
-            KIND_DISK => intersect_disk(r, &self.disks[v[1][0][l] as usize], tmax),
+            KIND_DISK => disk(o, d, &self.disks[v[1][0][l] as usize], tmax),
             _ => unreachable!("not a sphere or disk"),
         };
         t.map(|t| (t, 0.0, 0.0))
@@ -376,6 +373,7 @@ impl Bvh {
         &self,
         b: usize,
         mut lanes: u32,
+        ray: &Ray,
         r: &PreparedRay,
         tr: &triangles::TriRay,
         mut tmax: f32,
@@ -392,18 +390,54 @@ impl Bvh {
             while o != 0 {
                 let l = o.trailing_zeros();
                 o &= o - 1;
-                if let Some((t, b1, b2)) = self.intersect_other(b, l as usize, r, tmax) {
+                if let Some((t, b1, b2)) = self.intersect_other(b, l as usize, ray, tmax) {
                     best = Some((l, t, b1, b2));
                     tmax = t;
                 }
             }
         }
         if lanes != 0
-            && let Some(h) = triangles::block(&self.blocks[b], lanes, r, tr, tmax)
+            && let Some(h) = triangles::block(&self.blocks[b], lanes, ray, r, tr, tmax)
         {
             best = Some(h);
         }
         best
+    }
+
+    /// Whether the `n` blocks from block `b` hold only triangles.
+    #[inline(always)]
+    fn triangles_only(&self, b: usize, n: usize) -> bool {
+        !self.has_others || self.kinds[b..b + n].iter().all(|&k| k == 0)
+    }
+
+    /// The closest hit `(lane, t, b1, b2)` with `t < tmax` among the `lanes`
+    /// (8-bit mask: bits 0..4 block `b`, bits 4..8 block `b + 1`) of two
+    /// blocks of triangles, tested in one 8-lane AVX2 vector. The same result
+    /// as `intersect_block` on block `b`, then on block `b + 1` with `tmax`
+    /// lowered to the first one's hit (the first one's hit wins ties).
+    /// Only called from the AVX2 traversal.
+    #[inline(always)]
+    fn intersect_pair<const ANY: bool>(
+        &self,
+        b: usize,
+        lanes: u32,
+        ray: &Ray,
+        r: &PreparedRay,
+        tr: &triangles::TriRay,
+        tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let pair = &self.blocks[b..b + 2];
+            // SAFETY: only reached from `traverse_avx2`, i.e. where the CPU
+            // has AVX2 and FMA.
+            unsafe { triangles::avx2::pair::<ANY>(&pair[0], &pair[1], lanes, ray, r, tr, tmax) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (b, lanes, ray, r, tr, tmax);
+            unreachable!("no AVX2 traversal off x86_64")
+        }
     }
 
     /// Closest hit (`ANY = false`) or first hit (`ANY = true`) in slot terms.
@@ -414,16 +448,20 @@ impl Bvh {
         }
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
-            // SAFETY: `avx2` is only set when the CPU has AVX2 and FMA.
+            // SAFETY: `avx2` is only set when the CPU has all the features
+            // `traverse_avx2` is compiled for (`avx2_available`).
             return unsafe { self.traverse_avx2::<ANY>(ray) };
         }
         self.traverse_ray::<ANY, false>(ray)
     }
 
     /// The traversal compiled for AVX2 + FMA (everything inlined into it,
-    /// the ray's preparation too: its constants stay in registers).
+    /// the ray's preparation too: its constants stay in registers), and for
+    /// the bit instructions every AVX2 CPU also has (POPCNT, LZCNT, BMI1/2:
+    /// one instruction for the child index's popcount instead of five,
+    /// shifts without moves).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    #[target_feature(enable = "avx2,fma,popcnt,lzcnt,bmi1,bmi2")]
     unsafe fn traverse_avx2<const ANY: bool>(&self, ray: &Ray) -> Option<(u32, f32, f32, f32)> {
         self.traverse_ray::<ANY, true>(ray)
     }
@@ -434,19 +472,24 @@ impl Bvh {
         ray: &Ray,
     ) -> Option<(u32, f32, f32, f32)> {
         let r = PreparedRay::new(ray)?;
-        self.traverse_stack::<ANY, AVX2>(&r)
+        self.traverse_stack::<ANY, AVX2>(ray, &r)
     }
 
+    /// `r` is `PreparedRay::new(ray)`. The rare paths (the deep-tree stack,
+    /// spheres and disks, the exact-zero triangle fallback) take `ray`, which
+    /// is in memory anyway, and prepare it again if they need to: were they
+    /// handed `r`, it would have to be stored for every ray.
     #[inline(always)]
     fn traverse_stack<const ANY: bool, const AVX2: bool>(
         &self,
+        ray: &Ray,
         r: &PreparedRay,
     ) -> Option<(u32, f32, f32, f32)> {
         if self.depth <= FIXED_STACK_DEPTH {
             let mut stack = FixedStack::new();
-            self.traverse_with::<ANY, AVX2, _>(r, &mut stack)
+            self.traverse_with::<ANY, AVX2, _>(ray, r, &mut stack)
         } else {
-            self.traverse_deep::<ANY, AVX2>(r)
+            self.traverse_deep::<ANY, AVX2>(ray)
         }
     }
 
@@ -454,15 +497,17 @@ impl Bvh {
     #[inline(never)]
     fn traverse_deep<const ANY: bool, const AVX2: bool>(
         &self,
-        r: &PreparedRay,
+        ray: &Ray,
     ) -> Option<(u32, f32, f32, f32)> {
+        let r = PreparedRay::new(ray)?;
         let mut stack: Vec<Group> = Vec::with_capacity(self.depth);
-        self.traverse_with::<ANY, AVX2, _>(r, &mut stack)
+        self.traverse_with::<ANY, AVX2, _>(ray, &r, &mut stack)
     }
 
     #[inline(always)]
     fn traverse_with<const ANY: bool, const AVX2: bool, S: TraversalStack>(
         &self,
+        ray: &Ray,
         r: &PreparedRay,
         stack: &mut S,
     ) -> Option<(u32, f32, f32, f32)> {
@@ -483,18 +528,35 @@ impl Bvh {
         let mut prim_bits = 0u32;
         loop {
             while prim_bits != 0 {
-                // The block of the lowest primitive, and its lanes that are hit.
+                // The block of the lowest primitive, and the lanes hit in it
+                // and in the next block (bits 0..4 and 4..8 of `lanes`).
                 let first = (prim_base + prim_bits.trailing_zeros()) & !3;
                 let shift = first as i64 - prim_base as i64; // -3..=23
-                let (lanes, clear) = if shift >= 0 {
-                    ((prim_bits >> shift) & 0xf, 0xfu32 << shift)
+                // `clear1`, `clear2`: the bits of one block, of the two.
+                let (lanes, clear1, clear2) = if shift >= 0 {
+                    (
+                        (prim_bits >> shift) & 0xff,
+                        0xfu32 << shift,
+                        0xffu32 << shift,
+                    )
                 } else {
-                    ((prim_bits << -shift) & 0xf, 0xfu32 >> -shift)
+                    (
+                        (prim_bits << -shift) & 0xff,
+                        0xfu32 >> -shift,
+                        0xffu32 >> -shift,
+                    )
                 };
-                prim_bits &= !clear;
-                if let Some((l, t, b1, b2)) =
-                    self.intersect_block((first / 4) as usize, lanes, r, &tr, tmax)
-                {
+                let b = (first / 4) as usize;
+                // With AVX2, two blocks of triangles that are both hit are
+                // tested at once (8 lanes); otherwise one block (4 lanes).
+                let hit = if AVX2 && lanes > 0xf && self.triangles_only(b, 2) {
+                    prim_bits &= !clear2;
+                    self.intersect_pair::<ANY>(b, lanes, ray, r, &tr, tmax)
+                } else {
+                    prim_bits &= !clear1;
+                    self.intersect_block(b, lanes & 0xf, ray, r, &tr, tmax)
+                };
+                if let Some((l, t, b1, b2)) = hit {
                     best = Some((first + l, t, b1, b2));
                     if ANY {
                         return best;
@@ -513,7 +575,10 @@ impl Bvh {
                 // the inner children before it (imask is in the low byte).
                 let slot_index = (child_bit - 24) ^ (oct_inv4 & 0xff);
                 let relative = (bits & !(u32::MAX << slot_index)).count_ones();
-                let node = &nodes[(group.base + relative) as usize];
+                // SAFETY: this is `child_node_index` of a child of a node
+                // reached from the root, and `tree_depth` (run by `build`, the
+                // tree is never changed after) indexed all of those, checked.
+                let node = unsafe { nodes.get_unchecked((group.base + relative) as usize) };
                 let hits = node_hits::<AVX2>(node, &nr, oct_inv4, tmax);
                 group = Group {
                     base: node.child_base_idx,
@@ -543,11 +608,18 @@ struct Group {
     bits: u32,
 }
 
-/// Whether the AVX2 + FMA node test can run on this CPU.
+/// Whether the AVX2 traversal can run on this CPU (AVX2, FMA, and the bit
+/// instructions it is compiled for, which all AVX2 CPUs have).
 fn avx2_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        use std::arch::is_x86_feature_detected as has;
+        has!("avx2")
+            && has!("fma")
+            && has!("popcnt")
+            && has!("lzcnt")
+            && has!("bmi1")
+            && has!("bmi2")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -573,6 +645,8 @@ fn node_hits<const AVX2: bool>(
 }
 
 /// Node levels on the longest path from the root (iterative: no recursion).
+/// Indexes (with bounds checks) every child of every node reached from the
+/// root: the traversal relies on it to skip its own.
 fn tree_depth(bvh: &CwBvh) -> usize {
     if bvh.nodes.is_empty() {
         return 0;
@@ -707,7 +781,10 @@ mod scalar {
         let p = node.p.to_array();
         let e = node.e.map(|e| f32::from_bits((e as u32) << 23));
         let d = [0, 1, 2].map(|k| (p[k] - o[k]).abs() + e[k] * 256.0);
-        d[0].max(d[1]).max(d[2])
+        // Not NaN (finite `o` and `p`), so a plain `maxss` will do: the
+        // NaN-aware `f32::max` costs two more instructions per operand.
+        let max = |a: f32, b: f32| if a > b { a } else { b };
+        max(max(d[0], d[1]), d[2])
     }
 
     /// obvhs's hit mask: inner children at `24 + (slot ^ octant)`, leaf
@@ -1034,7 +1111,7 @@ mod avx2 {
 /// which also handles (per lane) a block where an active lane has an edge
 /// function exactly 0 (the `f64` fallback and the tie break).
 mod triangles {
-    use super::{Block, PreparedRay, intersect_triangle};
+    use super::{Block, PreparedRay, Ray, intersect_triangle};
 
     /// The scalar test on the `lanes` of a block, nearest first-found.
     #[cold]
@@ -1059,6 +1136,20 @@ mod triangles {
         best
     }
 
+    /// `block_scalar` for the plain ray, prepared here (the rare fallback of
+    /// the SIMD tests, which keep their `PreparedRay` in registers).
+    #[cfg(target_arch = "x86_64")]
+    #[cold]
+    #[inline(never)]
+    fn block_scalar_ray(
+        blk: &Block,
+        lanes: u32,
+        ray: &Ray,
+        tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        block_scalar(blk, lanes, &PreparedRay::new(ray)?, tmax)
+    }
+
     #[cfg(not(target_arch = "x86_64"))]
     pub(super) struct TriRay;
 
@@ -1075,6 +1166,7 @@ mod triangles {
     pub(super) fn block(
         blk: &Block,
         lanes: u32,
+        _: &Ray,
         r: &PreparedRay,
         _: &TriRay,
         tmax: f32,
@@ -1085,21 +1177,217 @@ mod triangles {
     #[cfg(target_arch = "x86_64")]
     pub(super) use sse::{TriRay, block};
 
+    /// Two adjacent blocks in one 8-lane AVX2 vector: lanes 0..4 are the
+    /// first block's, lanes 4..8 the second's. Each of the 9 vertex
+    /// coordinates is one 256-bit vector made of the two blocks' 128-bit rows
+    /// (`v[vertex][axis]`), and every operation of `sse::block` is done
+    /// once on 8 lanes instead of twice on 4: the same `f32` operations (no
+    /// fused multiply-adds), hence the same bits per lane.
+    #[cfg(target_arch = "x86_64")]
+    pub(super) mod avx2 {
+        use std::arch::x86_64::*;
+
+        use super::sse::{TriRay, block};
+        use super::{Block, PreparedRay, Ray};
+        use crate::intersect::gamma;
+
+        /// Block `a`, then block `b` with `tmax` lowered to `a`'s hit: the
+        /// exact sequence of the 4-lane traversal, for a pair where an active
+        /// lane needs the scalar fallback (an edge function exactly 0).
+        #[cold]
+        #[inline(never)]
+        fn sequential(
+            a: &Block,
+            b: &Block,
+            lanes: u32,
+            ray: &Ray,
+            tmax: f32,
+        ) -> Option<(u32, f32, f32, f32)> {
+            // Prepared here (rare) rather than passed: the caller keeps its
+            // copies in registers.
+            let r = &PreparedRay::new(ray)?;
+            let tr = &TriRay::new(r);
+            let first = block(a, lanes & 0xf, ray, r, tr, tmax);
+            let tmax = first.map_or(tmax, |h| h.1);
+            match block(b, lanes >> 4, ray, r, tr, tmax) {
+                Some((l, t, b1, b2)) => Some((l + 4, t, b1, b2)),
+                None => first,
+            }
+        }
+
+        /// The nearest hit `(lane, t, b1, b2)` among `lanes` (8 bits; lane
+        /// `l < 4` is lane `l` of `a`, lane `l ≥ 4` lane `l − 4` of `b`), as
+        /// `block(a)` then `block(b)` with `tmax` lowered to `a`'s hit (ties:
+        /// the lowest lane). With `ANY`, some hit (whichever), or `None`
+        /// exactly when that sequence finds none.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 and FMA. Not a `target_feature` function
+        /// but always inlined, into `traverse_avx2` (which has the features):
+        /// as a call it would force the ray's constants through memory.
+        #[inline(always)]
+        pub(in super::super) unsafe fn pair<const ANY: bool>(
+            a: &Block,
+            b: &Block,
+            lanes: u32,
+            ray: &Ray,
+            r: &PreparedRay,
+            tr: &TriRay,
+            tmax: f32,
+        ) -> Option<(u32, f32, f32, f32)> {
+            // SAFETY: `Block` is 16-aligned; AVX2 is the caller's contract.
+            unsafe {
+                let (kx, ky, kz) = (r.kx.min(2), r.ky.min(2), r.kz.min(2));
+                // Row `v[vertex][k]` of `a` in the low half, of `b` in the high.
+                let v = |vertex: usize, k: usize| {
+                    _mm256_set_m128(
+                        _mm_load_ps(b.v[vertex][k].as_ptr()),
+                        _mm_load_ps(a.v[vertex][k].as_ptr()),
+                    )
+                };
+                let bc = |x: __m128| _mm256_broadcastss_ps(x);
+                let (okx, oky, okz) = (bc(tr.okx), bc(tr.oky), bc(tr.okz));
+                let (sx, sy, sz) = (bc(tr.sx), bc(tr.sy), bc(tr.sz));
+                let (sub, mul, add) = (
+                    |a, b| _mm256_sub_ps(a, b),
+                    |a, b| _mm256_mul_ps(a, b),
+                    |a, b| _mm256_add_ps(a, b),
+                );
+                // Ordered, quiet comparisons: the results of SSE's
+                // cmpeq/cmplt/cmpgt (false for NaN).
+                let (eq, lt, gt) = (
+                    |a, b| _mm256_cmp_ps::<_CMP_EQ_OQ>(a, b),
+                    |a, b| _mm256_cmp_ps::<_CMP_LT_OQ>(a, b),
+                    |a, b| _mm256_cmp_ps::<_CMP_GT_OQ>(a, b),
+                );
+                let (and, or) = (|a, b| _mm256_and_ps(a, b), |a, b| _mm256_or_ps(a, b));
+                let bits = |x| _mm256_movemask_ps(x) as u32;
+                let a_z = sub(v(0, kz), okz);
+                let b_z = sub(v(1, kz), okz);
+                let c_z = sub(v(2, kz), okz);
+                let ax = sub(sub(v(0, kx), okx), mul(sx, a_z));
+                let ay = sub(sub(v(0, ky), oky), mul(sy, a_z));
+                let bx = sub(sub(v(1, kx), okx), mul(sx, b_z));
+                let by = sub(sub(v(1, ky), oky), mul(sy, b_z));
+                let cx = sub(sub(v(2, kx), okx), mul(sx, c_z));
+                let cy = sub(sub(v(2, ky), oky), mul(sy, c_z));
+                let u = sub(mul(cx, by), mul(cy, bx));
+                let w1 = sub(mul(ax, cy), mul(ay, cx));
+                let w2 = sub(mul(bx, ay), mul(by, ax));
+                let z = _mm256_setzero_ps();
+                if bits(or(or(eq(u, z), eq(w1, z)), eq(w2, z))) & lanes != 0 {
+                    return sequential(a, b, lanes, ray, tmax);
+                }
+                let pos = and(and(gt(u, z), gt(w1, z)), gt(w2, z));
+                let neg = and(and(lt(u, z), lt(w1, z)), lt(w2, z));
+                let mut m = bits(or(pos, neg)) & lanes;
+                if m == 0 {
+                    return None;
+                }
+                let det = add(add(u, w1), w2);
+                let az = mul(sz, a_z);
+                let bz = mul(sz, b_z);
+                let cz = mul(sz, c_z);
+                let ts = add(add(mul(u, az), mul(w1, bz)), mul(w2, cz));
+                let same_sign = or(and(gt(det, z), gt(ts, z)), and(lt(det, z), lt(ts, z)));
+                let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+                let abs = |x| _mm256_and_ps(x, abs_mask);
+                let tmax8 = _mm256_set1_ps(tmax);
+                let (abs_t, abs_det) = (abs(ts), abs(det));
+                m &= bits(and(same_sign, lt(abs_t, mul(tmax8, abs_det))));
+                if m == 0 {
+                    return None;
+                }
+                // Conservative t > 0, as `triangle_finish`.
+                let max3 = |a, b, c| _mm256_max_ps(_mm256_max_ps(abs(a), abs(b)), abs(c));
+                let max_zt = max3(az, bz, cz);
+                let max_z = max3(a_z, b_z, c_z);
+                let max_xt = max3(ax, bx, cx);
+                let max_yt = max3(ay, by, cy);
+                let g = |n| _mm256_set1_ps(gamma(n));
+                let delta_z = mul(g(3), max_zt);
+                let delta_x = mul(g(5), add(max_xt, max_z));
+                let delta_y = mul(g(5), add(max_yt, max_z));
+                let delta_e = mul(
+                    _mm256_set1_ps(2.0),
+                    add(
+                        add(mul(mul(g(2), max_xt), max_yt), mul(delta_y, max_xt)),
+                        mul(delta_x, max_yt),
+                    ),
+                );
+                let max_e = max3(u, w1, w2);
+                let delta_t_det = mul(
+                    _mm256_set1_ps(3.0),
+                    add(
+                        add(mul(mul(g(3), max_e), max_zt), mul(delta_e, max_zt)),
+                        mul(delta_z, max_e),
+                    ),
+                );
+                m &= bits(gt(abs_t, delta_t_det));
+                if m == 0 {
+                    return None;
+                }
+                let rcp = _mm256_div_ps(_mm256_set1_ps(1.0), det);
+                let t = mul(ts, rcp);
+                m &= bits(lt(t, tmax8));
+                if m == 0 {
+                    return None;
+                }
+                let lane = |x: __m256, l: u32| -> f32 {
+                    std::mem::transmute::<__m256, [f32; 8]>(x)[l as usize]
+                };
+                if ANY {
+                    // Any hit will do (the 4-lane sequence also finds one).
+                    let l = m.trailing_zeros();
+                    return Some((l, lane(t, l), 0.0, 0.0));
+                }
+                if m & 0xf != 0 && m > 0xf {
+                    // `b` is tested with `tmax` lowered to `a`'s nearest hit
+                    // `t1`: redo its two `tmax` tests with `t1` (the rest of
+                    // the test does not depend on `tmax`).
+                    let mut ma = m & 0xf;
+                    let mut t1 = f32::INFINITY;
+                    while ma != 0 {
+                        t1 = t1.min(lane(t, ma.trailing_zeros()));
+                        ma &= ma - 1;
+                    }
+                    let t1v = _mm256_set1_ps(t1);
+                    m &= bits(and(lt(abs_t, mul(t1v, abs_det)), lt(t, t1v))) | 0xf;
+                }
+                let mut best = m.trailing_zeros();
+                let mut rest = m & (m - 1);
+                while rest != 0 {
+                    let l = rest.trailing_zeros();
+                    rest &= rest - 1;
+                    if lane(t, l) < lane(t, best) {
+                        best = l;
+                    }
+                }
+                Some((
+                    best,
+                    lane(t, best),
+                    lane(mul(w1, rcp), best),
+                    lane(mul(w2, rcp), best),
+                ))
+            }
+        }
+    }
+
     #[cfg(target_arch = "x86_64")]
     mod sse {
         use std::arch::x86_64::*;
 
-        use super::{Block, PreparedRay, block_scalar};
+        use super::{Block, PreparedRay, Ray, block_scalar_ray};
         use crate::intersect::gamma;
 
         /// The per-ray constants of the test, broadcast.
         pub(in super::super) struct TriRay {
-            okx: __m128,
-            oky: __m128,
-            okz: __m128,
-            sx: __m128,
-            sy: __m128,
-            sz: __m128,
+            pub(super) okx: __m128,
+            pub(super) oky: __m128,
+            pub(super) okz: __m128,
+            pub(super) sx: __m128,
+            pub(super) sy: __m128,
+            pub(super) sz: __m128,
         }
 
         impl TriRay {
@@ -1125,6 +1413,7 @@ mod triangles {
         pub(in super::super) fn block(
             blk: &Block,
             lanes: u32,
+            ray: &Ray,
             r: &PreparedRay,
             tr: &TriRay,
             tmax: f32,
@@ -1156,7 +1445,7 @@ mod triangles {
                     _mm_cmpeq_ps(w2, z),
                 );
                 if _mm_movemask_ps(zero) as u32 & lanes != 0 {
-                    return block_scalar(blk, lanes, r, tmax);
+                    return block_scalar_ray(blk, lanes, ray, tmax);
                 }
                 let pos = _mm_and_ps(
                     _mm_and_ps(_mm_cmpgt_ps(u, z), _mm_cmpgt_ps(w1, z)),
@@ -1264,7 +1553,7 @@ mod tests {
         if bvh.cwbvh.nodes.is_empty() {
             return None;
         }
-        let (slot, t, b1, b2) = bvh.traverse_stack::<false, false>(&r)?;
+        let (slot, t, b1, b2) = bvh.traverse_stack::<false, false>(ray, &r)?;
         Some(Hit {
             t,
             prim: bvh.cwbvh.primitive_indices[slot as usize],
@@ -1275,7 +1564,7 @@ mod tests {
 
     fn occluded_sse(bvh: &Bvh, ray: &Ray) -> bool {
         PreparedRay::new(ray).is_some_and(|r| {
-            !bvh.cwbvh.nodes.is_empty() && bvh.traverse_stack::<true, false>(&r).is_some()
+            !bvh.cwbvh.nodes.is_empty() && bvh.traverse_stack::<true, false>(ray, &r).is_some()
         })
     }
 
@@ -1704,11 +1993,71 @@ mod tests {
             if let Some(r) = PreparedRay::new(&ray) {
                 let mut heap: Vec<Group> = Vec::new();
                 let fixed = bvh.traverse::<false>(&ray);
-                assert_eq!(bvh.traverse_with::<false, false, _>(&r, &mut heap), fixed);
+                assert_eq!(
+                    bvh.traverse_with::<false, false, _>(&ray, &r, &mut heap),
+                    fixed
+                );
                 assert!(
                     heap.capacity() <= bvh.depth().max(4),
                     "stack grew beyond the depth"
                 );
+            }
+        }
+    }
+
+    /// The AVX2 traversal (8-lane tests of two blocks at once) and the SSE2
+    /// one (one block at a time) give the same hits to the bit: same
+    /// primitive, t and barycentrics, and the same occlusion answers, on a
+    /// dense mesh (many leaves over two blocks), with rays through its
+    /// vertices and edges (the exact-zero edge fallback) and random rays,
+    /// and on a soup of triangles, spheres and disks.
+    #[test]
+    fn avx2_and_sse2_hits_are_bit_identical() {
+        let bits =
+            |h: Option<Hit>| h.map(|h| (h.prim, h.t.to_bits(), h.b1.to_bits(), h.b2.to_bits()));
+        let mut rng = Rng(23);
+        let n = 48;
+        let rot = rng.rotation();
+        let mut verts = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let z = rng.range(-0.3, 0.3);
+                verts.push((rot * DVec3::new(i as f64, j as f64, z)).as_vec3());
+            }
+        }
+        let v = |i: usize, j: usize| verts[j * (n + 1) + i];
+        let mut mesh = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                mesh.push(tri(v(i, j), v(i + 1, j), v(i + 1, j + 1)));
+                mesh.push(tri(v(i, j), v(i + 1, j + 1), v(i, j + 1)));
+            }
+        }
+        let soup = random_scene(&mut rng, 3000, 10.0, DVec3::ZERO);
+        for prims in [&mesh, &soup] {
+            let bvh = Bvh::build(prims);
+            for k in 0..30000 {
+                let ray = if std::ptr::eq(prims, &mesh) && k % 2 == 0 {
+                    let (i, j) = (
+                        (rng.u64() % n as u64) as usize,
+                        (rng.u64() % n as u64) as usize,
+                    );
+                    let target = match k % 3 {
+                        0 => v(i, j),
+                        1 => 0.5 * (v(i, j) + v(i + 1, j)),
+                        _ => 0.5 * (v(i, j) + v(i + 1, j + 1)),
+                    };
+                    let o = (target.as_dvec3() + rng.unit() * rng.log_range(0.5, 100.0)).as_vec3();
+                    Ray::infinite(o, target - o)
+                } else {
+                    random_ray(&mut rng, prims, 10.0, DVec3::ZERO)
+                };
+                assert_eq!(
+                    bits(bvh.closest_hit(&ray)),
+                    bits(closest_hit_sse(&bvh, &ray)),
+                    "ray {ray:?}"
+                );
+                assert_eq!(bvh.occluded(&ray), occluded_sse(&bvh, &ray), "ray {ray:?}");
             }
         }
     }

@@ -170,7 +170,12 @@ impl PreparedRay {
     #[inline(always)]
     pub fn new(ray: &Ray) -> Option<PreparedRay> {
         let (o, d) = (ray.origin, ray.dir);
-        if !(ray.tmax > 0.0) || !o.is_finite() || !d.is_finite() || d == Vec3::ZERO {
+        // `x − x` is 0 exactly for finite `x` and NaN for ±∞ and NaN, so the
+        // sum below is 0 iff all six coordinates are finite (one comparison
+        // of the sum instead of six finiteness tests and their branches).
+        #[allow(clippy::eq_op)] // `x − x` on purpose: the finiteness test
+        let finite = (o - o) + (d - d) == Vec3::ZERO;
+        if !(ray.tmax > 0.0) || !finite || d == Vec3::ZERO {
             return None;
         }
         let ad = d.abs();
@@ -184,8 +189,9 @@ impl PreparedRay {
         // Arrays, not `Vec3`'s indexing (a branch per access on this
         // unpredictable axis choice).
         let (oa, da) = (o.to_array(), d.to_array());
-        let mut kx = [1, 2, 0][kz];
-        let mut ky = [2, 0, 1][kz];
+        // kx = (kz + 1) mod 3, ky = (kz + 2) mod 3, without a table in memory.
+        let mut kx = if kz == 2 { 0 } else { kz + 1 };
+        let mut ky = if kz == 0 { 2 } else { kz - 1 };
         if da[kz] < 0.0 {
             std::mem::swap(&mut kx, &mut ky);
         }
@@ -390,8 +396,15 @@ fn triangle_finish(
 /// far side.
 #[inline]
 pub fn intersect_sphere(r: &PreparedRay, center: Vec3, radius: f32, tmax: f32) -> Option<f32> {
-    let d = r.dir.as_dvec3();
-    let f = r.origin.as_dvec3() - center.as_dvec3();
+    sphere(r.origin, r.dir, center, radius, tmax)
+}
+
+/// [`intersect_sphere`] for the ray `origin + t·dir` (all it reads of the
+/// prepared ray).
+#[inline]
+pub(crate) fn sphere(origin: Vec3, dir: Vec3, center: Vec3, radius: f32, tmax: f32) -> Option<f32> {
+    let d = dir.as_dvec3();
+    let f = origin.as_dvec3() - center.as_dvec3();
     let rr = radius as f64 * radius as f64;
     let a = d.dot(d);
     let bh = -f.dot(d); // b' = −f·d: the roots are (b' ± √(b'² − a·c)) / a
@@ -419,9 +432,16 @@ pub fn intersect_sphere(r: &PreparedRay, center: Vec3, radius: f32, tmax: f32) -
 /// if `x² + y² ≤ 1`. In `f64`; `to_local` is read as an affine map.
 #[inline]
 pub fn intersect_disk(r: &PreparedRay, to_local: &Mat4, tmax: f32) -> Option<f32> {
+    disk(r.origin, r.dir, to_local, tmax)
+}
+
+/// [`intersect_disk`] for the ray `origin + t·dir` (all it reads of the
+/// prepared ray).
+#[inline]
+pub(crate) fn disk(origin: Vec3, dir: Vec3, to_local: &Mat4, tmax: f32) -> Option<f32> {
     let m = to_local.as_dmat4();
-    let o = m.transform_point3(r.origin.as_dvec3());
-    let d = m.transform_vector3(r.dir.as_dvec3());
+    let o = m.transform_point3(origin.as_dvec3());
+    let d = m.transform_vector3(dir.as_dvec3());
     let t = -o.z / d.z; // ±∞ or NaN when parallel: refused below
     let t32 = t as f32;
     if !(t32 > 0.0 && t32 < tmax) {
@@ -1079,6 +1099,26 @@ pub(crate) mod tests {
         let (lo, hi) = primitive_bounds(&disk[0]).unwrap();
         assert!((lo - Vec3::new(-2.0, -0.5, 3.0)).abs().max_element() < 1e-5);
         assert!((hi - Vec3::new(2.0, 0.5, 3.0)).abs().max_element() < 1e-5);
+    }
+
+    /// Rays with a non-finite coordinate, a zero direction or `tmax ≤ 0` (or
+    /// NaN) are refused; the largest finite ones are not.
+    #[test]
+    fn prepared_ray_refuses_non_finite_rays() {
+        let ok = |o: Vec3, d: Vec3, tmax: f32| PreparedRay::new(&Ray::new(o, d, tmax)).is_some();
+        let (o, d) = (Vec3::new(1.0, -2.0, 3.0), Vec3::new(0.5, 0.0, -1.0));
+        assert!(ok(o, d, 1.0) && ok(o, d, f32::INFINITY));
+        assert!(ok(Vec3::splat(f32::MAX), Vec3::splat(-f32::MAX), 1.0));
+        assert!(!ok(o, d, 0.0) && !ok(o, d, -1.0) && !ok(o, d, f32::NAN));
+        assert!(!ok(o, Vec3::ZERO, 1.0) && !ok(o, -Vec3::ZERO, 1.0));
+        for bad in [f32::INFINITY, f32::NEG_INFINITY, f32::NAN] {
+            for k in 0..3 {
+                let (mut ob, mut db) = (o, d);
+                ob[k] = bad;
+                db[k] = bad;
+                assert!(!ok(ob, d, 1.0) && !ok(o, db, 1.0), "{bad} at {k}");
+            }
+        }
     }
 
     #[test]
