@@ -31,6 +31,13 @@ python3 tests/mitsuba/sweep_mitsuba.py "$scene" --reference "$out/reference.exr"
 # 3. illum's curves against the same reference, with Mitsuba's on the chart.
 "$illum" sweep "$scene" -o "$out" --spp "$spp" --max-depth "$depths" --sampler "$samplers" \
     --reference "$out/reference.exr" --mitsuba-csv "$out/mitsuba.csv"
+# The README's copy of the default run.
+if [ "$scene" = scenes/cornell.toml ] && [ "$out" = out/sweep ]; then
+    cp "$out/sweep.png" scenes/renders/cornell_sweep.png
+    cp "$out/sweep.csv" scenes/renders/cornell_sweep.csv
+    cp "$out/sweep.json" scenes/renders/cornell_sweep.json
+    cp "$out/mitsuba.csv" scenes/renders/cornell_sweep_mitsuba.csv
+fi
 # Samples per second at equal spp, illum (independent sampler) over Mitsuba.
 python3 - "$out" "$mitsuba_depth" <<'PY'
 import csv, json, sys

@@ -215,9 +215,6 @@ fn summary(name: &str, mode: Mode, max_depth: Option<i32>, r: &Rendered) -> Rend
     }
 }
 
-/// Renders the comparison of `scene` (its `[render]` already carries the
-/// command line's overrides) and writes every file into `dir`. `renderer`
-/// renders one image (the command line wraps it in a progress bar).
 /// The scene as both modes can render it alike: the physical reading, Phong
 /// shading and shadow rays (what the global mode must use), with a note for
 /// each setting of the scene's this overrides; `who` names the command in them.
@@ -246,6 +243,9 @@ pub fn comparable(scene: &Scene, who: &str) -> (Scene, Vec<String>) {
     (scene, notes)
 }
 
+/// Renders the comparison of `scene` (its `[render]` already carries the
+/// command line's overrides) and writes every file into `dir`. `renderer`
+/// renders one image (the command line wraps it in a progress bar).
 pub fn compare(
     scene: &Scene,
     options: &CompareOptions,

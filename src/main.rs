@@ -1,4 +1,4 @@
-//! The `illum` command line: `illum render` and `illum info`.
+//! The `illum` command line: `illum render`, `compare`, `sweep`, `info` and `export-mitsuba`.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use illum::compare::{CompareOptions, CompareReport, compare};

@@ -224,7 +224,7 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         }
     }
 
-    // Monte Carlo's 1/√time through the middle of the first global curve.
+    // Monte Carlo's 1/√time through the middle of the least biased global curve.
     if let Some(((tx, ty), _)) = slope_anchor {
         let at = |x: f64| ty * (x / tx).powf(-0.5);
         let grey = RGBColor(110, 110, 110);
