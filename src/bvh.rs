@@ -2142,40 +2142,11 @@ mod tests {
         .expect("shared/assets with bunny.obj not found beside the project")
     }
 
-    fn load_obj(path: &std::path::Path) -> Vec<Primitive> {
-        let (models, _) = tobj::load_obj(
-            path,
-            &tobj::LoadOptions {
-                triangulate: true,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        let mut prims = Vec::new();
-        for m in &models {
-            let p = &m.mesh.positions;
-            let v = |i: u32| {
-                Vec3::new(
-                    p[3 * i as usize],
-                    p[3 * i as usize + 1],
-                    p[3 * i as usize + 2],
-                )
-            };
-            prims.extend(
-                m.mesh
-                    .indices
-                    .chunks_exact(3)
-                    .map(|t| tri(v(t[0]), v(t[1]), v(t[2]))),
-            );
-        }
-        prims
-    }
-
     /// The bunny with a sphere and a disk: BVH == brute force, and shadow rays
     /// from offset hit points agree too.
     #[test]
     fn bunny_matches_brute_force() {
-        let mut prims = load_obj(&assets().join("bunny.obj"));
+        let mut prims = crate::ray_sets::load_triangles(&assets().join("bunny.obj")).unwrap();
         assert_eq!(prims.len(), 3674);
         prims.push(Primitive::Sphere {
             center: Vec3::new(6.0, 2.0, 0.0),

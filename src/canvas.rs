@@ -168,21 +168,6 @@ impl Canvas {
         out.blit(other, 0, self.height);
         out
     }
-
-    /// Encodes as PNG bytes (for embedding in a page).
-    pub fn png_bytes(&self) -> Vec<u8> {
-        let mut bytes = Vec::new();
-        let encoder = ::image::codecs::png::PngEncoder::new(&mut bytes);
-        ::image::ImageEncoder::write_image(
-            encoder,
-            &self.rgb,
-            self.width,
-            self.height,
-            ::image::ExtendedColorType::Rgb8,
-        )
-        .expect("encoding a PNG in memory cannot fail");
-        bytes
-    }
 }
 
 #[cfg(test)]

@@ -19,7 +19,9 @@
 //!   negative if the local model already overshoots).
 
 use crate::canvas::{Canvas, viridis};
-use crate::image::{Image, ImageError, Tonemap, write_image, write_png_rgb8};
+use crate::image::{
+    Image, ImageError, Tonemap, write_bytes_atomically, write_image, write_png_rgb8,
+};
 use crate::intersect::Ray;
 pub use crate::metrics::{ErrorFigures, error_figures};
 use crate::render::{Mode, Rendered, render_with};
@@ -409,25 +411,15 @@ pub fn compare(
         notes,
     };
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
-    write_text(&dir.join("report.json"), &json)?;
-    write_text(&dir.join("report.html"), &report_html(&report, dir)?)?;
+    write_bytes_atomically(&dir.join("report.json"), json.as_bytes())?;
+    write_bytes_atomically(
+        &dir.join("report.html"),
+        report_html(&report, dir)?.as_bytes(),
+    )?;
     Ok(report)
 }
 
 /// Writes a text file whole or not at all (temporary name, then rename).
-fn write_text(path: &Path, text: &str) -> Result<(), CompareError> {
-    let io = |e: std::io::Error| CompareError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
-    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
-    std::fs::write(&tmp, text).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
-    })
-}
-
 fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")

@@ -54,12 +54,6 @@ impl Ray {
     pub fn infinite(origin: Vec3, dir: Vec3) -> Ray {
         Ray::new(origin, dir, f32::INFINITY)
     }
-
-    /// The point at parameter `t` (for hit points prefer interpolating the
-    /// primitive, e.g. barycentrics, which is more accurate far from the origin).
-    pub fn at(&self, t: f32) -> Vec3 {
-        self.origin + t * self.dir
-    }
 }
 
 /// World-space geometry as the BVH sees it.

@@ -83,7 +83,7 @@ pub fn path_radiance(
 
         // Emission seen by this ray (front side only), weighted against the
         // light sampling that could have found the same point.
-        if m.emission.max_element() > 0.0 && sp.ng.dot(ray.dir) < 0.0 {
+        if m.is_emissive() && sp.ng.dot(ray.dir) < 0.0 {
             let weight = match prev_brdf_pdf {
                 None => 1.0,
                 Some(brdf_pdf) => {

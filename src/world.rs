@@ -163,9 +163,7 @@ impl World {
                         source,
                     })?;
                     warnings.extend(loaded.warnings);
-                    mesh_owner.extend(std::iter::repeat_n(index, loaded.meshes.len()));
                     meshes.extend(loaded.meshes);
-                    continue;
                 }
             }
             mesh_owner.resize(meshes.len(), index);
@@ -243,8 +241,9 @@ impl World {
         let mut first_prim = 0usize;
         for (m, mesh) in meshes.iter().enumerate() {
             let count = mesh.indices.len();
-            let emission = materials[mesh.material as usize].emission;
-            if emission.max_element() > 0.0 {
+            let material = &materials[mesh.material as usize];
+            let emission = material.emission;
+            if material.is_emissive() {
                 let corners = (0..count).map(|t| mesh.corners(t)).collect();
                 if let Some(light) =
                     AreaLight::from_triangles(object_name(mesh_owner[m]), emission, corners)
@@ -256,8 +255,9 @@ impl World {
             first_prim += count;
         }
         for (i, s) in spheres.iter().enumerate() {
-            let emission = materials[s.material as usize].emission;
-            if emission.max_element() > 0.0 {
+            let material = &materials[s.material as usize];
+            let emission = material.emission;
+            if material.is_emissive() {
                 light_of_prim[first_prim + i] = area_lights.len() as u32;
                 area_lights.push(AreaLight::from_sphere(
                     object_name(sphere_owner[i]),
@@ -268,8 +268,9 @@ impl World {
         }
         first_prim += spheres.len();
         for (i, d) in disks.iter().enumerate() {
-            let emission = materials[d.material as usize].emission;
-            if emission.max_element() > 0.0 {
+            let material = &materials[d.material as usize];
+            let emission = material.emission;
+            if material.is_emissive() {
                 light_of_prim[first_prim + i] = area_lights.len() as u32;
                 area_lights.push(AreaLight::from_disk(
                     object_name(disk_owner[i]),

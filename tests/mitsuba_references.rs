@@ -178,7 +178,7 @@ fn with_brighter_light(mut scene: Scene, factor: f32) -> Scene {
     let lamp = scene
         .materials
         .iter_mut()
-        .find(|m| m.emission.max_element() > 0.0)
+        .find(|m| m.is_emissive())
         .expect("an emitter");
     lamp.emission *= factor;
     scene

@@ -2989,7 +2989,12 @@ intensity = [0.05, 0.05, 0.05]
             "scene.toml:2: camera.matrix: must be a rotation and a translation: scale or shear in a camera's to_world is not allowed (as in Mitsuba)"
         );
         // a mirrored camera is allowed (Mitsuba's has_scale allows it too)
-        assert!(parse(&cam("matrix = [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n")).is_ok());
+        assert!(
+            parse(&cam(
+                "matrix = [[-1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n"
+            ))
+            .is_ok()
+        );
     }
 
     // ----- robustness ------------------------------------------------------
