@@ -4,15 +4,13 @@
 //! `Bvh::occluded`) and for obvhs's own over the same CWBVH (the baseline).
 //!
 //! Run: `cargo bench --bench rays`; criterion's "thrpt" is rays per second.
-//! Threads: `std::thread::scope`, blocks of 1024 rays handed out by an atomic
-//! counter (no rayon, so the thread count is exact).
+//! Threads: `ray_sets::trace_all` (no rayon, so the thread count is exact).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use illum::bvh::Bvh;
 use illum::intersect::{Primitive, Ray};
-use illum::ray_sets::{ObvhsBaseline, load_triangles, ray_sets};
+use illum::ray_sets::{ObvhsBaseline, load_triangles, ray_sets, trace_all};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 fn asset(name: &str) -> PathBuf {
@@ -27,31 +25,6 @@ fn load(name: &str) -> Vec<Primitive> {
 
 /// One query on one ray, returning something to sum (so it is not optimised away).
 type Trace<'a> = &'a (dyn Fn(&Ray) -> usize + Sync);
-
-/// Runs `f` on every ray on `threads` threads; returns a checksum.
-fn trace_all(rays: &[Ray], threads: usize, f: Trace) -> usize {
-    const BLOCK: usize = 1024;
-    let next = AtomicUsize::new(0);
-    let sum = AtomicUsize::new(0);
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                let mut local = 0;
-                loop {
-                    let start = next.fetch_add(BLOCK, Ordering::Relaxed);
-                    if start >= rays.len() {
-                        break;
-                    }
-                    for r in &rays[start..(start + BLOCK).min(rays.len())] {
-                        local += f(r);
-                    }
-                }
-                sum.fetch_add(local, Ordering::Relaxed);
-            });
-        }
-    });
-    sum.load(Ordering::Relaxed)
-}
 
 fn bvh_build(c: &mut Criterion) {
     let mut group = c.benchmark_group("bvh_build");

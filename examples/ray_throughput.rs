@@ -14,35 +14,14 @@
 
 use illum::bvh::Bvh;
 use illum::intersect::Ray;
-use illum::ray_sets::{ObvhsBaseline, load_triangles, ray_sets};
+use illum::ray_sets::{ObvhsBaseline, load_triangles, ray_sets, trace_all};
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// Seconds to run `f` on every ray on `threads` threads.
-fn trace_all(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> f64 {
-    const BLOCK: usize = 1024;
-    let next = AtomicUsize::new(0);
-    let sink = AtomicUsize::new(0);
+fn seconds_to_trace(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> f64 {
     let start = Instant::now();
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                let mut local = 0;
-                loop {
-                    let i = next.fetch_add(BLOCK, Ordering::Relaxed);
-                    if i >= rays.len() {
-                        break;
-                    }
-                    for r in &rays[i..(i + BLOCK).min(rays.len())] {
-                        local += f(r);
-                    }
-                }
-                sink.fetch_add(local, Ordering::Relaxed);
-            });
-        }
-    });
-    std::hint::black_box(sink.load(Ordering::Relaxed));
+    std::hint::black_box(trace_all(rays, threads, f));
     start.elapsed().as_secs_f64()
 }
 
@@ -118,7 +97,7 @@ fn main() {
                 let mut times = [Vec::new(), Vec::new(), Vec::new()];
                 for _ in 0..reps {
                     for (q, t) in queries.iter().zip(&mut times) {
-                        t.push(trace_all(rays, threads, *q));
+                        t.push(seconds_to_trace(rays, threads, *q));
                     }
                 }
                 let mrays = times.map(|t| rays.len() as f64 / median(t) / 1e6);

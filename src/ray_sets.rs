@@ -21,6 +21,34 @@ use crate::rng::Rng;
 use glam::{Vec3, Vec3A};
 use std::f32::consts::PI;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Runs `f` on every ray on exactly `threads` threads (`std::thread::scope`;
+/// blocks of 1024 rays handed out by an atomic counter) and returns the sum of
+/// what it returned, so that the work cannot be optimised away.
+pub fn trace_all(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> usize {
+    const BLOCK: usize = 1024;
+    let next = AtomicUsize::new(0);
+    let sum = AtomicUsize::new(0);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                let mut local = 0;
+                loop {
+                    let start = next.fetch_add(BLOCK, Ordering::Relaxed);
+                    if start >= rays.len() {
+                        break;
+                    }
+                    for r in &rays[start..(start + BLOCK).min(rays.len())] {
+                        local += f(r);
+                    }
+                }
+                sum.fetch_add(local, Ordering::Relaxed);
+            });
+        }
+    });
+    sum.load(Ordering::Relaxed)
+}
 
 /// An OBJ file's triangles (positions only), in file order.
 pub fn load_triangles(path: &Path) -> Result<Vec<Primitive>, String> {
