@@ -189,7 +189,7 @@ fn error_canvas(map: &[f32], width: u32, height: u32) -> Canvas {
     c
 }
 
-fn depth_label(d: i32) -> String {
+pub fn depth_label(d: i32) -> String {
     if d < 0 {
         "no limit".into()
     } else {
@@ -204,10 +204,7 @@ fn file_depth(d: i32) -> String {
 fn summary(name: &str, mode: Mode, max_depth: Option<i32>, r: &Rendered) -> RenderSummary {
     RenderSummary {
         name: name.into(),
-        mode: match mode {
-            Mode::Local => "local",
-            Mode::Global => "global",
-        },
+        mode: mode.name(),
         max_depth,
         seconds: r.stats.wall.as_secs_f64(),
         rays: r.stats.rays,

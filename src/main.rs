@@ -66,6 +66,24 @@ enum ShadingArg {
     Phong,
 }
 
+impl ModeArg {
+    fn mode(self) -> Mode {
+        match self {
+            ModeArg::Local => Mode::Local,
+            ModeArg::Global => Mode::Global,
+        }
+    }
+}
+
+/// max_depth values given on the command line: the scene file's rule
+/// (`check_render`), with `what` naming the flag in the message.
+fn check_depths(what: &str, depths: &[i32]) -> Result<(), String> {
+    match depths.iter().find(|&&d| d == 0 || d < -1) {
+        Some(d) => Err(format!("{what} must be -1 (no limit) or ≥ 1, got {d}")),
+        None => Ok(()),
+    }
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum SamplerArg {
     /// Independent uniform numbers (Mitsuba's `independent`).
@@ -329,13 +347,7 @@ fn console_renderer() -> impl FnMut(&World, Mode, &str) -> Rendered {
 fn run_compare(args: &CompareArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
-    for &d in &args.ladder {
-        if d == 0 || d < -1 {
-            return Err(format!(
-                "--ladder: each max_depth must be -1 (no limit) or ≥ 1, got {d}"
-            ));
-        }
-    }
+    check_depths("--ladder: each max_depth", &args.ladder)?;
     let pool = thread_pool(args.overrides.threads)?;
     let options = CompareOptions {
         ladder: args.ladder.clone(),
@@ -365,13 +377,7 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     };
     overrides.apply(&mut scene)?;
     let spp = expand_spp(&args.spp).map_err(|e| format!("--spp: {e}"))?;
-    for &d in &args.max_depth {
-        if d == 0 || d < -1 {
-            return Err(format!(
-                "--max-depth: each value must be -1 (no limit) or ≥ 1, got {d}"
-            ));
-        }
-    }
+    check_depths("--max-depth: each value", &args.max_depth)?;
     if args.reference_spp == 0 {
         return Err("--reference-spp must be at least 1".into());
     }
@@ -381,11 +387,7 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
         ));
     }
     let mut modes: Vec<Mode> = Vec::new();
-    for m in &args.modes {
-        let m = match m {
-            ModeArg::Local => Mode::Local,
-            ModeArg::Global => Mode::Global,
-        };
+    for m in args.modes.iter().map(|m| m.mode()) {
         if !modes.contains(&m) {
             modes.push(m);
         }
@@ -526,11 +528,7 @@ fn print_compare_table(r: &CompareReport) {
             "max_depth", "mean radiance", "added", "of last"
         );
         for s in &r.ladder {
-            let d = if s.max_depth < 0 {
-                "no limit".to_string()
-            } else {
-                s.max_depth.to_string()
-            };
+            let d = illum::compare::depth_label(s.max_depth);
             println!(
                 "{d:<10} {} {} {:>7.1}%",
                 rgb(s.mean_radiance),
@@ -547,10 +545,7 @@ fn print_compare_table(r: &CompareReport) {
 fn run_render(args: &RenderArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
-    let mode = match args.mode {
-        ModeArg::Local => Mode::Local,
-        ModeArg::Global => Mode::Global,
-    };
+    let mode = args.mode.mode();
     let pool = thread_pool(args.overrides.threads)?;
     // The output's folder is made if absent (README: `-o out/cornell.png` on a fresh clone).
     if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -561,10 +556,7 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
     if mode == Mode::Global {
         warn_energy(&world);
     }
-    let label = match mode {
-        Mode::Local => "local",
-        Mode::Global => "global",
-    };
+    let label = mode.name();
     let rendered = pool.install(|| render_with_progress(&world, mode, label));
     write_image(
         &rendered.image,

@@ -22,6 +22,16 @@ pub enum Mode {
     Global,
 }
 
+impl Mode {
+    /// "local" or "global", as the reports and the command line write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Local => "local",
+            Mode::Global => "global",
+        }
+    }
+}
+
 /// A render's image with its per-pixel statistics.
 pub struct Rendered {
     /// Mean radiance per pixel.

@@ -28,6 +28,16 @@ pub enum SamplerKind {
     Sobol,
 }
 
+impl SamplerKind {
+    /// "independent" or "sobol", as the command line and the reports write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SamplerKind::Independent => "independent",
+            SamplerKind::Sobol => "sobol",
+        }
+    }
+}
+
 /// The random numbers of one sample of one pixel.
 #[derive(Clone, Debug)]
 pub struct Sampler {

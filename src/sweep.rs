@@ -176,13 +176,6 @@ pub enum SweepError {
     Input { path: String, message: String },
 }
 
-fn mode_name(mode: Mode) -> &'static str {
-    match mode {
-        Mode::Local => "local",
-        Mode::Global => "global",
-    }
-}
-
 /// One curve of the sweep: a mode, its depth (global mode) and a sampler.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Curve {
@@ -191,23 +184,16 @@ pub struct Curve {
     pub sampler: SamplerKind,
 }
 
-fn sampler_name(kind: SamplerKind) -> &'static str {
-    match kind {
-        SamplerKind::Independent => "independent",
-        SamplerKind::Sobol => "sobol",
-    }
-}
-
 impl Curve {
     /// "local", "global, max_depth 8", "global, no depth limit, sobol".
     pub fn label(&self) -> String {
         let mut label = match (self.mode, self.max_depth) {
             (Mode::Global, Some(d)) if d < 0 => "global, no depth limit".to_string(),
             (Mode::Global, Some(d)) => format!("global, max_depth {d}"),
-            _ => mode_name(self.mode).to_string(),
+            _ => self.mode.name().to_string(),
         };
         if self.sampler != SamplerKind::Independent {
-            label += &format!(", {}", sampler_name(self.sampler));
+            label += &format!(", {}", self.sampler.name());
         }
         label
     }
@@ -461,7 +447,7 @@ pub fn sweep(
     // bend the curves at their first point.
     world.settings.spp = 1;
     for &mode in &options.modes {
-        renderer(&world, mode, &format!("{} warm-up", mode_name(mode)));
+        renderer(&world, mode, &format!("{} warm-up", mode.name()));
     }
     let pixels = f64::from(width) * f64::from(height);
     let mut points = Vec::new();
@@ -484,9 +470,9 @@ pub fn sweep(
             let e = error_figures(&r.image, &reference);
             points.push(SweepPoint {
                 curve: label.clone(),
-                mode: mode_name(mode),
+                mode: mode.name(),
                 max_depth,
-                sampler: sampler_name(curve.sampler),
+                sampler: curve.sampler.name(),
                 spp,
                 seconds,
                 rays: r.stats.rays,
@@ -596,9 +582,9 @@ fn summarise(points: &[SweepPoint], curve: &Curve, reference_noise: f64) -> Opti
     });
     Some(CurveSummary {
         label,
-        mode: mode_name(curve.mode),
+        mode: curve.mode.name(),
         max_depth: curve.max_depth,
-        sampler: sampler_name(curve.sampler),
+        sampler: curve.sampler.name(),
         last_spp: last.spp,
         last_rmse: last.rmse,
         bias_rmse: bias,
