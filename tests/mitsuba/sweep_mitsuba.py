@@ -19,12 +19,10 @@ when given ``--illum-json`` (an ``illum sweep`` report of the same scene).
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 
-import drjit as dr
 import mitsuba_common as mc
 
 import mitsuba as mi
@@ -79,23 +77,16 @@ def main():
     if args.illum_json:
         report = json.loads(Path(args.illum_json).read_text())
         for p in report['points']:
-            if p['mode'] == 'global' and p['max_depth'] == depth:
+            if p['mode'] == 'global' and p['max_depth'] == depth and p.get('sampler', 'independent') == 'independent':
                 illum_rate[p['spp']] = p['samples_per_second']
 
     rows = ['variant,spp,seconds,error']
     print(f'Mitsuba {mi.__version__} {variant}, {w}x{h}, max_depth {depth}')
     print(f"{'spp':>6} {'seconds':>9} {'RMSE':>11} {'Msamples/s':>11} {'illum/Mitsuba':>14}")
     for spp in expand_spp(args.spp):
-        # The JIT warm-up: the same call once untimed. (Dr.Jit compiles a kernel
-        # per (spp, seed): a warm-up with another seed leaves the compilation
-        # in the timed call, which doubles Mitsuba's time at 64 spp here.)
-        # np.array waits for the kernel: dr.eval alone returns before it has run.
-        np.array(mi.render(scene, spp=spp, seed=args.seed))
-        start = time.perf_counter()
-        img = mi.render(scene, spp=spp, seed=args.seed)
-        dr.eval(img)
-        arr = np.array(img, dtype=np.float64)[:, :, :3]
-        seconds = time.perf_counter() - start
+        # After the same call once untimed (mc.time_plain: Dr.Jit's compilation
+        # and the warm-up's own run are not counted).
+        seconds, arr = mc.time_plain(scene, spp, seed=args.seed)
         rmse = float(np.sqrt(np.mean((arr - reference) ** 2)))
         rate = w * h * spp / seconds
         ratio = f'{illum_rate[spp] / rate:14.2f}' if spp in illum_rate else f"{'-':>14}"
