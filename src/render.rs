@@ -72,12 +72,17 @@ where
     let first_bad = AtomicU64::new(u64::MAX);
     let bad_count = AtomicU64::new(0);
 
-    let rows: Vec<(Vec<Rgb>, Vec<Rgb>)> = (0..height)
-        .into_par_iter()
-        .map(|y| {
+    // Each row is written in place, by whichever thread renders it.
+    let mut image = Image::new(width, height);
+    let mut variance = Image::new(width, height);
+    image
+        .pixels
+        .par_chunks_mut(width as usize)
+        .zip(variance.pixels.par_chunks_mut(width as usize))
+        .enumerate()
+        .for_each(|(y, (mean_row, var_row))| {
+            let y = y as u32;
             let mut rays = 0u64;
-            let mut mean_row = Vec::with_capacity(width as usize);
-            let mut var_row = Vec::with_capacity(width as usize);
             for x in 0..width {
                 let pixel = y as u64 * width as u64 + x as u64;
                 let (mut sum, mut sum_sq) = (Rgb::ZERO, Rgb::ZERO);
@@ -102,27 +107,16 @@ where
                 }
                 let n = spp as f32;
                 let mean = sum / n;
-                let variance = if spp > 1 {
+                mean_row[x as usize] = mean;
+                var_row[x as usize] = if spp > 1 {
                     ((sum_sq - sum * mean) / (n - 1.0)).max(Rgb::ZERO)
                 } else {
                     Rgb::ZERO
                 };
-                mean_row.push(mean);
-                var_row.push(variance);
             }
             total_rays.fetch_add(rays, Ordering::Relaxed);
             on_row();
-            (mean_row, var_row)
-        })
-        .collect();
-
-    let mut image = Image::new(width, height);
-    let mut variance = Image::new(width, height);
-    for (y, (mean_row, var_row)) in rows.into_iter().enumerate() {
-        let at = y * width as usize;
-        image.pixels[at..at + width as usize].copy_from_slice(&mean_row);
-        variance.pixels[at..at + width as usize].copy_from_slice(&var_row);
-    }
+        });
     let first = first_bad.load(Ordering::Relaxed);
     Rendered {
         image,
@@ -137,10 +131,11 @@ where
     }
 }
 
-/// Bytes per pixel a render holds at its peak: the rows as they finish (mean
-/// and variance, 2 × 12 bytes), the two images they are copied into (24),
-/// and an output buffer (≤ 12: EXR's f32 RGB). The scene limits
-/// (`check_render`: at most 2^28 pixels) keep this under 16 GB.
+/// Bytes per pixel a render may hold at its peak: the mean and variance images
+/// (2 × 12 bytes) and an output buffer (≤ 12: EXR's f32 RGB) make 36; the
+/// limit keeps 24 more for what the caller holds beside them (`compare` keeps
+/// several renders). The scene limits (`check_render`: at most 2^28 pixels)
+/// keep this under 16 GB.
 pub const PEAK_BYTES_PER_PIXEL: u64 = 60;
 
 /// The machine's memory (MemTotal of /proc/meminfo), if known.
