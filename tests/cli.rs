@@ -1,23 +1,10 @@
 //! The command line as a user meets it: error messages for bad scenes, exit
 //! codes, output files, and determinism across thread counts.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+mod common;
 
-fn illum(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args(args)
-        .output()
-        .expect("illum runs")
-}
-
-/// A fresh folder for one test.
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("illum-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use common::illum;
 
 const GOOD: &str = r#"[render]
 width = 32
@@ -65,7 +52,7 @@ fn render_error(dir: &Path, toml: &str) -> String {
 
 #[test]
 fn scene_errors_name_the_file_the_line_and_the_field() {
-    let dir = temp_dir("errors");
+    let dir = common::temp_dir("cli", "errors");
     let file = dir.join("scene.toml");
     let f = file.display().to_string();
     let cases: Vec<(String, String)> = vec![
@@ -126,7 +113,7 @@ fn scene_errors_name_the_file_the_line_and_the_field() {
 
 #[test]
 fn bad_command_lines_are_refused_with_a_message() {
-    let dir = temp_dir("flags");
+    let dir = common::temp_dir("cli", "flags");
     let scene = dir.join("scene.toml");
     std::fs::write(&scene, GOOD).unwrap();
     let s = scene.to_str().unwrap();
@@ -167,7 +154,7 @@ fn bad_command_lines_are_refused_with_a_message() {
 
 #[test]
 fn threads_1_and_2_give_byte_identical_exr_files() {
-    let dir = temp_dir("threads");
+    let dir = common::temp_dir("cli", "threads");
     let scene = dir.join("scene.toml");
     std::fs::write(&scene, GOOD).unwrap();
     for mode in ["local", "global"] {
@@ -231,7 +218,7 @@ fn info_describes_the_scene() {
 
 #[test]
 fn render_makes_the_output_folder() {
-    let dir = temp_dir("folder");
+    let dir = common::temp_dir("cli", "folder");
     let scene = dir.join("scene.toml");
     std::fs::write(&scene, GOOD).unwrap();
     let out = dir.join("new/deeper/image.png");

@@ -3,15 +3,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("illum-compare-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use std::path::Path;
 
 /// The inside of a closed box of six rectangles that emit Le = 1 inward and
 /// reflect with kd = ka = 0.5. Every point receives the same radiance from
@@ -19,33 +11,23 @@ fn temp_dir(name: &str) -> PathBuf {
 /// global = Le/(1 − kd) = 2 (max_depth −1), direct = Le + kd·Le = 1.5, and
 /// direct + ka·Ia = global at Ia* = Le·kd/(1 − kd) = 1.
 fn uniform_indirect_box() -> String {
-    let mut toml = String::from(
-        "[render]\nwidth = 16\nheight = 16\nspp = 64\nmax_depth = -1\n\
-         [camera]\neye = [0.1, -0.2, 0.05]\ntarget = [1, 0.3, 0.2]\nfov = 90\n\
-         [materials.wall]\nkd = [0.5, 0.5, 0.5]\nemission = [1, 1, 1]\n\
-         [[lights]]\ntype = \"ambient\"\nintensity = [0.3, 0.3, 0.3]\n",
-    );
-    toml += &common::inward_box_of_rectangles();
-    toml
+    common::uniform_emitting_box(64)
 }
 
 #[test]
 fn compare_writes_every_file_and_recovers_the_uniform_ambient() {
-    let dir = temp_dir("box");
+    let dir = common::temp_dir("compare", "box");
     let scene = dir.join("box.toml");
     std::fs::write(&scene, uniform_indirect_box()).unwrap();
     let out = dir.join("out");
-    let o = Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args([
-            "compare",
-            scene.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-            "--ladder",
-            "2,3,-1",
-        ])
-        .output()
-        .unwrap();
+    let o = common::illum(&[
+        "compare",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--ladder",
+        "2,3,-1",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for f in [
         "local.exr",
@@ -100,17 +82,19 @@ fn compare_writes_every_file_and_recovers_the_uniform_ambient() {
 #[test]
 fn compare_runs_on_the_cornell_box() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let out = temp_dir("cornell");
-    let o = Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args([
-            "compare",
-            root.join("scenes/cornell.toml").to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-        ])
-        .args(["--width", "64", "--height", "64", "--spp", "16"])
-        .output()
-        .unwrap();
+    let out = common::temp_dir("compare", "cornell");
+    let o = common::illum(&[
+        "compare",
+        root.join("scenes/cornell.toml").to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--spp",
+        "16",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();

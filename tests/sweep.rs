@@ -3,31 +3,17 @@
 
 mod common;
 
+use common::illum;
 use illum::image::{Image, Tonemap, write_image};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("illum-sweep-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// The inside of a closed box of rectangles that emit Le = 1 inward, with
 /// kd = ka = 0.5 and an ambient Ia = 0.3. Every pixel's truth is known:
 /// global (no depth limit) = Le/(1 − kd) = 2; the local model gives
 /// Le + kd·Le + ka·Ia = 1.65, so its bias is 0.35 in every pixel and channel.
 fn uniform_box(dir: &Path) -> PathBuf {
-    let mut toml = String::from(
-        "[render]\nwidth = 16\nheight = 16\nspp = 4\nmax_depth = -1\n\
-         [camera]\neye = [0.1, -0.2, 0.05]\ntarget = [1, 0.3, 0.2]\nfov = 90\n\
-         [materials.wall]\nkd = [0.5, 0.5, 0.5]\nemission = [1, 1, 1]\n\
-         [[lights]]\ntype = \"ambient\"\nintensity = [0.3, 0.3, 0.3]\n",
-    );
-    toml += &common::inward_box_of_rectangles();
     let path = dir.join("box.toml");
-    std::fs::write(&path, toml).unwrap();
+    std::fs::write(&path, common::uniform_emitting_box(4)).unwrap();
     path
 }
 
@@ -44,20 +30,13 @@ fn exact_reference(dir: &Path) -> PathBuf {
     path
 }
 
-fn illum(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 fn read_json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
 fn sweep_finds_the_local_models_bias_against_the_exact_answer() {
-    let dir = temp_dir("bias");
+    let dir = common::temp_dir("sweep", "bias");
     let scene = uniform_box(&dir);
     let reference = exact_reference(&dir);
     let mitsuba = dir.join("mitsuba.csv");
@@ -139,7 +118,7 @@ fn sweep_finds_the_local_models_bias_against_the_exact_answer() {
 
 #[test]
 fn sweep_without_a_reference_renders_one_and_says_so() {
-    let dir = temp_dir("own");
+    let dir = common::temp_dir("sweep", "own");
     let scene = uniform_box(&dir);
     let out = dir.join("out");
     let o = illum(&[
@@ -177,7 +156,7 @@ fn sweep_without_a_reference_renders_one_and_says_so() {
 
 #[test]
 fn a_reference_of_another_size_is_an_error_that_says_both_sizes() {
-    let dir = temp_dir("size");
+    let dir = common::temp_dir("sweep", "size");
     let scene = uniform_box(&dir);
     let reference = dir.join("small.exr");
     write_image(
@@ -205,7 +184,7 @@ fn a_reference_of_another_size_is_an_error_that_says_both_sizes() {
 
 #[test]
 fn bad_sweep_arguments_are_named() {
-    let dir = temp_dir("args");
+    let dir = common::temp_dir("sweep", "args");
     let scene = uniform_box(&dir);
     let out = dir.join("out");
     let run = |extra: &[&str]| {
@@ -244,7 +223,7 @@ fn bad_sweep_arguments_are_named() {
 
 #[test]
 fn a_spent_time_budget_skips_the_larger_spp_and_says_so() {
-    let dir = temp_dir("budget");
+    let dir = common::temp_dir("sweep", "budget");
     let scene = uniform_box(&dir);
     let reference = exact_reference(&dir);
     let out = dir.join("out");
