@@ -101,14 +101,6 @@ pub enum CompareError {
     Io { path: String, message: String },
 }
 
-fn mean3(img: &Image) -> [f64; 3] {
-    let n = img.pixels.len().max(1) as f64;
-    let s = img.pixels.iter().fold([0.0f64; 3], |s, p| {
-        [s[0] + p.x as f64, s[1] + p.y as f64, s[2] + p.z as f64]
-    });
-    s.map(|c| c / n)
-}
-
 /// Ia* per channel: the least-squares fit of direct + K·Ia to global.
 pub fn best_fit_ambient(direct: &Image, ka: &Image, global: &Image) -> [f64; 3] {
     let mut num = [0.0f64; 3];
@@ -209,7 +201,7 @@ fn summary(name: &str, mode: Mode, max_depth: Option<i32>, r: &Rendered) -> Rend
         seconds: r.stats.wall.as_secs_f64(),
         rays: r.stats.rays,
         mrays_per_second: r.stats.mrays_per_second(),
-        mean_radiance: mean3(&r.image),
+        mean_radiance: r.image.mean_f64(),
         non_finite_samples: r.stats.non_finite_samples,
     }
 }
@@ -344,7 +336,7 @@ pub fn compare(
             exposure,
             tonemap,
         )?;
-        let mean = mean3(&r.image);
+        let mean = r.image.mean_f64();
         ladder.push(LadderStep {
             max_depth: d,
             mean_radiance: mean,

@@ -164,10 +164,11 @@ impl Image {
         self.pixels[i] = colour;
     }
 
-    /// Mean of all pixels, accumulated in f64; zero for an empty image.
-    pub fn mean(&self) -> Vec3 {
+    /// Mean of all pixels per channel, accumulated and returned in f64; zero
+    /// for an empty image.
+    pub fn mean_f64(&self) -> [f64; 3] {
         if self.pixels.is_empty() {
-            return Vec3::ZERO;
+            return [0.0; 3];
         }
         let mut sum = [0.0f64; 3];
         for p in &self.pixels {
@@ -176,11 +177,13 @@ impl Image {
             sum[2] += f64::from(p.z);
         }
         let n = self.pixels.len() as f64;
-        Vec3::new(
-            (sum[0] / n) as f32,
-            (sum[1] / n) as f32,
-            (sum[2] / n) as f32,
-        )
+        sum.map(|c| c / n)
+    }
+
+    /// Mean of all pixels, accumulated in f64; zero for an empty image.
+    pub fn mean(&self) -> Vec3 {
+        let [r, g, b] = self.mean_f64();
+        Vec3::new(r as f32, g as f32, b as f32)
     }
 
     /// `f` applied to every pixel.
