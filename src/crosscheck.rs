@@ -29,7 +29,7 @@ use crate::compare::error_figures;
 use crate::image::{Image, ImageError, read_exr};
 use crate::render::{Mode, Rendered, render};
 use crate::scene::Scene;
-use crate::stats::{block_z_test, two_sided_z};
+use crate::stats::{block_z_test, sidak_threshold, z_score};
 use crate::world::{BuildError, World};
 use std::path::{Path, PathBuf};
 
@@ -166,13 +166,7 @@ pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
         }
         let var = (va + vb) / (n * n) + floor;
         let diff = (sa - sb) / n;
-        image_z[c] = if var > 0.0 {
-            diff / var.sqrt()
-        } else if diff == 0.0 {
-            0.0
-        } else {
-            f64::INFINITY
-        };
+        image_z[c] = z_score(diff, var);
     }
 
     // Median relative noise of a block mean.
@@ -199,7 +193,7 @@ pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
     let median_block_noise = noise.get(noise.len() / 2).copied().unwrap_or(0.0);
 
     let tests = blocks.blocks * 3 + 3;
-    let threshold = two_sided_z(1.0 - (1.0 - ALPHA).powf(1.0 / tests as f64));
+    let threshold = sidak_threshold(ALPHA, tests as f64);
     let max_image_z = image_z.iter().fold(0.0f64, |m, z| {
         if z.is_nan() {
             f64::INFINITY

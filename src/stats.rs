@@ -64,6 +64,25 @@ pub fn two_sided_z(p: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
+/// diff / sqrt(var): the z-score of a difference of means with variance
+/// `var`; 0 for an exact match with no variance, ∞ for any other difference
+/// without variance.
+pub fn z_score(diff: f64, var: f64) -> f64 {
+    if var > 0.0 {
+        diff / var.sqrt()
+    } else if diff == 0.0 {
+        0.0
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The |z| each of `tests` tests must stay under for the family to be at
+/// level `alpha`: Šidák's correction, each test at 1 − (1 − alpha)^(1/tests).
+pub fn sidak_threshold(alpha: f64, tests: f64) -> f64 {
+    two_sided_z(1.0 - (1.0 - alpha).powf(1.0 / tests))
+}
+
 /// Compares image `a` (rendered at `spp_a`, per-pixel sample variance
 /// `var_a`) with `b` likewise, over `block`×`block` pixel blocks (partial
 /// blocks at the edges are dropped), at family-wise level `alpha`.
@@ -108,13 +127,7 @@ pub fn block_z_test(
             for c in 0..3 {
                 let diff = (sums[0][c] - sums[2][c]) / per_block;
                 let var = (sums[1][c] + sums[3][c]) / (per_block * per_block) + floor;
-                let z = if var > 0.0 {
-                    diff / var.sqrt()
-                } else if diff == 0.0 {
-                    0.0
-                } else {
-                    f64::INFINITY
-                };
+                let z = z_score(diff, var);
                 if z.abs() > 4.0 {
                     beyond += 1;
                 }
@@ -126,8 +139,6 @@ pub fn block_z_test(
         }
     }
     let tests = (bw * bh * 3) as f64;
-    // Šidák: each test at level 1 − (1 − alpha)^(1/tests).
-    let per_test = 1.0 - (1.0 - alpha).powf(1.0 / tests);
     let (sum_a, sum_b) = a
         .pixels
         .iter()
@@ -145,7 +156,7 @@ pub fn block_z_test(
         } else {
             0.0
         },
-        threshold: two_sided_z(per_test),
+        threshold: sidak_threshold(alpha, tests),
     }
 }
 
