@@ -35,10 +35,11 @@
 //! camera clips at `near_clip` (set to 1e-3 here; illum has no near plane) and
 //! `far_clip` (set to 1e7).
 
+use crate::geometry::Sphere;
 use crate::mesh;
 use crate::scene::{Light, Material, Model, Rgb, Scene, Shading, Shape};
 use crate::shapes;
-use glam::{Mat3, Mat4, Vec3};
+use glam::{Mat4, Vec3};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -93,6 +94,20 @@ pub struct Exported {
 fn fmt_f(v: f32) -> String {
     // Rust's shortest round-trip representation: Mitsuba reads back the same f32.
     if v == 0.0 { "0".into() } else { format!("{v}") }
+}
+
+/// `s` as the text of an XML comment, which may not hold "--" nor end in "-":
+/// every "--" becomes "- -" (repeated until none is left), and a trailing "-"
+/// gets a space after it.
+fn comment_safe(s: &str) -> String {
+    let mut out = s.to_string();
+    while out.contains("--") {
+        out = out.replace("--", "- -");
+    }
+    if out.ends_with('-') {
+        out.push(' ');
+    }
+    out
 }
 
 fn fmt_rgb(c: Rgb) -> String {
@@ -228,7 +243,7 @@ impl Writer {
 
     fn material_xml(&self, index: usize) -> String {
         let m = &self.materials[index];
-        let name = m.name.replace("--", "- -");
+        let name = comment_safe(&m.name);
         let inner = if m.ks == Rgb::ZERO {
             format!(
                 r#"<bsdf type="diffuse"><rgb name="reflectance" value="{}"/></bsdf>"#,
@@ -325,7 +340,7 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
     let mut pending = Vec::new();
     for (oi, object) in scene.objects.iter().enumerate() {
         let material = object.material.unwrap_or(default_material);
-        let mirror = Mat3::from_mat4(object.to_world).determinant() < 0.0;
+        let mirror = shapes::flips(&object.to_world);
         let mut push = |body| pending.push(Pending { object: oi, body });
         match &object.shape {
             Shape::Rectangle => push(PendingBody::Canonical {
@@ -358,10 +373,10 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                 radius,
                 tessellate: None,
             } => {
-                let scale = object.to_world.transform_vector3(Vec3::X).length();
+                let world = Sphere::from_object(*center, *radius, object.to_world, 0);
                 push(PendingBody::Sphere {
-                    center: object.to_world.transform_point3(*center),
-                    radius: radius * scale,
+                    center: world.center,
+                    radius: world.radius,
                     material,
                 });
             }
@@ -453,7 +468,7 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
     w.materials = materials;
 
     for p in &pending {
-        let name = scene.objects[p.object].name.replace("--", "- -");
+        let name = comment_safe(&scene.objects[p.object].name);
         let _ = writeln!(shapes_xml, "    <!-- {name} -->");
         match &p.body {
             PendingBody::Canonical {
@@ -610,9 +625,13 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
     let _ = writeln!(xml, "<?xml version=\"1.0\" encoding=\"utf-8\"?>");
     let _ = writeln!(
         xml,
-        "<!-- Written by `illum export-mitsuba{}` from {}.\n     Needs the Python plugins {} (tests/mitsuba/illum_plugins.py) registered before loading. -->",
-        if global_mode { " --global-mode" } else { "" },
-        scene.path.display(),
+        "<!-- Written by `illum export-mitsuba`{} from {}.\n     Needs the Python plugins {} (tests/mitsuba/illum_plugins.py) registered before loading. -->",
+        if global_mode {
+            " in the global mode's reading"
+        } else {
+            ""
+        },
+        comment_safe(&scene.path.display().to_string()),
         if w.plugins.is_empty() {
             "(none)".to_string()
         } else {
@@ -623,7 +642,7 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         let _ = writeln!(
             xml,
             "<!-- dropped (the global mode ignores it): {} -->",
-            d.replace("--", "- -")
+            comment_safe(d)
         );
     }
     let _ = writeln!(xml, "<scene version=\"3.0.0\">");
@@ -734,6 +753,14 @@ pub fn run_cli(scene_path: &Path, dir: &Path, global_mode: bool) -> Result<(), S
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn comment_text_never_holds_a_double_dash() {
+        assert_eq!(comment_safe("a--b"), "a- -b");
+        assert_eq!(comment_safe("a---b"), "a- - -b");
+        assert_eq!(comment_safe("wall-"), "wall- ");
+        assert_eq!(comment_safe("plain"), "plain");
+    }
     use crate::scene::parse_scene;
 
     fn scene(toml: &str) -> Scene {

@@ -48,6 +48,20 @@ pub struct Sphere {
     pub material: u32,
 }
 
+impl Sphere {
+    /// The sphere of `center` and `radius` in its object's frame, in world
+    /// space. `to_world` is a similarity (checked on loading): the centre
+    /// moves, the radius scales.
+    pub fn from_object(center: Vec3, radius: f32, to_world: Mat4, material: u32) -> Sphere {
+        let scale = to_world.transform_vector3(Vec3::X).length();
+        Sphere {
+            center: to_world.transform_point3(center),
+            radius: radius * scale,
+            material,
+        }
+    }
+}
+
 /// An analytic disk: the unit disk in the local z = 0 plane, mapped by
 /// `to_world` (any invertible affine map, so in world space an ellipse).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -21,7 +21,7 @@ use crate::geometry::TriangleMesh;
 use glam::{Mat3, Mat4, Vec3};
 
 /// Whether `to_world` reverses orientation (det of its linear part < 0).
-fn flips(to_world: &Mat4) -> bool {
+pub(crate) fn flips(to_world: &Mat4) -> bool {
     Mat3::from_mat4(*to_world).determinant() < 0.0
 }
 

@@ -128,13 +128,12 @@ impl World {
                     radius,
                     tessellate: None,
                 } => {
-                    // A similarity (checked on loading): the centre moves, the radius scales.
-                    let scale = object.to_world.transform_vector3(Vec3::X).length();
-                    spheres.push(Sphere {
-                        center: object.to_world.transform_point3(*center),
-                        radius: radius * scale,
+                    spheres.push(Sphere::from_object(
+                        *center,
+                        *radius,
+                        object.to_world,
                         material,
-                    });
+                    ));
                     sphere_owner.push(index);
                 }
                 Shape::Sphere {
