@@ -1929,8 +1929,10 @@ mod tests {
         );
     }
 
-    /// The SSE node test equals the scalar one, child for child.
+    /// The SSE node test equals the scalar one, child for child (elsewhere
+    /// the "SSE" test is the scalar one, and there is nothing to compare).
     #[test]
+    #[cfg(target_arch = "x86_64")]
     fn sse_node_test_matches_scalar() {
         let mut rng = Rng(15);
         let prims = random_scene(&mut rng, 2000, 1.0, DVec3::new(3.0, -2.0, 1.0));

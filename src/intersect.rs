@@ -517,11 +517,11 @@ pub fn closest_hit_brute_force(prims: &[Primitive], ray: &Ray) -> Option<Hit> {
     let r = PreparedRay::new(ray)?;
     let mut best: Option<Hit> = None;
     let mut tmax = r.tmax;
+    // (The bounds, a matrix inverse for a disk, are only needed on a hit.)
     for (i, p) in prims.iter().enumerate() {
-        if primitive_bounds(p).is_none() {
-            continue;
-        }
-        if let Some((t, b1, b2)) = intersect_primitive(p, &r, tmax) {
+        if let Some((t, b1, b2)) = intersect_primitive(p, &r, tmax)
+            && primitive_bounds(p).is_some()
+        {
             tmax = t;
             best = Some(Hit {
                 t,
@@ -541,7 +541,7 @@ pub fn occluded_brute_force(prims: &[Primitive], ray: &Ray) -> bool {
     };
     prims
         .iter()
-        .any(|p| primitive_bounds(p).is_some() && intersect_primitive(p, &r, r.tmax).is_some())
+        .any(|p| intersect_primitive(p, &r, r.tmax).is_some() && primitive_bounds(p).is_some())
 }
 
 #[cfg(test)]
