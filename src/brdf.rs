@@ -108,7 +108,7 @@ pub fn basis(n: Vec3) -> (Vec3, Vec3) {
 
 /// The direction at polar angle acos(`cos`) and azimuth 2π·`u` about `axis`.
 #[inline]
-fn direction_about(axis: Vec3, cos: f32, u: f32) -> Vec3 {
+pub(crate) fn direction_about(axis: Vec3, cos: f32, u: f32) -> Vec3 {
     let sin = (1.0 - cos * cos).max(0.0).sqrt();
     let (t, b) = basis(axis);
     let (s, c) = (2.0 * PI * u).sin_cos();

@@ -19,7 +19,6 @@ use crate::bvh::Bvh;
 use crate::intersect::{PreparedRay, Primitive, Ray, intersect_triangle, offset_ray_origin};
 use crate::rng::Rng;
 use glam::{Vec3, Vec3A};
-use std::f32::consts::PI;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -132,13 +131,11 @@ pub fn ray_sets(prims: &[Primitive], bvh: &Bvh, n: usize) -> RaySets {
             ng = -ng;
         }
         let o = offset_ray_origin(p, ng);
-        // Cosine-distributed about ng (Malley's method).
+        // Cosine-distributed about ng, as the BRDF's diffuse lobe samples it.
         let mut rng = Rng::new(5, i as u64, 0);
         let (u0, u1) = rng.next_2d();
-        let (rad, phi) = (u0.sqrt(), 2.0 * PI * u1);
-        let (t, bt) = crate::brdf::basis(ng);
-        let d = t * (rad * phi.cos()) + bt * (rad * phi.sin()) + ng * (1.0 - u0).max(0.0).sqrt();
-        diffuse.push(Ray::infinite(o, d.normalize()));
+        let d = crate::brdf::direction_about(ng, (1.0 - u0).max(0.0).sqrt(), u1);
+        diffuse.push(Ray::infinite(o, d));
         let to_light = light - o;
         if ng.dot(to_light) > 0.0 {
             shadow.push(Ray::new(o, to_light, 1.0));
