@@ -1988,6 +1988,9 @@ mod tests {
         }
         let bvh = Bvh::build(&prims);
         eprintln!("degenerate: {bvh:?}");
+        // The point of this input: deeper than the fixed stack, so that the
+        // heap-stack traversal is the one under test.
+        assert!(bvh.depth() > FIXED_STACK_DEPTH, "{bvh:?}");
         let mut rng = Rng(16);
         for _ in 0..2000 {
             let ray = random_ray(&mut rng, &prims, 1.0, DVec3::ZERO);
