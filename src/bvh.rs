@@ -112,6 +112,9 @@ use crate::intersect::{
     Hit, PreparedRay, Primitive, Ray, disk, intersect_triangle, primitive_bounds, sphere,
 };
 
+mod packet;
+pub use packet::PACKET_SIZE;
+
 /// Trees at most this deep (node levels, root = 1) use the fixed stack.
 const FIXED_STACK_DEPTH: usize = 64;
 
@@ -504,6 +507,61 @@ impl Bvh {
         self.traverse_with::<ANY, AVX2, _>(ray, &r, &mut stack)
     }
 
+    /// The closest hit `(slot, t, b1, b2)` with `t < tmax` (with `ANY`, the
+    /// first found) among the primitives `prim_bits` (a 24-bit mask of slots
+    /// from `prim_base`, as a node's hit mask gives them), block by block.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn intersect_primitives<const ANY: bool, const AVX2: bool>(
+        &self,
+        prim_base: u32,
+        mut prim_bits: u32,
+        ray: &Ray,
+        r: &PreparedRay,
+        tr: &triangles::TriRay,
+        mut tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        let mut best = None;
+        while prim_bits != 0 {
+            // The block of the lowest primitive, and the lanes hit in it
+            // and in the next block (bits 0..4 and 4..8 of `lanes`).
+            let first = (prim_base + prim_bits.trailing_zeros()) & !3;
+            let shift = first as i64 - prim_base as i64; // -3..=23
+            // `clear1`, `clear2`: the bits of one block, of the two.
+            let (lanes, clear1, clear2) = if shift >= 0 {
+                (
+                    (prim_bits >> shift) & 0xff,
+                    0xfu32 << shift,
+                    0xffu32 << shift,
+                )
+            } else {
+                (
+                    (prim_bits << -shift) & 0xff,
+                    0xfu32 >> -shift,
+                    0xffu32 >> -shift,
+                )
+            };
+            let b = (first / 4) as usize;
+            // With AVX2, two blocks of triangles that are both hit are
+            // tested at once (8 lanes); otherwise one block (4 lanes).
+            let hit = if AVX2 && lanes > 0xf && self.triangles_only(b, 2) {
+                prim_bits &= !clear2;
+                self.intersect_pair::<ANY>(b, lanes, ray, r, tr, tmax)
+            } else {
+                prim_bits &= !clear1;
+                self.intersect_block(b, lanes & 0xf, ray, r, tr, tmax)
+            };
+            if let Some((l, t, b1, b2)) = hit {
+                best = Some((first + l, t, b1, b2));
+                if ANY {
+                    return best;
+                }
+                tmax = t;
+            }
+        }
+        best
+    }
+
     #[inline(always)]
     fn traverse_with<const ANY: bool, const AVX2: bool, S: TraversalStack>(
         &self,
@@ -527,42 +585,17 @@ impl Bvh {
         let mut prim_base = 0u32;
         let mut prim_bits = 0u32;
         loop {
-            while prim_bits != 0 {
-                // The block of the lowest primitive, and the lanes hit in it
-                // and in the next block (bits 0..4 and 4..8 of `lanes`).
-                let first = (prim_base + prim_bits.trailing_zeros()) & !3;
-                let shift = first as i64 - prim_base as i64; // -3..=23
-                // `clear1`, `clear2`: the bits of one block, of the two.
-                let (lanes, clear1, clear2) = if shift >= 0 {
-                    (
-                        (prim_bits >> shift) & 0xff,
-                        0xfu32 << shift,
-                        0xffu32 << shift,
-                    )
-                } else {
-                    (
-                        (prim_bits << -shift) & 0xff,
-                        0xfu32 >> -shift,
-                        0xffu32 >> -shift,
-                    )
-                };
-                let b = (first / 4) as usize;
-                // With AVX2, two blocks of triangles that are both hit are
-                // tested at once (8 lanes); otherwise one block (4 lanes).
-                let hit = if AVX2 && lanes > 0xf && self.triangles_only(b, 2) {
-                    prim_bits &= !clear2;
-                    self.intersect_pair::<ANY>(b, lanes, ray, r, &tr, tmax)
-                } else {
-                    prim_bits &= !clear1;
-                    self.intersect_block(b, lanes & 0xf, ray, r, &tr, tmax)
-                };
-                if let Some((l, t, b1, b2)) = hit {
-                    best = Some((first + l, t, b1, b2));
+            if prim_bits != 0 {
+                if let Some((slot, t, b1, b2)) =
+                    self.intersect_primitives::<ANY, AVX2>(prim_base, prim_bits, ray, r, &tr, tmax)
+                {
+                    best = Some((slot, t, b1, b2));
                     if ANY {
                         return best;
                     }
                     tmax = t;
                 }
+                prim_bits = 0;
             }
             if group.bits & 0xff00_0000 != 0 {
                 let bits = group.bits;
@@ -876,7 +909,7 @@ mod sse {
     use super::{CwBvhNode, PreparedRay, SLAB_SLACK};
 
     const E_OFFSET: usize = offset_of!(CwBvhNode, e);
-    const Q_OFFSETS: [usize; 3] = [
+    pub(super) const Q_OFFSETS: [usize; 3] = [
         offset_of!(CwBvhNode, child_min_x),
         offset_of!(CwBvhNode, child_min_y),
         offset_of!(CwBvhNode, child_min_z),
@@ -1017,7 +1050,7 @@ mod avx2 {
 
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    unsafe fn planes(base: *const u8, offset: usize) -> __m256 {
+    pub(super) unsafe fn planes(base: *const u8, offset: usize) -> __m256 {
         // SAFETY: within the node (the caller's contract).
         unsafe {
             _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(
@@ -1612,7 +1645,12 @@ mod tests {
 
     /// A random scene: triangles (some of them sharing edges), spheres, disks,
     /// in a box of size ~`scale` around `offset`.
-    fn random_scene(rng: &mut Rng, n: usize, scale: f64, offset: DVec3) -> Vec<Primitive> {
+    pub(super) fn random_scene(
+        rng: &mut Rng,
+        n: usize,
+        scale: f64,
+        offset: DVec3,
+    ) -> Vec<Primitive> {
         let mut prims = Vec::new();
         let p = |rng: &mut Rng| {
             offset
@@ -1655,7 +1693,7 @@ mod tests {
 
     /// Random rays: from anywhere, aimed at primitives, axis-aligned, with
     /// finite tmax.
-    fn random_ray(rng: &mut Rng, prims: &[Primitive], scale: f64, offset: DVec3) -> Ray {
+    pub(super) fn random_ray(rng: &mut Rng, prims: &[Primitive], scale: f64, offset: DVec3) -> Ray {
         let o = offset + rng.unit() * scale * rng.range(0.0, 2.0);
         let mut d = match (rng.u64() % 4, prims.is_empty()) {
             (0, _) | (_, true) => rng.unit(),

@@ -19,12 +19,13 @@
 //! flat or Gouraud shading).
 
 use crate::brdf;
+use crate::bvh::PACKET_SIZE;
 use crate::geometry::facing;
 use crate::intersect::Ray;
-use crate::lights::sample_light;
+use crate::lights::{LightSample, sample_light};
 use crate::sampler::Sampler;
-use crate::scene::{Material, Model, Rgb, Shading};
-use crate::world::{PrimRef, SpawnSide, World, barycentric_error};
+use crate::scene::{Light, Material, Model, Rgb, Shading};
+use crate::world::{PrimRef, SpawnSide, SurfacePoint, World, barycentric_error, shadow_ray};
 use glam::Vec3;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
@@ -144,25 +145,69 @@ pub fn shade_point(
 ) -> Rgb {
     let n = facing(ns, v);
     let classic = world.model == Model::Classic;
-    let shadows = world.settings.shadows;
     let mut radiance = m.ka * world.ambient;
-
     for light in &world.lights {
-        let Some(ls) = sample_light(light, p) else {
+        let Some((term, ls)) = delta_light_term(classic, m, light, p, n, v) else {
             continue;
         };
-        let term = brdf::reflected(classic, m, n, ls.dir, v, ls.diffuse, ls.specular);
-        if term == Rgb::ZERO || !term.is_finite() {
-            continue;
-        }
-        if !shadows || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays)
+        if !world.settings.shadows
+            || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays)
         {
             radiance += term;
         }
     }
+    add_area_lights(
+        world,
+        m,
+        p,
+        p_error,
+        ng,
+        side,
+        n,
+        v,
+        sampler,
+        rays,
+        &mut radiance,
+    );
+    radiance
+}
 
-    // Area lights: Le·cos θ_light/d² per unit area, estimated with
-    // `light_samples` uniformly placed points: E = Le·cos θ_light/(d²·pdf_A).
+/// A point, spot or directional light's term at `p` before its shadow ray
+/// (`n` the shading normal on the side of `v`), with the light's sample;
+/// `None` where the term is zero (or not finite), which needs no shadow ray.
+#[inline]
+fn delta_light_term(
+    classic: bool,
+    m: &Material,
+    light: &Light,
+    p: Vec3,
+    n: Vec3,
+    v: Vec3,
+) -> Option<(Rgb, LightSample)> {
+    let ls = sample_light(light, p)?;
+    let term = brdf::reflected(classic, m, n, ls.dir, v, ls.diffuse, ls.specular);
+    (term != Rgb::ZERO && term.is_finite()).then_some((term, ls))
+}
+
+/// Adds the area lights' terms at `p` to `radiance` (arguments as
+/// [`shade_point`]'s, `n` already on the side of `v`), one at a time in
+/// order: Le·cos θ_light/d² per unit area, estimated with `light_samples`
+/// uniformly placed points: E = Le·cos θ_light/(d²·pdf_A).
+#[allow(clippy::too_many_arguments)]
+fn add_area_lights(
+    world: &World,
+    m: &Material,
+    p: Vec3,
+    p_error: Vec3,
+    ng: Vec3,
+    side: SpawnSide,
+    n: Vec3,
+    v: Vec3,
+    sampler: &mut Sampler,
+    rays: &mut u64,
+    radiance: &mut Rgb,
+) {
+    let classic = world.model == Model::Classic;
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
@@ -178,11 +223,123 @@ pub fn shade_point(
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
-            if !shadows || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
+            if !world.settings.shadows
+                || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
             {
-                radiance += term;
+                *radiance += term;
             }
         }
     }
-    radiance
+}
+
+/// [`local_radiance`] for the camera rays of up to [`PACKET_SIZE`] pixels,
+/// bit for bit (`out[i]` for `rays[i]`, drawing from `samplers[i]`). The
+/// camera rays are traced as a packet, and, under `phong` (and `none`)
+/// shading, so are each point, spot and directional light's shadow rays
+/// (`Bvh::closest_hits`, `Bvh::occluded_each`); a pixel's terms are added in
+/// the same order as one ray at a time. `flat` and `gouraud` shading, whose
+/// shadow rays leave from centroids and vertices, go one ray at a time.
+pub fn local_radiance_packet(
+    world: &World,
+    rays: &[Ray],
+    samplers: &mut [Sampler],
+    count: &mut u64,
+    out: &mut [Rgb],
+) {
+    let shading = world.settings.shading;
+    if matches!(shading, Shading::Flat | Shading::Gouraud) {
+        for ((ray, sampler), out) in rays.iter().zip(samplers.iter_mut()).zip(out.iter_mut()) {
+            *out = local_radiance(world, ray, sampler, count);
+        }
+        return;
+    }
+    let n = rays.len();
+    *count += n as u64;
+    let mut hits = [None; PACKET_SIZE];
+    world.bvh.closest_hits(rays, &mut hits[..n]);
+
+    // What `shade_point` needs per pixel: the hit, its material, v and the
+    // shading normal on v's side; `out` holds Le until the end.
+    let mut shaded: [Option<(SurfacePoint, &Material, Vec3, Vec3)>; PACKET_SIZE] =
+        [None; PACKET_SIZE];
+    let mut radiance = [Rgb::ZERO; PACKET_SIZE];
+    for i in 0..n {
+        out[i] = Rgb::ZERO;
+        let Some(hit) = &hits[i] else {
+            continue; // no environment: black, as Mitsuba without an envmap
+        };
+        let sp = world.surface_point(&rays[i], hit);
+        let m = &world.materials[sp.material as usize];
+        // Le leaves the front side only (Mitsuba's `area`).
+        if sp.ng.dot(rays[i].dir) < 0.0 {
+            out[i] = m.emission;
+        }
+        if shading == Shading::None {
+            out[i] += m.kd;
+        } else {
+            let v = -rays[i].dir;
+            shaded[i] = Some((sp, m, facing(sp.ns, v), v));
+            radiance[i] = m.ka * world.ambient;
+        }
+    }
+
+    let classic = world.model == Model::Classic;
+    let shadows = world.settings.shadows;
+    for light in &world.lights {
+        // This light's terms, and the shadow rays that decide them.
+        let mut terms = [(0usize, Rgb::ZERO); PACKET_SIZE];
+        let mut shadow_rays = [Ray::new(Vec3::ZERO, Vec3::X, 0.0); PACKET_SIZE];
+        let mut k = 0;
+        for (i, lane) in shaded.iter().enumerate() {
+            let Some((sp, m, n, v)) = lane else { continue };
+            let Some((term, ls)) = delta_light_term(classic, m, light, sp.p, *n, *v) else {
+                continue;
+            };
+            if shadows {
+                terms[k] = (i, term);
+                shadow_rays[k] = shadow_ray(
+                    sp.p,
+                    sp.p_error,
+                    sp.ng,
+                    SpawnSide::TowardRay,
+                    ls.dir,
+                    ls.distance,
+                );
+                k += 1;
+            } else {
+                radiance[i] += term;
+            }
+        }
+        if k > 0 {
+            *count += k as u64;
+            let mut blocked = [false; PACKET_SIZE];
+            world
+                .bvh
+                .occluded_each(&shadow_rays[..k], &mut blocked[..k]);
+            for ((i, term), blocked) in terms[..k].iter().zip(blocked) {
+                if !blocked {
+                    radiance[*i] += *term;
+                }
+            }
+        }
+    }
+
+    for (i, lane) in shaded.iter().enumerate() {
+        let Some((sp, m, n, v)) = lane else { continue };
+        let side = SpawnSide::TowardRay;
+        add_area_lights(
+            world,
+            m,
+            sp.p,
+            sp.p_error,
+            sp.ng,
+            side,
+            *n,
+            *v,
+            &mut samplers[i],
+            count,
+            &mut radiance[i],
+        );
+        out[i] += radiance[i];
+    }
 }

@@ -5,7 +5,13 @@
 //! in order by one thread, so the image is bit-identical for any number of
 //! threads. The pixel is the mean over its square (1-pixel box filter): each
 //! sample jitters the film position uniformly within the pixel.
+//!
+//! The integrator is handed the camera rays of up to [`PACKET_SIZE`]
+//! neighbouring pixels of a row at once (one sample index), so that the local
+//! model can trace them, and their shadow rays, as packets (`bvh::packet`);
+//! the path tracer takes them one by one.
 
+use crate::bvh::PACKET_SIZE;
 use crate::image::Image;
 use crate::intersect::Ray;
 use crate::sampler::Sampler;
@@ -59,11 +65,32 @@ impl RenderStats {
     }
 }
 
-/// Renders `world` with `radiance` as the integrator; `on_row` is called after
-/// each finished row (for a progress bar), from any thread.
+/// Renders `world` with `radiance` as the integrator, one camera ray at a
+/// time; `on_row` is called after each finished row (for a progress bar),
+/// from any thread.
 pub fn render_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + Sync)) -> Rendered
 where
     F: Fn(&World, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
+{
+    render_packets_with(
+        world,
+        |world, rays, samplers, count, out| {
+            for ((ray, sampler), out) in rays.iter().zip(samplers).zip(out) {
+                *out = radiance(world, ray, sampler, count);
+            }
+        },
+        on_row,
+    )
+}
+
+/// Renders `world` with an integrator that takes the camera rays of up to
+/// [`PACKET_SIZE`] neighbouring pixels of a row at once (same sample index),
+/// each with its pixel's sampler, and writes their radiance to `out`; `count`
+/// counts the rays cast. The pixels' sums run over the samples in order, as
+/// one ray at a time would: the image does not depend on the packets.
+pub fn render_packets_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + Sync)) -> Rendered
+where
+    F: Fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
 {
     let start = Instant::now();
     let settings = &world.settings;
@@ -83,36 +110,62 @@ where
         .for_each(|(y, (mean_row, var_row))| {
             let y = y as u32;
             let mut rays = 0u64;
-            for x in 0..width {
-                let pixel = y as u64 * width as u64 + x as u64;
-                let (mut sum, mut sum_sq) = (Rgb::ZERO, Rgb::ZERO);
+            let mut camera_rays = Vec::with_capacity(PACKET_SIZE);
+            let mut samplers = Vec::with_capacity(PACKET_SIZE);
+            let mut radiances = [Rgb::ZERO; PACKET_SIZE];
+            for x0 in (0..width).step_by(PACKET_SIZE) {
+                let n = (width - x0).min(PACKET_SIZE as u32) as usize;
+                let pixel0 = y as u64 * width as u64 + x0 as u64;
+                let mut sum = [Rgb::ZERO; PACKET_SIZE];
+                let mut sum_sq = [Rgb::ZERO; PACKET_SIZE];
                 for s in 0..spp {
-                    let mut sampler =
-                        Sampler::new(settings.sampler, settings.seed, pixel, s as u64);
-                    let (jx, jy) = sampler.next_2d();
-                    let dir = world.camera.direction(x as f32 + jx, y as f32 + jy);
-                    let ray = Ray {
-                        origin: world.camera.eye,
-                        dir,
-                        tmax: f32::INFINITY,
-                    };
-                    let l = radiance(world, &ray, &mut sampler, &mut rays);
-                    if l.is_finite() {
-                        sum += l;
-                        sum_sq += l * l;
-                    } else {
-                        bad_count.fetch_add(1, Ordering::Relaxed);
-                        first_bad.fetch_min(pixel, Ordering::Relaxed);
+                    camera_rays.clear();
+                    samplers.clear();
+                    for i in 0..n {
+                        let mut sampler = Sampler::new(
+                            settings.sampler,
+                            settings.seed,
+                            pixel0 + i as u64,
+                            s as u64,
+                        );
+                        let (jx, jy) = sampler.next_2d();
+                        let x = x0 + i as u32;
+                        camera_rays.push(Ray {
+                            origin: world.camera.eye,
+                            dir: world.camera.direction(x as f32 + jx, y as f32 + jy),
+                            tmax: f32::INFINITY,
+                        });
+                        samplers.push(sampler);
+                    }
+                    radiance(
+                        world,
+                        &camera_rays,
+                        &mut samplers,
+                        &mut rays,
+                        &mut radiances[..n],
+                    );
+                    for i in 0..n {
+                        let l = radiances[i];
+                        if l.is_finite() {
+                            sum[i] += l;
+                            sum_sq[i] += l * l;
+                        } else {
+                            bad_count.fetch_add(1, Ordering::Relaxed);
+                            first_bad.fetch_min(pixel0 + i as u64, Ordering::Relaxed);
+                        }
                     }
                 }
-                let n = spp as f32;
-                let mean = sum / n;
-                mean_row[x as usize] = mean;
-                var_row[x as usize] = if spp > 1 {
-                    ((sum_sq - sum * mean) / (n - 1.0)).max(Rgb::ZERO)
-                } else {
-                    Rgb::ZERO
-                };
+                let count = spp as f32;
+                for i in 0..n {
+                    let mean = sum[i] / count;
+                    let x = x0 as usize + i;
+                    mean_row[x] = mean;
+                    var_row[x] = if spp > 1 {
+                        ((sum_sq[i] - sum[i] * mean) / (count - 1.0)).max(Rgb::ZERO)
+                    } else {
+                        Rgb::ZERO
+                    };
+                }
             }
             total_rays.fetch_add(rays, Ordering::Relaxed);
             on_row();
@@ -163,7 +216,7 @@ pub fn check_memory(width: u32, height: u32, available: Option<u64>) -> Result<(
 /// Renders `world` in `mode`.
 pub fn render(world: &World, mode: Mode, on_row: &(dyn Fn() + Sync)) -> Rendered {
     match mode {
-        Mode::Local => render_with(world, crate::local::local_radiance, on_row),
+        Mode::Local => render_packets_with(world, crate::local::local_radiance_packet, on_row),
         Mode::Global => render_with(world, crate::path::path_radiance, on_row),
     }
 }

@@ -500,6 +500,28 @@ impl SpawnSide {
     }
 }
 
+/// The shadow ray from surface point `p` (coordinates within `p_error` of
+/// the surface, geometric normal `ng`) toward the light in direction `dir`
+/// (unit) at `distance` (∞ for a directional light): from [`spawn_origin`]
+/// on `side`, ending at the light (an occluder must lie strictly before it).
+#[inline]
+pub fn shadow_ray(
+    p: Vec3,
+    p_error: Vec3,
+    ng: Vec3,
+    side: SpawnSide,
+    dir: Vec3,
+    distance: f32,
+) -> Ray {
+    let origin = spawn_origin(p, p_error, side.normal(ng, dir));
+    let tmax = if distance.is_finite() {
+        (p + dir * distance - origin).length()
+    } else {
+        f32::INFINITY
+    };
+    Ray { origin, dir, tmax }
+}
+
 /// Shadow rays: MODEL.md's visibility V. Each is spawned from a point offset
 /// along the geometric normal toward the side it leaves ([`spawn_origin`],
 /// from the error bound of the point), so no fixed epsilon and no dependence
@@ -520,13 +542,9 @@ impl World {
         rays: &mut u64,
     ) -> bool {
         *rays += 1;
-        let origin = spawn_origin(p, p_error, side.normal(ng, dir));
-        let tmax = if distance.is_finite() {
-            (p + dir * distance - origin).length()
-        } else {
-            f32::INFINITY
-        };
-        !self.bvh.occluded(&Ray { origin, dir, tmax })
+        !self
+            .bvh
+            .occluded(&shadow_ray(p, p_error, ng, side, dir, distance))
     }
 
     /// Whether the surface points `p` (normal `ng`, error bound `p_error`) and
