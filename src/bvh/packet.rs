@@ -188,6 +188,13 @@ impl Bvh {
         let far: [usize; 3] = [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 0 } else { 8 });
         // Children in near-to-far order: priority `slot ^ oct`, highest first.
         let oct = lead.oct_inv4 & 7;
+        // The rays' triangle-test constants, one lane a ray, where all of them
+        // permute the axes alike (and the tree holds only triangles).
+        let shared_axes = if self.has_others {
+            None
+        } else {
+            PacketTriangleRays::new(prepared, group)
+        };
 
         // SAFETY: all loads below are within a node (80 bytes, the layout
         // `sse` asserts) or within the local arrays.
@@ -231,6 +238,7 @@ impl Bvh {
                 let meta = node.child_meta;
                 let mut prim_bits = [0u32; PACKET_SIZE];
                 let mut leaf_rays = 0u32;
+                let mut leaf_hits = [0u32; PACKET_SIZE];
                 let mut inner_hits = [0u32; PACKET_SIZE];
                 let mut inner_tn = [_mm256_setzero_ps(); PACKET_SIZE];
                 for slot in 0..PACKET_SIZE {
@@ -260,6 +268,7 @@ impl Bvh {
                         // bits) from offset `meta & 31`.
                         let prims = ((meta[slot] >> 5) as u32) << (meta[slot] & 31);
                         leaf_rays |= hit;
+                        leaf_hits[slot] = hit;
                         let mut h = hit;
                         while h != 0 {
                             let i = h.trailing_zeros() as usize;
@@ -269,9 +278,42 @@ impl Bvh {
                     }
                 }
 
-                // The leaves first, ray by ray, as the single-ray traversal
-                // tests a node's primitives before its children.
-                if leaf_rays != 0 {
+                // The leaves first, as the single-ray traversal tests a
+                // node's primitives before its children: a triangle at a time
+                // against the rays that hit its leaf where the packet allows
+                // it, else ray by ray.
+                if leaf_rays != 0
+                    && let Some(tri) = &shared_axes
+                {
+                    let mut changed = false;
+                    for slot in 0..PACKET_SIZE {
+                        let hit = leaf_hits[slot];
+                        if hit == 0 {
+                            continue;
+                        }
+                        let first = node.primitive_base_idx + (meta[slot] & 31) as u32;
+                        for p in first..first + (meta[slot] >> 5).count_ones() {
+                            let rays_left = hit & alive;
+                            if rays_left == 0 {
+                                break;
+                            }
+                            let found = self.triangle_against_packet(
+                                p, tri, rays_left, prep, &mut tmax, tmax_v, out,
+                            );
+                            if found != 0 {
+                                changed = true;
+                                if ANY {
+                                    alive &= !found;
+                                } else {
+                                    tmax_v = load(&tmax);
+                                }
+                            }
+                        }
+                    }
+                    if ANY && changed && alive == 0 {
+                        return;
+                    }
+                } else if leaf_rays != 0 {
                     let mut lr = leaf_rays;
                     while lr != 0 {
                         let i = lr.trailing_zeros() as usize;
@@ -342,6 +384,201 @@ impl Bvh {
                 }
             }
         }
+    }
+}
+
+impl Bvh {
+    /// The triangle in slot `slot` against the rays `rays` (lanes of
+    /// `tri`): the watertight test of `triangles::sse::block`, with the
+    /// triangle's coordinates broadcast and one ray a lane, the same `f32`
+    /// operations in the same order, so each (ray, triangle) result is
+    /// bit-identical to the single-ray test's; a ray with an edge function
+    /// exactly 0 takes the scalar test (`intersect_triangle`, with its
+    /// `f64` fallback), as the single-ray block test does. A ray whose hit
+    /// is nearer than its `tmax[i]` gets it in `out[i]` and `tmax[i]`
+    /// lowered (with `ANY` too). Returns the rays hit.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn triangle_against_packet<'a>(
+        &self,
+        slot: u32,
+        tri: &PacketTriangleRays,
+        rays: u32,
+        prep: impl Fn(usize) -> &'a PreparedRay,
+        tmax: &mut [f32; PACKET_SIZE],
+        tmax_v: std::arch::x86_64::__m256,
+        out: &mut [SlotHit; PACKET_SIZE],
+    ) -> u32 {
+        use crate::intersect::{gamma, intersect_triangle};
+        use std::arch::x86_64::*;
+
+        let blk = &self.blocks[slot as usize / 4];
+        let lane = slot as usize % 4;
+        // SAFETY: AVX2 is the caller's contract (it is inlined into
+        // `packet_avx2`).
+        unsafe {
+            let v = |vertex: usize, k: usize| _mm256_set1_ps(blk.v[vertex][k][lane]);
+            let (kx, ky, kz) = (tri.kx, tri.ky, tri.kz);
+            let (sub, mul, add) = (
+                |a, b| _mm256_sub_ps(a, b),
+                |a, b| _mm256_mul_ps(a, b),
+                |a, b| _mm256_add_ps(a, b),
+            );
+            let (eq, lt, gt) = (
+                |a, b| _mm256_cmp_ps::<_CMP_EQ_OQ>(a, b),
+                |a, b| _mm256_cmp_ps::<_CMP_LT_OQ>(a, b),
+                |a, b| _mm256_cmp_ps::<_CMP_GT_OQ>(a, b),
+            );
+            let (and, or) = (|a, b| _mm256_and_ps(a, b), |a, b| _mm256_or_ps(a, b));
+            let bits = |x| _mm256_movemask_ps(x) as u32;
+            let a_z = sub(v(0, kz), tri.okz);
+            let b_z = sub(v(1, kz), tri.okz);
+            let c_z = sub(v(2, kz), tri.okz);
+            let ax = sub(sub(v(0, kx), tri.okx), mul(tri.sx, a_z));
+            let ay = sub(sub(v(0, ky), tri.oky), mul(tri.sy, a_z));
+            let bx = sub(sub(v(1, kx), tri.okx), mul(tri.sx, b_z));
+            let by = sub(sub(v(1, ky), tri.oky), mul(tri.sy, b_z));
+            let cx = sub(sub(v(2, kx), tri.okx), mul(tri.sx, c_z));
+            let cy = sub(sub(v(2, ky), tri.oky), mul(tri.sy, c_z));
+            let u = sub(mul(cx, by), mul(cy, bx));
+            let w1 = sub(mul(ax, cy), mul(ay, cx));
+            let w2 = sub(mul(bx, ay), mul(by, ax));
+            let z = _mm256_setzero_ps();
+            let exact_zero = bits(or(or(eq(u, z), eq(w1, z)), eq(w2, z))) & rays;
+            let pos = and(and(gt(u, z), gt(w1, z)), gt(w2, z));
+            let neg = and(and(lt(u, z), lt(w1, z)), lt(w2, z));
+            let mut m = bits(or(pos, neg)) & rays & !exact_zero;
+            let mut found = 0u32;
+            if m != 0 {
+                let det = add(add(u, w1), w2);
+                let az = mul(tri.sz, a_z);
+                let bz = mul(tri.sz, b_z);
+                let cz = mul(tri.sz, c_z);
+                let ts = add(add(mul(u, az), mul(w1, bz)), mul(w2, cz));
+                let same_sign = or(and(gt(det, z), gt(ts, z)), and(lt(det, z), lt(ts, z)));
+                let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+                let abs = |x| _mm256_and_ps(x, abs_mask);
+                let (abs_t, abs_det) = (abs(ts), abs(det));
+                m &= bits(and(same_sign, lt(abs_t, mul(tmax_v, abs_det))));
+                if m != 0 {
+                    // Conservative t > 0, as `triangle_finish`.
+                    let max3 = |a, b, c| _mm256_max_ps(_mm256_max_ps(abs(a), abs(b)), abs(c));
+                    let max_zt = max3(az, bz, cz);
+                    let max_z = max3(a_z, b_z, c_z);
+                    let max_xt = max3(ax, bx, cx);
+                    let max_yt = max3(ay, by, cy);
+                    let g = |n| _mm256_set1_ps(gamma(n));
+                    let delta_z = mul(g(3), max_zt);
+                    let delta_x = mul(g(5), add(max_xt, max_z));
+                    let delta_y = mul(g(5), add(max_yt, max_z));
+                    let delta_e = mul(
+                        _mm256_set1_ps(2.0),
+                        add(
+                            add(mul(mul(g(2), max_xt), max_yt), mul(delta_y, max_xt)),
+                            mul(delta_x, max_yt),
+                        ),
+                    );
+                    let max_e = max3(u, w1, w2);
+                    let delta_t_det = mul(
+                        _mm256_set1_ps(3.0),
+                        add(
+                            add(mul(mul(g(3), max_e), max_zt), mul(delta_e, max_zt)),
+                            mul(delta_z, max_e),
+                        ),
+                    );
+                    m &= bits(gt(abs_t, delta_t_det));
+                }
+                if m != 0 {
+                    let rcp = _mm256_div_ps(_mm256_set1_ps(1.0), det);
+                    let t = mul(ts, rcp);
+                    m &= bits(lt(t, tmax_v));
+                    let lanes = |x: __m256| std::mem::transmute::<__m256, [f32; 8]>(x);
+                    let (t, b1, b2) = (lanes(t), lanes(mul(w1, rcp)), lanes(mul(w2, rcp)));
+                    while m != 0 {
+                        let i = m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        out[i] = Some((slot, t[i], b1[i], b2[i]));
+                        tmax[i] = t[i];
+                        found |= 1 << i;
+                    }
+                }
+            }
+            let mut fallback = exact_zero;
+            while fallback != 0 {
+                let i = fallback.trailing_zeros() as usize;
+                fallback &= fallback - 1;
+                let vertex = |k| blk.vertex(k, lane);
+                if let Some((t, b1, b2)) =
+                    intersect_triangle(prep(i), &vertex(0), &vertex(1), &vertex(2), tmax[i])
+                {
+                    out[i] = Some((slot, t, b1, b2));
+                    tmax[i] = t;
+                    found |= 1 << i;
+                }
+            }
+            found
+        }
+    }
+}
+
+/// The per-ray constants of the watertight triangle test for a packet whose
+/// rays all permute the axes alike (`kx`, `ky`, `kz`), one lane a ray (the
+/// broadcasts of `triangles::sse::TriRay`, side by side).
+#[cfg(target_arch = "x86_64")]
+struct PacketTriangleRays {
+    kx: usize,
+    ky: usize,
+    kz: usize,
+    okx: std::arch::x86_64::__m256,
+    oky: std::arch::x86_64::__m256,
+    okz: std::arch::x86_64::__m256,
+    sx: std::arch::x86_64::__m256,
+    sy: std::arch::x86_64::__m256,
+    sz: std::arch::x86_64::__m256,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl PacketTriangleRays {
+    /// `None` unless every ray of `group` (initialised in `prepared`) has
+    /// the same axis permutation.
+    #[inline(always)]
+    fn new(prepared: &[MaybeUninit<PreparedRay>; PACKET_SIZE], group: u32) -> Option<Self> {
+        // SAFETY: the lanes of `group` are initialised (the caller's contract).
+        let prep = |i: usize| unsafe { prepared[i].assume_init_ref() };
+        let lead = prep(group.trailing_zeros() as usize);
+        let mut c = [[0.0f32; PACKET_SIZE]; 6];
+        let mut bits = group;
+        while bits != 0 {
+            let i = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let r = prep(i);
+            if (r.kx, r.ky, r.kz) != (lead.kx, lead.ky, lead.kz) {
+                return None;
+            }
+            for (k, x) in [r.okx, r.oky, r.okz, r.sx, r.sy, r.sz]
+                .into_iter()
+                .enumerate()
+            {
+                c[k][i] = x;
+            }
+        }
+        // SAFETY: unaligned loads of local arrays (SSE/AVX loads of `f32`s
+        // are safe to express as `_mm256_loadu_ps` where AVX is enabled,
+        // which holds inside `packet_avx2`, the only caller).
+        let load =
+            |a: &[f32; PACKET_SIZE]| unsafe { std::arch::x86_64::_mm256_loadu_ps(a.as_ptr()) };
+        Some(PacketTriangleRays {
+            kx: lead.kx.min(2),
+            ky: lead.ky.min(2),
+            kz: lead.kz.min(2),
+            okx: load(&c[0]),
+            oky: load(&c[1]),
+            okz: load(&c[2]),
+            sx: load(&c[3]),
+            sy: load(&c[4]),
+            sz: load(&c[5]),
+        })
     }
 }
 
@@ -426,7 +663,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 
         /// Random scenes (triangles, spheres, disks, at any scale): coherent
         /// packets, incoherent ones (mixed octants, zero direction
@@ -436,7 +673,11 @@ mod tests {
             let mut rng = Rng(seed);
             let scale = 10f64.powf(log_scale);
             let prims = random_scene(&mut rng, n, scale, DVec3::ZERO);
-            let bvh = Bvh::build(&prims);
+            // With spheres and disks (leaves ray by ray), and triangles
+            // only (leaves a triangle at a time against the packet).
+            let triangles: Vec<Primitive> =
+                prims.iter().filter(|p| matches!(p, Primitive::Triangle(_))).copied().collect();
+            let (bvh, bvh_triangles) = (Bvh::build(&prims), Bvh::build(&triangles));
             let origin = rng.unit() * scale * rng.range(0.5, 3.0);
             let target = rng.unit() * scale * 0.5;
             let spread = scale * rng.log_range(1e-3, 0.5);
@@ -444,8 +685,10 @@ mod tests {
             let incoherent: Vec<Ray> =
                 (0..len).map(|_| random_ray(&mut rng, &prims, scale, DVec3::ZERO)).collect();
             for rays in [&coherent, &incoherent] {
-                if let Err(e) = check_packets(&bvh, rays) {
-                    return Err(TestCaseError::fail(e));
+                for bvh in [&bvh, &bvh_triangles] {
+                    if let Err(e) = check_packets(bvh, rays) {
+                        return Err(TestCaseError::fail(e));
+                    }
                 }
             }
         }
