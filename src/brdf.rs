@@ -33,19 +33,126 @@ pub fn specular_normalisation(alpha: f32) -> f32 {
     (alpha + 2.0) * (0.5 * FRAC_1_PI)
 }
 
+/// A cosine below which `cos_pow(c, α)` is exactly 0 in f32: c^α < 2⁻¹⁵²
+/// there, under half the smallest subnormal, so `powf` returns 0 (its error
+/// is far below that margin). 2^(−152/α), rounded down; 0 for α = 0, where
+/// cos^α is 1.
+fn zero_below(alpha: f32) -> f32 {
+    let t = (-152.0 / alpha as f64).exp2();
+    let rounded = t as f32;
+    if rounded as f64 > t {
+        rounded.next_down()
+    } else {
+        rounded
+    }
+}
+
+/// A material prepared for shading, once per material at world build
+/// (`World::materials`): the scene's [`Material`] (read through `Deref`) and
+/// the constants of its reflectance, so that shading a point computes only
+/// what depends on the point.
+#[derive(Clone, Debug)]
+pub struct SurfaceMaterial {
+    material: Material,
+    /// kd/π, the physical reading's diffuse term.
+    diffuse: Rgb,
+    /// ks ≠ 0: only then is there a specular term to evaluate.
+    specular: bool,
+    /// (α+2)/(2π) (`specular_normalisation`).
+    normalisation: f32,
+    /// Where cos^α φ is 0 in f32 (`zero_below`).
+    zero_below: f32,
+    /// `specular_lobe_probability`, and the parts of `phong_pdf` and
+    /// `sample_phong` that do not depend on the directions:
+    /// 1 − p_s, p_s·(α+1)/(2π) and 1/(α+1).
+    lobe: Option<f32>,
+    diffuse_pdf_scale: f32,
+    specular_pdf_scale: f32,
+    inverse_exponent: f32,
+    /// Le > 0 (`Material::is_emissive`), and kd = ks = 0 (reflects nothing).
+    emissive: bool,
+    black: bool,
+}
+
+impl SurfaceMaterial {
+    pub fn new(material: &Material) -> SurfaceMaterial {
+        let (kd, ks, alpha) = (material.kd, material.ks, material.shininess);
+        let lobe = specular_lobe_probability(material);
+        let p_spec = lobe.unwrap_or(0.0);
+        SurfaceMaterial {
+            material: material.clone(),
+            diffuse: kd * FRAC_1_PI,
+            specular: ks != Rgb::ZERO,
+            normalisation: specular_normalisation(alpha),
+            zero_below: zero_below(alpha),
+            lobe,
+            diffuse_pdf_scale: 1.0 - p_spec,
+            specular_pdf_scale: p_spec * (alpha + 1.0) * (0.5 * FRAC_1_PI),
+            inverse_exponent: 1.0 / (alpha + 1.0),
+            emissive: material.is_emissive(),
+            black: kd == Rgb::ZERO && ks == Rgb::ZERO,
+        }
+    }
+
+    /// The scene's material.
+    pub fn material(&self) -> &Material {
+        &self.material
+    }
+
+    /// Le > 0: the object is an area light.
+    #[inline]
+    pub fn is_emissive(&self) -> bool {
+        self.emissive
+    }
+
+    /// kd = ks = 0: nothing is reflected.
+    #[inline]
+    pub fn is_black(&self) -> bool {
+        self.black
+    }
+
+    /// max(c, 0)^α (`cos_pow`), skipping `powf` where the result is 0.
+    #[inline]
+    fn cos_pow(&self, c: f32) -> f32 {
+        if c < self.zero_below {
+            0.0
+        } else {
+            cos_pow(c, self.material.shininess)
+        }
+    }
+}
+
+impl std::ops::Deref for SurfaceMaterial {
+    type Target = Material;
+    fn deref(&self) -> &Material {
+        &self.material
+    }
+}
+
 /// The physical reading: f_r(l, v) = kd/π + ks·(α+2)/(2π)·max(r·v, 0)^α
 /// (Lafortune and Willems 1994; Mitsuba 0.6's `phong`). Zero unless l and v
 /// are both on the side of n.
-pub fn phong_brdf(m: &Material, n: Vec3, l: Vec3, v: Vec3) -> Rgb {
+#[inline]
+pub fn phong_brdf(m: &SurfaceMaterial, n: Vec3, l: Vec3, v: Vec3) -> Rgb {
     if l.dot(n) <= 0.0 || v.dot(n) <= 0.0 {
         return Rgb::ZERO;
     }
-    let diffuse = m.kd * FRAC_1_PI;
-    if m.ks == Rgb::ZERO {
-        return diffuse;
+    phong_brdf_above(m, n, l, v)
+}
+
+/// `phong_brdf` where l and v are known to lie on the side of n. Without a
+/// specular term, or where cos^α φ is 0, f_r is kd/π: adding ks·0 would
+/// change no bit.
+#[inline]
+fn phong_brdf_above(m: &SurfaceMaterial, n: Vec3, l: Vec3, v: Vec3) -> Rgb {
+    if !m.specular {
+        return m.diffuse;
     }
-    let cos_phi = reflect(l, n).dot(v);
-    diffuse + m.ks * (specular_normalisation(m.shininess) * cos_pow(cos_phi, m.shininess))
+    let lobe = m.cos_pow(reflect(l, n).dot(v));
+    if lobe == 0.0 {
+        return m.diffuse;
+    }
+    m.diffuse + m.ks * (m.normalisation * lobe)
 }
 
 /// The radiance reflected toward v from light arriving along l, for one light
@@ -56,9 +163,10 @@ pub fn phong_brdf(m: &Material, n: Vec3, l: Vec3, v: Vec3) -> Rgb {
 /// - physical: I·f_r(l, v)·max(l·n, 0)
 /// - classic: kd·I_d·max(l·n, 0) + ks·I_s·max(r·v, 0)^α, the specular term
 ///   only where l·n > 0 (MODEL.md: OpenGL's fixed pipeline)
+#[inline]
 pub fn reflected(
     classic: bool,
-    m: &Material,
+    m: &SurfaceMaterial,
     n: Vec3,
     l: Vec3,
     v: Vec3,
@@ -70,14 +178,22 @@ pub fn reflected(
         return Rgb::ZERO;
     }
     if classic {
-        let spec = if m.ks == Rgb::ZERO {
-            Rgb::ZERO
-        } else {
-            m.ks * specular * cos_pow(reflect(l, n).dot(v), m.shininess)
-        };
-        m.kd * diffuse * cos_theta + spec
+        let lit = m.kd * diffuse * cos_theta;
+        if !m.specular {
+            return lit + Rgb::ZERO;
+        }
+        let lobe = m.cos_pow(reflect(l, n).dot(v));
+        if lobe == 0.0 {
+            // ks·I_s·0 is 0 unless I_s overflowed f32; the term is then
+            // dropped either way (NaN before, now the lit part alone).
+            return lit + Rgb::ZERO;
+        }
+        lit + m.ks * specular * lobe
     } else {
-        phong_brdf(m, n, l, v) * diffuse * cos_theta
+        if v.dot(n) <= 0.0 {
+            return Rgb::ZERO;
+        }
+        phong_brdf_above(m, n, l, v) * diffuse * cos_theta
     }
 }
 
@@ -118,18 +234,19 @@ pub(crate) fn direction_about(axis: Vec3, cos: f32, u: f32) -> Vec3 {
 /// Density (per solid angle) of `sample_phong` choosing `l`:
 /// p_d·cos θ/π + p_s·(α+1)/(2π)·max(l·r_v, 0)^α, with r_v the mirror of v;
 /// zero below the surface.
-pub fn phong_pdf(m: &Material, n: Vec3, v: Vec3, l: Vec3) -> f32 {
+#[inline]
+pub fn phong_pdf(m: &SurfaceMaterial, n: Vec3, v: Vec3, l: Vec3) -> f32 {
     let cos_theta = l.dot(n);
-    let Some(p_spec) = specular_lobe_probability(m) else {
+    let Some(p_spec) = m.lobe else {
         return 0.0;
     };
     if cos_theta <= 0.0 || v.dot(n) <= 0.0 {
         return 0.0;
     }
-    let mut pdf = (1.0 - p_spec) * cos_theta * FRAC_1_PI;
+    let mut pdf = m.diffuse_pdf_scale * cos_theta * FRAC_1_PI;
     if p_spec > 0.0 {
         let cos_phi = reflect(v, n).dot(l);
-        pdf += p_spec * (m.shininess + 1.0) * (0.5 * FRAC_1_PI) * cos_pow(cos_phi, m.shininess);
+        pdf += m.specular_pdf_scale * m.cos_pow(cos_phi);
     }
     pdf
 }
@@ -139,14 +256,22 @@ pub fn phong_pdf(m: &Material, n: Vec3, v: Vec3, l: Vec3) -> f32 {
 /// v) with the probabilities of `specular_lobe_probability`. A specular sample
 /// below the surface is rejected (`None`), as in Mitsuba 0.6. `u0` picks the
 /// lobe, (`u1`, `u2`) the direction.
-pub fn sample_phong(m: &Material, n: Vec3, v: Vec3, u0: f32, u1: f32, u2: f32) -> Option<Vec3> {
-    let p_spec = specular_lobe_probability(m)?;
+#[inline]
+pub fn sample_phong(
+    m: &SurfaceMaterial,
+    n: Vec3,
+    v: Vec3,
+    u0: f32,
+    u1: f32,
+    u2: f32,
+) -> Option<Vec3> {
+    let p_spec = m.lobe?;
     if v.dot(n) <= 0.0 {
         return None;
     }
     let l = if u0 < p_spec {
         // cos φ = u^(1/(α+1)) has density (α+1)/(2π)·cos^α φ per solid angle.
-        let cos_phi = u1.powf(1.0 / (m.shininess + 1.0));
+        let cos_phi = u1.powf(m.inverse_exponent);
         direction_about(reflect(v, n), cos_phi, u2)
     } else {
         // Cosine-weighted: cos θ = sqrt(1 − u) has density cos θ/π.
@@ -159,15 +284,15 @@ pub fn sample_phong(m: &Material, n: Vec3, v: Vec3, u0: f32, u1: f32, u2: f32) -
 mod tests {
     use super::*;
 
-    fn material(kd: f32, ks: f32, alpha: f32) -> Material {
-        Material {
+    fn material(kd: f32, ks: f32, alpha: f32) -> SurfaceMaterial {
+        SurfaceMaterial::new(&Material {
             name: "test".into(),
             ka: Vec3::splat(kd),
             kd: Vec3::splat(kd),
             ks: Vec3::splat(ks),
             shininess: alpha,
             emission: Vec3::ZERO,
-        }
+        })
     }
 
     #[test]
@@ -231,6 +356,39 @@ mod tests {
         assert!(cos_pow(0.999_999, 1e6).is_finite());
     }
 
+    /// The shortcut of `SurfaceMaterial::cos_pow` changes no bit: below
+    /// `zero_below(α)` powf gives exactly 0, for shininess from 0 to 10⁶.
+    #[test]
+    fn cos_pow_shortcut_is_exact() {
+        for alpha in [
+            0.0f32, 0.5, 1.0, 2.0, 8.889_798, 12.416_324, 250.0, 818.02, 1e4, 1e6,
+        ] {
+            let m = material(0.1, 0.5, alpha);
+            let t = zero_below(alpha);
+            assert!(
+                (0.0..1.0).contains(&t) && (alpha > 0.0 || t == 0.0),
+                "α {alpha}: {t}"
+            );
+            if alpha > 0.0 {
+                assert_eq!(t.powf(alpha), 0.0, "α {alpha}");
+            }
+            // Every cosine near the threshold, and a grid over [−1, 1].
+            let mut c = t;
+            for _ in 0..4096 {
+                c = c.next_down();
+                assert_eq!(m.cos_pow(c).to_bits(), cos_pow(c, alpha).to_bits());
+            }
+            for i in 0..=20_000 {
+                let c = i as f32 / 10_000.0 - 1.0;
+                assert_eq!(
+                    m.cos_pow(c).to_bits(),
+                    cos_pow(c, alpha).to_bits(),
+                    "α {alpha} c {c}"
+                );
+            }
+        }
+    }
+
     /// MODEL.md identity 3: classic = physical with kd scaled by π and the
     /// specular term's (α+2)/(2π)·cos θ factor removed. For every geometry,
     /// classic(kd, ks) = physical(π·kd, 0) + physical(0, ks)·2π/((α+2)·cos θ).
@@ -254,10 +412,8 @@ mod tests {
                 Vec3::ONE,
                 Vec3::ONE,
             );
-            let mut diffuse_pi = material(0.4 * PI, 0.0, alpha);
-            diffuse_pi.ks = Vec3::ZERO;
-            let mut spec = material(0.0, 0.3, alpha);
-            spec.kd = Vec3::ZERO;
+            let diffuse_pi = material(0.4 * PI, 0.0, alpha);
+            let spec = material(0.0, 0.3, alpha);
             let cos_theta = l.dot(n);
             let physical = reflected(false, &diffuse_pi, n, l, v, Vec3::ONE, Vec3::ONE)
                 + reflected(false, &spec, n, l, v, Vec3::ONE, Vec3::ONE)

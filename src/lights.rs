@@ -39,102 +39,209 @@ pub fn spot_factor(
     exponent: f32,
     beam_width_deg: Option<f32>,
 ) -> f32 {
-    let cos_phi = cos_phi.clamp(-1.0, 1.0);
-    let cutoff = cutoff_deg.to_radians();
-    if cos_phi < cutoff.cos() {
-        return 0.0;
-    }
-    let falloff = if exponent == 0.0 {
-        1.0
-    } else {
-        cos_phi.max(0.0).powf(exponent)
-    };
-    let ramp = match beam_width_deg {
-        Some(beam) if cos_phi < beam.to_radians().cos() => {
-            let beam = beam.to_radians();
-            ((cutoff - cos_phi.acos()) / (cutoff - beam)).clamp(0.0, 1.0)
+    SpotCone::new(cutoff_deg, exponent, beam_width_deg).factor(cos_phi)
+}
+
+/// A spot's cone with its angles converted once, at world build: the
+/// [`spot_factor`] of every shading point then costs no trigonometry inside
+/// the beam.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpotCone {
+    /// θc in radians, and its cosine.
+    cutoff: f32,
+    cos_cutoff: f32,
+    exponent: f32,
+    /// θb in radians and its cosine, where the spot has a ramp.
+    beam: Option<(f32, f32)>,
+}
+
+impl SpotCone {
+    pub fn new(cutoff_deg: f32, exponent: f32, beam_width_deg: Option<f32>) -> SpotCone {
+        let cutoff = cutoff_deg.to_radians();
+        SpotCone {
+            cutoff,
+            cos_cutoff: cutoff.cos(),
+            exponent,
+            beam: beam_width_deg.map(|b| (b.to_radians(), b.to_radians().cos())),
         }
-        _ => 1.0,
-    };
-    falloff * ramp
+    }
+
+    /// S at cos φs (see [`spot_factor`]).
+    #[inline]
+    pub fn factor(&self, cos_phi: f32) -> f32 {
+        let cos_phi = cos_phi.clamp(-1.0, 1.0);
+        if cos_phi < self.cos_cutoff {
+            return 0.0;
+        }
+        let falloff = if self.exponent == 0.0 {
+            1.0
+        } else {
+            cos_phi.max(0.0).powf(self.exponent)
+        };
+        let ramp = match self.beam {
+            Some((beam, cos_beam)) if cos_phi < cos_beam => {
+                ((self.cutoff - cos_phi.acos()) / (self.cutoff - beam)).clamp(0.0, 1.0)
+            }
+            _ => 1.0,
+        };
+        falloff * ramp
+    }
+}
+
+/// How a light's intensity falls off with distance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Falloff {
+    /// A = 1/d², the attenuation [0, 0, 1] (the default, Mitsuba's `point`):
+    /// 0 + 0·d + 1·d·d is d·d exactly, so this is [`attenuation`] bit for bit.
+    InverseSquare,
+    /// A = 1/(a + b·d + c·d²).
+    Attenuation([f32; 3]),
+}
+
+impl Falloff {
+    fn new(abc: [f32; 3]) -> Falloff {
+        if abc == [0.0, 0.0, 1.0] {
+            Falloff::InverseSquare
+        } else {
+            Falloff::Attenuation(abc)
+        }
+    }
+
+    #[inline]
+    fn at(self, d: f32) -> f32 {
+        match self {
+            Falloff::InverseSquare => 1.0 / (d * d),
+            Falloff::Attenuation(abc) => attenuation(abc, d),
+        }
+    }
+}
+
+/// Where a delta light's light comes from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Emitter {
+    /// A point light, or a spot light with its cone.
+    Positional {
+        position: Vec3,
+        falloff: Falloff,
+        /// The cone's unit axis and its shape.
+        spot: Option<(Vec3, SpotCone)>,
+    },
+    /// Light from the unit direction `to_light` (minus the light's direction).
+    Directional { to_light: Vec3 },
+}
+
+/// A point, spot or directional light prepared at world build: the scene's
+/// [`Light`] matched once, its optional classic intensities resolved and its
+/// spot angles converted, so that [`sample_light`] does only the per-point work.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DeltaLight {
+    emitter: Emitter,
+    /// I (point, spot) or E (directional).
+    intensity: Rgb,
+    /// The classic reading's I_d and I_s (`intensity` where the light leaves them out).
+    diffuse: Rgb,
+    specular: Rgb,
+}
+
+impl DeltaLight {
+    /// `None` for an ambient light, which has no direction.
+    pub fn new(light: &Light) -> Option<DeltaLight> {
+        let prepared = |emitter, intensity: Rgb, d: &Option<Rgb>, s: &Option<Rgb>| DeltaLight {
+            emitter,
+            intensity,
+            diffuse: d.unwrap_or(intensity),
+            specular: s.unwrap_or(intensity),
+        };
+        Some(match light {
+            Light::Ambient { .. } => return None,
+            Light::Point {
+                position,
+                intensity,
+                attenuation: abc,
+                diffuse,
+                specular,
+            } => prepared(
+                Emitter::Positional {
+                    position: *position,
+                    falloff: Falloff::new(*abc),
+                    spot: None,
+                },
+                *intensity,
+                diffuse,
+                specular,
+            ),
+            Light::Spot {
+                position,
+                direction,
+                intensity,
+                attenuation: abc,
+                cutoff,
+                exponent,
+                beam_width,
+                diffuse,
+                specular,
+            } => prepared(
+                Emitter::Positional {
+                    position: *position,
+                    falloff: Falloff::new(*abc),
+                    spot: Some((*direction, SpotCone::new(*cutoff, *exponent, *beam_width))),
+                },
+                *intensity,
+                diffuse,
+                specular,
+            ),
+            Light::Directional {
+                direction,
+                irradiance,
+                diffuse,
+                specular,
+            } => prepared(
+                Emitter::Directional {
+                    to_light: -*direction,
+                },
+                *irradiance,
+                diffuse,
+                specular,
+            ),
+        })
+    }
 }
 
 /// The light arriving at `p` from `light`, or `None` where it sends none
-/// (outside a spot's cone, at the light's own position, an ambient light).
-pub fn sample_light(light: &Light, p: Vec3) -> Option<LightSample> {
-    let from_position = |position: Vec3| {
-        let to_light = position - p;
-        let distance = to_light.length();
-        (distance > 0.0 && distance.is_finite()).then(|| (to_light / distance, distance))
-    };
-    let sample = |dir, distance, scale: f32, i: Rgb, d: &Option<Rgb>, s: &Option<Rgb>| {
-        if !(scale > 0.0 && scale.is_finite()) {
-            return None;
-        }
-        Some(LightSample {
-            dir,
-            distance,
-            intensity: i * scale,
-            diffuse: d.unwrap_or(i) * scale,
-            specular: s.unwrap_or(i) * scale,
-        })
-    };
-    match light {
-        Light::Ambient { .. } => None,
-        Light::Point {
+/// (outside a spot's cone, at the light's own position).
+#[inline]
+pub fn sample_light(light: &DeltaLight, p: Vec3) -> Option<LightSample> {
+    let (dir, distance, scale) = match light.emitter {
+        Emitter::Positional {
             position,
-            intensity,
-            attenuation: abc,
-            diffuse,
-            specular,
+            falloff,
+            spot,
         } => {
-            let (dir, distance) = from_position(*position)?;
-            sample(
-                dir,
-                distance,
-                attenuation(*abc, distance),
-                *intensity,
-                diffuse,
-                specular,
-            )
+            let to_light = position - p;
+            let distance = to_light.length();
+            if !(distance > 0.0 && distance.is_finite()) {
+                return None;
+            }
+            let dir = to_light / distance;
+            let scale = match spot {
+                None => falloff.at(distance),
+                // φs is measured at the light, between its axis and P − P0 = −dir.
+                Some((axis, cone)) => cone.factor(axis.dot(-dir)) * falloff.at(distance),
+            };
+            (dir, distance, scale)
         }
-        Light::Spot {
-            position,
-            direction,
-            intensity,
-            attenuation: abc,
-            cutoff,
-            exponent,
-            beam_width,
-            diffuse,
-            specular,
-        } => {
-            let (dir, distance) = from_position(*position)?;
-            // φs is measured at the light, between its axis and P − P0 = −dir.
-            let s = spot_factor(direction.dot(-dir), *cutoff, *exponent, *beam_width);
-            sample(
-                dir,
-                distance,
-                s * attenuation(*abc, distance),
-                *intensity,
-                diffuse,
-                specular,
-            )
-        }
-        Light::Directional {
-            direction,
-            irradiance,
-            diffuse,
-            specular,
-        } => sample(
-            -*direction,
-            f32::INFINITY,
-            1.0,
-            *irradiance,
-            diffuse,
-            specular,
-        ),
+        Emitter::Directional { to_light } => (to_light, f32::INFINITY, 1.0),
+    };
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
     }
+    Some(LightSample {
+        dir,
+        distance,
+        intensity: light.intensity * scale,
+        diffuse: light.diffuse * scale,
+        specular: light.specular * scale,
+    })
 }
 
 #[cfg(test)]
@@ -174,12 +281,14 @@ mod tests {
             diffuse: None,
             specular: None,
         };
-        let s = sample_light(&light, Vec3::ZERO).unwrap();
+        let s = sample_light(&DeltaLight::new(&light).unwrap(), Vec3::ZERO).unwrap();
         assert_eq!(s.dir, Vec3::Y);
         assert_eq!(s.distance, 2.0);
         assert_eq!(s.intensity, Vec3::splat(2.0));
         // At the light's own position there is no direction: no light.
-        assert!(sample_light(&light, Vec3::new(0.0, 2.0, 0.0)).is_none());
+        assert!(
+            sample_light(&DeltaLight::new(&light).unwrap(), Vec3::new(0.0, 2.0, 0.0)).is_none()
+        );
     }
 
     #[test]
@@ -190,7 +299,7 @@ mod tests {
             diffuse: None,
             specular: Some(Vec3::ONE),
         };
-        let s = sample_light(&light, Vec3::new(5.0, 0.0, -7.0)).unwrap();
+        let s = sample_light(&DeltaLight::new(&light).unwrap(), Vec3::new(5.0, 0.0, -7.0)).unwrap();
         assert_eq!(s.dir, Vec3::Y);
         assert!(s.distance.is_infinite());
         assert_eq!(s.intensity, Vec3::new(1.0, 2.0, 3.0));
@@ -213,15 +322,22 @@ mod tests {
         };
         // Straight below at distance 1: S = 1, A = 1.
         assert_eq!(
-            sample_light(&light, Vec3::ZERO).unwrap().intensity,
+            sample_light(&DeltaLight::new(&light).unwrap(), Vec3::ZERO)
+                .unwrap()
+                .intensity,
             Vec3::splat(10.0)
         );
         // At 20° off axis on the plane y = 0: d = 1/cos 20°, S = cos² 20°, A = cos² 20°.
         let p = Vec3::new((20f32).to_radians().tan(), 0.0, 0.0);
         let c2 = (20f32).to_radians().cos().powi(2);
-        let i = sample_light(&light, p).unwrap().intensity.x;
+        let i = sample_light(&DeltaLight::new(&light).unwrap(), p)
+            .unwrap()
+            .intensity
+            .x;
         assert!((i - 10.0 * c2 * c2).abs() < 1e-4, "{i}");
         // Outside the cone: nothing.
-        assert!(sample_light(&light, Vec3::new(1.0, 0.0, 0.0)).is_none());
+        assert!(
+            sample_light(&DeltaLight::new(&light).unwrap(), Vec3::new(1.0, 0.0, 0.0)).is_none()
+        );
     }
 }

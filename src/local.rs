@@ -19,11 +19,12 @@
 //! flat or Gouraud shading).
 
 use crate::brdf;
+use crate::brdf::SurfaceMaterial;
 use crate::geometry::facing;
 use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::sampler::Sampler;
-use crate::scene::{Material, Model, Rgb, Shading};
+use crate::scene::{Model, Rgb, Shading};
 use crate::world::{PrimRef, SpawnSide, World, barycentric_error};
 use glam::Vec3;
 
@@ -132,7 +133,7 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
 #[allow(clippy::too_many_arguments)]
 pub fn shade_point(
     world: &World,
-    m: &Material,
+    m: &SurfaceMaterial,
     p: Vec3,
     p_error: Vec3,
     ng: Vec3,

@@ -4,10 +4,12 @@
 //! the plain-data [`Scene`]; the integrators read only this.
 
 use crate::area_light::AreaLight;
+use crate::brdf::SurfaceMaterial;
 use crate::bvh::Bvh;
 use crate::camera::Camera;
 use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
 use crate::intersect::{Hit, Primitive, Ray};
+use crate::lights::DeltaLight;
 use crate::mesh;
 use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape};
 use crate::shapes;
@@ -75,16 +77,17 @@ pub struct World {
     pub model: Model,
     pub settings: RenderSettings,
     pub camera: Camera,
-    /// The scene's materials, then the default grey, then those read from MTL files.
-    pub materials: Vec<Material>,
+    /// The scene's materials, then the default grey, then those read from
+    /// MTL files, prepared for shading.
+    pub materials: Vec<SurfaceMaterial>,
     pub meshes: Vec<TriangleMesh>,
     pub spheres: Vec<Sphere>,
     pub disks: Vec<Disk>,
     /// The BVH's primitives, in the order given to its builder.
     pub prims: Vec<PrimRef>,
     pub bvh: Bvh,
-    /// Point, spot and directional lights.
-    pub lights: Vec<Light>,
+    /// Point, spot and directional lights, prepared for shading.
+    pub lights: Vec<DeltaLight>,
     /// The sum of the ambient lights' intensities, Ia.
     pub ambient: Rgb,
     pub area_lights: Vec<AreaLight>,
@@ -290,19 +293,14 @@ impl World {
                 }
             })
             .sum();
-        let lights = scene
-            .lights
-            .iter()
-            .filter(|l| !matches!(l, Light::Ambient { .. }))
-            .cloned()
-            .collect();
+        let lights = scene.lights.iter().filter_map(DeltaLight::new).collect();
 
         Ok(World {
             scene_path: scene.path.clone(),
             model: scene.model,
             settings: scene.render.clone(),
             camera: Camera::new(&scene.camera, scene.render.width, scene.render.height),
-            materials,
+            materials: materials.iter().map(SurfaceMaterial::new).collect(),
             meshes,
             spheres,
             disks,

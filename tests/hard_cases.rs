@@ -949,15 +949,15 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
 // 5. Extreme shininess
 // ---------------------------------------------------------------------------
 
-fn phong_material(kd: f32, ks: f32, alpha: f32) -> illum::scene::Material {
-    illum::scene::Material {
+fn phong_material(kd: f32, ks: f32, alpha: f32) -> illum::brdf::SurfaceMaterial {
+    illum::brdf::SurfaceMaterial::new(&illum::scene::Material {
         name: "m".into(),
         ka: Vec3::splat(kd),
         kd: Vec3::splat(kd),
         ks: Vec3::splat(ks),
         shininess: alpha,
         emission: Vec3::ZERO,
-    }
+    })
 }
 
 /// ∫ g(θ)·2π sin θ dθ over the lobe around the normal by Simpson's rule on
