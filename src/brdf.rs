@@ -66,6 +66,8 @@ pub struct SurfaceMaterial {
     /// `sample_phong` that do not depend on the directions:
     /// 1 − p_s, p_s·(α+1)/(2π) and 1/(α+1).
     lobe: Option<f32>,
+    /// p_s > 0: sampling can pick the specular lobe.
+    samples_specular: bool,
     diffuse_pdf_scale: f32,
     specular_pdf_scale: f32,
     inverse_exponent: f32,
@@ -86,6 +88,7 @@ impl SurfaceMaterial {
             normalisation: specular_normalisation(alpha),
             zero_below: zero_below(alpha),
             lobe,
+            samples_specular: p_spec > 0.0,
             diffuse_pdf_scale: 1.0 - p_spec,
             specular_pdf_scale: p_spec * (alpha + 1.0) * (0.5 * FRAC_1_PI),
             inverse_exponent: 1.0 / (alpha + 1.0),
@@ -237,16 +240,19 @@ pub(crate) fn direction_about(axis: Vec3, cos: f32, u: f32) -> Vec3 {
 #[inline]
 pub fn phong_pdf(m: &SurfaceMaterial, n: Vec3, v: Vec3, l: Vec3) -> f32 {
     let cos_theta = l.dot(n);
-    let Some(p_spec) = m.lobe else {
-        return 0.0;
-    };
-    if cos_theta <= 0.0 || v.dot(n) <= 0.0 {
+    if m.lobe.is_none() || cos_theta <= 0.0 || v.dot(n) <= 0.0 {
         return 0.0;
     }
+    phong_pdf_above(m, n, v, l, cos_theta)
+}
+
+/// `phong_pdf` where v·n > 0 and cos θ = l·n > 0 are known, for a material
+/// that is not black.
+#[inline]
+fn phong_pdf_above(m: &SurfaceMaterial, n: Vec3, v: Vec3, l: Vec3, cos_theta: f32) -> f32 {
     let mut pdf = m.diffuse_pdf_scale * cos_theta * FRAC_1_PI;
-    if p_spec > 0.0 {
-        let cos_phi = reflect(v, n).dot(l);
-        pdf += m.specular_pdf_scale * m.cos_pow(cos_phi);
+    if m.samples_specular {
+        pdf += m.specular_pdf_scale * m.cos_pow(reflect(v, n).dot(l));
     }
     pdf
 }
@@ -265,11 +271,24 @@ pub fn sample_phong(
     u1: f32,
     u2: f32,
 ) -> Option<Vec3> {
-    let p_spec = m.lobe?;
-    if v.dot(n) <= 0.0 {
+    if m.lobe.is_none() || v.dot(n) <= 0.0 {
         return None;
     }
-    let l = if u0 < p_spec {
+    sample_phong_above(m, n, v, u0, u1, u2).map(|(l, _)| l)
+}
+
+/// `sample_phong` where v·n > 0 is known, for a material that is not black;
+/// with l its cos θ = l·n > 0.
+#[inline]
+fn sample_phong_above(
+    m: &SurfaceMaterial,
+    n: Vec3,
+    v: Vec3,
+    u0: f32,
+    u1: f32,
+    u2: f32,
+) -> Option<(Vec3, f32)> {
+    let l = if m.lobe.is_some_and(|p_spec| u0 < p_spec) {
         // cos φ = u^(1/(α+1)) has density (α+1)/(2π)·cos^α φ per solid angle.
         let cos_phi = u1.powf(m.inverse_exponent);
         direction_about(reflect(v, n), cos_phi, u2)
@@ -277,7 +296,58 @@ pub fn sample_phong(
         // Cosine-weighted: cos θ = sqrt(1 − u) has density cos θ/π.
         direction_about(n, (1.0 - u1).sqrt(), u2)
     };
-    (l.dot(n) > 0.0).then_some(l)
+    let cos_theta = l.dot(n);
+    (cos_theta > 0.0).then_some((l, cos_theta))
+}
+
+/// The physical BRDF toward a light sample, for the path tracer's next-event
+/// estimation: f_r(l, v), cos θ = l·n and the density `phong_pdf` of BRDF
+/// sampling choosing l, or `None` where f_r·cos θ is 0. As `phong_brdf` and
+/// `phong_pdf` bit for bit, where v·n > 0 (the caller's to check: nothing
+/// is reflected elsewhere) and the material is not black.
+#[inline]
+pub fn eval_toward(m: &SurfaceMaterial, n: Vec3, v: Vec3, l: Vec3) -> Option<(Rgb, f32, f32)> {
+    let cos_theta = l.dot(n);
+    if cos_theta <= 0.0 {
+        return None;
+    }
+    let f = phong_brdf_above(m, n, l, v);
+    if f == Rgb::ZERO {
+        return None;
+    }
+    Some((f, cos_theta, phong_pdf_above(m, n, v, l, cos_theta)))
+}
+
+/// A direction sampled for the path's next segment.
+#[derive(Clone, Copy, Debug)]
+pub struct PhongSample {
+    pub l: Vec3,
+    /// `phong_pdf` of l, > 0.
+    pub pdf: f32,
+    /// f_r(l, v)·cos θ/pdf, the throughput's factor.
+    pub weight: Rgb,
+}
+
+/// `sample_phong` with the density and the weight of its sample (as
+/// `phong_pdf` and `phong_brdf` give them, bit for bit); `None` where the
+/// sample is rejected or its density is not positive. Where v·n > 0 (the
+/// caller's to check) and the material is not black.
+#[inline]
+pub fn sample_toward(
+    m: &SurfaceMaterial,
+    n: Vec3,
+    v: Vec3,
+    u0: f32,
+    u1: f32,
+    u2: f32,
+) -> Option<PhongSample> {
+    let (l, cos_theta) = sample_phong_above(m, n, v, u0, u1, u2)?;
+    let pdf = phong_pdf_above(m, n, v, l, cos_theta);
+    if !(pdf > 0.0) {
+        return None;
+    }
+    let weight = phong_brdf_above(m, n, l, v) * (cos_theta / pdf);
+    Some(PhongSample { l, pdf, weight })
 }
 
 #[cfg(test)]

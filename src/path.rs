@@ -107,8 +107,10 @@ pub fn path_radiance(
 
         let v = -ray.dir;
         let n = facing(sp.ns, v);
-        if m.kd == Rgb::ZERO && m.ks == Rgb::ZERO {
-            break; // black: nothing more is reflected
+        // Black, or v in the shading plane (v·n = 0, or NaN): nothing more is
+        // reflected, by any light or along any sampled direction.
+        if m.is_black() || !(v.dot(n) > 0.0) {
+            break;
         }
 
         // Next-event estimation: delta lights.
@@ -139,14 +141,12 @@ pub fn path_radiance(
             let Some(lp) = light.sample_from(sp.p, u0, u1, u2) else {
                 continue;
             };
-            let (s, l) = (lp.sample, lp.dir);
-            let f = brdf::phong_brdf(m, n, l, v);
-            let cos_theta = l.dot(n);
-            if f == Rgb::ZERO || cos_theta <= 0.0 {
+            let Some((f, cos_theta, brdf_pdf)) = brdf::eval_toward(m, n, v, lp.dir) else {
                 continue;
-            }
+            };
+            let s = lp.sample;
             let light_pdf = s.pdf_area * lp.distance_squared / lp.cos_light;
-            let weight = power_heuristic(light_pdf, brdf::phong_pdf(m, n, v, l));
+            let weight = power_heuristic(light_pdf, brdf_pdf);
             let contribution = f * light.emission * (cos_theta * weight / light_pdf);
             if contribution.is_finite()
                 && world.mutual_visibility(
@@ -167,18 +167,14 @@ pub fn path_radiance(
         // BRDF sampling: the next segment of the path.
         let u0 = sampler.next_1d();
         let (u1, u2) = sampler.next_2d();
-        let Some(l) = brdf::sample_phong(m, n, v, u0, u1, u2) else {
+        let Some(bs) = brdf::sample_toward(m, n, v, u0, u1, u2) else {
             break;
         };
-        let pdf = brdf::phong_pdf(m, n, v, l);
-        if !(pdf > 0.0) {
-            break;
-        }
-        throughput *= brdf::phong_brdf(m, n, l, v) * (l.dot(n) / pdf);
-        prev_brdf_pdf = Some(pdf);
+        throughput *= bs.weight;
+        prev_brdf_pdf = Some(bs.pdf);
         ray = Ray {
-            origin: spawn_origin(sp.p, sp.p_error, facing(sp.ng, l)),
-            dir: l,
+            origin: spawn_origin(sp.p, sp.p_error, facing(sp.ng, bs.l)),
+            dir: bs.l,
             tmax: f32::INFINITY,
         };
 
