@@ -15,6 +15,8 @@ pub enum EmitterShape {
     /// Triangles with the cumulative distribution of their areas (last entry = total area).
     Triangles {
         corners: Vec<[Vec3; 3]>,
+        /// Each triangle's unit normal, (b − a) × (c − a) normalised.
+        normals: Vec<Vec3>,
         cdf: Vec<f32>,
     },
     Sphere(Sphere),
@@ -27,6 +29,8 @@ pub struct AreaLight {
     pub name: String,
     pub emission: Rgb,
     pub area: f32,
+    /// 1/area, the density of every sample per unit area.
+    pdf_area: f32,
     pub shape: EmitterShape,
 }
 
@@ -115,45 +119,59 @@ impl AreaLight {
                 total
             })
             .collect();
-        (total > 0.0 && total.is_finite()).then_some(AreaLight {
-            name,
-            emission,
-            area: total,
-            shape: EmitterShape::Triangles { corners, cdf },
+        let normals = corners
+            .iter()
+            .map(|[a, b, c]| (*b - *a).cross(*c - *a).normalize())
+            .collect();
+        (total > 0.0 && total.is_finite()).then(|| {
+            AreaLight::new(
+                name,
+                emission,
+                total,
+                EmitterShape::Triangles {
+                    corners,
+                    normals,
+                    cdf,
+                },
+            )
         })
     }
 
     pub fn from_sphere(name: String, emission: Rgb, sphere: Sphere) -> AreaLight {
         let area = 4.0 * PI * sphere.radius * sphere.radius;
+        AreaLight::new(name, emission, area, EmitterShape::Sphere(sphere))
+    }
+
+    pub fn from_disk(name: String, emission: Rgb, disk: Disk) -> AreaLight {
+        AreaLight::new(name, emission, disk.area, EmitterShape::Disk(disk))
+    }
+
+    fn new(name: String, emission: Rgb, area: f32, shape: EmitterShape) -> AreaLight {
         AreaLight {
             name,
             emission,
             area,
-            shape: EmitterShape::Sphere(sphere),
-        }
-    }
-
-    pub fn from_disk(name: String, emission: Rgb, disk: Disk) -> AreaLight {
-        AreaLight {
-            name,
-            emission,
-            area: disk.area,
-            shape: EmitterShape::Disk(disk),
+            pdf_area: 1.0 / area,
+            shape,
         }
     }
 
     /// A uniformly distributed point on the light, from three uniforms in [0, 1).
+    #[inline]
     pub fn sample(&self, u0: f32, u1: f32, u2: f32) -> AreaSample {
-        let pdf_area = 1.0 / self.area;
+        let pdf_area = self.pdf_area;
         match &self.shape {
-            EmitterShape::Triangles { corners, cdf } => {
+            EmitterShape::Triangles {
+                corners,
+                normals,
+                cdf,
+            } => {
                 let target = u0 * self.area;
                 let i = cdf.partition_point(|&c| c <= target).min(corners.len() - 1);
-                let [a, b, c] = corners[i];
                 let (p, p_error) = sample_triangle(corners[i], u1, u2);
                 AreaSample {
                     p,
-                    n: (b - a).cross(c - a).normalize(),
+                    n: normals[i],
                     pdf_area,
                     p_error,
                 }

@@ -340,6 +340,7 @@ impl World {
     }
 
     /// The hit's position, normals and material.
+    #[inline]
     pub fn surface_point(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
         let prim = self.prims[hit.prim as usize];
         match prim {
