@@ -5,24 +5,34 @@
 //! `cargo run --release --example ray_throughput -- [OBJ ...] [--size N] [--reps R]`
 //! (default: kitchen and dragon from ../shared/assets, 1024² camera rays, 5 runs).
 //!
-//! Columns: ours with the AVX2 node test (where the CPU has it), ours with the
-//! SSE2 one, obvhs's `ray_traverse` / `ray_traverse_miss` with our watertight
-//! triangle test as its closure. The three are interleaved run by run, so a
+//! Columns: ours one ray at a time with the AVX2 node test (where the CPU has
+//! it), ours in packets of 8 consecutive rays (`Bvh::closest_hits`,
+//! `Bvh::occluded_each`; the sets are in pixel order, so a packet is 8
+//! neighbouring pixels' rays), ours one ray at a time with the SSE2 node
+//! test, obvhs's `ray_traverse` / `ray_traverse_miss` with our watertight
+//! triangle test as its closure. The four are interleaved run by run, so a
 //! change in the machine's load hits all alike; each figure is the median of
 //! `--reps` runs. Threads: `std::thread::scope`, blocks of 1024 rays from an
 //! atomic counter. `cargo bench --bench rays` measures the same with criterion.
 
 use illum::bvh::Bvh;
 use illum::intersect::Ray;
-use illum::ray_sets::{ObvhsBaseline, load_triangles, ray_sets, trace_all};
+use illum::ray_sets::{
+    ObvhsBaseline, closest_hits_packets, load_triangles, occluded_packets, ray_sets, trace_blocks,
+};
 use std::path::Path;
 use std::time::Instant;
 
-/// Seconds to run `f` on every ray on `threads` threads.
-fn seconds_to_trace(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> f64 {
+/// Seconds to run `f` on every block of rays on `threads` threads.
+fn seconds_to_trace(rays: &[Ray], threads: usize, f: &(dyn Fn(&[Ray]) -> usize + Sync)) -> f64 {
     let start = Instant::now();
-    std::hint::black_box(trace_all(rays, threads, f));
+    std::hint::black_box(trace_blocks(rays, threads, f));
     start.elapsed().as_secs_f64()
+}
+
+/// A single-ray query, block by block.
+fn each(f: impl Fn(&Ray) -> usize + Sync) -> impl Fn(&[Ray]) -> usize + Sync {
+    move |rays| rays.iter().map(&f).sum()
 }
 
 fn closest(b: &Bvh) -> impl Fn(&Ray) -> usize + Sync + '_ {
@@ -57,9 +67,9 @@ fn main() {
         ];
     }
     println!(
-        "| model | triangles | build s | rays | threads | ours AVX2 Mrays/s | ours SSE2 Mrays/s | obvhs Mrays/s | ours / obvhs |"
+        "| model | triangles | build s | rays | threads | ours AVX2 Mrays/s | ours packets of 8 | ours SSE2 | obvhs | best ours / obvhs |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for path in &paths {
         let prims = load_triangles(Path::new(path)).unwrap_or_else(|e| panic!("{e}"));
         let name = Path::new(path)
@@ -82,37 +92,51 @@ fn main() {
         let obvhs = ObvhsBaseline::new(&bvh, &prims);
         let sets = ray_sets(&prims, &bvh, size);
 
-        let (ours_c, sse_c) = (closest(&bvh), closest(&bvh_sse));
-        let (ours_o, sse_o) = (occluded(&bvh), occluded(&bvh_sse));
-        let obvhs_c = |r: &Ray| obvhs.closest_hit(r).map_or(0, |h| h.0 as usize & 1);
-        let obvhs_o = |r: &Ray| obvhs.occluded(r) as usize;
-        type Query<'a> = &'a (dyn Fn(&Ray) -> usize + Sync);
-        let kinds: [(&str, &[Ray], [Query; 3]); 3] = [
-            ("camera", &sets.camera, [&ours_c, &sse_c, &obvhs_c]),
-            ("diffuse", &sets.diffuse, [&ours_c, &sse_c, &obvhs_c]),
-            ("shadow", &sets.shadow, [&ours_o, &sse_o, &obvhs_o]),
+        let (ours_c, sse_c) = (each(closest(&bvh)), each(closest(&bvh_sse)));
+        let (ours_o, sse_o) = (each(occluded(&bvh)), each(occluded(&bvh_sse)));
+        let packets_c = |rays: &[Ray]| closest_hits_packets(&bvh, rays);
+        let packets_o = |rays: &[Ray]| occluded_packets(&bvh, rays);
+        let obvhs_c = each(|r: &Ray| obvhs.closest_hit(r).map_or(0, |h| h.0 as usize & 1));
+        let obvhs_o = each(|r: &Ray| obvhs.occluded(r) as usize);
+        type Query<'a> = &'a (dyn Fn(&[Ray]) -> usize + Sync);
+        let kinds: [(&str, &[Ray], [Query; 4]); 3] = [
+            (
+                "camera",
+                &sets.camera,
+                [&ours_c, &packets_c, &sse_c, &obvhs_c],
+            ),
+            (
+                "diffuse",
+                &sets.diffuse,
+                [&ours_c, &packets_c, &sse_c, &obvhs_c],
+            ),
+            (
+                "shadow",
+                &sets.shadow,
+                [&ours_o, &packets_o, &sse_o, &obvhs_o],
+            ),
         ];
         for (kind, rays, queries) in kinds {
             for threads in [1, 2] {
-                let mut times = [Vec::new(), Vec::new(), Vec::new()];
+                let mut times = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
                 for _ in 0..reps {
                     for (q, t) in queries.iter().zip(&mut times) {
                         t.push(seconds_to_trace(rays, threads, *q));
                     }
                 }
                 let mrays = times.map(|t| rays.len() as f64 / median(t) / 1e6);
-                let avx = if has_avx2 {
-                    format!("{:.1}", mrays[0])
+                let (avx, packets) = if has_avx2 {
+                    (format!("{:.1}", mrays[0]), format!("{:.1}", mrays[1]))
                 } else {
-                    "-".into()
+                    ("-".into(), "-".into())
                 };
                 println!(
-                    "| {name} | {} | {build:.3} | {kind} {} | {threads} | {avx} | {:.1} | {:.1} | {:.2} |",
+                    "| {name} | {} | {build:.3} | {kind} {} | {threads} | {avx} | {packets} | {:.1} | {:.1} | {:.2} |",
                     prims.len(),
                     rays.len(),
-                    mrays[1],
                     mrays[2],
-                    mrays[0].max(mrays[1]) / mrays[2]
+                    mrays[3],
+                    mrays[0].max(mrays[1]).max(mrays[2]) / mrays[3]
                 );
             }
         }

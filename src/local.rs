@@ -19,14 +19,18 @@
 //! flat or Gouraud shading).
 
 use crate::brdf;
+use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
 use crate::geometry::facing;
 use crate::intersect::Ray;
-use crate::lights::{LightSample, sample_light};
+use crate::lights::{DeltaLight, LightSample, sample_light};
 use crate::sampler::Sampler;
-use crate::scene::{Light, Material, Model, Rgb, Shading};
+use crate::scene::{Model, Rgb, Shading};
 use crate::world::{PrimRef, SpawnSide, SurfacePoint, World, barycentric_error, shadow_ray};
 use glam::Vec3;
+
+#[cfg(target_arch = "x86_64")]
+mod packet;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
 /// rays cast (this camera ray included).
@@ -133,7 +137,7 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
 #[allow(clippy::too_many_arguments)]
 pub fn shade_point(
     world: &World,
-    m: &Material,
+    m: &SurfaceMaterial,
     p: Vec3,
     p_error: Vec3,
     ng: Vec3,
@@ -178,8 +182,8 @@ pub fn shade_point(
 #[inline]
 fn delta_light_term(
     classic: bool,
-    m: &Material,
-    light: &Light,
+    m: &SurfaceMaterial,
+    light: &DeltaLight,
     p: Vec3,
     n: Vec3,
     v: Vec3,
@@ -196,7 +200,7 @@ fn delta_light_term(
 #[allow(clippy::too_many_arguments)]
 fn add_area_lights(
     world: &World,
-    m: &Material,
+    m: &SurfaceMaterial,
     p: Vec3,
     p_error: Vec3,
     ng: Vec3,
@@ -260,7 +264,7 @@ pub fn local_radiance_packet(
 
     // What `shade_point` needs per pixel: the hit, its material, v and the
     // shading normal on v's side; `out` holds Le until the end.
-    let mut shaded: [Option<(SurfacePoint, &Material, Vec3, Vec3)>; PACKET_SIZE] =
+    let mut shaded: [Option<(SurfacePoint, &SurfaceMaterial, Vec3, Vec3)>; PACKET_SIZE] =
         [None; PACKET_SIZE];
     let mut radiance = [Rgb::ZERO; PACKET_SIZE];
     for i in 0..n {
@@ -285,26 +289,40 @@ pub fn local_radiance_packet(
 
     let classic = world.model == Model::Classic;
     let shadows = world.settings.shadows;
+    // With AVX2, each light's terms at the 8 points at once (`packet`).
+    #[cfg(target_arch = "x86_64")]
+    let points = std::arch::is_x86_feature_detected!("avx2").then(|| {
+        let lanes = shaded.map(|lane| lane.map(|(sp, m, n, v)| (sp.p, m, n, v)));
+        // SAFETY: the CPU has AVX2.
+        unsafe { packet::Points::new(&lanes) }
+    });
     for light in &world.lights {
         // This light's terms, and the shadow rays that decide them.
+        #[cfg(target_arch = "x86_64")]
+        let packet_terms = points.as_ref().map(|points| {
+            // SAFETY: `points` exists only where the CPU has AVX2.
+            unsafe { points.delta_terms(classic, light) }
+        });
+        #[cfg(not(target_arch = "x86_64"))]
+        let packet_terms: Option<()> = None;
         let mut terms = [(0usize, Rgb::ZERO); PACKET_SIZE];
         let mut shadow_rays = [Ray::new(Vec3::ZERO, Vec3::X, 0.0); PACKET_SIZE];
         let mut k = 0;
         for (i, lane) in shaded.iter().enumerate() {
             let Some((sp, m, n, v)) = lane else { continue };
-            let Some((term, ls)) = delta_light_term(classic, m, light, sp.p, *n, *v) else {
+            let term_and_light = match &packet_terms {
+                #[cfg(target_arch = "x86_64")]
+                Some(t) => (t.lanes & (1 << i) != 0).then(|| (t.term[i], t.dir[i], t.distance[i])),
+                _ => delta_light_term(classic, m, light, sp.p, *n, *v)
+                    .map(|(term, ls)| (term, ls.dir, ls.distance)),
+            };
+            let Some((term, dir, distance)) = term_and_light else {
                 continue;
             };
             if shadows {
                 terms[k] = (i, term);
-                shadow_rays[k] = shadow_ray(
-                    sp.p,
-                    sp.p_error,
-                    sp.ng,
-                    SpawnSide::TowardRay,
-                    ls.dir,
-                    ls.distance,
-                );
+                shadow_rays[k] =
+                    shadow_ray(sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, dir, distance);
                 k += 1;
             } else {
                 radiance[i] += term;

@@ -26,6 +26,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// blocks of 1024 rays handed out by an atomic counter) and returns the sum of
 /// what it returned, so that the work cannot be optimised away.
 pub fn trace_all(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> usize {
+    trace_blocks(rays, threads, &|block| block.iter().map(f).sum())
+}
+
+/// [`trace_all`] with `f` taking a whole block of up to 1024 consecutive
+/// rays (for the packet queries, which take them 8 at a time).
+pub fn trace_blocks(rays: &[Ray], threads: usize, f: &(dyn Fn(&[Ray]) -> usize + Sync)) -> usize {
     const BLOCK: usize = 1024;
     let next = AtomicUsize::new(0);
     let sum = AtomicUsize::new(0);
@@ -38,15 +44,41 @@ pub fn trace_all(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync
                     if start >= rays.len() {
                         break;
                     }
-                    for r in &rays[start..(start + BLOCK).min(rays.len())] {
-                        local += f(r);
-                    }
+                    local += f(&rays[start..(start + BLOCK).min(rays.len())]);
                 }
                 sum.fetch_add(local, Ordering::Relaxed);
             });
         }
     });
     sum.load(Ordering::Relaxed)
+}
+
+/// Closest hits of a block of rays as packets (`Bvh::closest_hits`), summed
+/// as the single-ray benchmarks sum them (bit 0 of each primitive hit).
+pub fn closest_hits_packets(bvh: &Bvh, rays: &[Ray]) -> usize {
+    let mut hits = [None; 1024];
+    let mut sum = 0;
+    for chunk in rays.chunks(1024) {
+        let out = &mut hits[..chunk.len()];
+        bvh.closest_hits(chunk, out);
+        sum += out
+            .iter()
+            .map(|h| h.map_or(0, |h| h.prim as usize & 1))
+            .sum::<usize>();
+    }
+    sum
+}
+
+/// Occlusion of a block of rays as packets (`Bvh::occluded_each`), counted.
+pub fn occluded_packets(bvh: &Bvh, rays: &[Ray]) -> usize {
+    let mut blocked = [false; 1024];
+    let mut sum = 0;
+    for chunk in rays.chunks(1024) {
+        let out = &mut blocked[..chunk.len()];
+        bvh.occluded_each(chunk, out);
+        sum += out.iter().filter(|b| **b).count();
+    }
+    sum
 }
 
 /// An OBJ file's triangles (positions only), in file order.

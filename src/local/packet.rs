@@ -1,0 +1,421 @@
+//! The local model's point, spot and directional lights for 8 shading points
+//! at once (AVX2), one point a lane: `lights::sample_light` then
+//! `brdf::reflected`, as `local::delta_light_term` does one point at a time.
+//!
+//! Every lane does the scalar code's `f32` operations in the scalar code's
+//! order (no fused multiply-adds; glam's `dot` is `(x·x' + y·y') + z·z'`, its
+//! `Vec3 / f32` three divisions), and the two transcendental steps, the spot
+//! factor and cos^α φ, call the scalar functions lane by lane, so each lane's
+//! term is the scalar term bit for bit (`tests` checks it on random points,
+//! materials and lights). What the packet saves is the per-point overhead:
+//! one light and one branch structure for 8 points.
+
+use std::arch::x86_64::*;
+
+use crate::brdf::SurfaceMaterial;
+use crate::bvh::PACKET_SIZE;
+use crate::lights::{DeltaLight, Emitter, Falloff};
+use crate::scene::Rgb;
+use glam::Vec3;
+
+/// The shading points of a packet, one lane each: position, shading normal
+/// `n` on the side of `v`, direction `v` to the eye, and their materials.
+pub(super) struct Points<'a> {
+    p: [__m256; 3],
+    n: [__m256; 3],
+    v: [__m256; 3],
+    /// v·n, for the physical reading's test.
+    v_dot_n: __m256,
+    kd: [__m256; 3],
+    ks: [__m256; 3],
+    /// kd/π.
+    diffuse: [__m256; 3],
+    /// (α+2)/(2π) and the cosine below which cos^α is 0.
+    normalisation: __m256,
+    zero_below: __m256,
+    /// The lanes with a specular term (ks ≠ 0).
+    specular: u32,
+    materials: [Option<&'a SurfaceMaterial>; PACKET_SIZE],
+    /// The lanes in use.
+    pub(super) lanes: u32,
+}
+
+/// One light's terms at the points: `lanes` holds those with a term (not
+/// zero, finite), which need a shadow ray toward `dir` over `distance`.
+pub(super) struct Terms {
+    pub(super) lanes: u32,
+    pub(super) term: [Rgb; PACKET_SIZE],
+    pub(super) dir: [Vec3; PACKET_SIZE],
+    pub(super) distance: [f32; PACKET_SIZE],
+}
+
+type Lane<'a> = Option<(Vec3, &'a SurfaceMaterial, Vec3, Vec3)>;
+
+impl<'a> Points<'a> {
+    /// The points `(p, material, n, v)` of the lanes that have one.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn new(lanes: &[Lane<'a>; PACKET_SIZE]) -> Points<'a> {
+        let mut c = [[0.0f32; PACKET_SIZE]; 18];
+        let mut used = 0u32;
+        let mut specular = 0u32;
+        let mut materials = [None; PACKET_SIZE];
+        for (i, lane) in lanes.iter().enumerate() {
+            let Some((p, m, n, v)) = lane else { continue };
+            used |= 1 << i;
+            if m.specular {
+                specular |= 1 << i;
+            }
+            materials[i] = Some(*m);
+            let values = [
+                p.x,
+                p.y,
+                p.z,
+                n.x,
+                n.y,
+                n.z,
+                v.x,
+                v.y,
+                v.z,
+                m.kd.x,
+                m.kd.y,
+                m.kd.z,
+                m.ks.x,
+                m.ks.y,
+                m.ks.z,
+                m.diffuse.x,
+                m.diffuse.y,
+                m.diffuse.z,
+            ];
+            for (k, x) in values.into_iter().enumerate() {
+                c[k][i] = x;
+            }
+        }
+        let mut normalisation = [0.0f32; PACKET_SIZE];
+        let mut zero_below = [0.0f32; PACKET_SIZE];
+        for (i, lane) in lanes.iter().enumerate() {
+            if let Some((_, m, _, _)) = lane {
+                normalisation[i] = m.normalisation;
+                zero_below[i] = m.zero_below;
+            }
+        }
+        let three = |k: usize| [load(&c[k]), load(&c[k + 1]), load(&c[k + 2])];
+        let (n, v) = (three(3), three(6));
+        Points {
+            p: three(0),
+            n,
+            v,
+            v_dot_n: dot(v, n),
+            kd: three(9),
+            ks: three(12),
+            diffuse: three(15),
+            normalisation: load(&normalisation),
+            zero_below: load(&zero_below),
+            specular,
+            materials,
+            lanes: used,
+        }
+    }
+
+    /// `delta_light_term` of `light` at every point.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn delta_terms(&self, classic: bool, light: &DeltaLight) -> Terms {
+        let bits = |x: __m256| _mm256_movemask_ps(x) as u32;
+        let (mul, add, sub, div) = (_mm256_mul_ps, _mm256_add_ps, _mm256_sub_ps, _mm256_div_ps);
+        let zero = _mm256_setzero_ps();
+        let one = _mm256_set1_ps(1.0);
+        let infinity = _mm256_set1_ps(f32::INFINITY);
+        let splat = |v: Vec3| [v.x, v.y, v.z].map(|x| _mm256_set1_ps(x));
+
+        // lights::sample_light: direction, distance, A·S.
+        let mut valid = self.lanes;
+        let (dir, distance, scale) = match light.emitter {
+            Emitter::Positional {
+                position,
+                falloff,
+                spot,
+            } => {
+                let pos = splat(position);
+                let to_light = [0, 1, 2].map(|k| sub(pos[k], self.p[k]));
+                let distance = _mm256_sqrt_ps(dot(to_light, to_light));
+                // distance > 0 and finite (false for NaN).
+                valid &= bits(_mm256_cmp_ps::<_CMP_GT_OQ>(distance, zero))
+                    & bits(_mm256_cmp_ps::<_CMP_LT_OQ>(distance, infinity));
+                let dir = to_light.map(|t| div(t, distance));
+                let fall = match falloff {
+                    Falloff::InverseSquare => div(one, mul(distance, distance)),
+                    Falloff::Attenuation([a, b, c]) => {
+                        let (a, b, c) = (_mm256_set1_ps(a), _mm256_set1_ps(b), _mm256_set1_ps(c));
+                        // 1/(a + b·d + c·d·d), evaluated as Rust does.
+                        let denominator =
+                            add(add(a, mul(b, distance)), mul(mul(c, distance), distance));
+                        div(one, denominator)
+                    }
+                };
+                let scale = match spot {
+                    None => fall,
+                    Some((axis, cone)) => {
+                        // cone.factor(axis·(−dir)), lane by lane.
+                        let cos = lanes(dot(splat(axis), dir.map(neg)));
+                        let mut factor = [0.0f32; PACKET_SIZE];
+                        for (i, f) in factor.iter_mut().enumerate() {
+                            if valid & (1 << i) != 0 {
+                                *f = cone.factor(cos[i]);
+                            }
+                        }
+                        mul(load(&factor), fall)
+                    }
+                };
+                (dir, distance, scale)
+            }
+            Emitter::Directional { to_light } => (splat(to_light), infinity, one),
+        };
+        valid &= bits(_mm256_cmp_ps::<_CMP_GT_OQ>(scale, zero))
+            & bits(_mm256_cmp_ps::<_CMP_LT_OQ>(scale, infinity));
+        let scaled = |c: Rgb| [c.x, c.y, c.z].map(|x| mul(_mm256_set1_ps(x), scale));
+        let (i_d, i_s) = (scaled(light.diffuse), scaled(light.specular));
+
+        // brdf::reflected with l = dir.
+        let cos_theta = dot(dir, self.n);
+        valid &= !bits(_mm256_cmp_ps::<_CMP_LE_OQ>(cos_theta, zero));
+        if !classic {
+            valid &= !bits(_mm256_cmp_ps::<_CMP_LE_OQ>(self.v_dot_n, zero));
+        }
+        // cos^α φ where a specular term is evaluated (0 elsewhere, unused).
+        let mut lobe = [0.0f32; PACKET_SIZE];
+        let with_lobe = valid & self.specular;
+        if with_lobe != 0 {
+            // reflect(l, n) = 2(l·n)n − l, then r·v.
+            let twice = mul(_mm256_set1_ps(2.0), cos_theta);
+            let r = [0, 1, 2].map(|k| sub(mul(twice, self.n[k]), dir[k]));
+            let cos_phi = dot(r, self.v);
+            let cos_phi_l = lanes(cos_phi);
+            let below = bits(_mm256_cmp_ps::<_CMP_LT_OQ>(cos_phi, self.zero_below));
+            let mut m = with_lobe & !below;
+            while m != 0 {
+                let i = m.trailing_zeros() as usize;
+                m &= m - 1;
+                let material = self.materials[i].expect("a lane in use");
+                lobe[i] = crate::brdf::cos_pow(cos_phi_l[i], material.shininess);
+            }
+        }
+        let lobe_v = load(&lobe);
+        // The lanes whose specular term is added: ks ≠ 0 and cos^α φ ≠ 0.
+        let spec = with_lobe & !bits(_mm256_cmp_ps::<_CMP_EQ_OQ>(lobe_v, zero));
+        let spec_mask = lane_mask(spec);
+
+        let term: [__m256; 3] = if classic {
+            // kd·I_d·cos θ (+ 0), + ks·I_s·cos^α φ where there is one.
+            [0, 1, 2].map(|k| {
+                let lit = mul(mul(self.kd[k], i_d[k]), cos_theta);
+                let with = add(lit, mul(mul(self.ks[k], i_s[k]), lobe_v));
+                let without = add(lit, zero);
+                _mm256_blendv_ps(without, with, spec_mask)
+            })
+        } else {
+            // (kd/π [+ ks·(α+2)/(2π)·cos^α φ])·I·cos θ.
+            [0, 1, 2].map(|k| {
+                let with = add(
+                    self.diffuse[k],
+                    mul(self.ks[k], mul(self.normalisation, lobe_v)),
+                );
+                let brdf = _mm256_blendv_ps(self.diffuse[k], with, spec_mask);
+                mul(mul(brdf, i_d[k]), cos_theta)
+            })
+        };
+        // A term is kept where not all zero, and finite.
+        let is_zero = |x| bits(_mm256_cmp_ps::<_CMP_EQ_OQ>(x, zero));
+        let finite = |x| bits(_mm256_cmp_ps::<_CMP_LT_OQ>(abs(x), infinity));
+        valid &= !(is_zero(term[0]) & is_zero(term[1]) & is_zero(term[2]));
+        valid &= finite(term[0]) & finite(term[1]) & finite(term[2]);
+
+        let (t, d) = (term.map(lanes), dir.map(lanes));
+        Terms {
+            lanes: valid,
+            term: std::array::from_fn(|i| Vec3::new(t[0][i], t[1][i], t[2][i])),
+            dir: std::array::from_fn(|i| Vec3::new(d[0][i], d[1][i], d[2][i])),
+            distance: lanes(distance),
+        }
+    }
+}
+
+/// glam's `Vec3::dot`, lane by lane: (x·x' + y·y') + z·z'.
+#[inline(always)]
+fn dot(a: [__m256; 3], b: [__m256; 3]) -> __m256 {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe {
+        _mm256_add_ps(
+            _mm256_add_ps(_mm256_mul_ps(a[0], b[0]), _mm256_mul_ps(a[1], b[1])),
+            _mm256_mul_ps(a[2], b[2]),
+        )
+    }
+}
+
+/// −x as glam's `Neg` computes it: the sign bit flipped.
+#[inline(always)]
+fn neg(x: __m256) -> __m256 {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe { _mm256_xor_ps(x, _mm256_set1_ps(-0.0)) }
+}
+
+#[inline(always)]
+fn abs(x: __m256) -> __m256 {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe { _mm256_andnot_ps(_mm256_set1_ps(-0.0), x) }
+}
+
+#[inline(always)]
+fn load(a: &[f32; PACKET_SIZE]) -> __m256 {
+    // SAFETY: an unaligned load of 8 floats from an array of 8; only
+    // inlined into the AVX2 functions above.
+    unsafe { _mm256_loadu_ps(a.as_ptr()) }
+}
+
+#[inline(always)]
+fn lanes(x: __m256) -> [f32; PACKET_SIZE] {
+    // SAFETY: same size, any bits are valid floats.
+    unsafe { std::mem::transmute::<__m256, [f32; PACKET_SIZE]>(x) }
+}
+
+/// An all-ones lane for each bit of `m`.
+#[inline(always)]
+fn lane_mask(m: u32) -> __m256 {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe {
+        let bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+        let set = _mm256_and_si256(_mm256_set1_epi32(m as i32), bit);
+        _mm256_castsi256_ps(_mm256_cmpeq_epi32(set, bit))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::intersect::tests::Rng;
+    use crate::scene::{Light, Material};
+
+    fn unit(rng: &mut Rng) -> Vec3 {
+        rng.unit().as_vec3()
+    }
+
+    fn colour(rng: &mut Rng) -> Rgb {
+        // Zero channels now and then.
+        Vec3::new(rng.f64() as f32, rng.f64() as f32, rng.f64() as f32)
+            * if rng.u64().is_multiple_of(5) { 0.0 } else { 1.0 }
+    }
+
+    fn material(rng: &mut Rng) -> SurfaceMaterial {
+        let shininess = [0.0, 1.0, 10.0, 90.0, 250.0, 1e4][(rng.u64() % 6) as usize];
+        SurfaceMaterial::new(&Material {
+            name: "m".into(),
+            ka: colour(rng),
+            kd: colour(rng),
+            ks: colour(rng),
+            shininess,
+            emission: Rgb::ZERO,
+        })
+    }
+
+    fn light(rng: &mut Rng) -> Light {
+        let position = unit(rng) * rng.range(0.01, 3.0) as f32;
+        let attenuation = [
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 0.0],
+            [0.5, 0.3, 0.2],
+            [0.0, 1.0, 0.0],
+        ][(rng.u64() % 4) as usize];
+        let (diffuse, specular) = if rng.u64().is_multiple_of(2) {
+            (Some(colour(rng) * 4.0), Some(colour(rng) * 4.0))
+        } else {
+            (None, None)
+        };
+        let intensity = colour(rng) * 10.0;
+        match rng.u64() % 4 {
+            0 | 1 => Light::Point {
+                position,
+                intensity,
+                attenuation,
+                diffuse,
+                specular,
+            },
+            2 => Light::Spot {
+                position,
+                direction: unit(rng),
+                intensity,
+                attenuation,
+                cutoff: rng.range(5.0, 90.0) as f32,
+                exponent: [0.0, 10.0, 50.0][(rng.u64() % 3) as usize],
+                beam_width: (rng.u64().is_multiple_of(2)).then_some(3.0),
+                diffuse,
+                specular,
+            },
+            _ => Light::Directional {
+                direction: unit(rng),
+                irradiance: intensity,
+                diffuse,
+                specular,
+            },
+        }
+    }
+
+    /// Every lane's term, direction and distance are the scalar
+    /// `delta_light_term`'s, bit for bit, and a lane has a term exactly where
+    /// the scalar one gives `Some`: random points, normals, eyes, materials
+    /// and lights of every kind, both readings, lanes left empty.
+    #[test]
+    fn the_packet_terms_are_the_scalar_terms_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 here: the packet terms are not used");
+            return;
+        }
+        let mut rng = Rng(99);
+        let (mut with_term, mut without) = (0, 0);
+        for round in 0..4000 {
+            let materials: Vec<SurfaceMaterial> =
+                (0..PACKET_SIZE).map(|_| material(&mut rng)).collect();
+            let mut lanes: [Lane; PACKET_SIZE] = [None; PACKET_SIZE];
+            for (i, lane) in lanes.iter_mut().enumerate() {
+                if rng.u64().is_multiple_of(6) {
+                    continue;
+                }
+                let p = unit(&mut rng) * rng.range(0.0, 2.0) as f32;
+                let v = unit(&mut rng);
+                let n = crate::geometry::facing(unit(&mut rng), v);
+                *lane = Some((p, &materials[i], n, v));
+            }
+            let light = DeltaLight::new(&light(&mut rng)).unwrap();
+            let classic = round % 2 == 0;
+            // SAFETY: the CPU has AVX2 (checked above).
+            let terms = unsafe { Points::new(&lanes).delta_terms(classic, &light) };
+            for (i, lane) in lanes.iter().enumerate() {
+                let scalar = lane.and_then(|(p, m, n, v)| {
+                    super::super::delta_light_term(classic, m, &light, p, n, v)
+                });
+                match scalar {
+                    Some((term, ls)) => {
+                        with_term += 1;
+                        assert!(terms.lanes & (1 << i) != 0, "lane {i} lost its term {term}");
+                        let bits = |v: Vec3| v.to_array().map(f32::to_bits);
+                        assert_eq!(bits(terms.term[i]), bits(term), "term, lane {i}");
+                        assert_eq!(bits(terms.dir[i]), bits(ls.dir), "direction, lane {i}");
+                        assert_eq!(terms.distance[i].to_bits(), ls.distance.to_bits());
+                    }
+                    None => {
+                        without += 1;
+                        assert!(
+                            terms.lanes & (1 << i) == 0,
+                            "lane {i} has a term the scalar lacks"
+                        );
+                    }
+                }
+            }
+        }
+        // Both outcomes are common, so both were tested.
+        assert!(with_term > 5000 && without > 5000, "{with_term} {without}");
+    }
+}
