@@ -240,11 +240,18 @@ impl Bvh {
                 let mut leaf_rays = 0u32;
                 let mut leaf_hits = [0u32; PACKET_SIZE];
                 let mut inner_hits = [0u32; PACKET_SIZE];
+                // The inner children hit, bit `slot ^ oct` (near-to-far priority).
+                let mut inner_by_priority = 0u32;
                 let mut inner_tn = [_mm256_setzero_ps(); PACKET_SIZE];
-                for slot in 0..PACKET_SIZE {
-                    if meta[slot] == 0 {
-                        continue; // empty slot
-                    }
+                // The non-empty slots (meta ≠ 0), lowest first.
+                let mut slots = !(_mm_movemask_epi8(_mm_cmpeq_epi8(
+                    _mm_loadl_epi64(meta.as_ptr().cast()),
+                    _mm_setzero_si128(),
+                )) as u32)
+                    & 0xff;
+                while slots != 0 {
+                    let slot = slots.trailing_zeros() as usize;
+                    slots &= slots - 1;
                     // The single-ray AVX2 test's operations in its order:
                     // max/min(slab, acc), so a NaN slab distance yields acc.
                     let tn = _mm256_max_ps(
@@ -263,6 +270,7 @@ impl Bvh {
                     if node.imask & (1 << slot) != 0 {
                         inner_hits[slot] = hit;
                         inner_tn[slot] = tn;
+                        inner_by_priority |= 1 << (slot as u32 ^ oct);
                     } else {
                         // A leaf: `count` primitives (unary in the top 3
                         // bits) from offset `meta & 31`.
@@ -348,7 +356,9 @@ impl Bvh {
 
                 // Push the inner children hit, far to near, so the nearest
                 // is on top.
-                for priority in 0..PACKET_SIZE as u32 {
+                while inner_by_priority != 0 {
+                    let priority = inner_by_priority.trailing_zeros();
+                    inner_by_priority &= inner_by_priority - 1;
                     let slot = (priority ^ oct) as usize;
                     let hit = inner_hits[slot] & alive;
                     if hit != 0 {

@@ -306,7 +306,11 @@ mod tests {
     fn colour(rng: &mut Rng) -> Rgb {
         // Zero channels now and then.
         Vec3::new(rng.f64() as f32, rng.f64() as f32, rng.f64() as f32)
-            * if rng.u64().is_multiple_of(5) { 0.0 } else { 1.0 }
+            * if rng.u64().is_multiple_of(5) {
+                0.0
+            } else {
+                1.0
+            }
     }
 
     fn material(rng: &mut Rng) -> SurfaceMaterial {
