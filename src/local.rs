@@ -292,9 +292,8 @@ pub fn local_radiance_packet(
     // With AVX2, each light's terms at the 8 points at once (`packet`).
     #[cfg(target_arch = "x86_64")]
     let points = std::arch::is_x86_feature_detected!("avx2").then(|| {
-        let lanes = shaded.map(|lane| lane.map(|(sp, m, n, v)| (sp.p, m, n, v)));
         // SAFETY: the CPU has AVX2.
-        unsafe { packet::Points::new(&lanes) }
+        unsafe { packet::Points::new(&shaded) }
     });
     for light in &world.lights {
         // This light's terms, and the shadow rays that decide them.
@@ -310,19 +309,23 @@ pub fn local_radiance_packet(
         let mut k = 0;
         for (i, lane) in shaded.iter().enumerate() {
             let Some((sp, m, n, v)) = lane else { continue };
-            let term_and_light = match &packet_terms {
+            // The term, and the shadow ray that decides it.
+            let term_and_ray = match &packet_terms {
                 #[cfg(target_arch = "x86_64")]
-                Some(t) => (t.lanes & (1 << i) != 0).then(|| (t.term[i], t.dir[i], t.distance[i])),
-                _ => delta_light_term(classic, m, light, sp.p, *n, *v)
-                    .map(|(term, ls)| (term, ls.dir, ls.distance)),
+                Some(t) => (t.lanes & (1 << i) != 0)
+                    .then(|| (t.term[i], Ray::new(t.origin[i], t.dir[i], t.tmax[i]))),
+                _ => delta_light_term(classic, m, light, sp.p, *n, *v).map(|(term, ls)| {
+                    let side = SpawnSide::TowardRay;
+                    let ray = shadow_ray(sp.p, sp.p_error, sp.ng, side, ls.dir, ls.distance);
+                    (term, ray)
+                }),
             };
-            let Some((term, dir, distance)) = term_and_light else {
+            let Some((term, ray)) = term_and_ray else {
                 continue;
             };
             if shadows {
                 terms[k] = (i, term);
-                shadow_rays[k] =
-                    shadow_ray(sp.p, sp.p_error, sp.ng, SpawnSide::TowardRay, dir, distance);
+                shadow_rays[k] = ray;
                 k += 1;
             } else {
                 radiance[i] += term;

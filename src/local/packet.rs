@@ -16,12 +16,17 @@ use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
 use crate::lights::{DeltaLight, Emitter, Falloff};
 use crate::scene::Rgb;
+use crate::world::SurfacePoint;
 use glam::Vec3;
 
 /// The shading points of a packet, one lane each: position, shading normal
 /// `n` on the side of `v`, direction `v` to the eye, and their materials.
 pub(super) struct Points<'a> {
     p: [__m256; 3],
+    /// The geometric normal and the bound on p's rounding error, for the
+    /// shadow rays' origins.
+    ng: [__m256; 3],
+    p_error: [__m256; 3],
     n: [__m256; 3],
     v: [__m256; 3],
     /// v·n, for the physical reading's test.
@@ -46,24 +51,27 @@ pub(super) struct Terms {
     pub(super) lanes: u32,
     pub(super) term: [Rgb; PACKET_SIZE],
     pub(super) dir: [Vec3; PACKET_SIZE],
-    pub(super) distance: [f32; PACKET_SIZE],
+    /// The shadow rays' origins and ends: `world::shadow_ray`'s, bit for bit.
+    pub(super) origin: [Vec3; PACKET_SIZE],
+    pub(super) tmax: [f32; PACKET_SIZE],
 }
 
-type Lane<'a> = Option<(Vec3, &'a SurfaceMaterial, Vec3, Vec3)>;
+type Lane<'a> = Option<(SurfacePoint, &'a SurfaceMaterial, Vec3, Vec3)>;
 
 impl<'a> Points<'a> {
-    /// The points `(p, material, n, v)` of the lanes that have one.
+    /// The points `(surface point, material, n, v)` of the lanes that have one.
     ///
     /// # Safety
     /// The CPU must have AVX2.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn new(lanes: &[Lane<'a>; PACKET_SIZE]) -> Points<'a> {
-        let mut c = [[0.0f32; PACKET_SIZE]; 18];
+        let mut c = [[0.0f32; PACKET_SIZE]; 24];
         let mut used = 0u32;
         let mut specular = 0u32;
         let mut materials = [None; PACKET_SIZE];
         for (i, lane) in lanes.iter().enumerate() {
-            let Some((p, m, n, v)) = lane else { continue };
+            let Some((sp, m, n, v)) = lane else { continue };
+            let (p, ng, e) = (sp.p, sp.ng, sp.p_error);
             used |= 1 << i;
             if m.specular {
                 specular |= 1 << i;
@@ -88,6 +96,12 @@ impl<'a> Points<'a> {
                 m.diffuse.x,
                 m.diffuse.y,
                 m.diffuse.z,
+                ng.x,
+                ng.y,
+                ng.z,
+                e.x,
+                e.y,
+                e.z,
             ];
             for (k, x) in values.into_iter().enumerate() {
                 c[k][i] = x;
@@ -105,6 +119,8 @@ impl<'a> Points<'a> {
         let (n, v) = (three(3), three(6));
         Points {
             p: three(0),
+            ng: three(18),
+            p_error: three(21),
             n,
             v,
             v_dot_n: dot(v, n),
@@ -234,13 +250,47 @@ impl<'a> Points<'a> {
         valid &= !(is_zero(term[0]) & is_zero(term[1]) & is_zero(term[2]));
         valid &= finite(term[0]) & finite(term[1]) & finite(term[2]);
 
-        let (t, d) = (term.map(lanes), dir.map(lanes));
+        let (origin, tmax) = self.shadow_rays(dir, distance);
+        let vectors = |x: [__m256; 3]| {
+            let l = x.map(lanes);
+            std::array::from_fn(|i| Vec3::new(l[0][i], l[1][i], l[2][i]))
+        };
         Terms {
             lanes: valid,
-            term: std::array::from_fn(|i| Vec3::new(t[0][i], t[1][i], t[2][i])),
-            dir: std::array::from_fn(|i| Vec3::new(d[0][i], d[1][i], d[2][i])),
-            distance: lanes(distance),
+            term: vectors(term),
+            dir: vectors(dir),
+            origin: vectors(origin),
+            tmax: lanes(tmax),
         }
+    }
+
+    /// `world::shadow_ray` from each point toward `dir` over `distance`,
+    /// leaving from the side of the geometric normal that faces `dir`: the
+    /// origin `spawn_origin(p, p_error, ±ng)` and the `tmax` that ends the ray
+    /// at the light.
+    #[target_feature(enable = "avx2")]
+    fn shadow_rays(&self, dir: [__m256; 3], distance: __m256) -> ([__m256; 3], __m256) {
+        let (mul, add, sub) = (_mm256_mul_ps, _mm256_add_ps, _mm256_sub_ps);
+        let zero = _mm256_setzero_ps();
+        // facing(ng, dir): ng where ng·dir ≥ 0, else −ng (NaN: −ng).
+        let toward = _mm256_cmp_ps::<_CMP_GE_OQ>(dot(self.ng, dir), zero);
+        let n = self.ng.map(|c| _mm256_blendv_ps(neg(c), c, toward));
+        // spawn_origin: o = p + n·(|n|·p_error), each coordinate then moved
+        // one ulp further along n.
+        let d = dot(n.map(abs), self.p_error);
+        let origin: [__m256; 3] = [0, 1, 2].map(|k| {
+            let o = add(self.p[k], mul(n[k], d));
+            let up = _mm256_cmp_ps::<_CMP_GT_OQ>(n[k], zero);
+            let down = _mm256_cmp_ps::<_CMP_LT_OQ>(n[k], zero);
+            _mm256_blendv_ps(_mm256_blendv_ps(o, next_down(o), down), next_up(o), up)
+        });
+        // tmax = |p + dir·distance − origin| for a finite distance, else ∞.
+        let end: [__m256; 3] =
+            [0, 1, 2].map(|k| sub(add(self.p[k], mul(dir[k], distance)), origin[k]));
+        let infinity = _mm256_set1_ps(f32::INFINITY);
+        let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(abs(distance), infinity);
+        let tmax = _mm256_blendv_ps(infinity, _mm256_sqrt_ps(dot(end, end)), finite);
+        (origin, tmax)
     }
 }
 
@@ -253,6 +303,47 @@ fn dot(a: [__m256; 3], b: [__m256; 3]) -> __m256 {
             _mm256_add_ps(_mm256_mul_ps(a[0], b[0]), _mm256_mul_ps(a[1], b[1])),
             _mm256_mul_ps(a[2], b[2]),
         )
+    }
+}
+
+/// `f32::next_up` lane by lane: the next float toward +∞ (NaN and +∞
+/// unchanged, ±0 to the smallest subnormal).
+#[inline(always)]
+fn next_up(x: __m256) -> __m256 {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe { step(x, f32::INFINITY, 1, 1) }
+}
+
+/// `f32::next_down` lane by lane: the next float toward −∞ (NaN and −∞
+/// unchanged, ±0 to minus the smallest subnormal).
+#[inline(always)]
+fn next_down(x: __m256) -> __m256 {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe { step(x, f32::NEG_INFINITY, -1, 0x8000_0001u32 as i32) }
+}
+
+/// One ulp from `x` in the direction `toward` (+1: up, −1: down) on the
+/// number line, as `f32::next_up`/`next_down` do on the bits: away from 0
+/// where x has the direction's sign, toward it otherwise; ±0 becomes
+/// `from_zero`; NaN and the infinity `limit` stay.
+#[inline(always)]
+unsafe fn step(x: __m256, limit: f32, toward: i32, from_zero: i32) -> __m256 {
+    unsafe {
+        let bits = _mm256_castps_si256(x);
+        let magnitude = _mm256_and_si256(bits, _mm256_set1_epi32(0x7fff_ffff));
+        let positive = _mm256_cmpeq_epi32(bits, magnitude);
+        let plus = _mm256_add_epi32(bits, _mm256_set1_epi32(toward));
+        let minus = _mm256_sub_epi32(bits, _mm256_set1_epi32(toward));
+        // Up: a positive x grows its bits, a negative one shrinks them; down
+        // the other way round.
+        let moved = _mm256_blendv_epi8(minus, plus, positive);
+        let zero = _mm256_cmpeq_epi32(magnitude, _mm256_setzero_si256());
+        let moved = _mm256_blendv_epi8(moved, _mm256_set1_epi32(from_zero), zero);
+        let stays = _mm256_castps_si256(_mm256_or_ps(
+            _mm256_cmp_ps::<_CMP_UNORD_Q>(x, x),
+            _mm256_cmp_ps::<_CMP_EQ_OQ>(x, _mm256_set1_ps(limit)),
+        ));
+        _mm256_castsi256_ps(_mm256_blendv_epi8(moved, bits, stays))
     }
 }
 
@@ -367,8 +458,9 @@ mod tests {
         }
     }
 
-    /// Every lane's term, direction and distance are the scalar
-    /// `delta_light_term`'s, bit for bit, and a lane has a term exactly where
+    /// Every lane's term and shadow ray (direction, origin, tmax) are the
+    /// scalar `delta_light_term`'s and `world::shadow_ray`'s, bit for bit,
+    /// and a lane has a term exactly where
     /// the scalar one gives `Some`: random points, normals, eyes, materials
     /// and lights of every kind, both readings, lanes left empty.
     #[test]
@@ -390,24 +482,74 @@ mod tests {
                 let p = unit(&mut rng) * rng.range(0.0, 2.0) as f32;
                 let v = unit(&mut rng);
                 let n = crate::geometry::facing(unit(&mut rng), v);
-                *lane = Some((p, &materials[i], n, v));
+                // The geometric normal near the shading one, either side.
+                let ng = (n + unit(&mut rng) * 0.3).normalize();
+                let ng = if rng.u64().is_multiple_of(3) { -ng } else { ng };
+                let sp = SurfacePoint {
+                    p,
+                    ng,
+                    ns: n,
+                    material: 0,
+                    prim: crate::world::PrimRef::Sphere(0),
+                    b1: 0.0,
+                    b2: 0.0,
+                    p_error: p.abs() * 1e-6 * rng.range(0.0, 4.0) as f32,
+                };
+                // Now and then exact points (no error) on a coordinate plane
+                // and axis-aligned normals: the offset steps from ±0, or not
+                // at all along an axis the normal lacks.
+                let mut sp = sp;
+                if rng.u64().is_multiple_of(4) {
+                    let k = (rng.u64() % 3) as usize;
+                    sp.p[k] = if rng.u64().is_multiple_of(2) {
+                        0.0
+                    } else {
+                        -0.0
+                    };
+                    sp.p_error = Vec3::ZERO;
+                    if rng.u64().is_multiple_of(2) {
+                        sp.ng = Vec3::ZERO;
+                        sp.ng[k] = if rng.u64().is_multiple_of(2) {
+                            1.0
+                        } else {
+                            -1.0
+                        };
+                    }
+                }
+                *lane = Some((sp, &materials[i], n, v));
             }
             let light = DeltaLight::new(&light(&mut rng)).unwrap();
             let classic = round % 2 == 0;
             // SAFETY: the CPU has AVX2 (checked above).
             let terms = unsafe { Points::new(&lanes).delta_terms(classic, &light) };
             for (i, lane) in lanes.iter().enumerate() {
-                let scalar = lane.and_then(|(p, m, n, v)| {
-                    super::super::delta_light_term(classic, m, &light, p, n, v)
+                let scalar = lane.and_then(|(sp, m, n, v)| {
+                    let (term, ls) =
+                        super::super::delta_light_term(classic, m, &light, sp.p, n, v)?;
+                    let side = crate::world::SpawnSide::TowardRay;
+                    let ray = crate::world::shadow_ray(
+                        sp.p,
+                        sp.p_error,
+                        sp.ng,
+                        side,
+                        ls.dir,
+                        ls.distance,
+                    );
+                    Some((term, ray))
                 });
                 match scalar {
-                    Some((term, ls)) => {
+                    Some((term, ray)) => {
                         with_term += 1;
                         assert!(terms.lanes & (1 << i) != 0, "lane {i} lost its term {term}");
                         let bits = |v: Vec3| v.to_array().map(f32::to_bits);
                         assert_eq!(bits(terms.term[i]), bits(term), "term, lane {i}");
-                        assert_eq!(bits(terms.dir[i]), bits(ls.dir), "direction, lane {i}");
-                        assert_eq!(terms.distance[i].to_bits(), ls.distance.to_bits());
+                        assert_eq!(bits(terms.dir[i]), bits(ray.dir), "direction, lane {i}");
+                        assert_eq!(bits(terms.origin[i]), bits(ray.origin), "origin, lane {i}");
+                        assert_eq!(
+                            terms.tmax[i].to_bits(),
+                            ray.tmax.to_bits(),
+                            "tmax, lane {i}"
+                        );
                     }
                     None => {
                         without += 1;
