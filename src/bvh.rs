@@ -278,6 +278,13 @@ impl Bvh {
         self.avx2
     }
 
+    /// Whether the AVX2 code runs (see [`Bvh::set_avx2`]); the local mode's
+    /// 8-point shading follows it, so that one switch selects all the SIMD
+    /// paths.
+    pub fn uses_avx2(&self) -> bool {
+        self.avx2
+    }
+
     /// The nearest hit with `0 < t < ray.tmax`, or `None` (also for a ray with
     /// a NaN or infinite origin or direction, a zero direction, or `tmax ≤ 0`).
     /// Between hits at exactly the same `t` the one found first wins.

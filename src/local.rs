@@ -291,8 +291,8 @@ pub fn local_radiance_packet(
     let shadows = world.settings.shadows;
     // With AVX2, each light's terms at the 8 points at once (`packet`).
     #[cfg(target_arch = "x86_64")]
-    let points = std::arch::is_x86_feature_detected!("avx2").then(|| {
-        // SAFETY: the CPU has AVX2.
+    let points = world.bvh.uses_avx2().then(|| {
+        // SAFETY: the BVH uses AVX2 only where the CPU has it.
         unsafe { packet::Points::new(&shaded) }
     });
     for light in &world.lights {

@@ -231,6 +231,97 @@ fn image_is_bit_identical_for_any_thread_count() {
     }
 }
 
+/// The local mode traces 8 pixels' rays as packets and shades them 8 at a
+/// time (AVX2); one ray at a time (`render_with` over `local_radiance`), and
+/// without AVX2 (`Bvh::set_avx2(false)`: single rays, scalar shading), the
+/// image is the same, bit for bit: every kind of light, both readings, a
+/// specular sphere, a mesh, an area light, pixels that miss.
+#[test]
+fn packets_and_single_rays_give_the_same_image() {
+    for model in ["physical", "classic"] {
+        let mut w = world(&format!(
+            r#"
+            model = "{model}"
+            [render]
+            width = 61
+            height = 37
+            spp = 2
+            [camera]
+            eye = [0, 1.5, 5]
+            target = [0, 0, 0]
+            [materials.lamp]
+            kd = [0, 0, 0]
+            emission = [3, 3, 3]
+            [materials.shiny]
+            kd = [0.3, 0.5, 0.2]
+            ks = [0.5, 0.4, 0.4]
+            shininess = 40
+            [[objects]]
+            shape = "rectangle"
+            transform = {{ scale = 3, rotate = {{ axis = [1, 0, 0], angle = -90 }}, translate = [0, -1, 0] }}
+            [[objects]]
+            shape = "sphere"
+            material = "shiny"
+            [[objects]]
+            shape = "cube"
+            material = "shiny"
+            transform = {{ scale = 0.4, translate = [1.6, -0.6, 0.5] }}
+            [[objects]]
+            shape = "rectangle"
+            material = "lamp"
+            transform = {{ scale = 0.4, rotate = {{ axis = [1, 0, 0], angle = 90 }}, translate = [-1, 2, 0] }}
+            [[lights]]
+            type = "ambient"
+            intensity = [0.05, 0.05, 0.05]
+            [[lights]]
+            type = "point"
+            position = [2, 2, 2]
+            intensity = [4, 4, 4]
+            attenuation = [0.5, 0.2, 0.1]
+            [[lights]]
+            type = "spot"
+            position = [-2, 3, 1]
+            target = [0, 0, 0]
+            intensity = [6, 5, 4]
+            cutoff = 30
+            beam_width = 20
+            exponent = 5
+            [[lights]]
+            type = "directional"
+            direction = [0.3, -1, -0.2]
+            irradiance = [0.6, 0.6, 0.7]
+            "#
+        ));
+        let bits = |img: &illum::image::Image| {
+            img.pixels
+                .iter()
+                .flat_map(|p| p.to_array().map(f32::to_bits))
+                .collect::<Vec<_>>()
+        };
+        let packets = render(&w, Mode::Local, &|| {});
+        let single = illum::render::render_with(&w, illum::local::local_radiance, &|| {});
+        assert_eq!(
+            bits(&packets.image),
+            bits(&single.image),
+            "{model}: one ray at a time"
+        );
+        assert_eq!(
+            packets.stats.rays, single.stats.rays,
+            "{model}: rays counted"
+        );
+        w.bvh.set_avx2(false);
+        let scalar = render(&w, Mode::Local, &|| {});
+        assert_eq!(
+            bits(&packets.image),
+            bits(&scalar.image),
+            "{model}: without AVX2"
+        );
+        // Not trivial: lit pixels, and pixels that miss everything.
+        let lit = packets.image.pixels.iter().filter(|p| p.x > 0.0).count();
+        assert!(lit > 1000 && lit < 61 * 37, "{model}: {lit} lit pixels");
+    }
+}
+
 /// A convex object cannot shadow itself where the model lights it. Gouraud
 /// evaluates at vertices shared by faces that turn away from the light, and
 /// flat at face centroids: with shadow rays started on the viewer's side of
