@@ -399,10 +399,10 @@ impl Bvh {
 
 impl Bvh {
     /// The triangle in slot `slot` against the rays `rays` (lanes of
-    /// `tri`): the watertight test of `triangles::sse::block`, with the
-    /// triangle's coordinates broadcast and one ray a lane, the same `f32`
-    /// operations in the same order, so each (ray, triangle) result is
-    /// bit-identical to the single-ray test's; a ray with an edge function
+    /// `tri`): the watertight test (`triangles::watertight`) with the
+    /// triangle's coordinates broadcast and one ray a lane, so each (ray,
+    /// triangle) result is bit-identical to the single-ray test's; a ray
+    /// with an edge function
     /// exactly 0 takes the scalar test (`intersect_triangle`, with its
     /// `f64` fallback), as the single-ray block test does. A ray whose hit
     /// is nearer than its `tmax[i]` gets it in `out[i]` and `tmax[i]`
@@ -420,7 +420,8 @@ impl Bvh {
         tmax_v: std::arch::x86_64::__m256,
         out: &mut [SlotHit; PACKET_SIZE],
     ) -> u32 {
-        use crate::intersect::{gamma, intersect_triangle};
+        use super::triangles::{Lanes, watertight};
+        use crate::intersect::intersect_triangle;
         use std::arch::x86_64::*;
 
         let blk = &self.blocks[slot as usize / 4];
@@ -428,90 +429,29 @@ impl Bvh {
         // SAFETY: AVX2 is the caller's contract (it is inlined into
         // `packet_avx2`).
         unsafe {
-            let v = |vertex: usize, k: usize| _mm256_set1_ps(blk.v[vertex][k][lane]);
-            let (kx, ky, kz) = (tri.kx, tri.ky, tri.kz);
-            let (sub, mul, add) = (
-                |a, b| _mm256_sub_ps(a, b),
-                |a, b| _mm256_mul_ps(a, b),
-                |a, b| _mm256_add_ps(a, b),
-            );
-            let (eq, lt, gt) = (
-                |a, b| _mm256_cmp_ps::<_CMP_EQ_OQ>(a, b),
-                |a, b| _mm256_cmp_ps::<_CMP_LT_OQ>(a, b),
-                |a, b| _mm256_cmp_ps::<_CMP_GT_OQ>(a, b),
-            );
-            let (and, or) = (|a, b| _mm256_and_ps(a, b), |a, b| _mm256_or_ps(a, b));
-            let bits = |x| _mm256_movemask_ps(x) as u32;
-            let a_z = sub(v(0, kz), tri.okz);
-            let b_z = sub(v(1, kz), tri.okz);
-            let c_z = sub(v(2, kz), tri.okz);
-            let ax = sub(sub(v(0, kx), tri.okx), mul(tri.sx, a_z));
-            let ay = sub(sub(v(0, ky), tri.oky), mul(tri.sy, a_z));
-            let bx = sub(sub(v(1, kx), tri.okx), mul(tri.sx, b_z));
-            let by = sub(sub(v(1, ky), tri.oky), mul(tri.sy, b_z));
-            let cx = sub(sub(v(2, kx), tri.okx), mul(tri.sx, c_z));
-            let cy = sub(sub(v(2, ky), tri.oky), mul(tri.sy, c_z));
-            let u = sub(mul(cx, by), mul(cy, bx));
-            let w1 = sub(mul(ax, cy), mul(ay, cx));
-            let w2 = sub(mul(bx, ay), mul(by, ax));
-            let z = _mm256_setzero_ps();
-            let exact_zero = bits(or(or(eq(u, z), eq(w1, z)), eq(w2, z))) & rays;
-            let pos = and(and(gt(u, z), gt(w1, z)), gt(w2, z));
-            let neg = and(and(lt(u, z), lt(w1, z)), lt(w2, z));
-            let mut m = bits(or(pos, neg)) & rays & !exact_zero;
+            let k = [tri.kx, tri.ky, tri.kz];
+            let at = |vertex: usize, k: usize| _mm256_set1_ps(blk.v[vertex][k][lane]);
+            // (Written out: `array::map` is not inlined here.)
+            let v = [
+                [at(0, k[0]), at(0, k[1]), at(0, k[2])],
+                [at(1, k[0]), at(1, k[1]), at(1, k[2])],
+                [at(2, k[0]), at(2, k[1]), at(2, k[2])],
+            ];
+            let o = [tri.okx, tri.oky, tri.okz];
+            let s = [tri.sx, tri.sy, tri.sz];
+            let hit = watertight::<__m256, false>(v, o, s, tmax_v, rays);
+            let exact_zero = hit.exact_zero;
             let mut found = 0u32;
+            let mut m = hit.hits;
             if m != 0 {
-                let det = add(add(u, w1), w2);
-                let az = mul(tri.sz, a_z);
-                let bz = mul(tri.sz, b_z);
-                let cz = mul(tri.sz, c_z);
-                let ts = add(add(mul(u, az), mul(w1, bz)), mul(w2, cz));
-                let same_sign = or(and(gt(det, z), gt(ts, z)), and(lt(det, z), lt(ts, z)));
-                let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
-                let abs = |x| _mm256_and_ps(x, abs_mask);
-                let (abs_t, abs_det) = (abs(ts), abs(det));
-                m &= bits(and(same_sign, lt(abs_t, mul(tmax_v, abs_det))));
-                if m != 0 {
-                    // Conservative t > 0, as `triangle_finish`.
-                    let max3 = |a, b, c| _mm256_max_ps(_mm256_max_ps(abs(a), abs(b)), abs(c));
-                    let max_zt = max3(az, bz, cz);
-                    let max_z = max3(a_z, b_z, c_z);
-                    let max_xt = max3(ax, bx, cx);
-                    let max_yt = max3(ay, by, cy);
-                    let g = |n| _mm256_set1_ps(gamma(n));
-                    let delta_z = mul(g(3), max_zt);
-                    let delta_x = mul(g(5), add(max_xt, max_z));
-                    let delta_y = mul(g(5), add(max_yt, max_z));
-                    let delta_e = mul(
-                        _mm256_set1_ps(2.0),
-                        add(
-                            add(mul(mul(g(2), max_xt), max_yt), mul(delta_y, max_xt)),
-                            mul(delta_x, max_yt),
-                        ),
-                    );
-                    let max_e = max3(u, w1, w2);
-                    let delta_t_det = mul(
-                        _mm256_set1_ps(3.0),
-                        add(
-                            add(mul(mul(g(3), max_e), max_zt), mul(delta_e, max_zt)),
-                            mul(delta_z, max_e),
-                        ),
-                    );
-                    m &= bits(gt(abs_t, delta_t_det));
-                }
-                if m != 0 {
-                    let rcp = _mm256_div_ps(_mm256_set1_ps(1.0), det);
-                    let t = mul(ts, rcp);
-                    m &= bits(lt(t, tmax_v));
-                    let lanes = |x: __m256| std::mem::transmute::<__m256, [f32; 8]>(x);
-                    let (t, b1, b2) = (lanes(t), lanes(mul(w1, rcp)), lanes(mul(w2, rcp)));
-                    while m != 0 {
-                        let i = m.trailing_zeros() as usize;
-                        m &= m - 1;
-                        out[i] = Some((slot, t[i], b1[i], b2[i]));
-                        tmax[i] = t[i];
-                        found |= 1 << i;
-                    }
+                let (b1, b2) = (hit.w1.mul(hit.rcp), hit.w2.mul(hit.rcp));
+                while m != 0 {
+                    let i = m.trailing_zeros();
+                    m &= m - 1;
+                    let (t, b1, b2) = (hit.t.lane(i), b1.lane(i), b2.lane(i));
+                    out[i as usize] = Some((slot, t, b1, b2));
+                    tmax[i as usize] = t;
+                    found |= 1 << i;
                 }
             }
             let mut fallback = exact_zero;
