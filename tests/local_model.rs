@@ -7,6 +7,14 @@ use illum::scene::parse_scene;
 use illum::world::World;
 use std::path::Path;
 
+/// An image's pixels as bits, for bit-for-bit comparisons.
+fn bits(img: &illum::image::Image) -> Vec<u32> {
+    img.pixels
+        .iter()
+        .flat_map(|p| p.to_array().map(f32::to_bits))
+        .collect()
+}
+
 fn world(toml: &str) -> World {
     let scene = parse_scene(toml, Path::new("test.toml")).expect("scene parses");
     World::build(&scene).expect("scene builds")
@@ -219,12 +227,6 @@ fn image_is_bit_identical_for_any_thread_count() {
         let one = run(1, mode);
         let two = run(2, mode);
         let five = run(5, mode);
-        let bits = |img: &illum::image::Image| {
-            img.pixels
-                .iter()
-                .flat_map(|p| p.to_array().map(f32::to_bits))
-                .collect::<Vec<_>>()
-        };
         assert_eq!(bits(&one), bits(&two), "{mode:?}");
         assert_eq!(bits(&one), bits(&five), "{mode:?}");
         assert!(one.mean().x > 0.0);
@@ -292,12 +294,6 @@ fn packets_and_single_rays_give_the_same_image() {
             irradiance = [0.6, 0.6, 0.7]
             "#
         ));
-        let bits = |img: &illum::image::Image| {
-            img.pixels
-                .iter()
-                .flat_map(|p| p.to_array().map(f32::to_bits))
-                .collect::<Vec<_>>()
-        };
         let packets = render(&w, Mode::Local, &|| {});
         let single = illum::render::render_with(&w, illum::local::local_radiance, &|| {});
         assert_eq!(
