@@ -430,12 +430,29 @@ impl Bvh {
         // `packet_avx2`).
         unsafe {
             let k = [tri.kx, tri.ky, tri.kz];
-            let at = |vertex: usize, k: usize| _mm256_set1_ps(blk.v[vertex][k][lane]);
-            // (Written out: `array::map` is not inlined here.)
+            let at = |vertex: usize, k: usize| blk.v[vertex][k][lane];
+            // (Written out: see `triangles::avx2::pair`.)
             let v = [
                 [at(0, k[0]), at(0, k[1]), at(0, k[2])],
                 [at(1, k[0]), at(1, k[1]), at(1, k[2])],
                 [at(2, k[0]), at(2, k[1]), at(2, k[2])],
+            ];
+            let v = [
+                [
+                    _mm256_set1_ps(v[0][0]),
+                    _mm256_set1_ps(v[0][1]),
+                    _mm256_set1_ps(v[0][2]),
+                ],
+                [
+                    _mm256_set1_ps(v[1][0]),
+                    _mm256_set1_ps(v[1][1]),
+                    _mm256_set1_ps(v[1][2]),
+                ],
+                [
+                    _mm256_set1_ps(v[2][0]),
+                    _mm256_set1_ps(v[2][1]),
+                    _mm256_set1_ps(v[2][2]),
+                ],
             ];
             let o = [tri.okx, tri.oky, tri.okz];
             let s = [tri.sx, tri.sy, tri.sz];

@@ -105,7 +105,7 @@ mod simd {
     macro_rules! lanes {
         ($t:ty, $n:literal, $set1:ident, $add:ident, $sub:ident, $mul:ident, $div:ident,
          $max:ident, $and:ident, $or:ident, $movemask:ident, $cast:ident, $set1i:ident,
-         $eq:expr, $lt:expr, $gt:expr) => {
+         $eq:path, $lt:path, $gt:path) => {
             impl Lanes for $t {
                 #[inline(always)]
                 unsafe fn splat(x: f32) -> Self {
@@ -182,9 +182,9 @@ mod simd {
         _mm_movemask_ps,
         _mm_castsi128_ps,
         _mm_set1_epi32,
-        |a, b| _mm_cmpeq_ps(a, b),
-        |a, b| _mm_cmplt_ps(a, b),
-        |a, b| _mm_cmpgt_ps(a, b)
+        _mm_cmpeq_ps,
+        _mm_cmplt_ps,
+        _mm_cmpgt_ps
     );
     lanes!(
         __m256,
@@ -200,9 +200,9 @@ mod simd {
         _mm256_movemask_ps,
         _mm256_castsi256_ps,
         _mm256_set1_epi32,
-        |a, b| _mm256_cmp_ps::<_CMP_EQ_OQ>(a, b),
-        |a, b| _mm256_cmp_ps::<_CMP_LT_OQ>(a, b),
-        |a, b| _mm256_cmp_ps::<_CMP_GT_OQ>(a, b)
+        _mm256_cmp_ps::<_CMP_EQ_OQ>,
+        _mm256_cmp_ps::<_CMP_LT_OQ>,
+        _mm256_cmp_ps::<_CMP_GT_OQ>
     );
 
     /// What [`watertight`] found among its lanes.
@@ -224,6 +224,32 @@ mod simd {
         pub(in super::super) abs_det: V,
     }
 
+    impl<V: Lanes> Outcome<V> {
+        #[inline(always)]
+        unsafe fn miss(exact_zero: u32) -> Outcome<V> {
+            // SAFETY: the caller's (`watertight`'s) contract.
+            let z = unsafe { V::splat(0.0) };
+            Outcome {
+                exact_zero,
+                hits: 0,
+                t: z,
+                w1: z,
+                w2: z,
+                rcp: z,
+                abs_t: z,
+                abs_det: z,
+            }
+        }
+    }
+
+    /// max(|a|, |b|, |c|) lane by lane. (A function, not a closure: a
+    /// closure LLVM leaves out of line lacks the caller's target features,
+    /// and its intrinsics become calls.)
+    #[inline(always)]
+    unsafe fn max3<V: Lanes>(a: V, b: V, c: V) -> V {
+        unsafe { a.abs().max(b.abs()).max(c.abs()) }
+    }
+
     /// The watertight test on `lanes`: `v[vertex][k]` holds the vertices'
     /// coordinates on the ray's permuted axes (`k` = 0, 1, 2 for kx, ky,
     /// kz), `o` the ray origin's on the same axes, `s` the shear
@@ -242,16 +268,6 @@ mod simd {
     ) -> Outcome<V> {
         unsafe {
             let z = V::splat(0.0);
-            let miss = |exact_zero| Outcome {
-                exact_zero,
-                hits: 0,
-                t: z,
-                w1: z,
-                w2: z,
-                rcp: z,
-                abs_t: z,
-                abs_det: z,
-            };
             let [[v0x, v0y, v0z], [v1x, v1y, v1z], [v2x, v2y, v2z]] = v;
             let [ox, oy, oz] = o;
             let [sx, sy, sz] = s;
@@ -269,13 +285,13 @@ mod simd {
             let w2 = bx.mul(ay).sub(by.mul(ax));
             let exact_zero = u.eq(z).or(w1.eq(z)).or(w2.eq(z)).bits() & lanes;
             if STOP_AT_ZERO && exact_zero != 0 {
-                return miss(exact_zero);
+                return Outcome::miss(exact_zero);
             }
             let pos = u.gt(z).and(w1.gt(z)).and(w2.gt(z));
             let neg = u.lt(z).and(w1.lt(z)).and(w2.lt(z));
             let mut m = pos.or(neg).bits() & lanes & !exact_zero;
             if m == 0 {
-                return miss(exact_zero);
+                return Outcome::miss(exact_zero);
             }
             let det = u.add(w1).add(w2);
             let az = sz.mul(a_z);
@@ -286,34 +302,34 @@ mod simd {
             let (abs_t, abs_det) = (ts.abs(), det.abs());
             m &= same_sign.and(abs_t.lt(tmax.mul(abs_det))).bits();
             if m == 0 {
-                return miss(exact_zero);
+                return Outcome::miss(exact_zero);
             }
             // Conservative t > 0, as `triangle_finish`.
-            let max3 = |a: V, b: V, c: V| a.abs().max(b.abs()).max(c.abs());
             let max_zt = max3(az, bz, cz);
             let max_z = max3(a_z, b_z, c_z);
             let max_xt = max3(ax, bx, cx);
             let max_yt = max3(ay, by, cy);
-            let g = |n| V::splat(gamma(n));
-            let delta_z = g(3).mul(max_zt);
-            let delta_x = g(5).mul(max_xt.add(max_z));
-            let delta_y = g(5).mul(max_yt.add(max_z));
+            let delta_z = V::splat(gamma(3)).mul(max_zt);
+            let delta_x = V::splat(gamma(5)).mul(max_xt.add(max_z));
+            let delta_y = V::splat(gamma(5)).mul(max_yt.add(max_z));
             let delta_e = V::splat(2.0).mul(
-                g(2).mul(max_xt)
+                V::splat(gamma(2))
+                    .mul(max_xt)
                     .mul(max_yt)
                     .add(delta_y.mul(max_xt))
                     .add(delta_x.mul(max_yt)),
             );
             let max_e = max3(u, w1, w2);
             let delta_t_det = V::splat(3.0).mul(
-                g(3).mul(max_e)
+                V::splat(gamma(3))
+                    .mul(max_e)
                     .mul(max_zt)
                     .add(delta_e.mul(max_zt))
                     .add(delta_z.mul(max_e)),
             );
             m &= abs_t.gt(delta_t_det).bits();
             if m == 0 {
-                return miss(exact_zero);
+                return Outcome::miss(exact_zero);
             }
             let rcp = V::splat(1.0).div(det);
             let t = ts.mul(rcp);
@@ -358,6 +374,19 @@ pub(super) mod avx2 {
     use super::simd::{Lanes, nearest, watertight};
     use super::sse::{TriRay, block};
     use super::{Block, PreparedRay, Ray};
+
+    /// Row `v[vertex][k]` of `a` in the low half of a vector, of `b` in
+    /// the high.
+    #[inline(always)]
+    unsafe fn pair_row(a: &Block, b: &Block, vertex: usize, k: usize) -> __m256 {
+        // SAFETY: `Block` is 16-aligned; AVX is the caller's contract.
+        unsafe {
+            _mm256_set_m128(
+                _mm_load_ps(b.v[vertex][k].as_ptr()),
+                _mm_load_ps(a.v[vertex][k].as_ptr()),
+            )
+        }
+    }
 
     /// Block `a`, then block `b` with `tmax` lowered to `a`'s hit: the
     /// exact sequence of the 4-lane traversal, for a pair where an active
@@ -407,21 +436,36 @@ pub(super) mod avx2 {
         unsafe {
             let k = [r.kx.min(2), r.ky.min(2), r.kz.min(2)];
             // Row `v[vertex][k]` of `a` in the low half, of `b` in the high.
-            let row = |vertex: usize, k: usize| {
-                _mm256_set_m128(
-                    _mm_load_ps(b.v[vertex][k].as_ptr()),
-                    _mm_load_ps(a.v[vertex][k].as_ptr()),
-                )
-            };
-            // (Written out: `array::map` is not inlined here.)
+            // (Written out, as everywhere in these tests: a closure or
+            // `array::map` that LLVM leaves out of line lacks the caller's
+            // target features, and its intrinsics become calls.)
             let v = [
-                [row(0, k[0]), row(0, k[1]), row(0, k[2])],
-                [row(1, k[0]), row(1, k[1]), row(1, k[2])],
-                [row(2, k[0]), row(2, k[1]), row(2, k[2])],
+                [
+                    pair_row(a, b, 0, k[0]),
+                    pair_row(a, b, 0, k[1]),
+                    pair_row(a, b, 0, k[2]),
+                ],
+                [
+                    pair_row(a, b, 1, k[0]),
+                    pair_row(a, b, 1, k[1]),
+                    pair_row(a, b, 1, k[2]),
+                ],
+                [
+                    pair_row(a, b, 2, k[0]),
+                    pair_row(a, b, 2, k[1]),
+                    pair_row(a, b, 2, k[2]),
+                ],
             ];
-            let bc = |x: __m128| _mm256_broadcastss_ps(x);
-            let o = [bc(tr.okx), bc(tr.oky), bc(tr.okz)];
-            let s = [bc(tr.sx), bc(tr.sy), bc(tr.sz)];
+            let o = [
+                _mm256_broadcastss_ps(tr.okx),
+                _mm256_broadcastss_ps(tr.oky),
+                _mm256_broadcastss_ps(tr.okz),
+            ];
+            let s = [
+                _mm256_broadcastss_ps(tr.sx),
+                _mm256_broadcastss_ps(tr.sy),
+                _mm256_broadcastss_ps(tr.sz),
+            ];
             let hit = watertight::<__m256, true>(v, o, s, __m256::splat(tmax), lanes);
             if hit.exact_zero != 0 {
                 return sequential(a, b, lanes, ray, tmax);
@@ -502,12 +546,24 @@ mod sse {
         // SAFETY: SSE2 is part of the x86_64 baseline; `Block` is 16-aligned.
         unsafe {
             let k = [r.kx.min(2), r.ky.min(2), r.kz.min(2)];
-            let row = |vertex: usize, k: usize| _mm_load_ps(blk.v[vertex][k].as_ptr());
-            // (Written out: `array::map` is not inlined here.)
+            let row = |vertex: usize, k: usize| blk.v[vertex][k].as_ptr();
+            // (Written out: see `avx2::pair`.)
             let v = [
-                [row(0, k[0]), row(0, k[1]), row(0, k[2])],
-                [row(1, k[0]), row(1, k[1]), row(1, k[2])],
-                [row(2, k[0]), row(2, k[1]), row(2, k[2])],
+                [
+                    _mm_load_ps(row(0, k[0])),
+                    _mm_load_ps(row(0, k[1])),
+                    _mm_load_ps(row(0, k[2])),
+                ],
+                [
+                    _mm_load_ps(row(1, k[0])),
+                    _mm_load_ps(row(1, k[1])),
+                    _mm_load_ps(row(1, k[2])),
+                ],
+                [
+                    _mm_load_ps(row(2, k[0])),
+                    _mm_load_ps(row(2, k[1])),
+                    _mm_load_ps(row(2, k[2])),
+                ],
             ];
             let o = [tr.okx, tr.oky, tr.okz];
             let s = [tr.sx, tr.sy, tr.sz];
