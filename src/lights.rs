@@ -209,7 +209,7 @@ impl DeltaLight {
 
 /// The light arriving at `p` from `light`, or `None` where it sends none
 /// (outside a spot's cone, at the light's own position).
-#[inline]
+#[inline(always)]
 pub fn sample_light(light: &DeltaLight, p: Vec3) -> Option<LightSample> {
     let (dir, distance, scale) = match light.emitter {
         Emitter::Positional {
@@ -232,7 +232,9 @@ pub fn sample_light(light: &DeltaLight, p: Vec3) -> Option<LightSample> {
         }
         Emitter::Directional { to_light } => (to_light, f32::INFINITY, 1.0),
     };
-    if !(scale > 0.0 && scale.is_finite()) {
+    // 0 < scale < ∞, which also refuses NaN (two comparisons, where
+    // `is_finite` would classify the float).
+    if !(scale > 0.0 && scale < f32::INFINITY) {
         return None;
     }
     Some(LightSample {

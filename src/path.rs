@@ -25,12 +25,14 @@
 //! the side a spawned ray leaves from (`world::spawn_origin`).
 
 use crate::brdf;
+use crate::brdf::SurfaceMaterial;
 use crate::geometry::facing;
 use crate::intersect::Ray;
 use crate::lights::sample_light;
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
-use crate::world::{NO_LIGHT, SpawnSide, World, spawn_origin};
+use crate::world::{NO_LIGHT, SpawnSide, SurfacePoint, World, spawn_origin};
+use glam::Vec3;
 
 /// Adds a path's contribution unless it overflowed f32 (NaN or ∞). Only a
 /// material with kd + ks ≫ 1 gets there (the throughput grows by ~kd + ks a
@@ -52,6 +54,43 @@ fn add(radiance: &mut Rgb, contribution: Rgb) {
 fn power_heuristic(a: f32, b: f32) -> f32 {
     let (a2, b2) = (a * a, b * b);
     if a2 + b2 > 0.0 { a2 / (a2 + b2) } else { 0.0 }
+}
+
+/// Next-event estimation from the delta lights (point, spot, directional) at
+/// the path vertex `sp`, adding throughput·L to `radiance`. Out of line, so
+/// that a scene with none of them carries none of their code in its loop.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn delta_lights(
+    world: &World,
+    sp: &SurfacePoint,
+    m: &SurfaceMaterial,
+    n: Vec3,
+    v: Vec3,
+    throughput: Rgb,
+    radiance: &mut Rgb,
+    rays: &mut u64,
+) {
+    for light in &world.lights {
+        let Some(ls) = sample_light(light, sp.p) else {
+            continue;
+        };
+        let term = brdf::reflected(false, m, n, ls.dir, v, ls.intensity, ls.intensity);
+        if term == Rgb::ZERO || !term.is_finite() {
+            continue;
+        }
+        if world.shadow_ray_visibility(
+            sp.p,
+            sp.p_error,
+            sp.ng,
+            SpawnSide::TowardRay,
+            ls.dir,
+            ls.distance,
+            rays,
+        ) {
+            add(radiance, throughput * term);
+        }
+    }
 }
 
 /// The radiance arriving along `ray` by paths of at most `max_depth`
@@ -113,26 +152,8 @@ pub fn path_radiance(
             break;
         }
 
-        // Next-event estimation: delta lights.
-        for light in &world.lights {
-            let Some(ls) = sample_light(light, sp.p) else {
-                continue;
-            };
-            let term = brdf::reflected(false, m, n, ls.dir, v, ls.intensity, ls.intensity);
-            if term == Rgb::ZERO || !term.is_finite() {
-                continue;
-            }
-            if world.shadow_ray_visibility(
-                sp.p,
-                sp.p_error,
-                sp.ng,
-                SpawnSide::TowardRay,
-                ls.dir,
-                ls.distance,
-                rays,
-            ) {
-                add(&mut radiance, throughput * term);
-            }
+        if !world.lights.is_empty() {
+            delta_lights(world, &sp, m, n, v, throughput, &mut radiance, rays);
         }
         // Next-event estimation: one point on each area light, MIS-weighted.
         for light in &world.area_lights {
