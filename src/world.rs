@@ -530,7 +530,7 @@ impl World {
     /// directional light) is seen from surface point `p` (coordinates within
     /// `p_error` of the surface) with geometric normal `ng`.
     #[allow(clippy::too_many_arguments)]
-    #[inline]
+    #[inline(always)]
     pub fn shadow_ray_visibility(
         &self,
         p: Vec3,
