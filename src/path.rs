@@ -57,10 +57,11 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
 }
 
 /// Next-event estimation from the delta lights (point, spot, directional) at
-/// the path vertex `sp`, adding throughput·L to `radiance`. Out of line, so
-/// that a scene with none of them carries none of their code in its loop.
+/// the path vertex `sp`, adding throughput·L to `radiance`; the loop calls
+/// it only where the scene has such lights. (Kept inline: out of line, the
+/// call costs the scenes that have them more than it saves those without.)
 #[allow(clippy::too_many_arguments)]
-#[inline(never)]
+#[inline]
 fn delta_lights(
     world: &World,
     sp: &SurfacePoint,
