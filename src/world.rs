@@ -93,6 +93,9 @@ pub struct World {
     pub area_lights: Vec<AreaLight>,
     /// For each primitive, the index of its area light, or `NO_LIGHT`.
     pub light_of_prim: Vec<u32>,
+    /// For each primitive that is a triangle, its unit geometric normal
+    /// ([`face_normal`]), computed once here rather than at every hit.
+    face_normals: Vec<Vec3>,
     /// Messages from loading (degenerate triangles dropped, ...), one per mesh.
     pub warnings: Vec<String>,
     pub times: BuildTimes,
@@ -209,13 +212,16 @@ impl World {
         // One primitive list for the BVH: every triangle, sphere and disk.
         let mut prims = Vec::new();
         let mut geometry = Vec::new();
+        let mut face_normals = Vec::new();
         for (m, mesh) in meshes.iter().enumerate() {
             for tri in 0..mesh.indices.len() {
                 prims.push(PrimRef::Triangle {
                     mesh: m as u32,
                     tri: tri as u32,
                 });
-                geometry.push(Primitive::Triangle(mesh.corners(tri)));
+                let corners = mesh.corners(tri);
+                face_normals.push(face_normal(corners));
+                geometry.push(Primitive::Triangle(corners));
             }
         }
         for (i, s) in spheres.iter().enumerate() {
@@ -310,6 +316,7 @@ impl World {
             ambient,
             area_lights,
             light_of_prim,
+            face_normals,
             warnings,
             times: BuildTimes {
                 geometry: geometry_time,
@@ -352,9 +359,7 @@ impl World {
                 // The point from its barycentrics, not o + t·d: exact on the
                 // triangle's plane up to rounding (Wächter and Binder 2019).
                 let p = a * b0 + b * b1 + c * b2;
-                // Normalised in f64: the squared length of the cross product
-                // underflows f32 for triangles with edges below ~1e-10 (2⁻³⁵).
-                let ng = (b - a).cross(c - a).as_dvec3().normalize().as_vec3();
+                let ng = self.face_normals[hit.prim as usize];
                 let ns = match &m.normals {
                     Some(normals) => {
                         let [i, j, k] = m.indices[tri as usize];
@@ -428,6 +433,13 @@ impl World {
             }
         }
     }
+}
+
+/// The unit geometric normal of the triangle (a, b, c), (b − a) × (c − a)
+/// normalised in f64: its squared length underflows f32 for triangles with
+/// edges below ~1e-10 (2⁻³⁵).
+pub fn face_normal([a, b, c]: [Vec3; 3]) -> Vec3 {
+    (b - a).cross(c - a).as_dvec3().normalize().as_vec3()
 }
 
 /// γ(n) = n·u/(1 − n·u), u = 2⁻²⁴: the bound on the relative error of n
