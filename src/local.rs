@@ -18,6 +18,7 @@
 //! `gouraud` shade them as `phong` (MODEL.md: tessellate a sphere to see
 //! flat or Gouraud shading).
 
+use crate::area_light::{AreaLight, AreaSample};
 use crate::brdf;
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
@@ -26,7 +27,9 @@ use crate::intersect::Ray;
 use crate::lights::{DeltaLight, LightSample, sample_light};
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Shading};
-use crate::world::{PrimRef, SpawnSide, SurfacePoint, World, barycentric_error, shadow_ray};
+use crate::world::{
+    PrimRef, SpawnSide, SurfacePoint, World, barycentric_error, mutual_ray, shadow_ray,
+};
 use glam::Vec3;
 
 #[cfg(target_arch = "x86_64")]
@@ -211,22 +214,12 @@ fn add_area_lights(
     rays: &mut u64,
     radiance: &mut Rgb,
 ) {
-    let classic = world.model == Model::Classic;
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
-            let u0 = sampler.next_1d();
-            let (u1, u2) = sampler.next_2d();
-            let Some(lp) = light.sample_from(p, u0, u1, u2) else {
+            let Some((term, s)) = area_light_term(world, light, m, p, n, v, sampler) else {
                 continue;
             };
-            let s = lp.sample;
-            let e = light.emission
-                * (lp.cos_light / (lp.distance_squared * s.pdf_area * samples as f32));
-            let term = brdf::reflected(classic, m, n, lp.dir, v, e, e);
-            if term == Rgb::ZERO || !term.is_finite() {
-                continue;
-            }
             if !world.settings.shadows
                 || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
             {
@@ -234,6 +227,30 @@ fn add_area_lights(
             }
         }
     }
+}
+
+/// One of an area light's `light_samples` terms at `p` (`n` on the side of
+/// `v`), drawing its point from `sampler`, before its shadow ray: with the
+/// point sampled on the light; `None` where the term is zero or not finite.
+#[inline]
+fn area_light_term(
+    world: &World,
+    light: &AreaLight,
+    m: &SurfaceMaterial,
+    p: Vec3,
+    n: Vec3,
+    v: Vec3,
+    sampler: &mut Sampler,
+) -> Option<(Rgb, AreaSample)> {
+    let classic = world.model == Model::Classic;
+    let samples = world.settings.light_samples.max(1);
+    let u0 = sampler.next_1d();
+    let (u1, u2) = sampler.next_2d();
+    let lp = light.sample_from(p, u0, u1, u2)?;
+    let s = lp.sample;
+    let e = light.emission * (lp.cos_light / (lp.distance_squared * s.pdf_area * samples as f32));
+    let term = brdf::reflected(classic, m, n, lp.dir, v, e, e);
+    (term != Rgb::ZERO && term.is_finite()).then_some((term, s))
 }
 
 /// [`local_radiance`] for the camera rays of up to [`PACKET_SIZE`] pixels,
@@ -345,22 +362,51 @@ pub fn local_radiance_packet(
         }
     }
 
+    // The area lights: each sample of each light at the 8 points (each
+    // point drawing from its own sampler, in the order one ray at a time
+    // draws), then the 8 shadow rays as a packet.
+    let samples = world.settings.light_samples.max(1);
+    for light in &world.area_lights {
+        for _ in 0..samples {
+            let mut terms = [(0usize, Rgb::ZERO); PACKET_SIZE];
+            let mut shadow_rays = [Ray::new(Vec3::ZERO, Vec3::X, 0.0); PACKET_SIZE];
+            let mut k = 0;
+            for (i, lane) in shaded.iter().enumerate() {
+                let Some((sp, m, n, v)) = lane else { continue };
+                let Some((term, s)) =
+                    area_light_term(world, light, m, sp.p, *n, *v, &mut samplers[i])
+                else {
+                    continue;
+                };
+                if !shadows {
+                    radiance[i] += term;
+                    continue;
+                }
+                // Counted whether or not it is cast, as `mutual_visibility`.
+                *count += 1;
+                let side = SpawnSide::TowardRay;
+                if let Some(ray) = mutual_ray(sp.p, sp.p_error, sp.ng, side, s.p, s.p_error, s.n) {
+                    terms[k] = (i, term);
+                    shadow_rays[k] = ray;
+                    k += 1;
+                }
+            }
+            if k > 0 {
+                let mut blocked = [false; PACKET_SIZE];
+                world
+                    .bvh
+                    .occluded_each(&shadow_rays[..k], &mut blocked[..k]);
+                for ((i, term), blocked) in terms[..k].iter().zip(blocked) {
+                    if !blocked {
+                        radiance[*i] += *term;
+                    }
+                }
+            }
+        }
+    }
     for (i, lane) in shaded.iter().enumerate() {
-        let Some((sp, m, n, v)) = lane else { continue };
-        let side = SpawnSide::TowardRay;
-        add_area_lights(
-            world,
-            m,
-            sp.p,
-            sp.p_error,
-            sp.ng,
-            side,
-            *n,
-            *v,
-            &mut samplers[i],
-            count,
-            &mut radiance[i],
-        );
-        out[i] += radiance[i];
+        if lane.is_some() {
+            out[i] += radiance[i];
+        }
     }
 }

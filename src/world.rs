@@ -533,6 +533,33 @@ pub fn shadow_ray(
     Ray { origin, dir, tmax }
 }
 
+/// The ray between surface points `p` (normal `ng`, error bound `p_error`,
+/// leaving on `side`) and `q` (normal `nq`, error bound `q_error`, on a
+/// light), both ends offset off their surfaces toward each other; `None`
+/// where the two offset ends coincide (or are not finite): no ray, and no
+/// light seen.
+#[inline]
+pub fn mutual_ray(
+    p: Vec3,
+    p_error: Vec3,
+    ng: Vec3,
+    side: SpawnSide,
+    q: Vec3,
+    q_error: Vec3,
+    nq: Vec3,
+) -> Option<Ray> {
+    let d = q - p;
+    let origin = spawn_origin(p, p_error, side.normal(ng, d));
+    let target = spawn_origin(q, q_error, facing(nq, -d));
+    let to_target = target - origin;
+    let tmax = to_target.length();
+    (tmax > 0.0 && tmax.is_finite()).then(|| Ray {
+        origin,
+        dir: to_target / tmax,
+        tmax,
+    })
+}
+
 /// Shadow rays: MODEL.md's visibility V. Each is spawned from a point offset
 /// along the geometric normal toward the side it leaves ([`spawn_origin`],
 /// from the error bound of the point), so no fixed epsilon and no dependence
@@ -576,18 +603,9 @@ impl World {
         rays: &mut u64,
     ) -> bool {
         *rays += 1;
-        let d = q - p;
-        let origin = spawn_origin(p, p_error, side.normal(ng, d));
-        let target = spawn_origin(q, q_error, facing(nq, -d));
-        let to_target = target - origin;
-        let tmax = to_target.length();
-        if !(tmax > 0.0 && tmax.is_finite()) {
-            return false;
+        match mutual_ray(p, p_error, ng, side, q, q_error, nq) {
+            Some(ray) => !self.bvh.occluded(&ray),
+            None => false,
         }
-        !self.bvh.occluded(&Ray {
-            origin,
-            dir: to_target / tmax,
-            tmax,
-        })
     }
 }

@@ -248,6 +248,7 @@ fn packets_and_single_rays_give_the_same_image() {
             width = 61
             height = 37
             spp = 2
+            light_samples = 3
             [camera]
             eye = [0, 1.5, 5]
             target = [0, 0, 0]
