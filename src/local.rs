@@ -256,9 +256,10 @@ fn area_light_term(
 /// [`local_radiance`] for the camera rays of up to [`PACKET_SIZE`] pixels,
 /// bit for bit (`out[i]` for `rays[i]`, drawing from `samplers[i]`). The
 /// camera rays are traced as a packet, and, under `phong` (and `none`)
-/// shading, so are each point, spot and directional light's shadow rays
-/// (`Bvh::closest_hits`, `Bvh::occluded_each`); a pixel's terms are added in
-/// the same order as one ray at a time. `flat` and `gouraud` shading, whose
+/// shading, so are the shadow rays of each point, spot and directional light
+/// and of each area-light sample (`Bvh::closest_hits`, `Bvh::occluded_each`;
+/// each pixel draws its area-light samples from its own sampler); a pixel's
+/// terms are added in the same order as one ray at a time. `flat` and `gouraud` shading, whose
 /// shadow rays leave from centroids and vertices, go one ray at a time.
 pub fn local_radiance_packet(
     world: &World,
@@ -321,9 +322,7 @@ pub fn local_radiance_packet(
         });
         #[cfg(not(target_arch = "x86_64"))]
         let packet_terms: Option<()> = None;
-        let mut terms = [(0usize, Rgb::ZERO); PACKET_SIZE];
-        let mut shadow_rays = [Ray::new(Vec3::ZERO, Vec3::X, 0.0); PACKET_SIZE];
-        let mut k = 0;
+        let mut batch = ShadowBatch::new();
         for (i, lane) in shaded.iter().enumerate() {
             let Some((sp, m, n, v)) = lane else { continue };
             // The term, and the shadow ray that decides it.
@@ -341,25 +340,13 @@ pub fn local_radiance_packet(
                 continue;
             };
             if shadows {
-                terms[k] = (i, term);
-                shadow_rays[k] = ray;
-                k += 1;
+                *count += 1;
+                batch.push(i, term, ray);
             } else {
                 radiance[i] += term;
             }
         }
-        if k > 0 {
-            *count += k as u64;
-            let mut blocked = [false; PACKET_SIZE];
-            world
-                .bvh
-                .occluded_each(&shadow_rays[..k], &mut blocked[..k]);
-            for ((i, term), blocked) in terms[..k].iter().zip(blocked) {
-                if !blocked {
-                    radiance[*i] += *term;
-                }
-            }
-        }
+        batch.add_unblocked(world, &mut radiance);
     }
 
     // The area lights: each sample of each light at the 8 points (each
@@ -368,9 +355,7 @@ pub fn local_radiance_packet(
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
-            let mut terms = [(0usize, Rgb::ZERO); PACKET_SIZE];
-            let mut shadow_rays = [Ray::new(Vec3::ZERO, Vec3::X, 0.0); PACKET_SIZE];
-            let mut k = 0;
+            let mut batch = ShadowBatch::new();
             for (i, lane) in shaded.iter().enumerate() {
                 let Some((sp, m, n, v)) = lane else { continue };
                 let Some((term, s)) =
@@ -386,27 +371,55 @@ pub fn local_radiance_packet(
                 *count += 1;
                 let side = SpawnSide::TowardRay;
                 if let Some(ray) = mutual_ray(sp.p, sp.p_error, sp.ng, side, s.p, s.p_error, s.n) {
-                    terms[k] = (i, term);
-                    shadow_rays[k] = ray;
-                    k += 1;
+                    batch.push(i, term, ray);
                 }
             }
-            if k > 0 {
-                let mut blocked = [false; PACKET_SIZE];
-                world
-                    .bvh
-                    .occluded_each(&shadow_rays[..k], &mut blocked[..k]);
-                for ((i, term), blocked) in terms[..k].iter().zip(blocked) {
-                    if !blocked {
-                        radiance[*i] += *term;
-                    }
-                }
-            }
+            batch.add_unblocked(world, &mut radiance);
         }
     }
     for (i, lane) in shaded.iter().enumerate() {
         if lane.is_some() {
             out[i] += radiance[i];
+        }
+    }
+}
+
+/// Terms of up to [`PACKET_SIZE`] pixels that wait on their shadow rays:
+/// the rays are traced as one packet, and each term whose ray is not
+/// blocked is added to its pixel, in the order pushed.
+struct ShadowBatch {
+    terms: [(usize, Rgb); PACKET_SIZE],
+    rays: [Ray; PACKET_SIZE],
+    len: usize,
+}
+
+impl ShadowBatch {
+    fn new() -> ShadowBatch {
+        ShadowBatch {
+            terms: [(0, Rgb::ZERO); PACKET_SIZE],
+            rays: [Ray::new(Vec3::ZERO, Vec3::X, 0.0); PACKET_SIZE],
+            len: 0,
+        }
+    }
+
+    /// Pixel `pixel` gets `term` if `ray` is not blocked.
+    fn push(&mut self, pixel: usize, term: Rgb, ray: Ray) {
+        self.terms[self.len] = (pixel, term);
+        self.rays[self.len] = ray;
+        self.len += 1;
+    }
+
+    fn add_unblocked(&self, world: &World, radiance: &mut [Rgb; PACKET_SIZE]) {
+        if self.len == 0 {
+            return;
+        }
+        let mut blocked = [false; PACKET_SIZE];
+        let n = self.len;
+        world.bvh.occluded_each(&self.rays[..n], &mut blocked[..n]);
+        for (&(pixel, term), blocked) in self.terms[..n].iter().zip(blocked) {
+            if !blocked {
+                radiance[pixel] += term;
+            }
         }
     }
 }
