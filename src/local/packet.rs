@@ -65,7 +65,7 @@ impl<'a> Points<'a> {
     /// The CPU must have AVX2.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn new(lanes: &[Lane<'a>; PACKET_SIZE]) -> Points<'a> {
-        let mut c = [[0.0f32; PACKET_SIZE]; 24];
+        let mut c = [[0.0f32; PACKET_SIZE]; 26];
         let mut used = 0u32;
         let mut specular = 0u32;
         let mut materials = [None; PACKET_SIZE];
@@ -102,17 +102,11 @@ impl<'a> Points<'a> {
                 e.x,
                 e.y,
                 e.z,
+                m.normalisation,
+                m.zero_below,
             ];
             for (k, x) in values.into_iter().enumerate() {
                 c[k][i] = x;
-            }
-        }
-        let mut normalisation = [0.0f32; PACKET_SIZE];
-        let mut zero_below = [0.0f32; PACKET_SIZE];
-        for (i, lane) in lanes.iter().enumerate() {
-            if let Some((_, m, _, _)) = lane {
-                normalisation[i] = m.normalisation;
-                zero_below[i] = m.zero_below;
             }
         }
         let three = |k: usize| [load(&c[k]), load(&c[k + 1]), load(&c[k + 2])];
@@ -127,8 +121,8 @@ impl<'a> Points<'a> {
             kd: three(9),
             ks: three(12),
             diffuse: three(15),
-            normalisation: load(&normalisation),
-            zero_below: load(&zero_below),
+            normalisation: load(&c[24]),
+            zero_below: load(&c[25]),
             specular,
             materials,
             lanes: used,
