@@ -337,6 +337,23 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
             material: usize,
         },
     }
+    /// The mesh `m` as PLY file `file` in `files`, and the shape that reads it.
+    fn ply_shape(
+        files: &mut Vec<(String, Vec<u8>)>,
+        file: String,
+        m: &crate::geometry::TriangleMesh,
+        material: usize,
+    ) -> PendingBody {
+        files.push((
+            file.clone(),
+            ply(&m.positions, m.normals.as_deref(), &m.indices),
+        ));
+        PendingBody::Ply {
+            file,
+            face_normals: m.normals.is_none(),
+            material,
+        }
+    }
     let mut pending = Vec::new();
     for (oi, object) in scene.objects.iter().enumerate() {
         let material = object.material.unwrap_or(default_material);
@@ -360,13 +377,9 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
             }),
             Shape::Cube => {
                 let m = shapes::cube(object.to_world, material as u32, &object.name);
+                // A cube has no vertex normals: flat faces.
                 let file = format!("meshes/object{oi}_cube.ply");
-                files.push((file.clone(), ply(&m.positions, None, &m.indices)));
-                push(PendingBody::Ply {
-                    file,
-                    face_normals: true,
-                    material,
-                });
+                push(ply_shape(&mut files, file, &m, material));
             }
             Shape::Sphere {
                 center,
@@ -395,15 +408,7 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                     &object.name,
                 );
                 let file = format!("meshes/object{oi}_sphere.ply");
-                files.push((
-                    file.clone(),
-                    ply(&m.positions, m.normals.as_deref(), &m.indices),
-                ));
-                push(PendingBody::Ply {
-                    file,
-                    face_normals: m.normals.is_none(),
-                    material,
-                });
+                push(ply_shape(&mut files, file, &m, material));
             }
             Shape::Mesh { path, face_normals } => {
                 let loaded = mesh::load_obj(
@@ -450,15 +455,7 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
                 } else {
                     for (k, m) in loaded.meshes.iter().enumerate() {
                         let file = format!("meshes/object{oi}_{stem}_{k}.ply");
-                        files.push((
-                            file.clone(),
-                            ply(&m.positions, m.normals.as_deref(), &m.indices),
-                        ));
-                        push(PendingBody::Ply {
-                            file,
-                            face_normals: m.normals.is_none(),
-                            material: m.material as usize,
-                        });
+                        push(ply_shape(&mut files, file, m, m.material as usize));
                     }
                 }
             }
