@@ -3,8 +3,9 @@
 //!
 //! One ray's traversal is a chain of dependent steps: load a node, test its
 //! children, pick the next node, load it. On the kitchen's camera rays that
-//! chain, not the arithmetic, sets the pace: ~7.5 nodes and ~2.3 triangle
-//! blocks a ray take ~500 cycles. A packet walks the tree once for all its
+//! chain, not the arithmetic, sets the pace (counted once with an
+//! instrumented build: ~7.5 nodes and ~2.3 triangle blocks a ray, in ~500
+//! cycles). A packet walks the tree once for all its
 //! rays, the rays one AVX2 lane each, so every node load and decision is
 //! shared and the 8 rays' slab tests run side by side (Wald, Slusallek,
 //! Benthin and Wagner, *"Interactive Rendering with Coherent Ray Tracing"*,
