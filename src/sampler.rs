@@ -49,7 +49,8 @@ pub struct Sampler {
 struct SobolState {
     /// The pixel's key (from the seed and the pixel index).
     key: u64,
-    index: u32,
+    /// The sample index, bit-reversed: what the index shuffle starts from.
+    reversed_index: u32,
     dimension: u32,
 }
 
@@ -61,7 +62,7 @@ impl Sampler {
             SamplerKind::Independent => None,
             SamplerKind::Sobol => Some(SobolState {
                 key: mix64(mix64(seed ^ 0x0005_0b01) ^ pixel),
-                index: sample as u32,
+                reversed_index: (sample as u32).reverse_bits(),
                 dimension: 0,
             }),
         };
@@ -75,11 +76,8 @@ impl Sampler {
             None => self.rng.next_f32(),
             Some(s) => {
                 let seed = s.next_dimension_seed();
-                let index = nested_uniform_scramble(s.index, seed as u32);
-                to_unit(nested_uniform_scramble(
-                    index.reverse_bits(),
-                    (seed >> 32) as u32,
-                ))
+                let index = s.shuffled_index(seed);
+                to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32))
             }
         }
     }
@@ -91,17 +89,11 @@ impl Sampler {
             None => self.rng.next_2d(),
             Some(s) => {
                 let seed = s.next_dimension_seed();
-                let index = nested_uniform_scramble(s.index, seed as u32);
+                let index = s.shuffled_index(seed);
                 let more = mix64(seed);
                 (
-                    to_unit(nested_uniform_scramble(
-                        index.reverse_bits(),
-                        (seed >> 32) as u32,
-                    )),
-                    to_unit(nested_uniform_scramble(
-                        sobol_second_dimension(index),
-                        more as u32,
-                    )),
+                    to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32)),
+                    to_unit(scrambled_second_dimension(index, more as u32)),
                 )
             }
         }
@@ -109,6 +101,15 @@ impl Sampler {
 }
 
 impl SobolState {
+    /// The sample index shuffled for the dimension of `seed` by a nested
+    /// uniform scramble (the spp indices of a pixel map to an aligned
+    /// block): `nested_uniform_scramble(index, seed)`, its first reversal
+    /// done once per sample.
+    #[inline]
+    fn shuffled_index(&self, seed: u64) -> u32 {
+        laine_karras_permutation(self.reversed_index, seed as u32).reverse_bits()
+    }
+
     #[inline]
     fn next_dimension_seed(&mut self) -> u64 {
         self.dimension += 1;
@@ -159,9 +160,44 @@ const SOBOL_BYTE_TABLES: [[u32; 256]; 4] = {
     t
 };
 
-/// Sobol's second dimension at `index`, as a 32-bit fraction: the XOR of the
-/// direction numbers of the index's set bits.
+/// `SOBOL_BYTE_TABLES` with every entry bit-reversed.
+const SOBOL_BYTE_TABLES_REVERSED: [[u32; 256]; 4] = {
+    let mut t = SOBOL_BYTE_TABLES;
+    let mut byte = 0;
+    while byte < 4 {
+        let mut value = 0;
+        while value < 256 {
+            t[byte][value] = t[byte][value].reverse_bits();
+            value += 1;
+        }
+        byte += 1;
+    }
+    t
+};
+
+/// Sobol's first dimension (van der Corput: `index.reverse_bits()` as a
+/// fraction), Owen-scrambled: `nested_uniform_scramble(index.reverse_bits(),
+/// seed)`, whose first reversal undoes the radical inverse's.
 #[inline]
+fn scrambled_van_der_corput(index: u32, seed: u32) -> u32 {
+    laine_karras_permutation(index, seed).reverse_bits()
+}
+
+/// Sobol's second dimension, Owen-scrambled:
+/// `nested_uniform_scramble(sobol_second_dimension(index), seed)`, its first
+/// reversal taken by the reversed tables (a reversal distributes over XOR).
+#[inline]
+fn scrambled_second_dimension(index: u32, seed: u32) -> u32 {
+    let [b0, b1, b2, b3] = index.to_le_bytes();
+    let t = &SOBOL_BYTE_TABLES_REVERSED;
+    let reversed = t[0][b0 as usize] ^ t[1][b1 as usize] ^ t[2][b2 as usize] ^ t[3][b3 as usize];
+    laine_karras_permutation(reversed, seed).reverse_bits()
+}
+
+/// Sobol's second dimension at `index`, as a 32-bit fraction: the XOR of the
+/// direction numbers of the index's set bits. (The definition the sampler's
+/// faster forms are tested against.)
+#[cfg(test)]
 fn sobol_second_dimension(index: u32) -> u32 {
     let [b0, b1, b2, b3] = index.to_le_bytes();
     SOBOL_BYTE_TABLES[0][b0 as usize]
@@ -183,8 +219,9 @@ fn laine_karras_permutation(mut x: u32, seed: u32) -> u32 {
 }
 
 /// Owen scrambling of a 32-bit fraction (its top bit is 1/2): each bit is
-/// flipped by a hash of the bits above it.
-#[inline]
+/// flipped by a hash of the bits above it. (The definition; the sampler uses
+/// it in the forms above, with their bit reversals cancelled.)
+#[cfg(test)]
 fn nested_uniform_scramble(x: u32, seed: u32) -> u32 {
     laine_karras_permutation(x.reverse_bits(), seed).reverse_bits()
 }
@@ -192,6 +229,35 @@ fn nested_uniform_scramble(x: u32, seed: u32) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sampler's forms, without the reversals that cancel, against the
+    /// definitions: Burley's nested uniform scramble of the index, of its
+    /// van der Corput point, and of its second Sobol dimension.
+    #[test]
+    fn the_fast_forms_are_the_nested_uniform_scrambles() {
+        let mut rng = Rng::new(9, 9, 9);
+        for _ in 0..100_000 {
+            let x = rng.next_u64();
+            let (index, seed) = (x as u32, (x >> 32) as u32);
+            let state = SobolState {
+                key: 0,
+                reversed_index: index.reverse_bits(),
+                dimension: 0,
+            };
+            assert_eq!(
+                state.shuffled_index(u64::from(seed)),
+                nested_uniform_scramble(index, seed)
+            );
+            assert_eq!(
+                scrambled_van_der_corput(index, seed),
+                nested_uniform_scramble(index.reverse_bits(), seed)
+            );
+            assert_eq!(
+                scrambled_second_dimension(index, seed),
+                nested_uniform_scramble(sobol_second_dimension(index), seed)
+            );
+        }
+    }
 
     #[test]
     fn the_byte_tables_are_the_direction_numbers() {
