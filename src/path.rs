@@ -26,8 +26,9 @@
 
 use crate::brdf;
 use crate::brdf::SurfaceMaterial;
+use crate::bvh::PACKET_SIZE;
 use crate::geometry::facing;
-use crate::intersect::Ray;
+use crate::intersect::{Hit, Ray};
 use crate::lights::sample_light;
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
@@ -102,6 +103,43 @@ pub fn path_radiance(
     sampler: &mut Sampler,
     rays: &mut u64,
 ) -> Rgb {
+    *rays += 1;
+    let hit = world.bvh.closest_hit(camera_ray);
+    path_from_camera_hit(world, camera_ray, hit, sampler, rays)
+}
+
+/// [`path_radiance`] for the camera rays of up to [`PACKET_SIZE`] pixels
+/// (one sample each, `samplers[i]` for `rays[i]`): the camera rays, which
+/// are coherent, are traced as one packet (`Bvh::closest_hits`), and each
+/// path then goes on alone, drawing from its sampler in the same order, so
+/// `out[i]` is `path_radiance` of `rays[i]` bit for bit (ties between two
+/// primitives at exactly the same `t` aside, see `bvh::packet`). Bounce and
+/// shadow rays are incoherent: packets would lose on them.
+pub fn path_radiance_packet(
+    world: &World,
+    rays: &[Ray],
+    samplers: &mut [Sampler],
+    count: &mut u64,
+    out: &mut [Rgb],
+) {
+    let n = rays.len();
+    let mut hits = [None; PACKET_SIZE];
+    world.bvh.closest_hits(rays, &mut hits[..n]);
+    *count += n as u64;
+    for i in 0..n {
+        out[i] = path_from_camera_hit(world, &rays[i], hits[i], &mut samplers[i], count);
+    }
+}
+
+/// The path from the camera ray `camera_ray` (counted by the caller), which
+/// hit `first_hit`.
+fn path_from_camera_hit(
+    world: &World,
+    camera_ray: &Ray,
+    first_hit: Option<Hit>,
+    sampler: &mut Sampler,
+    rays: &mut u64,
+) -> Rgb {
     let max_depth = world.settings.max_depth;
     let rr_depth = world.settings.rr_depth;
     let within_depth = |segments: u32| max_depth < 0 || (segments as i64) < max_depth as i64;
@@ -112,10 +150,10 @@ pub fn path_radiance(
     // Density (solid angle) of the BRDF sample that made `ray`; None for the camera ray.
     let mut prev_brdf_pdf: Option<f32> = None;
     let mut depth = 0u32;
+    let mut next_hit = first_hit;
 
     loop {
-        *rays += 1;
-        let Some(hit) = world.bvh.closest_hit(&ray) else {
+        let Some(hit) = next_hit else {
             break;
         };
         let sp = world.surface_point(&ray, &hit);
@@ -213,6 +251,8 @@ pub fn path_radiance(
             }
             throughput /= q;
         }
+        *rays += 1;
+        next_hit = world.bvh.closest_hit(&ray);
     }
     radiance
 }

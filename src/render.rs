@@ -9,7 +9,8 @@
 //! The integrator is handed the camera rays of up to [`PACKET_SIZE`]
 //! neighbouring pixels of a row at once (one sample index), so that the local
 //! model can trace them, and their shadow rays, as packets (`bvh::packet`);
-//! the path tracer takes them one by one.
+//! the path tracer traces the camera rays as a packet and then follows each
+//! path on its own.
 
 use crate::bvh::PACKET_SIZE;
 use crate::image::Image;
@@ -217,6 +218,6 @@ pub fn check_memory(width: u32, height: u32, available: Option<u64>) -> Result<(
 pub fn render(world: &World, mode: Mode, on_row: &(dyn Fn() + Sync)) -> Rendered {
     match mode {
         Mode::Local => render_packets_with(world, crate::local::local_radiance_packet, on_row),
-        Mode::Global => render_with(world, crate::path::path_radiance, on_row),
+        Mode::Global => render_packets_with(world, crate::path::path_radiance_packet, on_row),
     }
 }

@@ -4,6 +4,7 @@
 mod common;
 
 use illum::render::{Mode, Rendered, render};
+use illum::sampler::SamplerKind;
 use illum::scene::{Scene, load_scene, parse_scene};
 use illum::stats::block_z_test;
 use illum::world::World;
@@ -254,4 +255,90 @@ fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
         "#,
     );
     assert_identity_1(s, 64, 64, 16, 64);
+}
+
+/// The global mode traces each packet of 8 pixels' camera rays together
+/// (`path::path_radiance_packet`) and every later ray one at a time; one
+/// path at a time (`render_with` over `path_radiance`), and without AVX2
+/// (`Bvh::set_avx2(false)`: single rays throughout), the image and the rays
+/// counted are the same, bit for bit: every kind of light, an area light, a
+/// specular sphere, a mesh, pixels that miss, the Sobol sampler.
+#[test]
+fn camera_ray_packets_and_single_paths_give_the_same_image() {
+    for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
+        let mut s = scene(&format!(
+            r#"
+            [render]
+            width = 45
+            height = 29
+            spp = 3
+            max_depth = -1
+            [camera]
+            eye = [0, 1.5, 5]
+            target = [0, 0, 0]
+            [materials.lamp]
+            kd = [0, 0, 0]
+            emission = [3, 3, 3]
+            [materials.shiny]
+            kd = [0.3, 0.5, 0.2]
+            ks = [0.5, 0.4, 0.4]
+            shininess = 40
+            [[objects]]
+            shape = "rectangle"
+            transform = {{ scale = 3, rotate = {{ axis = [1, 0, 0], angle = -90 }}, translate = [0, -1, 0] }}
+            [[objects]]
+            shape = "sphere"
+            material = "shiny"
+            [[objects]]
+            shape = "cube"
+            material = "shiny"
+            transform = {{ scale = 0.4, translate = [1.6, -0.6, 0.5] }}
+            [[objects]]
+            shape = "rectangle"
+            material = "lamp"
+            transform = {{ scale = 0.4, rotate = {{ axis = [1, 0, 0], angle = 90 }}, translate = [-1, 2, 0] }}
+            [[lights]]
+            type = "point"
+            position = [2, 2, 2]
+            intensity = [4, 4, 4]
+            [[lights]]
+            type = "spot"
+            position = [-2, 3, 1]
+            target = [0, 0, 0]
+            intensity = [6, 5, 4]
+            cutoff = 30
+            exponent = 5
+            [[lights]]
+            type = "directional"
+            direction = [0.3, -1, -0.2]
+            irradiance = [0.6, 0.6, 0.7]
+            "#
+        ));
+        s.render.sampler = sampler;
+        let mut w = World::build(&s).expect("scene builds");
+        let bits = |r: &Rendered| -> Vec<u32> {
+            r.image
+                .pixels
+                .iter()
+                .flat_map(|p| p.to_array().map(f32::to_bits))
+                .collect()
+        };
+        let packets = render(&w, Mode::Global, &|| {});
+        let single = illum::render::render_with(&w, illum::path::path_radiance, &|| {});
+        assert_eq!(
+            bits(&packets),
+            bits(&single),
+            "{sampler:?}: one path at a time"
+        );
+        assert_eq!(
+            packets.stats.rays, single.stats.rays,
+            "{sampler:?}: rays counted"
+        );
+        w.bvh.set_avx2(false);
+        let scalar = render(&w, Mode::Global, &|| {});
+        assert_eq!(bits(&packets), bits(&scalar), "{sampler:?}: without AVX2");
+        // Not trivial: lit pixels, and pixels that miss everything.
+        let lit = packets.image.pixels.iter().filter(|p| p.x > 0.0).count();
+        assert!(lit > 500 && lit < 45 * 29, "{sampler:?}: {lit} lit pixels");
+    }
 }
