@@ -152,10 +152,7 @@ fn path_from_camera_hit(
     let mut depth = 0u32;
     let mut next_hit = first_hit;
 
-    loop {
-        let Some(hit) = next_hit else {
-            break;
-        };
+    while let Some(hit) = next_hit {
         let sp = world.surface_point(&ray, &hit);
         let m = &world.materials[sp.material as usize];
 
