@@ -266,7 +266,7 @@ fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
 #[test]
 fn camera_ray_packets_and_single_paths_give_the_same_image() {
     for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
-        let mut s = scene(&format!(
+        let mut s = scene(
             r#"
             [render]
             width = 45
@@ -285,18 +285,18 @@ fn camera_ray_packets_and_single_paths_give_the_same_image() {
             shininess = 40
             [[objects]]
             shape = "rectangle"
-            transform = {{ scale = 3, rotate = {{ axis = [1, 0, 0], angle = -90 }}, translate = [0, -1, 0] }}
+            transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
             [[objects]]
             shape = "sphere"
             material = "shiny"
             [[objects]]
             shape = "cube"
             material = "shiny"
-            transform = {{ scale = 0.4, translate = [1.6, -0.6, 0.5] }}
+            transform = { scale = 0.4, translate = [1.6, -0.6, 0.5] }
             [[objects]]
             shape = "rectangle"
             material = "lamp"
-            transform = {{ scale = 0.4, rotate = {{ axis = [1, 0, 0], angle = 90 }}, translate = [-1, 2, 0] }}
+            transform = { scale = 0.4, rotate = { axis = [1, 0, 0], angle = 90 }, translate = [-1, 2, 0] }
             [[lights]]
             type = "point"
             position = [2, 2, 2]
@@ -312,8 +312,8 @@ fn camera_ray_packets_and_single_paths_give_the_same_image() {
             type = "directional"
             direction = [0.3, -1, -0.2]
             irradiance = [0.6, 0.6, 0.7]
-            "#
-        ));
+            "#,
+        );
         s.render.sampler = sampler;
         let mut w = World::build(&s).expect("scene builds");
         let bits = |r: &Rendered| -> Vec<u32> {
