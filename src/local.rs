@@ -23,17 +23,17 @@ use crate::brdf;
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
 use crate::geometry::facing;
-use crate::intersect::Ray;
+use crate::intersect::{Hit, Ray};
 use crate::lights::{DeltaLight, LightSample, sample_light};
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Shading};
-use crate::world::{
-    PrimRef, SpawnSide, SurfacePoint, World, barycentric_error, mutual_ray, shadow_ray,
-};
+use crate::world::{PrimRef, SpawnSide, World, barycentric_error, mutual_ray, shadow_ray};
 use glam::Vec3;
 
 #[cfg(target_arch = "x86_64")]
 mod packet;
+#[cfg(target_arch = "x86_64")]
+mod surface;
 
 /// The radiance the local model sends back along `ray`; `rays` counts the
 /// rays cast (this camera ray included).
@@ -259,8 +259,11 @@ fn area_light_term(
 /// shading, so are the shadow rays of each point, spot and directional light
 /// and of each area-light sample (`Bvh::closest_hits`, `Bvh::occluded_each`;
 /// each pixel draws its area-light samples from its own sampler); a pixel's
-/// terms are added in the same order as one ray at a time. `flat` and `gouraud` shading, whose
-/// shadow rays leave from centroids and vertices, go one ray at a time.
+/// terms are added in the same order as one ray at a time. With AVX2, `phong`
+/// shading computes the surface points and the point, spot and directional
+/// lights' terms for the 8 pixels at once (`packet`). `flat` and `gouraud`
+/// shading, whose shadow rays leave from centroids and vertices, go one ray
+/// at a time.
 pub fn local_radiance_packet(
     world: &World,
     rays: &[Ray],
@@ -279,87 +282,123 @@ pub fn local_radiance_packet(
     *count += n as u64;
     let mut hits = [None; PACKET_SIZE];
     world.bvh.closest_hits(rays, &mut hits[..n]);
+    #[cfg(target_arch = "x86_64")]
+    if shading == Shading::Phong && world.bvh.uses_avx2() {
+        // SAFETY: the BVH uses AVX2 only where the CPU has it.
+        unsafe { packet::phong_radiance(world, rays, &hits[..n], samplers, count, out) };
+        return;
+    }
+    shade_hits(world, rays, &hits[..n], samplers, count, out);
+}
 
-    // What `shade_point` needs per pixel: the hit, its material, v and the
-    // shading normal on v's side; `out` holds Le until the end.
-    let mut shaded: [Option<(SurfacePoint, &SurfaceMaterial, Vec3, Vec3)>; PACKET_SIZE] =
-        [None; PACKET_SIZE];
+/// What the lights' terms at a shading point need: the point `p`, the bound
+/// `p_error` on its rounding error and the geometric normal `ng` (for the
+/// shadow rays' origins), the shading normal `n` on the side of `v`, the
+/// direction `v` to the eye, and the material.
+#[derive(Clone, Copy)]
+struct ShadingPoint<'a> {
+    p: Vec3,
+    p_error: Vec3,
+    ng: Vec3,
+    n: Vec3,
+    v: Vec3,
+    m: &'a SurfaceMaterial,
+}
+
+/// [`local_radiance_packet`] after the camera rays, one pixel at a time
+/// (`phong` and `none` shading; the lights' shadow rays still go as packets):
+/// the radiance of `rays[i]`, whose hit is `hits[i]`, into `out[i]`.
+fn shade_hits(
+    world: &World,
+    rays: &[Ray],
+    hits: &[Option<Hit>],
+    samplers: &mut [Sampler],
+    count: &mut u64,
+    out: &mut [Rgb],
+) {
+    let shading = world.settings.shading;
+    // `out` holds Le until the end.
+    let mut points: [Option<ShadingPoint>; PACKET_SIZE] = [None; PACKET_SIZE];
     let mut radiance = [Rgb::ZERO; PACKET_SIZE];
-    for i in 0..n {
+    for (i, (ray, hit)) in rays.iter().zip(hits).enumerate() {
         out[i] = Rgb::ZERO;
-        let Some(hit) = &hits[i] else {
+        let Some(hit) = hit else {
             continue; // no environment: black, as Mitsuba without an envmap
         };
-        let sp = world.surface_point(&rays[i], hit);
+        let sp = world.surface_point(ray, hit);
         let m = &world.materials[sp.material as usize];
         // Le leaves the front side only (Mitsuba's `area`).
-        if sp.ng.dot(rays[i].dir) < 0.0 {
+        if sp.ng.dot(ray.dir) < 0.0 {
             out[i] = m.emission;
         }
         if shading == Shading::None {
             out[i] += m.kd;
         } else {
-            let v = -rays[i].dir;
-            shaded[i] = Some((sp, m, facing(sp.ns, v), v));
+            let v = -ray.dir;
+            points[i] = Some(ShadingPoint {
+                p: sp.p,
+                p_error: sp.p_error,
+                ng: sp.ng,
+                n: facing(sp.ns, v),
+                v,
+                m,
+            });
             radiance[i] = m.ka * world.ambient;
         }
     }
 
     let classic = world.model == Model::Classic;
     let shadows = world.settings.shadows;
-    // With AVX2, each light's terms at the 8 points at once (`packet`).
-    #[cfg(target_arch = "x86_64")]
-    let points = world.bvh.uses_avx2().then(|| {
-        // SAFETY: the BVH uses AVX2 only where the CPU has it.
-        unsafe { packet::Points::new(&shaded) }
-    });
     for light in &world.lights {
         // This light's terms, and the shadow rays that decide them.
-        #[cfg(target_arch = "x86_64")]
-        let packet_terms = points.as_ref().map(|points| {
-            // SAFETY: `points` exists only where the CPU has AVX2.
-            unsafe { points.delta_terms(classic, light) }
-        });
-        #[cfg(not(target_arch = "x86_64"))]
-        let packet_terms: Option<()> = None;
         let mut batch = ShadowBatch::new();
-        for (i, lane) in shaded.iter().enumerate() {
-            let Some((sp, m, n, v)) = lane else { continue };
-            // The term, and the shadow ray that decides it.
-            let term_and_ray = match &packet_terms {
-                #[cfg(target_arch = "x86_64")]
-                Some(t) => (t.lanes & (1 << i) != 0)
-                    .then(|| (t.term[i], Ray::new(t.origin[i], t.dir[i], t.tmax[i]))),
-                _ => delta_light_term(classic, m, light, sp.p, *n, *v).map(|(term, ls)| {
-                    let side = SpawnSide::TowardRay;
-                    let ray = shadow_ray(sp.p, sp.p_error, sp.ng, side, ls.dir, ls.distance);
-                    (term, ray)
-                }),
-            };
-            let Some((term, ray)) = term_and_ray else {
+        for (i, point) in points.iter().enumerate() {
+            let Some(s) = point else { continue };
+            let Some((term, ls)) = delta_light_term(classic, s.m, light, s.p, s.n, s.v) else {
                 continue;
             };
             if shadows {
                 *count += 1;
-                batch.push(i, term, ray);
+                let side = SpawnSide::TowardRay;
+                batch.push(
+                    i,
+                    term,
+                    shadow_ray(s.p, s.p_error, s.ng, side, ls.dir, ls.distance),
+                );
             } else {
                 radiance[i] += term;
             }
         }
         batch.add_unblocked(world, &mut radiance);
     }
+    add_area_light_samples(world, &points, samplers, count, &mut radiance);
+    for (i, point) in points.iter().enumerate() {
+        if point.is_some() {
+            out[i] += radiance[i];
+        }
+    }
+}
 
-    // The area lights: each sample of each light at the 8 points (each
-    // point drawing from its own sampler, in the order one ray at a time
-    // draws), then the 8 shadow rays as a packet.
+/// The area lights' terms at the shading points of a packet, added to
+/// `radiance`: each sample of each light at the 8 points (each point drawing
+/// from its own sampler, in the order one ray at a time draws), then the 8
+/// shadow rays as a packet.
+fn add_area_light_samples(
+    world: &World,
+    points: &[Option<ShadingPoint>; PACKET_SIZE],
+    samplers: &mut [Sampler],
+    count: &mut u64,
+    radiance: &mut [Rgb; PACKET_SIZE],
+) {
+    let shadows = world.settings.shadows;
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
             let mut batch = ShadowBatch::new();
-            for (i, lane) in shaded.iter().enumerate() {
-                let Some((sp, m, n, v)) = lane else { continue };
-                let Some((term, s)) =
-                    area_light_term(world, light, m, sp.p, *n, *v, &mut samplers[i])
+            for (i, point) in points.iter().enumerate() {
+                let Some(s) = point else { continue };
+                let Some((term, q)) =
+                    area_light_term(world, light, s.m, s.p, s.n, s.v, &mut samplers[i])
                 else {
                     continue;
                 };
@@ -370,16 +409,11 @@ pub fn local_radiance_packet(
                 // Counted whether or not it is cast, as `mutual_visibility`.
                 *count += 1;
                 let side = SpawnSide::TowardRay;
-                if let Some(ray) = mutual_ray(sp.p, sp.p_error, sp.ng, side, s.p, s.p_error, s.n) {
+                if let Some(ray) = mutual_ray(s.p, s.p_error, s.ng, side, q.p, q.p_error, q.n) {
                     batch.push(i, term, ray);
                 }
             }
-            batch.add_unblocked(world, &mut radiance);
-        }
-    }
-    for (i, lane) in shaded.iter().enumerate() {
-        if lane.is_some() {
-            out[i] += radiance[i];
+            batch.add_unblocked(world, radiance);
         }
     }
 }

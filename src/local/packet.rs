@@ -12,12 +12,88 @@
 
 use std::arch::x86_64::*;
 
+use super::surface::SurfacePoints;
+use super::{ShadingPoint, add_area_light_samples};
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
+use crate::intersect::{Hit, Ray};
 use crate::lights::{DeltaLight, Emitter, Falloff};
-use crate::scene::Rgb;
-use crate::world::SurfacePoint;
+use crate::sampler::Sampler;
+use crate::scene::{Model, Rgb};
+use crate::world::World;
 use glam::Vec3;
+
+/// `local::local_radiance_packet` under `phong` shading, with AVX2: the
+/// surface points of the camera rays' `hits` (`SurfacePoints`), then each
+/// point, spot and directional light's terms at the 8 points at once, whose
+/// shadow rays are traced as a packet, summed in the lanes in the lights'
+/// order; then the area lights one lane at a time, as the scalar packet path
+/// does. Each pixel's radiance is `local_radiance`'s bit for bit.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn phong_radiance(
+    world: &World,
+    rays: &[Ray],
+    hits: &[Option<Hit>],
+    samplers: &mut [Sampler],
+    count: &mut u64,
+    out: &mut [Rgb],
+) {
+    // SAFETY (here and below): the caller guarantees AVX2.
+    let surface = unsafe { SurfacePoints::new(world, rays, hits) };
+    let mut d = [[0.0f32; PACKET_SIZE]; 3];
+    for (i, ray) in rays.iter().enumerate() {
+        (d[0][i], d[1][i], d[2][i]) = (ray.dir.x, ray.dir.y, ray.dir.z);
+    }
+    let dir = [load(&d[0]), load(&d[1]), load(&d[2])];
+    let points = unsafe { Points::new(&surface, dir, &world.materials) };
+    // Le leaves the front side only (Mitsuba's `area`): ng·dir < 0.
+    let front = _mm256_cmp_ps::<_CMP_LT_OQ>(dot(surface.ng, dir), _mm256_setzero_ps());
+    let front = _mm256_movemask_ps(front) as u32;
+
+    // ka·Ia, then each light's term where its shadow ray is not blocked.
+    let ambient = world.ambient.to_array();
+    let mut radiance = [0, 1, 2].map(|k| _mm256_mul_ps(points.ka[k], _mm256_set1_ps(ambient[k])));
+    let classic = world.model == Model::Classic;
+    for light in &world.lights {
+        let terms = unsafe { points.delta_terms(classic, light) };
+        let seen = if world.settings.shadows {
+            *count += u64::from(terms.lanes.count_ones());
+            terms.unblocked(world)
+        } else {
+            terms.lanes
+        };
+        let seen = lane_mask(seen);
+        radiance = [0, 1, 2].map(|k| {
+            let with = _mm256_add_ps(radiance[k], terms.term[k]);
+            _mm256_blendv_ps(radiance[k], with, seen)
+        });
+    }
+    let radiance = radiance.map(lanes);
+    let mut radiance: [Rgb; PACKET_SIZE] =
+        std::array::from_fn(|i| Vec3::new(radiance[0][i], radiance[1][i], radiance[2][i]));
+    if !world.area_lights.is_empty() {
+        add_area_light_samples(
+            world,
+            &points.shading_points(),
+            samplers,
+            count,
+            &mut radiance,
+        );
+    }
+    for (i, (out, radiance)) in out.iter_mut().zip(radiance).enumerate() {
+        *out = Rgb::ZERO;
+        let Some(material) = points.materials[i] else {
+            continue; // no environment: black, as Mitsuba without an envmap
+        };
+        if front & (1 << i) != 0 {
+            *out = material.emission;
+        }
+        *out += radiance;
+    }
+}
 
 /// The shading points of a packet, one lane each: position, shading normal
 /// `n` on the side of `v`, direction `v` to the eye, and their materials.
@@ -35,6 +111,7 @@ pub(super) struct Points<'a> {
     ks: [__m256; 3],
     /// kd/π.
     diffuse: [__m256; 3],
+    ka: [__m256; 3],
     /// (α+2)/(2π) and the cosine below which cos^α is 0.
     normalisation: __m256,
     zero_below: __m256,
@@ -49,83 +126,80 @@ pub(super) struct Points<'a> {
 /// zero, finite), which need a shadow ray toward `dir` over `distance`.
 pub(super) struct Terms {
     pub(super) lanes: u32,
-    pub(super) term: [Rgb; PACKET_SIZE],
-    pub(super) dir: [Vec3; PACKET_SIZE],
+    pub(super) term: [__m256; 3],
+    pub(super) dir: [__m256; 3],
     /// The shadow rays' origins and ends: `world::shadow_ray`'s, bit for bit.
-    pub(super) origin: [Vec3; PACKET_SIZE],
-    pub(super) tmax: [f32; PACKET_SIZE],
+    pub(super) origin: [__m256; 3],
+    pub(super) tmax: __m256,
 }
 
-type Lane<'a> = Option<(SurfacePoint, &'a SurfaceMaterial, Vec3, Vec3)>;
-
 impl<'a> Points<'a> {
-    /// The points `(surface point, material, n, v)` of the lanes that have one.
+    /// The shading points of the surface points `surface` of camera rays
+    /// in directions `dir`, as `local_radiance` has them: v = −dir, the
+    /// shading normal flipped to v's side (`geometry::facing`), and the
+    /// lanes' materials from `materials`.
     ///
     /// # Safety
     /// The CPU must have AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn new(lanes: &[Lane<'a>; PACKET_SIZE]) -> Points<'a> {
-        let mut c = [[0.0f32; PACKET_SIZE]; 26];
-        let mut used = 0u32;
+    pub(super) unsafe fn new(
+        surface: &SurfacePoints,
+        dir: [__m256; 3],
+        materials: &'a [SurfaceMaterial],
+    ) -> Points<'a> {
+        let mut c = [[0.0f32; PACKET_SIZE]; 14];
         let mut specular = 0u32;
-        let mut materials = [None; PACKET_SIZE];
-        for (i, lane) in lanes.iter().enumerate() {
-            let Some((sp, m, n, v)) = lane else { continue };
-            let (p, ng, e) = (sp.p, sp.ng, sp.p_error);
-            used |= 1 << i;
-            if m.specular {
+        let mut lane_materials = [None; PACKET_SIZE];
+        let mut m = surface.lanes;
+        while m != 0 {
+            let i = m.trailing_zeros() as usize;
+            m &= m - 1;
+            let material = &materials[surface.material[i] as usize];
+            if material.specular {
                 specular |= 1 << i;
             }
-            materials[i] = Some(*m);
+            lane_materials[i] = Some(material);
             let values = [
-                p.x,
-                p.y,
-                p.z,
-                n.x,
-                n.y,
-                n.z,
-                v.x,
-                v.y,
-                v.z,
-                m.kd.x,
-                m.kd.y,
-                m.kd.z,
-                m.ks.x,
-                m.ks.y,
-                m.ks.z,
-                m.diffuse.x,
-                m.diffuse.y,
-                m.diffuse.z,
-                ng.x,
-                ng.y,
-                ng.z,
-                e.x,
-                e.y,
-                e.z,
-                m.normalisation,
-                m.zero_below,
+                material.kd.x,
+                material.kd.y,
+                material.kd.z,
+                material.ks.x,
+                material.ks.y,
+                material.ks.z,
+                material.diffuse.x,
+                material.diffuse.y,
+                material.diffuse.z,
+                material.ka.x,
+                material.ka.y,
+                material.ka.z,
+                material.normalisation,
+                material.zero_below,
             ];
             for (k, x) in values.into_iter().enumerate() {
                 c[k][i] = x;
             }
         }
         let three = |k: usize| [load(&c[k]), load(&c[k + 1]), load(&c[k + 2])];
-        let (n, v) = (three(3), three(6));
+        let v = dir.map(neg);
+        // facing(ns, v): ns where ns·v ≥ 0, else −ns (NaN: −ns).
+        let toward = _mm256_cmp_ps::<_CMP_GE_OQ>(dot(surface.ns, v), _mm256_setzero_ps());
+        let n = surface.ns.map(|x| _mm256_blendv_ps(neg(x), x, toward));
         Points {
-            p: three(0),
-            ng: three(18),
-            p_error: three(21),
+            p: surface.p,
+            ng: surface.ng,
+            p_error: surface.p_error,
             n,
             v,
             v_dot_n: dot(v, n),
-            kd: three(9),
-            ks: three(12),
-            diffuse: three(15),
-            normalisation: load(&c[24]),
-            zero_below: load(&c[25]),
+            kd: three(0),
+            ks: three(3),
+            diffuse: three(6),
+            ka: three(9),
+            normalisation: load(&c[12]),
+            zero_below: load(&c[13]),
             specular,
-            materials,
-            lanes: used,
+            materials: lane_materials,
+            lanes: surface.lanes,
         }
     }
 
@@ -245,16 +319,12 @@ impl<'a> Points<'a> {
         valid &= finite(term[0]) & finite(term[1]) & finite(term[2]);
 
         let (origin, tmax) = self.shadow_rays(dir, distance);
-        let vectors = |x: [__m256; 3]| {
-            let l = x.map(lanes);
-            std::array::from_fn(|i| Vec3::new(l[0][i], l[1][i], l[2][i]))
-        };
         Terms {
             lanes: valid,
-            term: vectors(term),
-            dir: vectors(dir),
-            origin: vectors(origin),
-            tmax: lanes(tmax),
+            term,
+            dir,
+            origin,
+            tmax,
         }
     }
 
@@ -288,9 +358,66 @@ impl<'a> Points<'a> {
     }
 }
 
+impl Terms {
+    /// The lanes whose shadow ray reaches its light: the rays of the lanes
+    /// with a term, in lane order, traced as one packet.
+    fn unblocked(&self, world: &World) -> u32 {
+        if self.lanes == 0 {
+            return 0;
+        }
+        let (origin, dir, tmax) = (
+            self.origin.map(lanes),
+            self.dir.map(lanes),
+            lanes(self.tmax),
+        );
+        let mut order = [0usize; PACKET_SIZE];
+        let mut len = 0;
+        let mut m = self.lanes;
+        while m != 0 {
+            order[len] = m.trailing_zeros() as usize;
+            len += 1;
+            m &= m - 1;
+        }
+        let vector = |c: &[[f32; PACKET_SIZE]; 3], i: usize| Vec3::new(c[0][i], c[1][i], c[2][i]);
+        // Every slot filled (those past `len` repeat lane `order[0]`, unused).
+        let rays: [Ray; PACKET_SIZE] = std::array::from_fn(|j| {
+            let i = order[j];
+            Ray::new(vector(&origin, i), vector(&dir, i), tmax[i])
+        });
+        let mut blocked = [false; PACKET_SIZE];
+        world.bvh.occluded_each(&rays[..len], &mut blocked[..len]);
+        let mut seen = 0;
+        for (&i, blocked) in order[..len].iter().zip(blocked) {
+            if !blocked {
+                seen |= 1 << i;
+            }
+        }
+        seen
+    }
+}
+
+impl Points<'_> {
+    /// The lanes in use, one `ShadingPoint` each, for the scalar code.
+    fn shading_points(&self) -> [Option<ShadingPoint<'_>>; PACKET_SIZE] {
+        let [p, p_error, ng, n, v] =
+            [self.p, self.p_error, self.ng, self.n, self.v].map(|x| x.map(lanes));
+        let vector = |c: &[[f32; PACKET_SIZE]; 3], i: usize| Vec3::new(c[0][i], c[1][i], c[2][i]);
+        std::array::from_fn(|i| {
+            self.materials[i].map(|m| ShadingPoint {
+                p: vector(&p, i),
+                p_error: vector(&p_error, i),
+                ng: vector(&ng, i),
+                n: vector(&n, i),
+                v: vector(&v, i),
+                m,
+            })
+        })
+    }
+}
+
 /// glam's `Vec3::dot`, lane by lane: (x·x' + y·y') + z·z'.
 #[inline(always)]
-fn dot(a: [__m256; 3], b: [__m256; 3]) -> __m256 {
+pub(super) fn dot(a: [__m256; 3], b: [__m256; 3]) -> __m256 {
     // SAFETY: only inlined into the AVX2 functions above.
     unsafe {
         _mm256_add_ps(
@@ -349,27 +476,27 @@ fn neg(x: __m256) -> __m256 {
 }
 
 #[inline(always)]
-fn abs(x: __m256) -> __m256 {
+pub(super) fn abs(x: __m256) -> __m256 {
     // SAFETY: only inlined into the AVX2 functions above.
     unsafe { _mm256_andnot_ps(_mm256_set1_ps(-0.0), x) }
 }
 
 #[inline(always)]
-fn load(a: &[f32; PACKET_SIZE]) -> __m256 {
+pub(super) fn load(a: &[f32; PACKET_SIZE]) -> __m256 {
     // SAFETY: an unaligned load of 8 floats from an array of 8; only
     // inlined into the AVX2 functions above.
     unsafe { _mm256_loadu_ps(a.as_ptr()) }
 }
 
 #[inline(always)]
-fn lanes(x: __m256) -> [f32; PACKET_SIZE] {
+pub(super) fn lanes(x: __m256) -> [f32; PACKET_SIZE] {
     // SAFETY: same size, any bits are valid floats.
     unsafe { std::mem::transmute::<__m256, [f32; PACKET_SIZE]>(x) }
 }
 
 /// An all-ones lane for each bit of `m`.
 #[inline(always)]
-fn lane_mask(m: u32) -> __m256 {
+pub(super) fn lane_mask(m: u32) -> __m256 {
     // SAFETY: only inlined into the AVX2 functions above.
     unsafe {
         let bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
@@ -383,6 +510,42 @@ mod tests {
     use super::*;
     use crate::intersect::tests::Rng;
     use crate::scene::{Light, Material};
+    use crate::world::SurfacePoint;
+
+    /// A packet's lanes as the test draws them: surface point, material, n, v.
+    type Lane<'a> = Option<(SurfacePoint, &'a SurfaceMaterial, Vec3, Vec3)>;
+
+    /// The `Points` of `lanes` (lane i's material is `materials[i]`), built
+    /// as the renderer builds them: from surface points whose shading normal
+    /// is the lane's n, and camera rays along −v.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    unsafe fn points<'a>(
+        lanes: &[Lane; PACKET_SIZE],
+        materials: &'a [SurfaceMaterial],
+    ) -> Points<'a> {
+        let mut c = [[[0.0f32; PACKET_SIZE]; 3]; 5];
+        let mut used = 0;
+        for (i, lane) in lanes.iter().enumerate() {
+            let Some((sp, _, n, v)) = lane else { continue };
+            used |= 1 << i;
+            for (column, x) in c.iter_mut().zip([sp.p, sp.ng, *n, sp.p_error, -*v]) {
+                (column[0][i], column[1][i], column[2][i]) = (x.x, x.y, x.z);
+            }
+        }
+        let three = |c: &[[f32; PACKET_SIZE]; 3]| [load(&c[0]), load(&c[1]), load(&c[2])];
+        let surface = SurfacePoints {
+            p: three(&c[0]),
+            ng: three(&c[1]),
+            ns: three(&c[2]),
+            p_error: three(&c[3]),
+            material: std::array::from_fn(|i| i as u32),
+            lanes: used,
+        };
+        // SAFETY: the caller guarantees AVX2.
+        unsafe { Points::new(&surface, three(&c[4]), materials) }
+    }
 
     fn unit(rng: &mut Rng) -> Vec3 {
         rng.unit().as_vec3()
@@ -515,7 +678,19 @@ mod tests {
             let light = DeltaLight::new(&light(&mut rng)).unwrap();
             let classic = round % 2 == 0;
             // SAFETY: the CPU has AVX2 (checked above).
-            let terms = unsafe { Points::new(&lanes).delta_terms(classic, &light) };
+            let terms = unsafe { points(&lanes, &materials).delta_terms(classic, &light) };
+            let vectors = |x: [__m256; 3]| {
+                let l = x.map(super::lanes);
+                std::array::from_fn::<Vec3, PACKET_SIZE, _>(|i| {
+                    Vec3::new(l[0][i], l[1][i], l[2][i])
+                })
+            };
+            let (packet_term, dir, origin) = (
+                vectors(terms.term),
+                vectors(terms.dir),
+                vectors(terms.origin),
+            );
+            let tmax = super::lanes(terms.tmax);
             for (i, lane) in lanes.iter().enumerate() {
                 let scalar = lane.and_then(|(sp, m, n, v)| {
                     let (term, ls) =
@@ -536,14 +711,10 @@ mod tests {
                         with_term += 1;
                         assert!(terms.lanes & (1 << i) != 0, "lane {i} lost its term {term}");
                         let bits = |v: Vec3| v.to_array().map(f32::to_bits);
-                        assert_eq!(bits(terms.term[i]), bits(term), "term, lane {i}");
-                        assert_eq!(bits(terms.dir[i]), bits(ray.dir), "direction, lane {i}");
-                        assert_eq!(bits(terms.origin[i]), bits(ray.origin), "origin, lane {i}");
-                        assert_eq!(
-                            terms.tmax[i].to_bits(),
-                            ray.tmax.to_bits(),
-                            "tmax, lane {i}"
-                        );
+                        assert_eq!(bits(packet_term[i]), bits(term), "term, lane {i}");
+                        assert_eq!(bits(dir[i]), bits(ray.dir), "direction, lane {i}");
+                        assert_eq!(bits(origin[i]), bits(ray.origin), "origin, lane {i}");
+                        assert_eq!(tmax[i].to_bits(), ray.tmax.to_bits(), "tmax, lane {i}");
                     }
                     None => {
                         without += 1;

@@ -1,0 +1,307 @@
+//! `World::surface_point` for the camera-ray hits of a packet at once
+//! (AVX2), one hit a lane: the triangle's point from its barycentrics, its
+//! face normal, the interpolated shading normal and the bound on the point's
+//! rounding error (MODEL.md, "Shading across a triangle").
+//!
+//! Each lane must be `World::surface_point` bit for bit, so every formula
+//! here is that function's (and `world::face_normal`'s and
+//! `world::barycentric_error`'s), the same `f32` (and, for the face normal,
+//! `f64`) operations in the same order, no fused multiply-adds; `tests`
+//! checks it on every hit of a real scene. What the packet saves is the
+//! per-hit arithmetic: one instruction stream for 8 hits. Only the corners and
+//! vertex normals are gathered lane by lane. A sphere or a disk (rare in a
+//! packet, and whose point depends on t) takes the scalar function.
+
+use std::arch::x86_64::*;
+
+use super::packet::{abs, dot, lane_mask, load};
+use crate::bvh::PACKET_SIZE;
+use crate::intersect::{Hit, Ray};
+use crate::world::{PrimRef, World, gamma};
+use glam::Vec3;
+
+/// One coordinate of a vector, lane by lane.
+type Column = [f32; PACKET_SIZE];
+
+/// The surface points of a packet's hits, one lane each (unused lanes hold
+/// meaningless values): `World::surface_point`'s `p`, `ng`, `ns`, `p_error`
+/// and `material`.
+pub(super) struct SurfacePoints {
+    pub(super) p: [__m256; 3],
+    /// Unit geometric normal (its side is the front).
+    pub(super) ng: [__m256; 3],
+    /// Unit shading normal, not flipped.
+    pub(super) ns: [__m256; 3],
+    /// The bound on the rounding error of each coordinate of `p`.
+    pub(super) p_error: [__m256; 3],
+    pub(super) material: [u32; PACKET_SIZE],
+    /// The lanes with a hit.
+    pub(super) lanes: u32,
+}
+
+/// What the lanes bring before the arithmetic: the corners and vertex
+/// normals of the triangles hit, their barycentrics, and the scalar surface
+/// points of the other primitives.
+struct Gathered {
+    /// Coordinate c of corner k of lane i at `corners[k][c][i]`.
+    corners: [[Column; 3]; 3],
+    /// The corners' vertex normals, likewise (lanes in `interpolated`).
+    normals: [[Column; 3]; 3],
+    b1: Column,
+    b2: Column,
+    /// `p`, `ng`, `ns` and `p_error` of the lanes that are not triangles.
+    others: [[Column; 3]; 4],
+    material: [u32; PACKET_SIZE],
+    lanes: u32,
+    triangles: u32,
+    /// The triangles of meshes with vertex normals.
+    interpolated: u32,
+}
+
+/// Lane `i` of `column` set to `v`.
+#[inline(always)]
+fn set(column: &mut [Column; 3], i: usize, v: Vec3) {
+    column[0][i] = v.x;
+    column[1][i] = v.y;
+    column[2][i] = v.z;
+}
+
+impl Gathered {
+    /// Reads what each hit needs from the world (`hits[i]` of `rays[i]`).
+    fn new(world: &World, rays: &[Ray], hits: &[Option<Hit>]) -> Gathered {
+        let mut g = Gathered {
+            corners: [[[0.0; PACKET_SIZE]; 3]; 3],
+            normals: [[[0.0; PACKET_SIZE]; 3]; 3],
+            b1: [0.0; PACKET_SIZE],
+            b2: [0.0; PACKET_SIZE],
+            others: [[[0.0; PACKET_SIZE]; 3]; 4],
+            material: [0; PACKET_SIZE],
+            lanes: 0,
+            triangles: 0,
+            interpolated: 0,
+        };
+        for (i, (ray, hit)) in rays.iter().zip(hits).enumerate() {
+            let Some(hit) = hit else { continue };
+            g.lanes |= 1 << i;
+            let PrimRef::Triangle { mesh, tri } = world.prims[hit.prim as usize] else {
+                let sp = world.surface_point(ray, hit);
+                g.material[i] = sp.material;
+                for (column, v) in g.others.iter_mut().zip([sp.p, sp.ng, sp.ns, sp.p_error]) {
+                    set(column, i, v);
+                }
+                continue;
+            };
+            g.triangles |= 1 << i;
+            let mesh = &world.meshes[mesh as usize];
+            g.material[i] = mesh.material;
+            let vertices = mesh.indices[tri as usize];
+            for (corner, v) in g.corners.iter_mut().zip(vertices) {
+                set(corner, i, mesh.positions[v as usize]);
+            }
+            if let Some(normals) = &mesh.normals {
+                g.interpolated |= 1 << i;
+                for (normal, v) in g.normals.iter_mut().zip(vertices) {
+                    set(normal, i, normals[v as usize]);
+                }
+            }
+            g.b1[i] = hit.b1;
+            g.b2[i] = hit.b2;
+        }
+        g
+    }
+}
+
+impl SurfacePoints {
+    /// `World::surface_point(&rays[i], hits[i])` in lane i, for the lanes
+    /// with a hit.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn new(world: &World, rays: &[Ray], hits: &[Option<Hit>]) -> SurfacePoints {
+        let (mul, add, sub) = (_mm256_mul_ps, _mm256_add_ps, _mm256_sub_ps);
+        let g = Gathered::new(world, rays, hits);
+        let three = |c: &[Column; 3]| [load(&c[0]), load(&c[1]), load(&c[2])];
+        let [a, b, c] = g.corners.each_ref().map(three);
+        let (b1, b2) = (load(&g.b1), load(&g.b2));
+        // b0 = 1 − b1 − b2, and a·b0 + b·b1 + c·b2 for p and the normal.
+        let b0 = sub(sub(_mm256_set1_ps(1.0), b1), b2);
+        let weigh = |a: [__m256; 3], b: [__m256; 3], c: [__m256; 3]| {
+            [0, 1, 2].map(|k| add(add(mul(a[k], b0), mul(b[k], b1)), mul(c[k], b2)))
+        };
+        let p = weigh(a, b, c);
+        let ng = face_normal(a, b, c);
+        let ns = shading_normal(weigh, g.normals.each_ref().map(three), ng, g.interpolated);
+        // world::barycentric_error: γ₇·(|a|·|b0| + |b|·|b1| + |c|·|b2|).
+        let gamma7 = _mm256_set1_ps(gamma(7));
+        let (b0, b1, b2) = (abs(b0), abs(b1), abs(b2));
+        let p_error = [0, 1, 2].map(|k| {
+            let sum = add(
+                add(mul(abs(a[k]), b0), mul(abs(b[k]), b1)),
+                mul(abs(c[k]), b2),
+            );
+            mul(gamma7, sum)
+        });
+        // The other primitives' lanes take their scalar surface points.
+        let triangle = lane_mask(g.triangles);
+        let [p, ng, ns, p_error] = [(p, 0), (ng, 1), (ns, 2), (p_error, 3)].map(|(v, o)| {
+            let other = three(&g.others[o]);
+            [0, 1, 2].map(|k| _mm256_blendv_ps(other[k], v[k], triangle))
+        });
+        SurfacePoints {
+            p,
+            ng,
+            ns,
+            p_error,
+            material: g.material,
+            lanes: g.lanes,
+        }
+    }
+}
+
+/// `world::face_normal` of triangles (a, b, c), lane by lane: the f32 cross
+/// product (b − a) × (c − a), normalised in f64 (`DVec3::normalize`: times
+/// 1/|n|) and rounded back to f32.
+#[inline(always)]
+fn face_normal(a: [__m256; 3], b: [__m256; 3], c: [__m256; 3]) -> [__m256; 3] {
+    // SAFETY: only inlined into `SurfacePoints::new` (AVX2).
+    unsafe {
+        let (mul, sub) = (_mm256_mul_ps, _mm256_sub_ps);
+        let e1 = [0, 1, 2].map(|k| sub(b[k], a[k]));
+        let e2 = [0, 1, 2].map(|k| sub(c[k], a[k]));
+        // glam's cross: (y·z' − y'·z, z·x' − z'·x, x·y' − x'·y).
+        let cross =
+            [(1, 2), (2, 0), (0, 1)].map(|(i, j)| sub(mul(e1[i], e2[j]), mul(e2[i], e1[j])));
+        let half = |lo: bool| {
+            let n = cross.map(|x| {
+                _mm256_cvtps_pd(if lo {
+                    _mm256_castps256_ps128(x)
+                } else {
+                    _mm256_extractf128_ps::<1>(x)
+                })
+            });
+            let (mul, add) = (_mm256_mul_pd, _mm256_add_pd);
+            let length =
+                _mm256_sqrt_pd(add(add(mul(n[0], n[0]), mul(n[1], n[1])), mul(n[2], n[2])));
+            let recip = _mm256_div_pd(_mm256_set1_pd(1.0), length);
+            n.map(|x| _mm256_cvtpd_ps(mul(x, recip)))
+        };
+        let (lo, hi) = (half(true), half(false));
+        [0, 1, 2].map(|k| _mm256_set_m128(hi[k], lo[k]))
+    }
+}
+
+/// `World::surface_point`'s shading normal: the vertex normals weighed by
+/// the barycentrics (`weigh`) and divided by their length where that is
+/// positive and finite, else `ng`; `ng` also where the mesh has no vertex
+/// normals (lanes not in `interpolated`).
+#[inline(always)]
+fn shading_normal(
+    weigh: impl Fn([__m256; 3], [__m256; 3], [__m256; 3]) -> [__m256; 3],
+    [na, nb, nc]: [[__m256; 3]; 3],
+    ng: [__m256; 3],
+    interpolated: u32,
+) -> [__m256; 3] {
+    // SAFETY: only inlined into `SurfacePoints::new` (AVX2).
+    unsafe {
+        let n = weigh(na, nb, nc);
+        let length = _mm256_sqrt_ps(dot(n, n));
+        let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(length, _mm256_setzero_ps());
+        let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(length, _mm256_set1_ps(f32::INFINITY));
+        let usable = _mm256_and_ps(_mm256_and_ps(positive, finite), lane_mask(interpolated));
+        [0, 1, 2].map(|k| _mm256_blendv_ps(ng[k], _mm256_div_ps(n[k], length), usable))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::intersect::tests::Rng;
+    use crate::scene::parse_scene;
+    use std::path::Path;
+
+    /// Every lane of every packet of camera-like rays through a scene of
+    /// flat (rectangle, cube) and smooth (tessellated sphere) meshes, an
+    /// analytic sphere and a disk is `World::surface_point` bit for bit,
+    /// with lanes missed or left out now and then.
+    #[test]
+    fn the_packet_surface_points_are_the_scalar_ones_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 here: the packet surface points are not used");
+            return;
+        }
+        let scene = parse_scene(
+            r#"
+            [camera]
+            eye = [0, 0, 6]
+            target = [0, 0, 0]
+            [[objects]]
+            shape = "rectangle"
+            transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
+            [[objects]]
+            shape = "sphere"
+            tessellate = [12, 24]
+            transform = { translate = [-1.2, 0, 0] }
+            [[objects]]
+            shape = "sphere"
+            transform = { scale = 0.5, translate = [1.2, 0.3, 0] }
+            [[objects]]
+            shape = "cube"
+            transform = { scale = 0.3, translate = [0.3, -0.7, 1] }
+            [[objects]]
+            shape = "disk"
+            transform = { scale = 0.4, translate = [0, 1.2, -1] }
+            "#,
+            Path::new("test.toml"),
+        )
+        .expect("scene parses");
+        let world = World::build(&scene).expect("scene builds");
+        let mut rng = Rng(7);
+        let (mut triangles, mut others) = (0, 0);
+        for _ in 0..4000 {
+            let eye = Vec3::new(0.0, 0.0, 6.0);
+            let rays: Vec<Ray> = (0..PACKET_SIZE)
+                .map(|_| {
+                    let target = Vec3::new(
+                        rng.range(-2.5, 2.5) as f32,
+                        rng.range(-1.5, 1.5) as f32,
+                        rng.range(-1.0, 1.0) as f32,
+                    );
+                    Ray::infinite(eye, (target - eye).normalize())
+                })
+                .collect();
+            let n = 1 + (rng.u64() % PACKET_SIZE as u64) as usize;
+            let mut hits = [None; PACKET_SIZE];
+            world.bvh.closest_hits(&rays[..n], &mut hits[..n]);
+            // SAFETY: the CPU has AVX2 (checked above).
+            let points = unsafe { SurfacePoints::new(&world, &rays[..n], &hits[..n]) };
+            let lanes = |x: [__m256; 3]| x.map(super::super::packet::lanes);
+            let (p, ng, ns, e) = (
+                lanes(points.p),
+                lanes(points.ng),
+                lanes(points.ns),
+                lanes(points.p_error),
+            );
+            for (i, hit) in hits[..n].iter().enumerate() {
+                let Some(hit) = hit else {
+                    assert_eq!(points.lanes & (1 << i), 0, "lane {i} has no hit");
+                    continue;
+                };
+                assert_ne!(points.lanes & (1 << i), 0, "lane {i} has a hit");
+                let sp = world.surface_point(&rays[i], hit);
+                match sp.prim {
+                    PrimRef::Triangle { .. } => triangles += 1,
+                    _ => others += 1,
+                }
+                let bits = |v: Vec3| v.to_array().map(f32::to_bits);
+                let lane = |c: [Column; 3]| Vec3::new(c[0][i], c[1][i], c[2][i]);
+                assert_eq!(bits(lane(p)), bits(sp.p), "p, lane {i}, {sp:?}");
+                assert_eq!(bits(lane(ng)), bits(sp.ng), "ng, lane {i}, {sp:?}");
+                assert_eq!(bits(lane(ns)), bits(sp.ns), "ns, lane {i}, {sp:?}");
+                assert_eq!(bits(lane(e)), bits(sp.p_error), "p_error, lane {i}, {sp:?}");
+                assert_eq!(points.material[i], sp.material, "material, lane {i}");
+            }
+        }
+        assert!(triangles > 5000 && others > 1000, "{triangles} {others}");
+    }
+}
