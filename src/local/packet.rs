@@ -55,7 +55,7 @@ pub(super) unsafe fn phong_radiance(
 
     // ka·Ia, then each light's term where its shadow ray is not blocked.
     let ambient = world.ambient.to_array();
-    let mut radiance = [0, 1, 2].map(|k| _mm256_mul_ps(points.ka[k], _mm256_set1_ps(ambient[k])));
+    let mut radiance = axes(|k| _mm256_mul_ps(points.ka[k], _mm256_set1_ps(ambient[k])));
     let classic = world.model == Model::Classic;
     for light in &world.lights {
         let terms = unsafe { points.delta_terms(classic, light) };
@@ -66,7 +66,7 @@ pub(super) unsafe fn phong_radiance(
             terms.lanes
         };
         let seen = lane_mask(seen);
-        radiance = [0, 1, 2].map(|k| {
+        radiance = axes(|k| {
             let with = _mm256_add_ps(radiance[k], terms.term[k]);
             _mm256_blendv_ps(radiance[k], with, seen)
         });
@@ -180,10 +180,10 @@ impl<'a> Points<'a> {
             }
         }
         let three = |k: usize| [load(&c[k]), load(&c[k + 1]), load(&c[k + 2])];
-        let v = dir.map(neg);
+        let v = axes(|k| neg(dir[k]));
         // facing(ns, v): ns where ns·v ≥ 0, else −ns (NaN: −ns).
         let toward = _mm256_cmp_ps::<_CMP_GE_OQ>(dot(surface.ns, v), _mm256_setzero_ps());
-        let n = surface.ns.map(|x| _mm256_blendv_ps(neg(x), x, toward));
+        let n = axes(|k| _mm256_blendv_ps(neg(surface.ns[k]), surface.ns[k], toward));
         Points {
             p: surface.p,
             ng: surface.ng,
@@ -214,7 +214,7 @@ impl<'a> Points<'a> {
         let zero = _mm256_setzero_ps();
         let one = _mm256_set1_ps(1.0);
         let infinity = _mm256_set1_ps(f32::INFINITY);
-        let splat = |v: Vec3| [v.x, v.y, v.z].map(|x| _mm256_set1_ps(x));
+        let splat = |v: Vec3| axes(|k| _mm256_set1_ps(v[k]));
 
         // lights::sample_light: direction, distance, A·S.
         let mut valid = self.lanes;
@@ -225,12 +225,12 @@ impl<'a> Points<'a> {
                 spot,
             } => {
                 let pos = splat(position);
-                let to_light = [0, 1, 2].map(|k| sub(pos[k], self.p[k]));
+                let to_light = axes(|k| sub(pos[k], self.p[k]));
                 let distance = _mm256_sqrt_ps(dot(to_light, to_light));
                 // distance > 0 and finite (false for NaN).
                 valid &= bits(_mm256_cmp_ps::<_CMP_GT_OQ>(distance, zero))
                     & bits(_mm256_cmp_ps::<_CMP_LT_OQ>(distance, infinity));
-                let dir = to_light.map(|t| div(t, distance));
+                let dir = axes(|k| div(to_light[k], distance));
                 let fall = match falloff {
                     Falloff::InverseSquare => div(one, mul(distance, distance)),
                     Falloff::Attenuation([a, b, c]) => {
@@ -245,7 +245,7 @@ impl<'a> Points<'a> {
                     None => fall,
                     Some((axis, cone)) => {
                         // cone.factor(axis·(−dir)), lane by lane.
-                        let cos = lanes(dot(splat(axis), dir.map(neg)));
+                        let cos = lanes(dot(splat(axis), axes(|k| neg(dir[k]))));
                         let mut factor = [0.0f32; PACKET_SIZE];
                         for (i, f) in factor.iter_mut().enumerate() {
                             if valid & (1 << i) != 0 {
@@ -261,7 +261,7 @@ impl<'a> Points<'a> {
         };
         valid &= bits(_mm256_cmp_ps::<_CMP_GT_OQ>(scale, zero))
             & bits(_mm256_cmp_ps::<_CMP_LT_OQ>(scale, infinity));
-        let scaled = |c: Rgb| [c.x, c.y, c.z].map(|x| mul(_mm256_set1_ps(x), scale));
+        let scaled = |c: Rgb| axes(|k| mul(_mm256_set1_ps(c[k]), scale));
         let (i_d, i_s) = (scaled(light.diffuse), scaled(light.specular));
 
         // brdf::reflected with l = dir.
@@ -276,7 +276,7 @@ impl<'a> Points<'a> {
         if with_lobe != 0 {
             // reflect(l, n) = 2(l·n)n − l, then r·v.
             let twice = mul(_mm256_set1_ps(2.0), cos_theta);
-            let r = [0, 1, 2].map(|k| sub(mul(twice, self.n[k]), dir[k]));
+            let r = axes(|k| sub(mul(twice, self.n[k]), dir[k]));
             let cos_phi = dot(r, self.v);
             let cos_phi_l = lanes(cos_phi);
             let below = bits(_mm256_cmp_ps::<_CMP_LT_OQ>(cos_phi, self.zero_below));
@@ -295,7 +295,7 @@ impl<'a> Points<'a> {
 
         let term: [__m256; 3] = if classic {
             // kd·I_d·cos θ (+ 0), + ks·I_s·cos^α φ where there is one.
-            [0, 1, 2].map(|k| {
+            axes(|k| {
                 let lit = mul(mul(self.kd[k], i_d[k]), cos_theta);
                 let with = add(lit, mul(mul(self.ks[k], i_s[k]), lobe_v));
                 let without = add(lit, zero);
@@ -303,7 +303,7 @@ impl<'a> Points<'a> {
             })
         } else {
             // (kd/π [+ ks·(α+2)/(2π)·cos^α φ])·I·cos θ.
-            [0, 1, 2].map(|k| {
+            axes(|k| {
                 let with = add(
                     self.diffuse[k],
                     mul(self.ks[k], mul(self.normalisation, lobe_v)),
@@ -338,19 +338,18 @@ impl<'a> Points<'a> {
         let zero = _mm256_setzero_ps();
         // facing(ng, dir): ng where ng·dir ≥ 0, else −ng (NaN: −ng).
         let toward = _mm256_cmp_ps::<_CMP_GE_OQ>(dot(self.ng, dir), zero);
-        let n = self.ng.map(|c| _mm256_blendv_ps(neg(c), c, toward));
+        let n = axes(|k| _mm256_blendv_ps(neg(self.ng[k]), self.ng[k], toward));
         // spawn_origin: o = p + n·(|n|·p_error), each coordinate then moved
         // one ulp further along n.
-        let d = dot(n.map(abs), self.p_error);
-        let origin: [__m256; 3] = [0, 1, 2].map(|k| {
+        let d = dot(axes(|k| abs(n[k])), self.p_error);
+        let origin: [__m256; 3] = axes(|k| {
             let o = add(self.p[k], mul(n[k], d));
             let up = _mm256_cmp_ps::<_CMP_GT_OQ>(n[k], zero);
             let down = _mm256_cmp_ps::<_CMP_LT_OQ>(n[k], zero);
             _mm256_blendv_ps(_mm256_blendv_ps(o, next_down(o), down), next_up(o), up)
         });
         // tmax = |p + dir·distance − origin| for a finite distance, else ∞.
-        let end: [__m256; 3] =
-            [0, 1, 2].map(|k| sub(add(self.p[k], mul(dir[k], distance)), origin[k]));
+        let end: [__m256; 3] = axes(|k| sub(add(self.p[k], mul(dir[k], distance)), origin[k]));
         let infinity = _mm256_set1_ps(f32::INFINITY);
         let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(abs(distance), infinity);
         let tmax = _mm256_blendv_ps(infinity, _mm256_sqrt_ps(dot(end, end)), finite);
@@ -413,6 +412,14 @@ impl Points<'_> {
             })
         })
     }
+}
+
+/// `[f(0), f(1), f(2)]`, one value per axis. Unlike `array::map`, which is
+/// compiled without AVX2 and so calls an AVX2 closure out of line, this is
+/// inlined into the AVX2 function that calls it, closure and all.
+#[inline(always)]
+pub(super) fn axes<T>(mut f: impl FnMut(usize) -> T) -> [T; 3] {
+    [f(0), f(1), f(2)]
 }
 
 /// glam's `Vec3::dot`, lane by lane: (x·x' + y·y') + z·z'.

@@ -14,7 +14,7 @@
 
 use std::arch::x86_64::*;
 
-use super::packet::{abs, dot, lane_mask, load};
+use super::packet::{abs, axes, dot, lane_mask, load};
 use crate::bvh::PACKET_SIZE;
 use crate::intersect::{Hit, Ray};
 use crate::world::{PrimRef, World, gamma};
@@ -122,20 +122,33 @@ impl SurfacePoints {
         let (mul, add, sub) = (_mm256_mul_ps, _mm256_add_ps, _mm256_sub_ps);
         let g = Gathered::new(world, rays, hits);
         let three = |c: &[Column; 3]| [load(&c[0]), load(&c[1]), load(&c[2])];
-        let [a, b, c] = g.corners.each_ref().map(three);
+        let [a, b, c] = [
+            three(&g.corners[0]),
+            three(&g.corners[1]),
+            three(&g.corners[2]),
+        ];
         let (b1, b2) = (load(&g.b1), load(&g.b2));
         // b0 = 1 − b1 − b2, and a·b0 + b·b1 + c·b2 for p and the normal.
         let b0 = sub(sub(_mm256_set1_ps(1.0), b1), b2);
         let weigh = |a: [__m256; 3], b: [__m256; 3], c: [__m256; 3]| {
-            [0, 1, 2].map(|k| add(add(mul(a[k], b0), mul(b[k], b1)), mul(c[k], b2)))
+            axes(|k| add(add(mul(a[k], b0), mul(b[k], b1)), mul(c[k], b2)))
         };
         let p = weigh(a, b, c);
         let ng = face_normal(a, b, c);
-        let ns = shading_normal(weigh, g.normals.each_ref().map(three), ng, g.interpolated);
+        let ns = shading_normal(
+            weigh,
+            [
+                three(&g.normals[0]),
+                three(&g.normals[1]),
+                three(&g.normals[2]),
+            ],
+            ng,
+            g.interpolated,
+        );
         // world::barycentric_error: γ₇·(|a|·|b0| + |b|·|b1| + |c|·|b2|).
         let gamma7 = _mm256_set1_ps(gamma(7));
         let (b0, b1, b2) = (abs(b0), abs(b1), abs(b2));
-        let p_error = [0, 1, 2].map(|k| {
+        let p_error = axes(|k| {
             let sum = add(
                 add(mul(abs(a[k]), b0), mul(abs(b[k]), b1)),
                 mul(abs(c[k]), b2),
@@ -146,7 +159,7 @@ impl SurfacePoints {
         let triangle = lane_mask(g.triangles);
         let [p, ng, ns, p_error] = [(p, 0), (ng, 1), (ns, 2), (p_error, 3)].map(|(v, o)| {
             let other = three(&g.others[o]);
-            [0, 1, 2].map(|k| _mm256_blendv_ps(other[k], v[k], triangle))
+            axes(|k| _mm256_blendv_ps(other[k], v[k], triangle))
         });
         SurfacePoints {
             p,
@@ -162,55 +175,50 @@ impl SurfacePoints {
 /// `world::face_normal` of triangles (a, b, c), lane by lane: the f32 cross
 /// product (b − a) × (c − a), normalised in f64 (`DVec3::normalize`: times
 /// 1/|n|) and rounded back to f32.
-#[inline(always)]
+#[target_feature(enable = "avx2")]
 fn face_normal(a: [__m256; 3], b: [__m256; 3], c: [__m256; 3]) -> [__m256; 3] {
-    // SAFETY: only inlined into `SurfacePoints::new` (AVX2).
-    unsafe {
-        let (mul, sub) = (_mm256_mul_ps, _mm256_sub_ps);
-        let e1 = [0, 1, 2].map(|k| sub(b[k], a[k]));
-        let e2 = [0, 1, 2].map(|k| sub(c[k], a[k]));
-        // glam's cross: (y·z' − y'·z, z·x' − z'·x, x·y' − x'·y).
-        let cross =
-            [(1, 2), (2, 0), (0, 1)].map(|(i, j)| sub(mul(e1[i], e2[j]), mul(e2[i], e1[j])));
-        let half = |lo: bool| {
-            let n = cross.map(|x| {
-                _mm256_cvtps_pd(if lo {
-                    _mm256_castps256_ps128(x)
-                } else {
-                    _mm256_extractf128_ps::<1>(x)
-                })
-            });
-            let (mul, add) = (_mm256_mul_pd, _mm256_add_pd);
-            let length =
-                _mm256_sqrt_pd(add(add(mul(n[0], n[0]), mul(n[1], n[1])), mul(n[2], n[2])));
-            let recip = _mm256_div_pd(_mm256_set1_pd(1.0), length);
-            n.map(|x| _mm256_cvtpd_ps(mul(x, recip)))
-        };
-        let (lo, hi) = (half(true), half(false));
-        [0, 1, 2].map(|k| _mm256_set_m128(hi[k], lo[k]))
-    }
+    let (mul, sub) = (_mm256_mul_ps, _mm256_sub_ps);
+    let e1 = axes(|k| sub(b[k], a[k]));
+    let e2 = axes(|k| sub(c[k], a[k]));
+    // glam's cross: (y·z' − y'·z, z·x' − z'·x, x·y' − x'·y).
+    let cross = axes(|k| {
+        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        sub(mul(e1[i], e2[j]), mul(e2[i], e1[j]))
+    });
+    let lo = normalise_f64(axes(|k| _mm256_cvtps_pd(_mm256_castps256_ps128(cross[k]))));
+    let hi = normalise_f64(axes(|k| {
+        _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(cross[k]))
+    }));
+    axes(|k| _mm256_set_m128(hi[k], lo[k]))
+}
+
+/// `DVec3::normalize` (n times 1/|n|, |n| = sqrt((x·x + y·y) + z·z)) of 4
+/// lanes, rounded to f32 (`as_vec3`).
+#[target_feature(enable = "avx2")]
+fn normalise_f64(n: [__m256d; 3]) -> [__m128; 3] {
+    let (mul, add) = (_mm256_mul_pd, _mm256_add_pd);
+    let length = _mm256_sqrt_pd(add(add(mul(n[0], n[0]), mul(n[1], n[1])), mul(n[2], n[2])));
+    let recip = _mm256_div_pd(_mm256_set1_pd(1.0), length);
+    axes(|k| _mm256_cvtpd_ps(mul(n[k], recip)))
 }
 
 /// `World::surface_point`'s shading normal: the vertex normals weighed by
 /// the barycentrics (`weigh`) and divided by their length where that is
 /// positive and finite, else `ng`; `ng` also where the mesh has no vertex
 /// normals (lanes not in `interpolated`).
-#[inline(always)]
+#[target_feature(enable = "avx2")]
 fn shading_normal(
     weigh: impl Fn([__m256; 3], [__m256; 3], [__m256; 3]) -> [__m256; 3],
     [na, nb, nc]: [[__m256; 3]; 3],
     ng: [__m256; 3],
     interpolated: u32,
 ) -> [__m256; 3] {
-    // SAFETY: only inlined into `SurfacePoints::new` (AVX2).
-    unsafe {
-        let n = weigh(na, nb, nc);
-        let length = _mm256_sqrt_ps(dot(n, n));
-        let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(length, _mm256_setzero_ps());
-        let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(length, _mm256_set1_ps(f32::INFINITY));
-        let usable = _mm256_and_ps(_mm256_and_ps(positive, finite), lane_mask(interpolated));
-        [0, 1, 2].map(|k| _mm256_blendv_ps(ng[k], _mm256_div_ps(n[k], length), usable))
-    }
+    let n = weigh(na, nb, nc);
+    let length = _mm256_sqrt_ps(dot(n, n));
+    let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(length, _mm256_setzero_ps());
+    let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(length, _mm256_set1_ps(f32::INFINITY));
+    let usable = _mm256_and_ps(_mm256_and_ps(positive, finite), lane_mask(interpolated));
+    axes(|k| _mm256_blendv_ps(ng[k], _mm256_div_ps(n[k], length), usable))
 }
 
 #[cfg(test)]
