@@ -17,6 +17,7 @@ use crate::intersect::Ray;
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
 use crate::world::World;
+use glam::Vec3;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -110,8 +111,7 @@ where
         .for_each(|(y, (mean_row, var_row))| {
             let y = y as u32;
             let mut rays = 0u64;
-            let mut camera_rays = Vec::with_capacity(PACKET_SIZE);
-            let mut samplers = Vec::with_capacity(PACKET_SIZE);
+            let mut packet = CameraPacket::new(world);
             let mut radiances = [Rgb::ZERO; PACKET_SIZE];
             for x0 in (0..width).step_by(PACKET_SIZE) {
                 let n = (width - x0).min(PACKET_SIZE as u32) as usize;
@@ -119,28 +119,11 @@ where
                 let mut sum = [Rgb::ZERO; PACKET_SIZE];
                 let mut sum_sq = [Rgb::ZERO; PACKET_SIZE];
                 for s in 0..spp {
-                    camera_rays.clear();
-                    samplers.clear();
-                    for i in 0..n {
-                        let mut sampler = Sampler::new(
-                            settings.sampler,
-                            settings.seed,
-                            pixel0 + i as u64,
-                            s as u64,
-                        );
-                        let (jx, jy) = sampler.next_2d();
-                        let x = x0 + i as u32;
-                        camera_rays.push(Ray {
-                            origin: world.camera.eye,
-                            dir: world.camera.direction(x as f32 + jx, y as f32 + jy),
-                            tmax: f32::INFINITY,
-                        });
-                        samplers.push(sampler);
-                    }
+                    packet.start_sample(world, pixel0, x0, y, n, s);
                     radiance(
                         world,
-                        &camera_rays,
-                        &mut samplers,
+                        &packet.rays[..n],
+                        &mut packet.samplers[..n],
                         &mut rays,
                         &mut radiances[..n],
                     );
@@ -148,7 +131,10 @@ where
                         let l = radiances[i];
                         if l.is_finite() {
                             sum[i] += l;
-                            sum_sq[i] += l * l;
+                            // Only a variance needs it.
+                            if spp > 1 {
+                                sum_sq[i] += l * l;
+                            }
                         } else {
                             bad_count.fetch_add(1, Ordering::Relaxed);
                             first_bad.fetch_min(pixel0 + i as u64, Ordering::Relaxed);
@@ -156,11 +142,12 @@ where
                     }
                 }
                 let count = spp as f32;
+                let (mean_row, var_row) =
+                    (&mut mean_row[x0 as usize..], &mut var_row[x0 as usize..]);
                 for i in 0..n {
                     let mean = sum[i] / count;
-                    let x = x0 as usize + i;
-                    mean_row[x] = mean;
-                    var_row[x] = if spp > 1 {
+                    mean_row[i] = mean;
+                    var_row[i] = if spp > 1 {
                         ((sum_sq[i] - sum[i] * mean) / (count - 1.0)).max(Rgb::ZERO)
                     } else {
                         Rgb::ZERO
@@ -181,6 +168,44 @@ where
             first_non_finite: (first != u64::MAX)
                 .then(|| ((first % width as u64) as u32, (first / width as u64) as u32)),
         },
+    }
+}
+
+/// The camera rays and samplers of up to [`PACKET_SIZE`] neighbouring pixels
+/// of a row for one sample index, kept from packet to packet of the row: each
+/// sample overwrites them in place (the rays keep their origin, the eye, and
+/// their infinite end).
+struct CameraPacket {
+    rays: [Ray; PACKET_SIZE],
+    samplers: [Sampler; PACKET_SIZE],
+}
+
+impl CameraPacket {
+    fn new(world: &World) -> CameraPacket {
+        let settings = &world.settings;
+        CameraPacket {
+            rays: [Ray::infinite(world.camera.eye, Vec3::Z); PACKET_SIZE],
+            samplers: std::array::from_fn(|_| Sampler::new(settings.sampler, settings.seed, 0, 0)),
+        }
+    }
+
+    /// Sample `s` of the `n` pixels from (`x0`, `y`), the first of which is
+    /// pixel `pixel0` (row-major): each pixel's sampler, from which its
+    /// jitter within the pixel is drawn first, and its camera ray.
+    #[inline]
+    fn start_sample(&mut self, world: &World, pixel0: u64, x0: u32, y: u32, n: usize, s: u32) {
+        let settings = &world.settings;
+        let fy = y as f32;
+        for (i, (sampler, ray)) in self.samplers[..n]
+            .iter_mut()
+            .zip(&mut self.rays)
+            .enumerate()
+        {
+            *sampler = Sampler::new(settings.sampler, settings.seed, pixel0 + i as u64, s as u64);
+            let (jx, jy) = sampler.next_2d();
+            let x = x0 + i as u32;
+            ray.dir = world.camera.direction(x as f32 + jx, fy + jy);
+        }
     }
 }
 
