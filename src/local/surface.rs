@@ -16,6 +16,7 @@ use std::arch::x86_64::*;
 
 use super::packet::{abs, axes, dot, lane_mask, load};
 use crate::bvh::PACKET_SIZE;
+use crate::geometry::TriangleMesh;
 use crate::intersect::{Hit, Ray};
 use crate::world::{PrimRef, World, gamma};
 use glam::Vec3;
@@ -43,10 +44,10 @@ pub(super) struct SurfacePoints {
 /// normals of the triangles hit, their barycentrics, and the scalar surface
 /// points of the other primitives.
 struct Gathered {
-    /// Coordinate c of corner k of lane i at `corners[k][c][i]`.
-    corners: [[Column; 3]; 3],
+    /// Coordinate c of corner k at `corners[k][c]`.
+    corners: [[__m256; 3]; 3],
     /// The corners' vertex normals, likewise (lanes in `interpolated`).
-    normals: [[Column; 3]; 3],
+    normals: [[__m256; 3]; 3],
     b1: Column,
     b2: Column,
     /// `p`, `ng`, `ns` and `p_error` of the lanes that are not triangles.
@@ -67,11 +68,15 @@ fn set(column: &mut [Column; 3], i: usize, v: Vec3) {
 }
 
 impl Gathered {
-    /// Reads what each hit needs from the world (`hits[i]` of `rays[i]`).
+    /// Reads what each hit needs from the world (`hits[i]` of `rays[i]`):
+    /// the triangles' corners and normals with one masked gather per
+    /// coordinate for all the lanes that hit the same mesh.
+    #[target_feature(enable = "avx2")]
     fn new(world: &World, rays: &[Ray], hits: &[Option<Hit>]) -> Gathered {
+        let zero = _mm256_setzero_ps();
         let mut g = Gathered {
-            corners: [[[0.0; PACKET_SIZE]; 3]; 3],
-            normals: [[[0.0; PACKET_SIZE]; 3]; 3],
+            corners: [[zero; 3]; 3],
+            normals: [[zero; 3]; 3],
             b1: [0.0; PACKET_SIZE],
             b2: [0.0; PACKET_SIZE],
             others: [[[0.0; PACKET_SIZE]; 3]; 4],
@@ -80,35 +85,137 @@ impl Gathered {
             triangles: 0,
             interpolated: 0,
         };
-        for (i, (ray, hit)) in rays.iter().zip(hits).enumerate() {
+        let mut mesh_of = [0u32; PACKET_SIZE];
+        let mut tri_of = [0u32; PACKET_SIZE];
+        for (i, hit) in hits.iter().enumerate() {
             let Some(hit) = hit else { continue };
             g.lanes |= 1 << i;
-            let PrimRef::Triangle { mesh, tri } = world.prims[hit.prim as usize] else {
-                let sp = world.surface_point(ray, hit);
-                g.material[i] = sp.material;
-                for (column, v) in g.others.iter_mut().zip([sp.p, sp.ng, sp.ns, sp.p_error]) {
-                    set(column, i, v);
-                }
-                continue;
-            };
-            g.triangles |= 1 << i;
+            if let PrimRef::Triangle { mesh, tri } = world.prims[hit.prim as usize] {
+                g.triangles |= 1 << i;
+                (mesh_of[i], tri_of[i]) = (mesh, tri);
+                (g.b1[i], g.b2[i]) = (hit.b1, hit.b2);
+            }
+        }
+        let mesh_ids = load_u32(&mesh_of);
+        let tris = load_u32(&tri_of);
+        let mut todo = g.triangles;
+        while todo != 0 {
+            let mesh = mesh_of[todo.trailing_zeros() as usize];
+            let same = _mm256_cmpeq_epi32(mesh_ids, _mm256_set1_epi32(mesh as i32));
+            let lanes = todo & _mm256_movemask_ps(_mm256_castsi256_ps(same)) as u32;
+            todo &= !lanes;
             let mesh = &world.meshes[mesh as usize];
-            g.material[i] = mesh.material;
-            let vertices = mesh.indices[tri as usize];
-            for (corner, v) in g.corners.iter_mut().zip(vertices) {
-                set(corner, i, mesh.positions[v as usize]);
+            g.material = blend_u32(g.material, mesh.material, lanes);
+            if !g.gather_triangles(mesh, lanes, tris) {
+                // Indices out of range: the scalar function (which panics).
+                g.triangles &= !lanes;
             }
-            if let Some(normals) = &mesh.normals {
-                g.interpolated |= 1 << i;
-                for (normal, v) in g.normals.iter_mut().zip(vertices) {
-                    set(normal, i, normals[v as usize]);
-                }
+        }
+        // Spheres, disks (and what could not be gathered): one at a time.
+        let mut m = g.lanes & !g.triangles;
+        while m != 0 {
+            let i = m.trailing_zeros() as usize;
+            m &= m - 1;
+            let sp = world.surface_point(&rays[i], hits[i].as_ref().expect("a lane with a hit"));
+            g.material[i] = sp.material;
+            for (column, v) in g.others.iter_mut().zip([sp.p, sp.ng, sp.ns, sp.p_error]) {
+                set(column, i, v);
             }
-            g.b1[i] = hit.b1;
-            g.b2[i] = hit.b2;
         }
         g
     }
+
+    /// Gathers the corners (and vertex normals) of triangles `tris` of
+    /// `mesh` into `lanes`; false, with nothing gathered, where an index
+    /// would be out of range (the arrays are read only within their bounds).
+    #[target_feature(enable = "avx2")]
+    fn gather_triangles(&mut self, mesh: &TriangleMesh, lanes: u32, tris: __m256i) -> bool {
+        // Every index times 3 (plus 2) must fit in an i32 lane.
+        let limit = (i32::MAX / 3) as usize;
+        let normals = mesh.normals.as_deref();
+        let vertex_count = mesh
+            .positions
+            .len()
+            .min(normals.map_or(usize::MAX, <[Vec3]>::len));
+        if mesh.indices.len() > limit || vertex_count > limit {
+            return false;
+        }
+        let mask = _mm256_castps_si256(lane_mask(lanes));
+        if !in_range(tris, mesh.indices.len(), mask) {
+            return false;
+        }
+        // SAFETY: every lane in `mask` reads `indices[tri]` (three u32 in a
+        // row, `[u32; 3]`), tri < indices.len(); the other lanes read nothing.
+        let vertices: [__m256i; 3] = axes(|k| unsafe {
+            let offset = _mm256_add_epi32(times_3(tris), _mm256_set1_epi32(k as i32));
+            let base = mesh.indices.as_ptr().cast::<i32>();
+            _mm256_mask_i32gather_epi32::<4>(_mm256_setzero_si256(), base, offset, mask)
+        });
+        if !vertices.iter().all(|&v| in_range(v, vertex_count, mask)) {
+            return false;
+        }
+        let gather = |columns: &mut [[__m256; 3]; 3], from: &[Vec3]| {
+            for (corner, &v) in columns.iter_mut().zip(&vertices) {
+                for (c, column) in corner.iter_mut().enumerate() {
+                    let offset = _mm256_add_epi32(times_3(v), _mm256_set1_epi32(c as i32));
+                    // SAFETY: every lane in `mask` reads coordinate c of
+                    // `from[v]` (`Vec3` is three f32, `repr(C)`), with
+                    // v < vertex_count ≤ from.len(); the others keep theirs.
+                    *column = unsafe {
+                        _mm256_mask_i32gather_ps::<4>(
+                            *column,
+                            from.as_ptr().cast::<f32>(),
+                            offset,
+                            _mm256_castsi256_ps(mask),
+                        )
+                    };
+                }
+            }
+        };
+        gather(&mut self.corners, &mesh.positions);
+        if let Some(normals) = normals {
+            gather(&mut self.normals, normals);
+            self.interpolated |= lanes;
+        }
+        true
+    }
+}
+
+/// 3·x, lane by lane.
+#[inline(always)]
+fn times_3(x: __m256i) -> __m256i {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe { _mm256_add_epi32(_mm256_add_epi32(x, x), x) }
+}
+
+/// Whether 0 ≤ x < len in every lane of `mask` (len ≤ i32::MAX).
+#[inline(always)]
+fn in_range(x: __m256i, len: usize, mask: __m256i) -> bool {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe {
+        let below = _mm256_cmpgt_epi32(_mm256_set1_epi32(len as i32), x);
+        let non_negative = _mm256_cmpgt_epi32(x, _mm256_set1_epi32(-1));
+        let ok = _mm256_and_si256(below, non_negative);
+        // Lanes in the mask but not ok.
+        _mm256_testc_si256(ok, mask) != 0
+    }
+}
+
+#[inline(always)]
+fn load_u32(a: &[u32; PACKET_SIZE]) -> __m256i {
+    // SAFETY: an unaligned load of 8 u32 from an array of 8.
+    unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
+}
+
+/// `a` with `value` in `lanes`.
+#[inline(always)]
+fn blend_u32(mut a: [u32; PACKET_SIZE], value: u32, lanes: u32) -> [u32; PACKET_SIZE] {
+    for (i, x) in a.iter_mut().enumerate() {
+        if lanes & (1 << i) != 0 {
+            *x = value;
+        }
+    }
+    a
 }
 
 impl SurfacePoints {
@@ -122,11 +229,7 @@ impl SurfacePoints {
         let (mul, add, sub) = (_mm256_mul_ps, _mm256_add_ps, _mm256_sub_ps);
         let g = Gathered::new(world, rays, hits);
         let three = |c: &[Column; 3]| [load(&c[0]), load(&c[1]), load(&c[2])];
-        let [a, b, c] = [
-            three(&g.corners[0]),
-            three(&g.corners[1]),
-            three(&g.corners[2]),
-        ];
+        let [a, b, c] = g.corners;
         let (b1, b2) = (load(&g.b1), load(&g.b2));
         // b0 = 1 − b1 − b2, and a·b0 + b·b1 + c·b2 for p and the normal.
         let b0 = sub(sub(_mm256_set1_ps(1.0), b1), b2);
@@ -135,16 +238,7 @@ impl SurfacePoints {
         };
         let p = weigh(a, b, c);
         let ng = face_normal(a, b, c);
-        let ns = shading_normal(
-            weigh,
-            [
-                three(&g.normals[0]),
-                three(&g.normals[1]),
-                three(&g.normals[2]),
-            ],
-            ng,
-            g.interpolated,
-        );
+        let ns = shading_normal(weigh, g.normals, ng, g.interpolated);
         // world::barycentric_error: γ₇·(|a|·|b0| + |b|·|b1| + |c|·|b2|).
         let gamma7 = _mm256_set1_ps(gamma(7));
         let (b0, b1, b2) = (abs(b0), abs(b1), abs(b2));
