@@ -147,18 +147,27 @@ impl<'a> Points<'a> {
         dir: [__m256; 3],
         materials: &'a [SurfaceMaterial],
     ) -> Points<'a> {
-        let mut c = [[0.0f32; PACKET_SIZE]; 14];
+        // One round per material among the lanes: its constants splatted
+        // into those lanes.
+        let mut c = [_mm256_setzero_ps(); 14];
         let mut specular = 0u32;
         let mut lane_materials = [None; PACKET_SIZE];
-        let mut m = surface.lanes;
-        while m != 0 {
-            let i = m.trailing_zeros() as usize;
-            m &= m - 1;
-            let material = &materials[surface.material[i] as usize];
+        let ids = load_u32(&surface.material);
+        let mut todo = surface.lanes;
+        while todo != 0 {
+            let id = surface.material[todo.trailing_zeros() as usize];
+            let same = _mm256_cmpeq_epi32(ids, _mm256_set1_epi32(id as i32));
+            let lanes = todo & _mm256_movemask_ps(_mm256_castsi256_ps(same)) as u32;
+            todo &= !lanes;
+            let material = &materials[id as usize];
             if material.specular {
-                specular |= 1 << i;
+                specular |= lanes;
             }
-            lane_materials[i] = Some(material);
+            let mut m = lanes;
+            while m != 0 {
+                lane_materials[m.trailing_zeros() as usize] = Some(material);
+                m &= m - 1;
+            }
             let values = [
                 material.kd.x,
                 material.kd.y,
@@ -175,11 +184,12 @@ impl<'a> Points<'a> {
                 material.normalisation,
                 material.zero_below,
             ];
-            for (k, x) in values.into_iter().enumerate() {
-                c[k][i] = x;
+            let mask = lane_mask(lanes);
+            for (c, x) in c.iter_mut().zip(values) {
+                *c = _mm256_blendv_ps(*c, _mm256_set1_ps(x), mask);
             }
         }
-        let three = |k: usize| [load(&c[k]), load(&c[k + 1]), load(&c[k + 2])];
+        let three = |k: usize| [c[k], c[k + 1], c[k + 2]];
         let v = axes(|k| neg(dir[k]));
         // facing(ns, v): ns where ns·v ≥ 0, else −ns (NaN: −ns).
         let toward = _mm256_cmp_ps::<_CMP_GE_OQ>(dot(surface.ns, v), _mm256_setzero_ps());
@@ -195,8 +205,8 @@ impl<'a> Points<'a> {
             ks: three(3),
             diffuse: three(6),
             ka: three(9),
-            normalisation: load(&c[12]),
-            zero_below: load(&c[13]),
+            normalisation: c[12],
+            zero_below: c[13],
             specular,
             materials: lane_materials,
             lanes: surface.lanes,
@@ -493,6 +503,13 @@ pub(super) fn load(a: &[f32; PACKET_SIZE]) -> __m256 {
     // SAFETY: an unaligned load of 8 floats from an array of 8; only
     // inlined into the AVX2 functions above.
     unsafe { _mm256_loadu_ps(a.as_ptr()) }
+}
+
+#[inline(always)]
+pub(super) fn load_u32(a: &[u32; PACKET_SIZE]) -> __m256i {
+    // SAFETY: an unaligned load of 8 u32 from an array of 8; only inlined
+    // into the AVX2 functions above.
+    unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
 }
 
 #[inline(always)]

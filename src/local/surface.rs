@@ -14,7 +14,7 @@
 
 use std::arch::x86_64::*;
 
-use super::packet::{abs, axes, dot, lane_mask, load};
+use super::packet::{abs, axes, dot, lane_mask, load, load_u32};
 use crate::bvh::PACKET_SIZE;
 use crate::geometry::TriangleMesh;
 use crate::intersect::{Hit, Ray};
@@ -199,12 +199,6 @@ fn in_range(x: __m256i, len: usize, mask: __m256i) -> bool {
         // Lanes in the mask but not ok.
         _mm256_testc_si256(ok, mask) != 0
     }
-}
-
-#[inline(always)]
-fn load_u32(a: &[u32; PACKET_SIZE]) -> __m256i {
-    // SAFETY: an unaligned load of 8 u32 from an array of 8.
-    unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
 }
 
 /// `a` with `value` in `lanes`.
