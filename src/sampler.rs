@@ -40,13 +40,15 @@ impl SamplerKind {
 
 /// The random numbers of one sample of one pixel.
 #[derive(Clone, Debug)]
-pub struct Sampler {
-    rng: Rng,
-    sobol: Option<SobolState>,
+pub enum Sampler {
+    /// The counter-based stream of (seed, pixel, sample).
+    Independent(Rng),
+    Sobol(SobolState),
 }
 
+/// Where a sample is in a pixel's padded Sobol sequence.
 #[derive(Clone, Debug)]
-struct SobolState {
+pub struct SobolState {
     /// The pixel's key (from the seed and the pixel index).
     key: u64,
     /// The sample index, bit-reversed: what the index shuffle starts from.
@@ -57,24 +59,22 @@ struct SobolState {
 impl Sampler {
     /// Sample `sample` of pixel `pixel` (row-major index) under `seed`.
     pub fn new(kind: SamplerKind, seed: u64, pixel: u64, sample: u64) -> Sampler {
-        let rng = Rng::new(seed, pixel, sample);
-        let sobol = match kind {
-            SamplerKind::Independent => None,
-            SamplerKind::Sobol => Some(SobolState {
+        match kind {
+            SamplerKind::Independent => Sampler::Independent(Rng::new(seed, pixel, sample)),
+            SamplerKind::Sobol => Sampler::Sobol(SobolState {
                 key: mix64(mix64(seed ^ 0x0005_0b01) ^ pixel),
                 reversed_index: (sample as u32).reverse_bits(),
                 dimension: 0,
             }),
-        };
-        Sampler { rng, sobol }
+        }
     }
 
     /// One number, uniform in [0, 1).
     #[inline]
     pub fn next_1d(&mut self) -> f32 {
-        match &mut self.sobol {
-            None => self.rng.next_f32(),
-            Some(s) => {
+        match self {
+            Sampler::Independent(rng) => rng.next_f32(),
+            Sampler::Sobol(s) => {
                 let seed = s.next_dimension_seed();
                 let index = s.shuffled_index(seed);
                 to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32))
@@ -85,9 +85,9 @@ impl Sampler {
     /// Two numbers, uniform in [0, 1)^2 (stratified together under Sobol).
     #[inline]
     pub fn next_2d(&mut self) -> (f32, f32) {
-        match &mut self.sobol {
-            None => self.rng.next_2d(),
-            Some(s) => {
+        match self {
+            Sampler::Independent(rng) => rng.next_2d(),
+            Sampler::Sobol(s) => {
                 let seed = s.next_dimension_seed();
                 let index = s.shuffled_index(seed);
                 let more = mix64(seed);
