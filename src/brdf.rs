@@ -71,9 +71,8 @@ pub struct SurfaceMaterial {
     diffuse_pdf_scale: f32,
     specular_pdf_scale: f32,
     inverse_exponent: f32,
-    /// Le > 0 (`Material::is_emissive`), and kd = ks = 0 (reflects nothing).
+    /// Le > 0 (`Material::is_emissive`).
     emissive: bool,
-    black: bool,
 }
 
 impl SurfaceMaterial {
@@ -93,13 +92,7 @@ impl SurfaceMaterial {
             specular_pdf_scale: p_spec * (alpha + 1.0) * (0.5 * FRAC_1_PI),
             inverse_exponent: 1.0 / (alpha + 1.0),
             emissive: material.is_emissive(),
-            black: kd == Rgb::ZERO && ks == Rgb::ZERO,
         }
-    }
-
-    /// The scene's material.
-    pub fn material(&self) -> &Material {
-        &self.material
     }
 
     /// Le > 0: the object is an area light.
@@ -108,10 +101,13 @@ impl SurfaceMaterial {
         self.emissive
     }
 
-    /// kd = ks = 0: nothing is reflected.
+    /// kd = ks = 0 (or channel means that round to 0): nothing is
+    /// reflected, and there is no lobe to sample (`specular_lobe_probability`
+    /// is `None`). The `_above` functions and `eval_toward`/`sample_toward`
+    /// are for the other materials.
     #[inline]
     pub fn is_black(&self) -> bool {
-        self.black
+        self.lobe.is_none()
     }
 
     /// max(c, 0)^α (`cos_pow`), skipping `powf` where the result is 0.
@@ -622,9 +618,11 @@ mod tests {
         }
     }
 
-    /// The sample weight f·cos θ/pdf that the path tracer uses is an unbiased
-    /// estimate of the directional albedo ∫ f cos θ dω (computed here by
-    /// quadrature): eval, pdf and sampling agree. Its standard error comes
+    /// The sample weight f·cos θ/pdf that the path tracer uses
+    /// (`sample_toward`, checked against `phong_brdf`, `phong_pdf` and
+    /// `eval_toward` bit for bit on every sample) is an unbiased estimate of
+    /// the directional albedo ∫ f cos θ dω (computed here by quadrature):
+    /// eval, pdf and sampling agree. Its standard error comes
     /// from the weights' own variance (4σ). For a diffuse material the
     /// weight is exactly kd.
     #[test]
@@ -645,9 +643,24 @@ mod tests {
             let count = 200_000;
             let (mut sum, mut sum2) = (0.0f64, 0.0f64);
             for _ in 0..count {
-                if let Some(l) =
-                    sample_phong(&m, n, v, rng.next_f32(), rng.next_f32(), rng.next_f32())
-                {
+                let (u0, u1, u2) = (rng.next_f32(), rng.next_f32(), rng.next_f32());
+                let sampled = sample_phong(&m, n, v, u0, u1, u2);
+                // The path tracer's entry points are these functions bit
+                // for bit: the same direction, pdf and weight, and toward
+                // it the same f, cos θ and pdf.
+                let toward = sample_toward(&m, n, v, u0, u1, u2);
+                assert_eq!(toward.map(|s| s.l), sampled, "sample_toward's direction");
+                if let Some(s) = toward {
+                    let (f, pdf) = (phong_brdf(&m, n, s.l, v), phong_pdf(&m, n, v, s.l));
+                    assert_eq!(s.pdf.to_bits(), pdf.to_bits(), "sample_toward's pdf");
+                    assert_eq!(s.weight, f * (s.l.dot(n) / pdf), "sample_toward's weight");
+                    let (ef, cos, epdf) = eval_toward(&m, n, v, s.l).expect("f·cos θ > 0");
+                    assert_eq!(
+                        (ef, cos.to_bits(), epdf.to_bits()),
+                        (f, s.l.dot(n).to_bits(), pdf.to_bits())
+                    );
+                }
+                if let Some(l) = sampled {
                     let w = (phong_brdf(&m, n, l, v).x * l.dot(n) / phong_pdf(&m, n, v, l)) as f64;
                     if ks == 0.0 {
                         assert!((w - kd as f64).abs() < 1e-5, "diffuse weight {w}");

@@ -408,7 +408,6 @@ pub fn compare(
     Ok(report)
 }
 
-/// Writes a text file whole or not at all (temporary name, then rename).
 fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
