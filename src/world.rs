@@ -346,6 +346,13 @@ impl World {
         self.meshes.iter().map(|m| m.indices.len()).sum()
     }
 
+    /// The unit geometric normal of primitive `prim`, a triangle
+    /// ([`face_normal`], computed at build).
+    #[inline]
+    pub(crate) fn face_normal_of(&self, prim: u32) -> Vec3 {
+        self.face_normals[prim as usize]
+    }
+
     /// The hit's position, normals and material.
     #[inline]
     pub fn surface_point(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
@@ -359,7 +366,7 @@ impl World {
                 // The point from its barycentrics, not o + t·d: exact on the
                 // triangle's plane up to rounding (Wächter and Binder 2019).
                 let p = a * b0 + b * b1 + c * b2;
-                let ng = self.face_normals[hit.prim as usize];
+                let ng = self.face_normal_of(hit.prim);
                 let ns = match &m.normals {
                     Some(normals) => {
                         let [i, j, k] = m.indices[tri as usize];
@@ -438,7 +445,7 @@ impl World {
 /// The unit geometric normal of the triangle (a, b, c), (b − a) × (c − a)
 /// normalised in f64: its squared length underflows f32 for triangles with
 /// edges below ~1e-10 (2⁻³⁵).
-pub fn face_normal([a, b, c]: [Vec3; 3]) -> Vec3 {
+pub(crate) fn face_normal([a, b, c]: [Vec3; 3]) -> Vec3 {
     (b - a).cross(c - a).as_dvec3().normalize().as_vec3()
 }
 

@@ -4,12 +4,12 @@
 //! rounding error (MODEL.md, "Shading across a triangle").
 //!
 //! Each lane must be `World::surface_point` bit for bit, so every formula
-//! here is that function's (and `world::face_normal`'s and
-//! `world::barycentric_error`'s), the same `f32` (and, for the face normal,
-//! `f64`) operations in the same order, no fused multiply-adds; `tests`
+//! here is that function's (and `world::barycentric_error`'s), the same
+//! `f32` operations in the same order, no fused multiply-adds; `tests`
 //! checks it on every hit of a real scene. What the packet saves is the
-//! per-hit arithmetic: one instruction stream for 8 hits. Only the corners and
-//! vertex normals are gathered lane by lane. A sphere or a disk (rare in a
+//! per-hit arithmetic: one instruction stream for 8 hits. The corners and
+//! vertex normals are gathered lane by lane, and the face normals read from
+//! the world's table, as the scalar function reads them. A sphere or a disk (rare in a
 //! packet, and whose point depends on t) takes the scalar function.
 
 use std::arch::x86_64::*;
@@ -48,6 +48,8 @@ struct Gathered {
     corners: [[__m256; 3]; 3],
     /// The corners' vertex normals, likewise (lanes in `interpolated`).
     normals: [[__m256; 3]; 3],
+    /// The triangles' unit face normals (`World::face_normal_of`).
+    ng: [Column; 3],
     b1: Column,
     b2: Column,
     /// `p`, `ng`, `ns` and `p_error` of the lanes that are not triangles.
@@ -77,6 +79,7 @@ impl Gathered {
         let mut g = Gathered {
             corners: [[zero; 3]; 3],
             normals: [[zero; 3]; 3],
+            ng: [[0.0; PACKET_SIZE]; 3],
             b1: [0.0; PACKET_SIZE],
             b2: [0.0; PACKET_SIZE],
             others: [[[0.0; PACKET_SIZE]; 3]; 4],
@@ -94,6 +97,7 @@ impl Gathered {
                 g.triangles |= 1 << i;
                 (mesh_of[i], tri_of[i]) = (mesh, tri);
                 (g.b1[i], g.b2[i]) = (hit.b1, hit.b2);
+                set(&mut g.ng, i, world.face_normal_of(hit.prim));
             }
         }
         let mesh_ids = load_u32(&mesh_of);
@@ -231,7 +235,7 @@ impl SurfacePoints {
             axes(|k| add(add(mul(a[k], b0), mul(b[k], b1)), mul(c[k], b2)))
         };
         let p = weigh(a, b, c);
-        let ng = face_normal(a, b, c);
+        let ng = three(&g.ng);
         let ns = shading_normal(weigh, g.normals, ng, g.interpolated);
         // world::barycentric_error: γ₇·(|a|·|b0| + |b|·|b1| + |c|·|b2|).
         let gamma7 = _mm256_set1_ps(gamma(7));
@@ -258,36 +262,6 @@ impl SurfacePoints {
             lanes: g.lanes,
         }
     }
-}
-
-/// `world::face_normal` of triangles (a, b, c), lane by lane: the f32 cross
-/// product (b − a) × (c − a), normalised in f64 (`DVec3::normalize`: times
-/// 1/|n|) and rounded back to f32.
-#[target_feature(enable = "avx2")]
-fn face_normal(a: [__m256; 3], b: [__m256; 3], c: [__m256; 3]) -> [__m256; 3] {
-    let (mul, sub) = (_mm256_mul_ps, _mm256_sub_ps);
-    let e1 = axes(|k| sub(b[k], a[k]));
-    let e2 = axes(|k| sub(c[k], a[k]));
-    // glam's cross: (y·z' − y'·z, z·x' − z'·x, x·y' − x'·y).
-    let cross = axes(|k| {
-        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
-        sub(mul(e1[i], e2[j]), mul(e2[i], e1[j]))
-    });
-    let lo = normalise_f64(axes(|k| _mm256_cvtps_pd(_mm256_castps256_ps128(cross[k]))));
-    let hi = normalise_f64(axes(|k| {
-        _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(cross[k]))
-    }));
-    axes(|k| _mm256_set_m128(hi[k], lo[k]))
-}
-
-/// `DVec3::normalize` (n times 1/|n|, |n| = sqrt((x·x + y·y) + z·z)) of 4
-/// lanes, rounded to f32 (`as_vec3`).
-#[target_feature(enable = "avx2")]
-fn normalise_f64(n: [__m256d; 3]) -> [__m128; 3] {
-    let (mul, add) = (_mm256_mul_pd, _mm256_add_pd);
-    let length = _mm256_sqrt_pd(add(add(mul(n[0], n[0]), mul(n[1], n[1])), mul(n[2], n[2])));
-    let recip = _mm256_div_pd(_mm256_set1_pd(1.0), length);
-    axes(|k| _mm256_cvtpd_ps(mul(n[k], recip)))
 }
 
 /// `World::surface_point`'s shading normal: the vertex normals weighed by
