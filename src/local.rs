@@ -163,19 +163,22 @@ pub fn shade_point(
             radiance += term;
         }
     }
-    add_area_lights(
-        world,
-        m,
-        p,
-        p_error,
-        ng,
-        side,
-        n,
-        v,
-        sampler,
-        rays,
-        &mut radiance,
-    );
+    // The area lights, one at a time in order: Le·cos θ_light/d² per unit
+    // area, estimated with `light_samples` uniformly placed points.
+    let samples = world.settings.light_samples.max(1);
+    for light in &world.area_lights {
+        for _ in 0..samples {
+            let Some((term, s)) = area_light_term(classic, samples, light, m, p, n, v, sampler)
+            else {
+                continue;
+            };
+            if !world.settings.shadows
+                || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
+            {
+                radiance += term;
+            }
+        }
+    }
     radiance
 }
 
@@ -196,45 +199,15 @@ fn delta_light_term(
     (term != Rgb::ZERO && term.is_finite()).then_some((term, ls))
 }
 
-/// Adds the area lights' terms at `p` to `radiance` (arguments as
-/// [`shade_point`]'s, `n` already on the side of `v`), one at a time in
-/// order: Le·cos θ_light/d² per unit area, estimated with `light_samples`
-/// uniformly placed points: E = Le·cos θ_light/(d²·pdf_A).
+/// One of an area light's `samples` terms at `p` (`n` on the side of `v`),
+/// drawing its point from `sampler`, before its shadow ray: with the point
+/// sampled on the light; `None` where the term is zero or not finite.
+/// E = Le·cos θ_light/(d²·pdf_A·samples).
 #[allow(clippy::too_many_arguments)]
-fn add_area_lights(
-    world: &World,
-    m: &SurfaceMaterial,
-    p: Vec3,
-    p_error: Vec3,
-    ng: Vec3,
-    side: SpawnSide,
-    n: Vec3,
-    v: Vec3,
-    sampler: &mut Sampler,
-    rays: &mut u64,
-    radiance: &mut Rgb,
-) {
-    let samples = world.settings.light_samples.max(1);
-    for light in &world.area_lights {
-        for _ in 0..samples {
-            let Some((term, s)) = area_light_term(world, light, m, p, n, v, sampler) else {
-                continue;
-            };
-            if !world.settings.shadows
-                || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
-            {
-                *radiance += term;
-            }
-        }
-    }
-}
-
-/// One of an area light's `light_samples` terms at `p` (`n` on the side of
-/// `v`), drawing its point from `sampler`, before its shadow ray: with the
-/// point sampled on the light; `None` where the term is zero or not finite.
 #[inline]
 fn area_light_term(
-    world: &World,
+    classic: bool,
+    samples: u32,
     light: &AreaLight,
     m: &SurfaceMaterial,
     p: Vec3,
@@ -242,8 +215,6 @@ fn area_light_term(
     v: Vec3,
     sampler: &mut Sampler,
 ) -> Option<(Rgb, AreaSample)> {
-    let classic = world.model == Model::Classic;
-    let samples = world.settings.light_samples.max(1);
     let u0 = sampler.next_1d();
     let (u1, u2) = sampler.next_2d();
     let lp = light.sample_from(p, u0, u1, u2)?;
@@ -255,9 +226,9 @@ fn area_light_term(
 
 /// [`local_radiance`] for the camera rays of up to [`PACKET_SIZE`] pixels,
 /// bit for bit (`out[i]` for `rays[i]`, drawing from `samplers[i]`). The
-/// camera rays are traced as a packet, and, under `phong` (and `none`)
-/// shading, so are the shadow rays of each point, spot and directional light
-/// and of each area-light sample (`Bvh::closest_hits`, `Bvh::occluded_each`;
+/// camera rays are traced as a packet, and, under `phong` shading, so are
+/// the shadow rays of each point, spot and directional light and of each
+/// area-light sample (`Bvh::closest_hits`, `Bvh::occluded_each`;
 /// each pixel draws its area-light samples from its own sampler); a pixel's
 /// terms are added in the same order as one ray at a time. With AVX2, `phong`
 /// shading computes the surface points and the point, spot and directional
@@ -346,6 +317,9 @@ fn shade_hits(
             radiance[i] = m.ka * world.ambient;
         }
     }
+    if shading == Shading::None {
+        return; // the unlit colour: no lights, no shadow rays
+    }
 
     let classic = world.model == Model::Classic;
     let shadows = world.settings.shadows;
@@ -391,15 +365,23 @@ fn add_area_light_samples(
     radiance: &mut [Rgb; PACKET_SIZE],
 ) {
     let shadows = world.settings.shadows;
+    let classic = world.model == Model::Classic;
     let samples = world.settings.light_samples.max(1);
     for light in &world.area_lights {
         for _ in 0..samples {
             let mut batch = ShadowBatch::new();
             for (i, point) in points.iter().enumerate() {
                 let Some(s) = point else { continue };
-                let Some((term, q)) =
-                    area_light_term(world, light, s.m, s.p, s.n, s.v, &mut samplers[i])
-                else {
+                let Some((term, q)) = area_light_term(
+                    classic,
+                    samples,
+                    light,
+                    s.m,
+                    s.p,
+                    s.n,
+                    s.v,
+                    &mut samplers[i],
+                ) else {
                     continue;
                 };
                 if !shadows {
@@ -444,16 +426,25 @@ impl ShadowBatch {
     }
 
     fn add_unblocked(&self, world: &World, radiance: &mut [Rgb; PACKET_SIZE]) {
-        if self.len == 0 {
-            return;
-        }
-        let mut blocked = [false; PACKET_SIZE];
-        let n = self.len;
-        world.bvh.occluded_each(&self.rays[..n], &mut blocked[..n]);
-        for (&(pixel, term), blocked) in self.terms[..n].iter().zip(blocked) {
-            if !blocked {
+        let unblocked = unblocked_rays(world, &self.rays[..self.len]);
+        for (j, &(pixel, term)) in self.terms[..self.len].iter().enumerate() {
+            if unblocked & (1 << j) != 0 {
                 radiance[pixel] += term;
             }
         }
     }
+}
+
+/// The shadow rays among `rays` (at most [`PACKET_SIZE`]) that nothing
+/// blocks, bit j for `rays[j]`, traced as one packet.
+fn unblocked_rays(world: &World, rays: &[Ray]) -> u32 {
+    if rays.is_empty() {
+        return 0;
+    }
+    let mut blocked = [false; PACKET_SIZE];
+    world.bvh.occluded_each(rays, &mut blocked[..rays.len()]);
+    blocked[..rays.len()]
+        .iter()
+        .enumerate()
+        .fold(0, |m, (j, &b)| if b { m } else { m | 1 << j })
 }

@@ -212,9 +212,10 @@ impl CameraPacket {
 
 /// Bytes per pixel a render may hold at its peak: the mean and variance images
 /// (2 × 12 bytes) and an output buffer (≤ 12: EXR's f32 RGB) make 36; the
-/// limit keeps 24 more for what the caller holds beside them (`compare` keeps
-/// several renders). The scene limits (`check_render`: at most 2^28 pixels)
-/// keep this under 16 GB.
+/// limit keeps 24 more as slack. It is the check for one render: `compare`,
+/// which holds four renders and two more images at once (about 120 bytes a
+/// pixel), is not covered by it. The scene limits (`check_render`: at most
+/// 2^28 pixels) keep this under 16 GB.
 pub const PEAK_BYTES_PER_PIXEL: u64 = 60;
 
 /// The machine's memory (MemTotal of /proc/meminfo), if known.

@@ -1,6 +1,11 @@
-//! The local model's point, spot and directional lights for 8 shading points
-//! at once (AVX2), one point a lane: `lights::sample_light` then
-//! `brdf::reflected`, as `local::delta_light_term` does one point at a time.
+//! The local model under `phong` shading for 8 camera-ray hits at once
+//! (AVX2), one hit a lane (`phong_radiance`): the surface points
+//! (`surface`), Le and the ambient term, then each point, spot and
+//! directional light's term (`lights::sample_light` then `brdf::reflected`,
+//! as `local::delta_light_term` does one point at a time) and its shadow ray
+//! (`world::shadow_ray`, `spawn_origin`'s ulp steps included) in the lanes,
+//! the shadow rays traced as a packet; the area lights go one lane at a time
+//! (`local::add_area_light_samples`).
 //!
 //! Every lane does the scalar code's `f32` operations in the scalar code's
 //! order (no fused multiply-adds; glam's `dot` is `(x·x' + y·y') + z·z'`, its
@@ -13,7 +18,7 @@
 use std::arch::x86_64::*;
 
 use super::surface::SurfacePoints;
-use super::{ShadingPoint, add_area_light_samples};
+use super::{ShadingPoint, add_area_light_samples, unblocked_rays};
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
 use crate::intersect::{Hit, Ray};
@@ -393,15 +398,11 @@ impl Terms {
             let i = order[j];
             Ray::new(vector(&origin, i), vector(&dir, i), tmax[i])
         });
-        let mut blocked = [false; PACKET_SIZE];
-        world.bvh.occluded_each(&rays[..len], &mut blocked[..len]);
-        let mut seen = 0;
-        for (&i, blocked) in order[..len].iter().zip(blocked) {
-            if !blocked {
-                seen |= 1 << i;
-            }
-        }
-        seen
+        let unblocked = unblocked_rays(world, &rays[..len]);
+        order[..len]
+            .iter()
+            .enumerate()
+            .fold(0, |seen, (j, &i)| seen | ((unblocked >> j) & 1) << i)
     }
 }
 
