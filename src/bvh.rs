@@ -289,13 +289,18 @@ impl Bvh {
     /// a NaN or infinite origin or direction, a zero direction, or `tmax ≤ 0`).
     /// Between hits at exactly the same `t` the one found first wins.
     pub fn closest_hit(&self, ray: &Ray) -> Option<Hit> {
-        let (slot, t, b1, b2) = self.traverse::<false>(ray)?;
-        Some(Hit {
+        self.traverse::<false>(ray).map(|h| self.slot_hit(h))
+    }
+
+    /// A traversal's `(slot, t, b1, b2)` as the caller's [`Hit`].
+    #[inline(always)]
+    fn slot_hit(&self, (slot, t, b1, b2): (u32, f32, f32, f32)) -> Hit {
+        Hit {
             t,
             prim: self.cwbvh.primitive_indices[slot as usize],
             b1,
             b2,
-        })
+        }
     }
 
     /// Whether anything is hit with `0 < t < ray.tmax` (`tmax` excluded: a
@@ -787,10 +792,10 @@ mod scalar {
     use super::{CwBvhNode, PreparedRay, SLAB_SLACK};
 
     pub(super) struct NodeRay {
-        o: [f32; 3],
-        inv: [f32; 3],
+        pub(super) o: [f32; 3],
+        pub(super) inv: [f32; 3],
         /// `SLAB_SLACK · D · |inv_d|`, 0 for infinite components.
-        err: [f32; 3],
+        pub(super) err: [f32; 3],
         neg: [bool; 3],
     }
 
@@ -1165,13 +1170,8 @@ mod tests {
         if bvh.cwbvh.nodes.is_empty() {
             return None;
         }
-        let (slot, t, b1, b2) = bvh.traverse_stack::<false, false>(ray, &r)?;
-        Some(Hit {
-            t,
-            prim: bvh.cwbvh.primitive_indices[slot as usize],
-            b1,
-            b2,
-        })
+        bvh.traverse_stack::<false, false>(ray, &r)
+            .map(|h| bvh.slot_hit(h))
     }
 
     fn occluded_sse(bvh: &Bvh, ray: &Ray) -> bool {
@@ -1182,7 +1182,7 @@ mod tests {
 
     /// Closest hit and occlusion agree with the brute force, with both node
     /// tests (SSE2 and, where the CPU has it, AVX2).
-    fn check(bvh: &Bvh, prims: &[Primitive], ray: &Ray) -> Result<(), String> {
+    pub(super) fn check(bvh: &Bvh, prims: &[Primitive], ray: &Ray) -> Result<(), String> {
         check_one(bvh.closest_hit(ray), bvh.occluded(ray), prims, ray)?;
         check_one(
             closest_hit_sse(bvh, ray),
@@ -1753,7 +1753,7 @@ mod tests {
         }
     }
 
-    fn assets() -> std::path::PathBuf {
+    pub(super) fn assets() -> std::path::PathBuf {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
         [
             root.join("../shared/assets"),

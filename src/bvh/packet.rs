@@ -13,12 +13,16 @@
 //!
 //! The rays of a packet must share their octant, which fixes each axis's near
 //! and far planes and the children's near-to-far order; [`Bvh::closest_hits`]
-//! groups each chunk of 8 rays by octant and traces a ray that is alone in
-//! its octant on its own. Per ray, each slab test is the single-ray AVX2
-//! test's arithmetic, operation for operation (same fused multiply-adds, same
-//! NaN rule, same conservative slack), so a ray finds a box hit exactly when
-//! its own traversal would at the same `tmax`; the leaves are tested per ray
-//! with the same block test (`Bvh::intersect_primitives`). The hits are the
+//! and [`Bvh::occluded_each`] group each chunk of 8 rays by octant and trace a
+//! ray that is alone in its octant on its own. Per ray, each slab test is the
+//! single-ray AVX2 test's arithmetic, operation for operation (same fused
+//! multiply-adds, same NaN rule, same conservative slack), so a ray finds a
+//! box hit exactly when its own traversal would at the same `tmax`. In a
+//! leaf, where the tree holds only triangles and the rays permute the axes
+//! alike (`PacketTriangleRays`), each triangle is tested against the rays that
+//! hit the leaf at once, one ray a lane (`triangle_against_packet`, the
+//! watertight test's arithmetic per lane); otherwise ray by ray with the
+//! single-ray block test (`Bvh::intersect_primitives`). The hits are the
 //! single-ray hits: the nearest `t` with `0 < t < tmax`, with the same `t`,
 //! barycentrics and primitive — except between two primitives hit at exactly
 //! the same `t`, where "the first found wins" may pick the other one because
@@ -50,12 +54,7 @@ impl Bvh {
         for (rays, out) in rays.chunks(PACKET_SIZE).zip(out.chunks_mut(PACKET_SIZE)) {
             let hits = self.trace_chunk::<false>(rays);
             for (o, h) in out.iter_mut().zip(hits) {
-                *o = h.map(|(slot, t, b1, b2)| Hit {
-                    t,
-                    prim: self.cwbvh.primitive_indices[slot as usize],
-                    b1,
-                    b2,
-                });
+                *o = h.map(|h| self.slot_hit(h));
             }
         }
     }
@@ -149,9 +148,10 @@ impl Bvh {
         out: &mut [SlotHit; PACKET_SIZE],
     ) {
         use super::avx2::planes;
-        use super::scalar::distance_bound;
+        use super::scalar;
+        use super::sse::NodeRay;
         use super::sse::origin_and_step;
-        use super::{SLAB_SLACK, sse::Q_OFFSETS, triangles::TriRay};
+        use super::triangles::TriRay;
         use std::arch::x86_64::*;
 
         let nodes = &self.cwbvh.nodes[..];
@@ -170,23 +170,16 @@ impl Bvh {
             let i = bits.trailing_zeros() as usize;
             bits &= bits - 1;
             let r = prep(i);
-            let (ro, ri) = (r.origin.to_array(), r.inv_dir.to_array());
-            let d = distance_bound(&nodes[0], ro);
+            let ray = scalar::NodeRay::new(r, &nodes[0]);
             for k in 0..3 {
-                o[k][i] = ro[k];
-                inv[k][i] = ri[k];
-                let abs = ri[k].abs();
-                err[k][i] = if abs < f32::INFINITY {
-                    d * (abs * SLAB_SLACK)
-                } else {
-                    0.0
-                };
+                o[k][i] = ray.o[k];
+                inv[k][i] = ray.inv[k];
+                err[k][i] = ray.err[k];
             }
             tmax[i] = r.tmax;
         }
-        let neg = lead.inv_dir.to_array().map(|i| i.is_sign_negative());
-        let near: [usize; 3] = [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 8 } else { 0 });
-        let far: [usize; 3] = [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 0 } else { 8 });
+        // The octant's near and far planes, as the single-ray test reads them.
+        let NodeRay { near, far, .. } = NodeRay::new(lead, &nodes[0]);
         // Children in near-to-far order: priority `slot ^ oct`, highest first.
         let oct = lead.oct_inv4 & 7;
         // The rays' triangle-test constants, one lane a ray, where all of them
@@ -278,11 +271,14 @@ impl Bvh {
                         let prims = ((meta[slot] >> 5) as u32) << (meta[slot] & 31);
                         leaf_rays |= hit;
                         leaf_hits[slot] = hit;
-                        let mut h = hit;
-                        while h != 0 {
-                            let i = h.trailing_zeros() as usize;
-                            h &= h - 1;
-                            prim_bits[i] |= prims;
+                        // Each ray's primitives, for the ray-by-ray test.
+                        if shared_axes.is_none() {
+                            let mut h = hit;
+                            while h != 0 {
+                                let i = h.trailing_zeros() as usize;
+                                h &= h - 1;
+                                prim_bits[i] |= prims;
+                            }
                         }
                     }
                 }
@@ -294,7 +290,6 @@ impl Bvh {
                 if leaf_rays != 0
                     && let Some(tri) = &shared_axes
                 {
-                    let mut changed = false;
                     for slot in 0..PACKET_SIZE {
                         let hit = leaf_hits[slot];
                         if hit == 0 {
@@ -310,7 +305,6 @@ impl Bvh {
                                 p, tri, rays_left, prep, &mut tmax, tmax_v, out,
                             );
                             if found != 0 {
-                                changed = true;
                                 if ANY {
                                     alive &= !found;
                                 } else {
@@ -319,7 +313,8 @@ impl Bvh {
                             }
                         }
                     }
-                    if ANY && changed && alive == 0 {
+                    // (`alive` is never empty when a node is entered.)
+                    if ANY && alive == 0 {
                         return;
                     }
                 } else if leaf_rays != 0 {
@@ -576,7 +571,7 @@ struct Planes([[f32; PACKET_SIZE]; 6]);
 
 #[cfg(test)]
 mod tests {
-    use super::super::tests::{random_ray, random_scene};
+    use super::super::tests::{assets, check, random_ray, random_scene};
     use super::*;
     use crate::intersect::Primitive;
     use crate::intersect::tests::Rng;
@@ -667,8 +662,7 @@ mod tests {
     /// hit for hit (there are no exact ties on a closed mesh).
     #[test]
     fn bunny_camera_and_shadow_packets_match_single_rays() {
-        let assets = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/assets");
-        let prims = crate::ray_sets::load_triangles(&assets.join("bunny.obj")).unwrap();
+        let prims = crate::ray_sets::load_triangles(&assets().join("bunny.obj")).unwrap();
         let bvh = Bvh::build(&prims);
         let sets = crate::ray_sets::ray_sets(&prims, &bvh, 96);
         for rays in [&sets.camera, &sets.shadow, &sets.diffuse] {
@@ -687,8 +681,8 @@ mod tests {
         }
     }
 
-    /// Without AVX2 (or on another CPU) the packets are single rays, with
-    /// the same answers.
+    /// Without AVX2 (or on another CPU) the packets are single rays: the
+    /// same answers as one ray at a time, which are brute force's.
     #[test]
     fn packets_without_avx2_are_single_rays() {
         let mut rng = Rng(5);
@@ -697,5 +691,8 @@ mod tests {
         bvh.set_avx2(false);
         let rays = coherent_rays(&mut rng, DVec3::new(3.0, 0.5, 0.2), DVec3::ZERO, 0.3, 37);
         check_packets(&bvh, &rays).unwrap();
+        for ray in &rays {
+            check(&bvh, &prims, ray).unwrap();
+        }
     }
 }
