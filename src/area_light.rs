@@ -112,17 +112,14 @@ impl AreaLight {
         corners: Vec<[Vec3; 3]>,
     ) -> Option<AreaLight> {
         let mut total = 0.0f32;
-        let cdf: Vec<f32> = corners
+        let (cdf, normals): (Vec<f32>, Vec<Vec3>) = corners
             .iter()
             .map(|[a, b, c]| {
-                total += 0.5 * (*b - *a).cross(*c - *a).length();
-                total
+                let n = (*b - *a).cross(*c - *a);
+                total += 0.5 * n.length();
+                (total, n.normalize())
             })
-            .collect();
-        let normals = corners
-            .iter()
-            .map(|[a, b, c]| (*b - *a).cross(*c - *a).normalize())
-            .collect();
+            .unzip();
         (total > 0.0 && total.is_finite()).then(|| {
             AreaLight::new(
                 name,

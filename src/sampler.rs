@@ -107,7 +107,8 @@ impl SobolState {
     /// done once per sample.
     #[inline]
     fn shuffled_index(&self, seed: u64) -> u32 {
-        laine_karras_permutation(self.reversed_index, seed as u32).reverse_bits()
+        // The same steps as the first dimension's, on the reversed index.
+        scrambled_van_der_corput(self.reversed_index, seed as u32)
     }
 
     #[inline]

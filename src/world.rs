@@ -610,9 +610,6 @@ impl World {
         rays: &mut u64,
     ) -> bool {
         *rays += 1;
-        match mutual_ray(p, p_error, ng, side, q, q_error, nq) {
-            Some(ray) => !self.bvh.occluded(&ray),
-            None => false,
-        }
+        mutual_ray(p, p_error, ng, side, q, q_error, nq).is_some_and(|ray| !self.bvh.occluded(&ray))
     }
 }
