@@ -8,8 +8,11 @@
 #   Mitsuba uses every core, and this machine has 2)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scene=${1:-scenes/cornell.toml}
-shift $(( $# > 0 ? 1 : 0 )) || true
+scene=scenes/cornell.toml
+if [ $# -gt 0 ] && [ "${1#--}" = "$1" ]; then
+    scene=$1
+    shift
+fi
 source tests/mitsuba/setup.sh
 cargo build --release --quiet --bin illum --example scene_rays
 ./target/release/examples/scene_rays "$scene" --threads 2 "$@"

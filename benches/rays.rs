@@ -7,7 +7,8 @@
 //! traversal over the same CWBVH (the baseline).
 //!
 //! Run: `cargo bench --bench rays`; criterion's "thrpt" is rays per second.
-//! Threads: `ray_sets::trace_all` (no rayon, so the thread count is exact).
+//! Threads: `ray_sets::trace_all` and, for the packets, `trace_blocks` (no
+//! rayon, so the thread count is exact).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use illum::bvh::Bvh;

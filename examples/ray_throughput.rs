@@ -12,13 +12,16 @@
 //! test, obvhs's `ray_traverse` / `ray_traverse_miss` with our watertight
 //! triangle test as its closure. The four are interleaved run by run, so a
 //! change in the machine's load hits all alike; each figure is the median of
-//! `--reps` runs. Threads: `std::thread::scope`, blocks of 1024 rays from an
-//! atomic counter. `cargo bench --bench rays` measures the same with criterion.
+//! `--reps` runs. Threads: `ray_sets::trace_blocks` (`std::thread::scope`,
+//! blocks of `ray_sets::BLOCK` rays from an atomic counter). `cargo bench
+//! --bench rays` measures the same queries with criterion, on 512² camera
+//! rays.
 
 use illum::bvh::Bvh;
 use illum::intersect::Ray;
 use illum::ray_sets::{
-    ObvhsBaseline, closest_hits_packets, load_triangles, occluded_packets, ray_sets, trace_blocks,
+    ObvhsBaseline, closest_hits_packets, load_triangles, median, occluded_packets, ray_sets,
+    trace_blocks,
 };
 use std::path::Path;
 use std::time::Instant;
@@ -41,11 +44,6 @@ fn closest(b: &Bvh) -> impl Fn(&Ray) -> usize + Sync + '_ {
 
 fn occluded(b: &Bvh) -> impl Fn(&Ray) -> usize + Sync + '_ {
     move |r| b.occluded(r) as usize
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn main() {

@@ -11,17 +11,12 @@
 
 use glam::Vec3;
 use illum::intersect::Ray;
-use illum::ray_sets::trace_all;
+use illum::ray_sets::{median, trace_all};
 use illum::rng::Rng;
 use illum::scene::load_scene;
 use illum::world::World;
 use std::path::Path;
 use std::time::Instant;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 fn main() {
     let mut args = std::env::args().skip(1);

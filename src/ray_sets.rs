@@ -22,17 +22,20 @@ use glam::{Vec3, Vec3A};
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+/// Rays a thread takes at a time from the shared counter (and the chunk the
+/// packet queries below go through).
+pub const BLOCK: usize = 1024;
+
 /// Runs `f` on every ray on exactly `threads` threads (`std::thread::scope`;
-/// blocks of 1024 rays handed out by an atomic counter) and returns the sum of
+/// blocks of [`BLOCK`] rays handed out by an atomic counter) and returns the sum of
 /// what it returned, so that the work cannot be optimised away.
 pub fn trace_all(rays: &[Ray], threads: usize, f: &(dyn Fn(&Ray) -> usize + Sync)) -> usize {
     trace_blocks(rays, threads, &|block| block.iter().map(f).sum())
 }
 
-/// [`trace_all`] with `f` taking a whole block of up to 1024 consecutive
+/// [`trace_all`] with `f` taking a whole block of up to [`BLOCK`] consecutive
 /// rays (for the packet queries, which take them 8 at a time).
 pub fn trace_blocks(rays: &[Ray], threads: usize, f: &(dyn Fn(&[Ray]) -> usize + Sync)) -> usize {
-    const BLOCK: usize = 1024;
     let next = AtomicUsize::new(0);
     let sum = AtomicUsize::new(0);
     std::thread::scope(|s| {
@@ -53,12 +56,18 @@ pub fn trace_blocks(rays: &[Ray], threads: usize, f: &(dyn Fn(&[Ray]) -> usize +
     sum.load(Ordering::Relaxed)
 }
 
+/// The median of timings (the upper one of an even count).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 /// Closest hits of a block of rays as packets (`Bvh::closest_hits`), summed
 /// as the single-ray benchmarks sum them (bit 0 of each primitive hit).
 pub fn closest_hits_packets(bvh: &Bvh, rays: &[Ray]) -> usize {
-    let mut hits = [None; 1024];
+    let mut hits = [None; BLOCK];
     let mut sum = 0;
-    for chunk in rays.chunks(1024) {
+    for chunk in rays.chunks(BLOCK) {
         let out = &mut hits[..chunk.len()];
         bvh.closest_hits(chunk, out);
         sum += out
@@ -71,9 +80,9 @@ pub fn closest_hits_packets(bvh: &Bvh, rays: &[Ray]) -> usize {
 
 /// Occlusion of a block of rays as packets (`Bvh::occluded_each`), counted.
 pub fn occluded_packets(bvh: &Bvh, rays: &[Ray]) -> usize {
-    let mut blocked = [false; 1024];
+    let mut blocked = [false; BLOCK];
     let mut sum = 0;
-    for chunk in rays.chunks(1024) {
+    for chunk in rays.chunks(BLOCK) {
         let out = &mut blocked[..chunk.len()];
         bvh.occluded_each(chunk, out);
         sum += out.iter().filter(|b| **b).count();
