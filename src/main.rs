@@ -76,12 +76,11 @@ impl ModeArg {
 }
 
 /// max_depth values given on the command line: the scene file's rule
-/// (`check_render`), with `what` naming the flag in the message.
+/// (`scene::file::check_max_depth`), with `what` naming the flag.
 fn check_depths(what: &str, depths: &[i32]) -> Result<(), String> {
-    match depths.iter().find(|&&d| d == 0 || d < -1) {
-        Some(d) => Err(format!("{what} must be -1 (no limit) or ≥ 1, got {d}")),
-        None => Ok(()),
-    }
+    depths.iter().try_for_each(|&d| {
+        illum::scene::file::check_max_depth(d).map_err(|e| format!("{what} {e}"))
+    })
 }
 
 #[derive(Clone, Copy, ValueEnum)]

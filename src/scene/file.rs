@@ -148,6 +148,16 @@ pub fn parse_scene(text: &str, path: &Path) -> Result<Scene, SceneError> {
 /// The largest `rr_depth` (see `check_render`).
 pub const MAX_RR_DEPTH: u32 = 1000;
 
+/// `max_depth` in Mitsuba's convention: −1 (no limit) or at least 1 path
+/// segment. The scene file's and the command line's rule.
+pub fn check_max_depth(d: i32) -> Result<(), String> {
+    if d < -1 || d == 0 {
+        Err(format!("must be -1 (no limit) or ≥ 1, got {d}"))
+    } else {
+        Ok(())
+    }
+}
+
 /// The limits on `[render]` (after the command line's overrides, too):
 /// `Err((field, message))` names the first one broken, `field` being the name
 /// inside `[render]` (`"width"`, …) or `""` for the image size as a whole.
@@ -162,12 +172,7 @@ pub fn check_render(r: &RenderSettings) -> Result<(), (&'static str, String)> {
             return Err((field, "must be ≥ 1, got 0".into()));
         }
     }
-    if r.max_depth < -1 || r.max_depth == 0 {
-        return Err((
-            "max_depth",
-            format!("must be -1 (no limit) or ≥ 1, got {}", r.max_depth),
-        ));
-    }
+    check_max_depth(r.max_depth).map_err(|e| ("max_depth", e))?;
     if r.rr_depth == 0 {
         return Err(("rr_depth", "must be ≥ 1 (as in Mitsuba), got 0".into()));
     }
