@@ -5,20 +5,15 @@ mod common;
 
 use std::path::Path;
 
-/// The inside of a closed box of six rectangles that emit Le = 1 inward and
-/// reflect with kd = ka = 0.5. Every point receives the same radiance from
-/// every direction, so the indirect light is uniform and known:
-/// global = Le/(1 − kd) = 2 (max_depth −1), direct = Le + kd·Le = 1.5, and
-/// direct + ka·Ia = global at Ia* = Le·kd/(1 − kd) = 1.
-fn uniform_indirect_box() -> String {
-    common::uniform_emitting_box(64)
-}
-
+/// In `common::uniform_emitting_box` (Le = 1 inward, kd = ka = 0.5) the
+/// indirect light is uniform and known: global = Le/(1 − kd) = 2 (max_depth
+/// −1), direct = Le + kd·Le = 1.5, and direct + ka·Ia = global at
+/// Ia* = Le·kd/(1 − kd) = 1.
 #[test]
 fn compare_writes_every_file_and_recovers_the_uniform_ambient() {
     let dir = common::temp_dir("compare", "box");
     let scene = dir.join("box.toml");
-    std::fs::write(&scene, uniform_indirect_box()).unwrap();
+    std::fs::write(&scene, common::uniform_emitting_box(64)).unwrap();
     let out = dir.join("out");
     let o = common::illum(&[
         "compare",

@@ -323,6 +323,13 @@ fn camera_ray_packets_and_single_paths_give_the_same_image() {
                 .flat_map(|p| p.to_array().map(f32::to_bits))
                 .collect()
         };
+        // The packets (AVX2) run wherever the CPU has AVX2: else this test
+        // would compare the single-ray path with itself.
+        #[cfg(target_arch = "x86_64")]
+        assert_eq!(
+            w.bvh.uses_avx2(),
+            std::arch::is_x86_feature_detected!("avx2")
+        );
         let packets = render(&w, Mode::Global, &|| {});
         let single = illum::render::render_with(&w, illum::path::path_radiance, &|| {});
         assert_eq!(

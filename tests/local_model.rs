@@ -295,6 +295,13 @@ fn packets_and_single_rays_give_the_same_image() {
             irradiance = [0.6, 0.6, 0.7]
             "#
         ));
+        // The packets (AVX2) run wherever the CPU has AVX2: else this test
+        // would compare the single-ray path with itself.
+        #[cfg(target_arch = "x86_64")]
+        assert_eq!(
+            w.bvh.uses_avx2(),
+            std::arch::is_x86_feature_detected!("avx2")
+        );
         let packets = render(&w, Mode::Local, &|| {});
         let single = illum::render::render_with(&w, illum::local::local_radiance, &|| {});
         assert_eq!(
