@@ -43,6 +43,6 @@ print(f"shadow rays   {occluded:>15,} instructions")
 print(f"render loop   {total:>15,} instructions")
 print(f"ray casting   {cast:>15,} ({100 * cast / total:.1f} %)")
 print(f"the rest      {total - cast:>15,} ({100 * (total - cast) / total:.1f} %)")
-print(f"overhead over ray casting: {100 * (total - cast) / cast:.0f} % (target: at most 25 %)")
+print(f"overhead over ray casting: {100 * (total - cast) / cast:.1f} % (target: at most 25 %)")
 PY
 rm -rf "$out"

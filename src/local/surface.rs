@@ -53,7 +53,8 @@ struct Gathered {
     b1: Column,
     b2: Column,
     /// `p`, `ng`, `ns` and `p_error` of the lanes that are not triangles.
-    others: [[Column; 3]; 4],
+    /// (`None` where every lane with a hit is a triangle: nothing to blend.)
+    others: Option<[[Column; 3]; 4]>,
     material: [u32; PACKET_SIZE],
     lanes: u32,
     triangles: u32,
@@ -82,7 +83,7 @@ impl Gathered {
             ng: [[0.0; PACKET_SIZE]; 3],
             b1: [0.0; PACKET_SIZE],
             b2: [0.0; PACKET_SIZE],
-            others: [[[0.0; PACKET_SIZE]; 3]; 4],
+            others: None,
             material: [0; PACKET_SIZE],
             lanes: 0,
             triangles: 0,
@@ -122,7 +123,8 @@ impl Gathered {
             m &= m - 1;
             let sp = world.surface_point(&rays[i], hits[i].as_ref().expect("a lane with a hit"));
             g.material[i] = sp.material;
-            for (column, v) in g.others.iter_mut().zip([sp.p, sp.ng, sp.ns, sp.p_error]) {
+            let others = g.others.get_or_insert([[[0.0; PACKET_SIZE]; 3]; 4]);
+            for (column, v) in others.iter_mut().zip([sp.p, sp.ng, sp.ns, sp.p_error]) {
                 set(column, i, v);
             }
         }
@@ -248,11 +250,16 @@ impl SurfacePoints {
             mul(gamma7, sum)
         });
         // The other primitives' lanes take their scalar surface points.
-        let triangle = lane_mask(g.triangles);
-        let [p, ng, ns, p_error] = [(p, 0), (ng, 1), (ns, 2), (p_error, 3)].map(|(v, o)| {
-            let other = three(&g.others[o]);
-            axes(|k| _mm256_blendv_ps(other[k], v[k], triangle))
-        });
+        let [p, ng, ns, p_error] = match &g.others {
+            None => [p, ng, ns, p_error],
+            Some(others) => {
+                let triangle = lane_mask(g.triangles);
+                [(p, 0), (ng, 1), (ns, 2), (p_error, 3)].map(|(v, o)| {
+                    let other = three(&others[o]);
+                    axes(|k| _mm256_blendv_ps(other[k], v[k], triangle))
+                })
+            }
+        };
         SurfacePoints {
             p,
             ng,
