@@ -1613,11 +1613,14 @@ mod tests {
             let ray = random_ray(&mut rng, &prims, 1.0, DVec3::ZERO);
             check(&bvh, &prims, &ray).unwrap();
             if let Some(r) = PreparedRay::new(&ray) {
+                // The scalar node test on a growable stack against what
+                // `closest_hit` runs here (the heap-stack traversal, with
+                // the AVX2 node test where the CPU has it).
                 let mut heap: Vec<Group> = Vec::new();
-                let fixed = bvh.traverse::<false>(&ray);
+                let dispatched = bvh.traverse::<false>(&ray);
                 assert_eq!(
                     bvh.traverse_with::<false, false, _>(&ray, &r, &mut heap),
-                    fixed
+                    dispatched
                 );
                 assert!(
                     heap.capacity() <= bvh.depth().max(4),

@@ -181,6 +181,7 @@ fn error_canvas(map: &[f32], width: u32, height: u32) -> Canvas {
     c
 }
 
+/// A max_depth as reports write it: the number, or "no limit" for −1.
 pub fn depth_label(d: i32) -> String {
     if d < 0 {
         "no limit".into()

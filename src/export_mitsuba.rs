@@ -750,6 +750,7 @@ pub fn run_cli(scene_path: &Path, dir: &Path, global_mode: bool) -> Result<(), S
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scene::parse_scene;
 
     #[test]
     fn comment_text_never_holds_a_double_dash() {
@@ -758,7 +759,6 @@ mod tests {
         assert_eq!(comment_safe("wall-"), "wall- ");
         assert_eq!(comment_safe("plain"), "plain");
     }
-    use crate::scene::parse_scene;
 
     fn scene(toml: &str) -> Scene {
         parse_scene(toml, Path::new("test.toml")).expect("scene parses")

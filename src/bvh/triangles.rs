@@ -15,7 +15,7 @@ use super::{Block, PreparedRay, Ray, intersect_triangle};
 /// The scalar test on the `lanes` of a block, nearest first-found.
 #[cold]
 #[cfg_attr(not(target_arch = "x86_64"), inline(always))]
-pub(super) fn block_scalar(
+fn block_scalar(
     blk: &Block,
     lanes: u32,
     r: &PreparedRay,
