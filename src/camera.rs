@@ -6,7 +6,7 @@
 //! is a uniformly random point in the pixel.
 
 use crate::scene::{self, FovAxis};
-use glam::{Mat4, Vec3};
+use glam::{Mat4, Vec3, Vec4};
 
 #[derive(Clone, Debug)]
 pub struct Camera {
@@ -57,6 +57,34 @@ impl Camera {
             .transform_vector3(Vec3::new(x, y, 1.0))
             .normalize()
     }
+
+    /// [`Camera::direction`] for 8 film positions at once, as coordinate
+    /// columns, 4 lanes a `Vec4` (SSE on x86_64): the same `f32` operations
+    /// lane by lane, in the order glam's `Mat4::transform_vector3` and
+    /// `Vec3::normalize` do them (no fused multiply-adds), so each lane is
+    /// [`Camera::direction`] bit for bit.
+    #[inline]
+    pub fn directions(&self, fx: [f32; 8], fy: [f32; 8]) -> [[f32; 8]; 3] {
+        let (ax, ay, az) = (
+            self.to_world.x_axis,
+            self.to_world.y_axis,
+            self.to_world.z_axis,
+        );
+        let mut out = [[0.0; 8]; 3];
+        for half in [0, 4] {
+            let (fx, fy) = (Vec4::from_slice(&fx[half..]), Vec4::from_slice(&fy[half..]));
+            let x = (Vec4::ONE - 2.0 * fx / self.width) * self.tan_half_x;
+            let y = (Vec4::ONE - 2.0 * fy / self.height) * self.tan_half_y;
+            let vx = az.x + (ay.x * y + ax.x * x);
+            let vy = az.y + (ay.y * y + ax.y * x);
+            let vz = az.z + (ay.z * y + ax.z * x);
+            let length_recip = Vec4::ONE / (vx * vx + vy * vy + vz * vz).sqrt();
+            (vx * length_recip).write_to_slice(&mut out[0][half..]);
+            (vy * length_recip).write_to_slice(&mut out[1][half..]);
+            (vz * length_recip).write_to_slice(&mut out[2][half..]);
+        }
+        out
+    }
 }
 
 #[cfg(test)]
@@ -88,6 +116,28 @@ mod tests {
         // Aspect 2: the top edge is at tan = 0.5, upwards (+y).
         let top = cam.direction(100.0, 0.0);
         assert!((top - Vec3::new(0.0, 0.5, -1.0).normalize()).length() < 1e-6);
+    }
+
+    #[test]
+    fn directions_in_lanes_equal_single_directions_bit_for_bit() {
+        let mut desc = look_down_minus_z();
+        desc.to_world = Mat4::from_translation(Vec3::new(2.9, 1.6, 1.9))
+            * Mat4::from_axis_angle(Vec3::new(0.3, 1.0, 0.2).normalize(), 2.2);
+        let cam = Camera::new(&desc, 480, 270);
+        let mut rng = crate::rng::Rng::new(3, 0, 0);
+        for _ in 0..1000 {
+            let fx: [f32; 8] = std::array::from_fn(|_| rng.next_f32() * 480.0);
+            let fy = [rng.next_f32() * 270.0; 8];
+            let columns = cam.directions(fx, fy);
+            for i in 0..8 {
+                let lane = Vec3::new(columns[0][i], columns[1][i], columns[2][i]);
+                let single = cam.direction(fx[i], fy[i]);
+                assert_eq!(
+                    lane.to_array().map(f32::to_bits),
+                    single.to_array().map(f32::to_bits)
+                );
+            }
+        }
     }
 
     #[test]

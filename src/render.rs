@@ -101,13 +101,15 @@ where
     let first_bad = AtomicU64::new(u64::MAX);
     let bad_count = AtomicU64::new(0);
 
-    // Each row is written in place, by whichever thread renders it.
-    let mut image = Image::new(width, height);
-    let mut variance = Image::new(width, height);
-    image
-        .pixels
+    // Each row is written in place, by whichever thread renders it, into
+    // buffers that are not zeroed first: every pixel of every row is written
+    // once (at 1080p, zeroing would be 2 × 25 MB of stores, all overwritten).
+    let pixel_count = width as usize * height as usize;
+    let mut means: Vec<Rgb> = Vec::with_capacity(pixel_count);
+    let mut variances: Vec<Rgb> = Vec::with_capacity(pixel_count);
+    means.spare_capacity_mut()[..pixel_count]
         .par_chunks_mut(width as usize)
-        .zip(variance.pixels.par_chunks_mut(width as usize))
+        .zip(variances.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize))
         .enumerate()
         .for_each(|(y, (mean_row, var_row))| {
             let y = y as u32;
@@ -147,21 +149,28 @@ where
                     (&mut mean_row[x0 as usize..], &mut var_row[x0 as usize..]);
                 for i in 0..n {
                     let mean = sum[i] / count;
-                    mean_row[i] = mean;
-                    var_row[i] = if spp > 1 {
+                    mean_row[i].write(mean);
+                    var_row[i].write(if spp > 1 {
                         ((sum_sq[i] - sum[i] * mean) / (count - 1.0)).max(Rgb::ZERO)
                     } else {
                         Rgb::ZERO
-                    };
+                    });
                 }
             }
             total_rays.fetch_add(rays, Ordering::Relaxed);
             on_row();
         });
+    // SAFETY: the rows above wrote all `pixel_count` pixels of both buffers
+    // (the packets of a row cover x = 0..width; a panic in a row would have
+    // propagated before this point).
+    unsafe {
+        means.set_len(pixel_count);
+        variances.set_len(pixel_count);
+    }
     let first = first_bad.load(Ordering::Relaxed);
     Rendered {
-        image,
-        variance,
+        image: Image::from_pixels(width, height, means),
+        variance: Image::from_pixels(width, height, variances),
         stats: RenderStats {
             wall: start.elapsed(),
             rays: total_rays.load(Ordering::Relaxed),
@@ -196,16 +205,18 @@ impl CameraPacket {
     #[inline]
     fn start_sample(&mut self, world: &World, pixel0: u64, x0: u32, y: u32, n: usize, s: u32) {
         let settings = &world.settings;
-        let fy = y as f32;
-        for (i, (sampler, ray)) in self.samplers[..n]
-            .iter_mut()
-            .zip(&mut self.rays)
-            .enumerate()
-        {
+        // Film positions, then the directions of all the lanes at once
+        // (unused lanes aim at the packet's first pixel's corner).
+        let (mut fx, mut fy) = ([x0 as f32; PACKET_SIZE], [y as f32; PACKET_SIZE]);
+        for (i, sampler) in self.samplers[..n].iter_mut().enumerate() {
             *sampler = Sampler::new(settings.sampler, settings.seed, pixel0 + i as u64, s as u64);
             let (jx, jy) = sampler.next_2d();
-            let x = x0 + i as u32;
-            ray.dir = world.camera.direction(x as f32 + jx, fy + jy);
+            fx[i] = (x0 + i as u32) as f32 + jx;
+            fy[i] += jy;
+        }
+        let [dx, dy, dz] = world.camera.directions(fx, fy);
+        for (i, ray) in self.rays[..n].iter_mut().enumerate() {
+            ray.dir = Vec3::new(dx[i], dy[i], dz[i]);
         }
     }
 }
