@@ -373,36 +373,69 @@ impl<'a> Points<'a> {
 }
 
 impl Terms {
-    /// The lanes whose shadow ray reaches its light: the rays of the lanes
-    /// with a term, in lane order, traced as one packet.
+    /// The lanes whose shadow ray reaches its light: ray `i` of a packet of
+    /// 8 is lane `i`'s, traced as one packet; a lane without a term gets a
+    /// `tmax` of 0, which the traversal skips (an any-hit answer does not
+    /// depend on which rays share the packet).
+    #[target_feature(enable = "avx2")]
     fn unblocked(&self, world: &World) -> u32 {
         if self.lanes == 0 {
             return 0;
         }
-        let (origin, dir, tmax) = (
-            self.origin.map(lanes),
-            self.dir.map(lanes),
-            lanes(self.tmax),
-        );
-        let mut order = [0usize; PACKET_SIZE];
-        let mut len = 0;
-        let mut m = self.lanes;
-        while m != 0 {
-            order[len] = m.trailing_zeros() as usize;
-            len += 1;
-            m &= m - 1;
+        let tmax = _mm256_blendv_ps(_mm256_setzero_ps(), self.tmax, lane_mask(self.lanes));
+        let [ox, oy, oz] = self.origin;
+        let [dx, dy, dz] = self.dir;
+        // The 7 coordinate rows transposed into one row a ray:
+        // (ox, oy, oz, dx, dy, dz, tmax, unused).
+        let per_ray = transpose([ox, oy, oz, dx, dy, dz, tmax, tmax]).map(lanes);
+        let mut rays = [Ray::infinite(Vec3::ZERO, Vec3::Z); PACKET_SIZE];
+        for (ray, c) in rays.iter_mut().zip(&per_ray) {
+            *ray = Ray::new(
+                Vec3::new(c[0], c[1], c[2]),
+                Vec3::new(c[3], c[4], c[5]),
+                c[6],
+            );
         }
-        let vector = |c: &[[f32; PACKET_SIZE]; 3], i: usize| Vec3::new(c[0][i], c[1][i], c[2][i]);
-        // Every slot filled (those past `len` repeat lane `order[0]`, unused).
-        let rays: [Ray; PACKET_SIZE] = std::array::from_fn(|j| {
-            let i = order[j];
-            Ray::new(vector(&origin, i), vector(&dir, i), tmax[i])
-        });
-        let unblocked = unblocked_rays(world, &rays[..len]);
-        order[..len]
-            .iter()
-            .enumerate()
-            .fold(0, |seen, (j, &i)| seen | ((unblocked >> j) & 1) << i)
+        unblocked_rays(world, &rays) & self.lanes
+    }
+}
+
+/// The 8 × 8 transpose: lane `j` of row `i` goes to lane `i` of row `j`.
+#[inline(always)]
+fn transpose(r: [__m256; 8]) -> [__m256; 8] {
+    // SAFETY: only inlined into the AVX2 functions above.
+    unsafe {
+        let (lo, hi) = (_mm256_unpacklo_ps, _mm256_unpackhi_ps);
+        let t = [
+            lo(r[0], r[1]),
+            hi(r[0], r[1]),
+            lo(r[2], r[3]),
+            hi(r[2], r[3]),
+            lo(r[4], r[5]),
+            hi(r[4], r[5]),
+            lo(r[6], r[7]),
+            hi(r[6], r[7]),
+        ];
+        let u = [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xee>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xee>(t[1], t[3]),
+            _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+            _mm256_shuffle_ps::<0xee>(t[4], t[6]),
+            _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+            _mm256_shuffle_ps::<0xee>(t[5], t[7]),
+        ];
+        [
+            _mm256_permute2f128_ps::<0x20>(u[0], u[4]),
+            _mm256_permute2f128_ps::<0x20>(u[1], u[5]),
+            _mm256_permute2f128_ps::<0x20>(u[2], u[6]),
+            _mm256_permute2f128_ps::<0x20>(u[3], u[7]),
+            _mm256_permute2f128_ps::<0x31>(u[0], u[4]),
+            _mm256_permute2f128_ps::<0x31>(u[1], u[5]),
+            _mm256_permute2f128_ps::<0x31>(u[2], u[6]),
+            _mm256_permute2f128_ps::<0x31>(u[3], u[7]),
+        ]
     }
 }
 
@@ -536,6 +569,29 @@ mod tests {
     use crate::intersect::tests::Rng;
     use crate::scene::{Light, Material};
     use crate::world::SurfacePoint;
+
+    #[test]
+    fn transpose_moves_lane_j_of_row_i_to_lane_i_of_row_j() {
+        if !is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let rows: [[f32; PACKET_SIZE]; 8] =
+            std::array::from_fn(|i| std::array::from_fn(|j| (10 * i + j) as f32));
+        // SAFETY: AVX2 was detected.
+        let out = unsafe { transpose_rows(rows) };
+        for (j, row) in out.iter().enumerate() {
+            assert_eq!(
+                *row,
+                std::array::from_fn(|i| (10 * i + j) as f32),
+                "row {j}"
+            );
+        }
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn transpose_rows(rows: [[f32; PACKET_SIZE]; 8]) -> [[f32; PACKET_SIZE]; 8] {
+        transpose(rows.each_ref().map(load)).map(lanes)
+    }
 
     /// A packet's lanes as the test draws them: surface point, material, n, v.
     type Lane<'a> = Option<(SurfacePoint, &'a SurfaceMaterial, Vec3, Vec3)>;
