@@ -443,8 +443,8 @@ fn unblocked_rays(world: &World, rays: &[Ray]) -> u32 {
     }
     let mut blocked = [false; PACKET_SIZE];
     world.bvh.occluded_each(rays, &mut blocked[..rays.len()]);
-    blocked[..rays.len()]
-        .iter()
-        .enumerate()
-        .fold(0, |m, (j, &b)| if b { m } else { m | 1 << j })
+    // The 8 bytes (each 0 or 1) to 8 bits: the multiplication adds byte j,
+    // shifted to bit 56 + j, into the top byte (no carries: distinct bits).
+    let blocked_bits = (u64::from_le_bytes(blocked.map(u8::from)) * 0x0102_0408_1020_4080) >> 56;
+    !(blocked_bits as u32) & ((1 << rays.len()) - 1)
 }
