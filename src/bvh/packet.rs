@@ -575,7 +575,7 @@ mod tests {
     use super::*;
     use crate::intersect::Primitive;
     use crate::intersect::tests::Rng;
-    use glam::DVec3;
+    use glam::{DVec3, Vec3};
     use proptest::prelude::*;
 
     /// The packet answers equal the single-ray ones: the same hit (primitive,
@@ -678,6 +678,46 @@ mod tests {
             }
             // Not trivial: some rays hit the model, some do not.
             assert!(found > 0 && found < rays.len(), "{found} of {}", rays.len());
+        }
+    }
+
+    /// Rays through the vertices and edge midpoints of a triangulated grid:
+    /// with a power-of-two `dz` and integer coordinates, the watertight test's
+    /// edge functions come out exactly 0 there, which sends the packet's
+    /// triangle test to its scalar fallback (`exact_zero`). Every ray hits
+    /// the grid (no crack at a shared vertex or edge), as the single ray does.
+    #[test]
+    fn packets_through_vertices_and_edges_match_single_rays() {
+        let mut prims = Vec::new();
+        for i in -3..3 {
+            for j in -3..3 {
+                let corner = |di: i32, dj: i32| Vec3::new((i + di) as f32, (j + dj) as f32, 0.0);
+                prims.push(Primitive::Triangle([
+                    corner(0, 0),
+                    corner(1, 0),
+                    corner(1, 1),
+                ]));
+                prims.push(Primitive::Triangle([
+                    corner(0, 0),
+                    corner(1, 1),
+                    corner(0, 1),
+                ]));
+            }
+        }
+        let bvh = Bvh::build(&prims);
+        let origin = Vec3::new(0.0, 0.0, 4.0);
+        // Interior vertices, and midpoints of horizontal, vertical and
+        // diagonal edges, in half units; |x|, |y| < 3 keeps dz the dominant axis.
+        let rays: Vec<Ray> = (-5..=5)
+            .flat_map(|x| (-5..=5).map(move |y| Vec3::new(x as f32 * 0.5, y as f32 * 0.5, 0.0)))
+            .map(|target| Ray::infinite(origin, target - origin))
+            .collect();
+        check_packets(&bvh, &rays).unwrap();
+        let mut hits = vec![None; rays.len()];
+        bvh.closest_hits(&rays, &mut hits);
+        for (ray, hit) in rays.iter().zip(&hits) {
+            let hit = hit.unwrap_or_else(|| panic!("{ray:?} fell through the grid"));
+            assert_eq!(hit.t, 1.0, "{ray:?}");
         }
     }
 
