@@ -21,27 +21,26 @@ pub fn mix64(mut z: u64) -> u64 {
 
 const GOLDEN_GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
 
-/// The random stream of one sample of one pixel.
+/// The random stream of one sample of one pixel: number k (from 1) is
+/// mix64(key + k·γ), γ the golden gamma, wrapping.
 #[derive(Clone, Debug)]
 pub struct Rng {
-    key: u64,
-    counter: u64,
+    /// key + k·γ of the last number drawn (the key itself before the first):
+    /// each draw adds γ, which is the product k·γ without the multiplication.
+    state: u64,
 }
 
 impl Rng {
     /// The stream for sample `sample` of pixel `pixel` (row-major index) under `seed`.
     pub fn new(seed: u64, pixel: u64, sample: u64) -> Rng {
         let key = mix64(mix64(mix64(seed ^ 0x5eed) ^ pixel) ^ sample.wrapping_mul(GOLDEN_GAMMA));
-        Rng { key, counter: 0 }
+        Rng { state: key }
     }
 
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
-        self.counter += 1;
-        mix64(
-            self.key
-                .wrapping_add(self.counter.wrapping_mul(GOLDEN_GAMMA)),
-        )
+        self.state = self.state.wrapping_add(GOLDEN_GAMMA);
+        mix64(self.state)
     }
 
     /// Uniform in [0, 1): the top 24 bits, so every value is exact in f32 and 1 is never returned.
@@ -83,6 +82,21 @@ mod tests {
             .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
+    }
+
+    /// Number k of a stream is mix64(key + k·γ), the counter-based
+    /// definition, for the key that `new` derives.
+    #[test]
+    fn the_stream_is_the_counter_based_definition() {
+        let (seed, pixel, sample) = (3u64, 77u64, 5u64);
+        let key = mix64(mix64(mix64(seed ^ 0x5eed) ^ pixel) ^ sample.wrapping_mul(GOLDEN_GAMMA));
+        let mut rng = Rng::new(seed, pixel, sample);
+        for k in 1..=1000u64 {
+            assert_eq!(
+                rng.next_u64(),
+                mix64(key.wrapping_add(k.wrapping_mul(GOLDEN_GAMMA)))
+            );
+        }
     }
 
     #[test]
