@@ -486,12 +486,44 @@ pub fn spawn_origin(p: Vec3, p_error: Vec3, n: Vec3) -> Vec3 {
     let mut o = p + n * d;
     for i in 0..3 {
         if n[i] > 0.0 {
-            o[i] = o[i].next_up();
+            o[i] = next_up(o[i]);
         } else if n[i] < 0.0 {
-            o[i] = o[i].next_down();
+            o[i] = next_down(o[i]);
         }
     }
     o
+}
+
+/// `f32::next_up`, bit for bit, with its common case first: a finite,
+/// non-zero `x` is one step of its bit pattern away, up in magnitude where
+/// `x` is positive and down where it is negative (a negative number's bit
+/// pattern grows with its magnitude); 0, ±∞ and NaN take the library's rules.
+#[inline(always)]
+fn next_up(x: f32) -> f32 {
+    let bits = x.to_bits();
+    if is_finite_non_zero(bits) {
+        f32::from_bits(if x > 0.0 { bits + 1 } else { bits - 1 })
+    } else {
+        x.next_up()
+    }
+}
+
+/// `f32::next_down`, bit for bit (see [`next_up`]).
+#[inline(always)]
+fn next_down(x: f32) -> f32 {
+    let bits = x.to_bits();
+    if is_finite_non_zero(bits) {
+        f32::from_bits(if x > 0.0 { bits - 1 } else { bits + 1 })
+    } else {
+        x.next_down()
+    }
+}
+
+/// The f32 of bit pattern `bits` is finite and not ±0: its magnitude's bit
+/// pattern lies in 1..=0x7f7f_ffff (`f32::MAX`).
+#[inline(always)]
+fn is_finite_non_zero(bits: u32) -> bool {
+    (bits & 0x7fff_ffff).wrapping_sub(1) < 0x7f7f_ffff
 }
 
 /// Which side of a surface a shadow ray starts on.
@@ -611,5 +643,41 @@ impl World {
     ) -> bool {
         *rays += 1;
         mutual_ray(p, p_error, ng, side, q, q_error, nq).is_some_and(|ray| !self.bvh.occluded(&ray))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `next_up`/`next_down` are the library's, bit for bit: at the special
+    /// values, around them, and over a spread of bit patterns.
+    #[test]
+    fn ulp_steps_are_the_librarys() {
+        let mut values = vec![
+            0.0f32,
+            -0.0,
+            f32::from_bits(1),
+            -f32::from_bits(1),
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            1.0,
+            -1.0,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        let mut bits = 0x9e37_79b9u32;
+        for _ in 0..100_000 {
+            bits = bits.wrapping_mul(0x0019_660d).wrapping_add(0x3c6e_f35f);
+            values.push(f32::from_bits(bits));
+        }
+        for x in values {
+            assert_eq!(next_up(x).to_bits(), x.next_up().to_bits(), "{x:e}");
+            assert_eq!(next_down(x).to_bits(), x.next_down().to_bits(), "{x:e}");
+        }
     }
 }
