@@ -88,6 +88,7 @@ pub struct LightPoint {
 impl AreaLight {
     /// A uniformly placed point on the light, seen from `p`; `None` where it
     /// sends nothing to `p` (its back side faces `p`, or `p` lies on it).
+    #[inline(always)]
     pub fn sample_from(&self, p: Vec3, u0: f32, u1: f32, u2: f32) -> Option<LightPoint> {
         let sample = self.sample(u0, u1, u2);
         let to_light = sample.p - p;

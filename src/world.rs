@@ -353,8 +353,11 @@ impl World {
         self.face_normals[prim as usize]
     }
 
-    /// The hit's position, normals and material.
-    #[inline]
+    /// The hit's position, normals and material. (Always inlined, as are
+    /// `spawn_origin`, `mutual_ray` and `AreaLight::sample_from`: out of
+    /// line, LLVM passes their points and rays through memory, once per
+    /// path vertex.)
+    #[inline(always)]
     pub fn surface_point(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
         let prim = self.prims[hit.prim as usize];
         match prim {
@@ -480,7 +483,7 @@ pub fn barycentric_error(a: Vec3, b: Vec3, c: Vec3, b0: f32, b1: f32, b2: f32) -
 /// floor there over a box 1 unit tall (`tests/hard_cases.rs`, translated by
 /// 10⁵), and 1.5·10⁻⁵ absolute near 0 whatever the scene's size. The bound
 /// here scales with the primitive's own coordinates: a few ulps of them.
-#[inline]
+#[inline(always)]
 pub fn spawn_origin(p: Vec3, p_error: Vec3, n: Vec3) -> Vec3 {
     let d = n.abs().dot(p_error);
     let mut o = p + n * d;
@@ -577,7 +580,7 @@ pub fn shadow_ray(
 /// light), both ends offset off their surfaces toward each other; `None`
 /// where the two offset ends coincide (or are not finite): no ray, and no
 /// light seen.
-#[inline]
+#[inline(always)]
 pub fn mutual_ray(
     p: Vec3,
     p_error: Vec3,
@@ -630,6 +633,7 @@ impl World {
     /// Both ends are offset off their surfaces toward each other, so neither
     /// surface occludes the ray.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     pub fn mutual_visibility(
         &self,
         p: Vec3,
