@@ -91,10 +91,13 @@ impl Sampler {
                 let seed = s.next_dimension_seed();
                 let index = s.shuffled_index(seed);
                 let more = mix64(seed);
-                (
-                    to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32)),
-                    to_unit(scrambled_second_dimension(index, more as u32)),
-                )
+                // scrambled_van_der_corput and scrambled_second_dimension,
+                // their final bit reversals done as one.
+                let (x, y) = reverse_bits_pair(
+                    laine_karras_permutation(index, (seed >> 32) as u32),
+                    laine_karras_permutation(second_dimension_reversed(index), more as u32),
+                );
+                (to_unit(x), to_unit(y))
             }
         }
     }
@@ -187,12 +190,27 @@ fn scrambled_van_der_corput(index: u32, seed: u32) -> u32 {
 /// Sobol's second dimension, Owen-scrambled:
 /// `nested_uniform_scramble(sobol_second_dimension(index), seed)`, its first
 /// reversal taken by the reversed tables (a reversal distributes over XOR).
-#[inline]
+#[cfg(test)]
 fn scrambled_second_dimension(index: u32, seed: u32) -> u32 {
+    laine_karras_permutation(second_dimension_reversed(index), seed).reverse_bits()
+}
+
+/// `sobol_second_dimension(index).reverse_bits()`, from the reversed tables.
+#[inline]
+fn second_dimension_reversed(index: u32) -> u32 {
     let [b0, b1, b2, b3] = index.to_le_bytes();
     let t = &SOBOL_BYTE_TABLES_REVERSED;
-    let reversed = t[0][b0 as usize] ^ t[1][b1 as usize] ^ t[2][b2 as usize] ^ t[3][b3 as usize];
-    laine_karras_permutation(reversed, seed).reverse_bits()
+    t[0][b0 as usize] ^ t[1][b1 as usize] ^ t[2][b2 as usize] ^ t[3][b3 as usize]
+}
+
+/// `(a.reverse_bits(), b.reverse_bits())` by one 64-bit reversal (x86 has
+/// no bit-reversal instruction; a reversal is a dozen shifts and masks,
+/// whatever its width): reversing a·2³² + b puts a's reversal in the low
+/// half and b's in the high half.
+#[inline]
+fn reverse_bits_pair(a: u32, b: u32) -> (u32, u32) {
+    let r = (u64::from(a) << 32 | u64::from(b)).reverse_bits();
+    (r as u32, (r >> 32) as u32)
 }
 
 /// Sobol's second dimension at `index`, as a 32-bit fraction: the XOR of the
@@ -257,6 +275,43 @@ mod tests {
                 scrambled_second_dimension(index, seed),
                 nested_uniform_scramble(sobol_second_dimension(index), seed)
             );
+        }
+    }
+
+    /// `next_2d` is the scrambled first and second dimensions at the
+    /// shuffled index, as `next_1d` and the definitions give them.
+    #[test]
+    fn next_2d_is_the_two_scrambled_dimensions() {
+        let mut rng = Rng::new(8, 8, 8);
+        for _ in 0..100_000 {
+            let x = rng.next_u64();
+            let (a, b) = (x as u32, (x >> 32) as u32);
+            assert_eq!(
+                reverse_bits_pair(a, b),
+                (a.reverse_bits(), b.reverse_bits())
+            );
+        }
+        for pixel in 0..50 {
+            for sample in 0..16 {
+                let mut sampler = Sampler::new(SamplerKind::Sobol, 2, pixel, sample);
+                let Sampler::Sobol(state) = sampler.clone() else {
+                    unreachable!()
+                };
+                let mut state = state;
+                for _ in 0..8 {
+                    let seed = state.next_dimension_seed();
+                    let index = state.shuffled_index(seed);
+                    let want = (
+                        to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32)),
+                        to_unit(scrambled_second_dimension(index, mix64(seed) as u32)),
+                    );
+                    let got = sampler.next_2d();
+                    assert_eq!(
+                        (got.0.to_bits(), got.1.to_bits()),
+                        (want.0.to_bits(), want.1.to_bits())
+                    );
+                }
+            }
         }
     }
 
