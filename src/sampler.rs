@@ -83,7 +83,9 @@ impl Sampler {
     }
 
     /// Two numbers, uniform in [0, 1)^2 (stratified together under Sobol).
-    #[inline]
+    /// (Always inlined: LLVM kept the path tracer's BRDF-sampling call out
+    /// of line, 3 M instructions on the 64² Cornell box at 16 spp.)
+    #[inline(always)]
     pub fn next_2d(&mut self) -> (f32, f32) {
         match self {
             Sampler::Independent(rng) => rng.next_2d(),
