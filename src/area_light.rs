@@ -155,7 +155,9 @@ impl AreaLight {
     }
 
     /// A uniformly distributed point on the light, from three uniforms in [0, 1).
-    #[inline]
+    /// (Always inlined, with the triangles' case: the path tracer's lights
+    /// are mostly meshes; the sphere's and the disk's are calls.)
+    #[inline(always)]
     pub fn sample(&self, u0: f32, u1: f32, u2: f32) -> AreaSample {
         let pdf_area = self.pdf_area;
         match &self.shape {
@@ -174,36 +176,44 @@ impl AreaLight {
                     p_error,
                 }
             }
-            EmitterShape::Sphere(s) => {
-                // Uniform on the sphere: z = 1 − 2u, azimuth 2πu'.
-                let z = 1.0 - 2.0 * u1;
-                let r = (1.0 - z * z).max(0.0).sqrt();
-                let (sin, cos) = (2.0 * PI * u2).sin_cos();
-                let n = Vec3::new(r * cos, r * sin, z);
-                let p_error = crate::world::gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
-                AreaSample {
-                    p: s.center + s.radius * n,
-                    n,
-                    pdf_area,
-                    p_error,
-                }
-            }
-            EmitterShape::Disk(d) => {
-                let q = sample_unit_disk(u1, u2);
-                // M·q + t, two products and two sums per coordinate.
-                let m = d.to_world;
-                let p_error = crate::world::gamma(4)
-                    * (m.x_axis.truncate().abs() * q.x.abs()
-                        + m.y_axis.truncate().abs() * q.y.abs()
-                        + m.w_axis.truncate().abs());
-                AreaSample {
-                    p: m.transform_point3(q.extend(0.0)),
-                    n: d.normal,
-                    pdf_area,
-                    p_error,
-                }
-            }
+            EmitterShape::Sphere(s) => sample_sphere(s, pdf_area, u1, u2),
+            EmitterShape::Disk(d) => sample_disk(d, pdf_area, u1, u2),
         }
+    }
+}
+
+/// A uniform point on the sphere `s` (density `pdf_area`).
+#[inline(never)]
+fn sample_sphere(s: &Sphere, pdf_area: f32, u1: f32, u2: f32) -> AreaSample {
+    // Uniform on the sphere: z = 1 − 2u, azimuth 2πu'.
+    let z = 1.0 - 2.0 * u1;
+    let r = (1.0 - z * z).max(0.0).sqrt();
+    let (sin, cos) = (2.0 * PI * u2).sin_cos();
+    let n = Vec3::new(r * cos, r * sin, z);
+    let p_error = crate::world::gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
+    AreaSample {
+        p: s.center + s.radius * n,
+        n,
+        pdf_area,
+        p_error,
+    }
+}
+
+/// A uniform point on the disk `d` (density `pdf_area`).
+#[inline(never)]
+fn sample_disk(d: &Disk, pdf_area: f32, u1: f32, u2: f32) -> AreaSample {
+    let q = sample_unit_disk(u1, u2);
+    // M·q + t, two products and two sums per coordinate.
+    let m = d.to_world;
+    let p_error = crate::world::gamma(4)
+        * (m.x_axis.truncate().abs() * q.x.abs()
+            + m.y_axis.truncate().abs() * q.y.abs()
+            + m.w_axis.truncate().abs());
+    AreaSample {
+        p: m.transform_point3(q.extend(0.0)),
+        n: d.normal,
+        pdf_area,
+        p_error,
     }
 }
 
