@@ -353,8 +353,11 @@ impl World {
         self.face_normals[prim as usize]
     }
 
-    /// The hit's position, normals and material.
-    #[inline]
+    /// The hit's position, normals and material. (Always inlined, as are
+    /// `spawn_origin`, `mutual_ray` and `AreaLight::sample_from`: out of
+    /// line, LLVM passes their points and rays through memory, once per
+    /// path vertex.)
+    #[inline(always)]
     pub fn surface_point(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
         let prim = self.prims[hit.prim as usize];
         match prim {
@@ -480,18 +483,50 @@ pub fn barycentric_error(a: Vec3, b: Vec3, c: Vec3, b0: f32, b1: f32, b2: f32) -
 /// floor there over a box 1 unit tall (`tests/hard_cases.rs`, translated by
 /// 10⁵), and 1.5·10⁻⁵ absolute near 0 whatever the scene's size. The bound
 /// here scales with the primitive's own coordinates: a few ulps of them.
-#[inline]
+#[inline(always)]
 pub fn spawn_origin(p: Vec3, p_error: Vec3, n: Vec3) -> Vec3 {
     let d = n.abs().dot(p_error);
     let mut o = p + n * d;
     for i in 0..3 {
         if n[i] > 0.0 {
-            o[i] = o[i].next_up();
+            o[i] = next_up(o[i]);
         } else if n[i] < 0.0 {
-            o[i] = o[i].next_down();
+            o[i] = next_down(o[i]);
         }
     }
     o
+}
+
+/// `f32::next_up`, bit for bit, with its common case first: a finite,
+/// non-zero `x` is one step of its bit pattern away, up in magnitude where
+/// `x` is positive and down where it is negative (a negative number's bit
+/// pattern grows with its magnitude); 0, ±∞ and NaN take the library's rules.
+#[inline(always)]
+fn next_up(x: f32) -> f32 {
+    let bits = x.to_bits();
+    if is_finite_non_zero(bits) {
+        f32::from_bits(if x > 0.0 { bits + 1 } else { bits - 1 })
+    } else {
+        x.next_up()
+    }
+}
+
+/// `f32::next_down`, bit for bit (see [`next_up`]).
+#[inline(always)]
+fn next_down(x: f32) -> f32 {
+    let bits = x.to_bits();
+    if is_finite_non_zero(bits) {
+        f32::from_bits(if x > 0.0 { bits - 1 } else { bits + 1 })
+    } else {
+        x.next_down()
+    }
+}
+
+/// The f32 of bit pattern `bits` is finite and not ±0: its magnitude's bit
+/// pattern lies in 1..=0x7f7f_ffff (`f32::MAX`).
+#[inline(always)]
+fn is_finite_non_zero(bits: u32) -> bool {
+    (bits & 0x7fff_ffff).wrapping_sub(1) < 0x7f7f_ffff
 }
 
 /// Which side of a surface a shadow ray starts on.
@@ -545,7 +580,7 @@ pub fn shadow_ray(
 /// light), both ends offset off their surfaces toward each other; `None`
 /// where the two offset ends coincide (or are not finite): no ray, and no
 /// light seen.
-#[inline]
+#[inline(always)]
 pub fn mutual_ray(
     p: Vec3,
     p_error: Vec3,
@@ -598,6 +633,7 @@ impl World {
     /// Both ends are offset off their surfaces toward each other, so neither
     /// surface occludes the ray.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     pub fn mutual_visibility(
         &self,
         p: Vec3,
@@ -611,5 +647,41 @@ impl World {
     ) -> bool {
         *rays += 1;
         mutual_ray(p, p_error, ng, side, q, q_error, nq).is_some_and(|ray| !self.bvh.occluded(&ray))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `next_up`/`next_down` are the library's, bit for bit: at the special
+    /// values, around them, and over a spread of bit patterns.
+    #[test]
+    fn ulp_steps_are_the_librarys() {
+        let mut values = vec![
+            0.0f32,
+            -0.0,
+            f32::from_bits(1),
+            -f32::from_bits(1),
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            1.0,
+            -1.0,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        let mut bits = 0x9e37_79b9u32;
+        for _ in 0..100_000 {
+            bits = bits.wrapping_mul(0x0019_660d).wrapping_add(0x3c6e_f35f);
+            values.push(f32::from_bits(bits));
+        }
+        for x in values {
+            assert_eq!(next_up(x).to_bits(), x.next_up().to_bits(), "{x:e}");
+            assert_eq!(next_down(x).to_bits(), x.next_down().to_bits(), "{x:e}");
+        }
     }
 }
