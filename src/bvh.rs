@@ -939,33 +939,69 @@ mod sse {
     pub(super) struct NodeRay {
         pub(super) o: __m128,
         pub(super) inv: __m128,
-        /// `SLAB_SLACK · D · |inv_d|` in lanes 0..3 (0 for infinite components), 0 in lane 3.
+        /// `SLAB_SLACK · D · |inv_d|` in lanes 0..3 (0 for infinite components);
+        /// lane 3 of the three vectors is not used.
         pub(super) err: __m128,
         /// Byte offsets of the near and far planes of each axis in the node:
-        /// the max planes are the near ones for a negative direction.
-        pub(super) near: [usize; 3],
-        pub(super) far: [usize; 3],
+        /// the max planes are the near ones for a negative direction (lane 3
+        /// unused: the lanes of one vector).
+        pub(super) near: [u32; 4],
+        pub(super) far: [u32; 4],
     }
 
     impl NodeRay {
+        /// As `scalar::NodeRay::new`, in vectors: the distance bound from the
+        /// root's `p` and `e` as the node test loads them (`origin_and_step`),
+        /// and the plane offsets from the sign bits of `inv_d`, all three axes
+        /// at once (the scalar version, run per ray, cost ~20 instructions
+        /// more: `e` unpacked byte by byte, six offsets one by one).
         #[inline(always)]
         pub(super) fn new(r: &PreparedRay, root: &CwBvhNode) -> NodeRay {
-            let inv = r.inv_dir.to_array();
-            let d = super::scalar::distance_bound(root, r.origin.to_array());
-            let neg = inv.map(|i| i.is_sign_negative());
-            // SAFETY: SSE2 is part of the x86_64 baseline.
+            // SAFETY: SSE2 is part of the x86_64 baseline; the loads are
+            // within the root node (the layout assertions above).
             unsafe {
+                // Lane 3 repeats lane 2 (it is never read): a 0 there made
+                // LLVM zero it with a `vmovq`, which valgrind 3.19 cannot run.
+                let o = _mm_setr_ps(r.origin.x, r.origin.y, r.origin.z, r.origin.z);
+                let inv4 = _mm_setr_ps(r.inv_dir.x, r.inv_dir.y, r.inv_dir.z, r.inv_dir.z);
+                let abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fff_ffff));
+                // `scalar::distance_bound`: |p_k − o_k| + 256·e_k (the same
+                // operations), then the maximum of lanes 0..3 with `maxss`,
+                // in the same order (lane 3 holds bytes of `e`: ignored).
+                let (p, ext) = origin_and_step((root as *const CwBvhNode).cast());
+                let dk = _mm_add_ps(
+                    _mm_and_ps(_mm_sub_ps(p, o), abs_mask),
+                    _mm_mul_ps(ext, _mm_set1_ps(256.0)),
+                );
+                let d = _mm_max_ss(
+                    _mm_max_ss(dk, _mm_shuffle_ps::<0x55>(dk, dk)),
+                    _mm_shuffle_ps::<0xaa>(dk, dk),
+                );
+                let d = _mm_shuffle_ps::<0x00>(d, d);
                 // d·(|inv_d|·SLAB_SLACK) per lane, 0 where inv_d is infinite.
-                let inv4 = _mm_setr_ps(inv[0], inv[1], inv[2], 0.0);
-                let abs = _mm_and_ps(inv4, _mm_castsi128_ps(_mm_set1_epi32(0x7fff_ffff)));
+                let abs = _mm_and_ps(inv4, abs_mask);
                 let finite = _mm_cmplt_ps(abs, _mm_set1_ps(f32::INFINITY));
-                let slack = _mm_mul_ps(_mm_set1_ps(d), _mm_mul_ps(abs, _mm_set1_ps(SLAB_SLACK)));
+                let slack = _mm_mul_ps(d, _mm_mul_ps(abs, _mm_set1_ps(SLAB_SLACK)));
+                // 8 where inv_d's sign bit is set (`is_sign_negative`: also
+                // for 1/−0 = −∞).
+                let neg8 = _mm_and_si128(
+                    _mm_srai_epi32::<31>(_mm_castps_si128(inv4)),
+                    _mm_set1_epi32(8),
+                );
+                let q = _mm_setr_epi32(
+                    Q_OFFSETS[0] as i32,
+                    Q_OFFSETS[1] as i32,
+                    Q_OFFSETS[2] as i32,
+                    0,
+                );
+                let near = _mm_add_epi32(q, neg8);
+                let far = _mm_add_epi32(q, _mm_xor_si128(neg8, _mm_set1_epi32(8)));
                 NodeRay {
-                    o: _mm_setr_ps(r.origin.x, r.origin.y, r.origin.z, 0.0),
+                    o,
                     inv: inv4,
                     err: _mm_and_ps(finite, slack),
-                    near: [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 8 } else { 0 }),
-                    far: [0, 1, 2].map(|k| Q_OFFSETS[k] + if neg[k] { 0 } else { 8 }),
+                    near: std::mem::transmute::<__m128i, [u32; 4]>(near),
+                    far: std::mem::transmute::<__m128i, [u32; 4]>(far),
                 }
             }
         }
@@ -973,10 +1009,10 @@ mod sse {
 
     /// 8 plane bytes at `base + offset` → children 0..4 and 4..8 as floats.
     #[inline(always)]
-    unsafe fn planes(base: *const u8, offset: usize) -> [__m128; 2] {
+    unsafe fn planes(base: *const u8, offset: u32) -> [__m128; 2] {
         unsafe {
             let z = _mm_setzero_si128();
-            let q = _mm_unpacklo_epi8(_mm_loadl_epi64(base.add(offset).cast()), z);
+            let q = _mm_unpacklo_epi8(_mm_loadl_epi64(base.add(offset as usize).cast()), z);
             [
                 _mm_cvtepi32_ps(_mm_unpacklo_epi16(q, z)),
                 _mm_cvtepi32_ps(_mm_unpackhi_epi16(q, z)),
@@ -1062,11 +1098,11 @@ mod avx2 {
 
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub(super) unsafe fn planes(base: *const u8, offset: usize) -> __m256 {
+    pub(super) unsafe fn planes(base: *const u8, offset: u32) -> __m256 {
         // SAFETY: within the node (the caller's contract).
         unsafe {
             _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(
-                base.add(offset).cast(),
+                base.add(offset as usize).cast(),
             )))
         }
     }
