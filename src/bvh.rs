@@ -582,20 +582,29 @@ impl Bvh {
         stack: &mut S,
     ) -> Option<(u32, f32, f32, f32)> {
         let nodes = &self.cwbvh.nodes[..];
-        let nr = node_test::NodeRay::new(r, &nodes[0]);
+        let root = &nodes[0];
+        let nr = node_test::NodeRay::new(r, root);
         let tr = triangles::TriRay::new(r);
         let oct_inv4 = r.oct_inv4;
         let mut tmax = r.tmax;
         let mut best: Option<(u32, f32, f32, f32)> = None;
 
-        // Node group: (child_base_idx, hits << 24 | imask); start at the root.
+        // The root's test, before the loop (as the loop would test it from
+        // the group (0, 0x8000_0000), without the child index arithmetic);
+        // a ray that misses the root box is done here, before the loop's
+        // constants (the triangle test's broadcasts) are set up.
+        let hits = node_hits::<AVX2>(root, &nr, oct_inv4, tmax);
+        // Node group: (child_base_idx, hits << 24 | imask).
         let mut group = Group {
-            base: 0,
-            bits: 0x8000_0000,
+            base: root.child_base_idx,
+            bits: (hits & 0xff00_0000) | root.imask as u32,
         };
         // Primitive group: (primitive_base_idx, 24-bit primitive mask).
-        let mut prim_base = 0u32;
-        let mut prim_bits = 0u32;
+        let mut prim_base = root.primitive_base_idx;
+        let mut prim_bits = hits & 0x00ff_ffff;
+        if hits == 0 {
+            return None;
+        }
         loop {
             if prim_bits != 0 {
                 if let Some((slot, t, b1, b2)) =
