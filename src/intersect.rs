@@ -161,6 +161,11 @@ pub struct PreparedRay {
 
 impl PreparedRay {
     /// The per-ray constants of `ray`, or `None` for a ray that hits nothing.
+    ///
+    /// Every traversal starts here, so it is written for few instructions
+    /// and no branch on the dominant axis, a coin toss for incoherent rays
+    /// (the nested `if`s of `tests::prepared_reference`, which it equals,
+    /// compiled to two branches that mispredict often).
     #[inline(always)]
     pub fn new(ray: &Ray) -> Option<PreparedRay> {
         let (o, d) = (ray.origin, ray.dir);
@@ -168,27 +173,32 @@ impl PreparedRay {
         // sum below is 0 iff all six coordinates are finite (one comparison
         // of the sum instead of six finiteness tests and their branches).
         #[allow(clippy::eq_op)] // `x − x` on purpose: the finiteness test
-        let finite = (o - o) + (d - d) == Vec3::ZERO;
-        if !(ray.tmax > 0.0) || !finite || d == Vec3::ZERO {
+        let f = (o - o) + (d - d);
+        let ad = d.abs();
+        // A sum of non-negative floats is at least their maximum: 0 iff all
+        // three are (for finite ones; the others are refused anyway). One
+        // comparison again, where `d == Vec3::ZERO` made three (and the
+        // vector `==` above four): ~15 instructions fewer a ray.
+        let nonzero = ad.x + ad.y + ad.z != 0.0;
+        if !((ray.tmax > 0.0) & (f.x + f.y + f.z == 0.0) & nonzero) {
             return None;
         }
-        let ad = d.abs();
-        let kz = if ad.x > ad.y {
-            if ad.x > ad.z { 0 } else { 2 }
-        } else if ad.y > ad.z {
-            1
-        } else {
-            2
-        };
+        // kz: x if |dx| > |dy| and |dx| > |dz|; else y if |dy| > |dz| (and
+        // |dx| ≤ |dy|); else z. In arithmetic on the comparisons: as `if`s
+        // (even on bools combined with `&`), LLVM kept two branches. The
+        // product is 0 for x, 2 − 1 for y, 2 − 0 for z: in 0..=2, which LLVM
+        // sees (no bounds checks on the indexing below).
+        let x_gt_y = ad.x > ad.y;
+        let is_x = x_gt_y & (ad.x > ad.z);
+        let is_y = !x_gt_y & (ad.y > ad.z);
+        let kz = (!is_x) as usize * (2 - is_y as usize);
         // Arrays, not `Vec3`'s indexing (a branch per access on this
         // unpredictable axis choice).
         let (oa, da) = (o.to_array(), d.to_array());
         // kx = (kz + 1) mod 3, ky = (kz + 2) mod 3, without a table in memory.
-        let mut kx = if kz == 2 { 0 } else { kz + 1 };
-        let mut ky = if kz == 0 { 2 } else { kz - 1 };
-        if da[kz] < 0.0 {
-            std::mem::swap(&mut kx, &mut ky);
-        }
+        let kx = if kz == 2 { 0 } else { kz + 1 };
+        let ky = if kz == 0 { 2 } else { kz - 1 };
+        let (kx, ky) = if da[kz] < 0.0 { (ky, kx) } else { (kx, ky) };
         let oct_inv4 = (if d.x < 0.0 { 0 } else { 0x0404_0404 })
             | (if d.y < 0.0 { 0 } else { 0x0202_0202 })
             | (if d.z < 0.0 { 0 } else { 0x0101_0101 });
@@ -1111,6 +1121,118 @@ pub(crate) mod tests {
                 ob[k] = bad;
                 db[k] = bad;
                 assert!(!ok(ob, d, 1.0) && !ok(o, db, 1.0), "{bad} at {k}");
+            }
+        }
+    }
+
+    /// `PreparedRay::new` written plainly (its former nested `if`s, the
+    /// validity tests one by one): the reference it must equal, field for
+    /// field.
+    pub(crate) fn prepared_reference(ray: &Ray) -> Option<PreparedRay> {
+        let (o, d) = (ray.origin, ray.dir);
+        if !(ray.tmax > 0.0 && o.is_finite() && d.is_finite()) || d == Vec3::ZERO {
+            return None;
+        }
+        let ad = d.abs();
+        let kz = if ad.x > ad.y {
+            if ad.x > ad.z { 0 } else { 2 }
+        } else if ad.y > ad.z {
+            1
+        } else {
+            2
+        };
+        let (mut kx, mut ky) = ((kz + 1) % 3, (kz + 2) % 3);
+        if d[kz] < 0.0 {
+            std::mem::swap(&mut kx, &mut ky);
+        }
+        let oct_inv4 = (if d.x < 0.0 { 0 } else { 0x0404_0404 })
+            | (if d.y < 0.0 { 0 } else { 0x0202_0202 })
+            | (if d.z < 0.0 { 0 } else { 0x0101_0101 });
+        let inv_dir = Vec3::ONE / d;
+        Some(PreparedRay {
+            origin: o,
+            dir: d,
+            tmax: ray.tmax,
+            inv_dir,
+            oct_inv4,
+            kx,
+            ky,
+            kz,
+            okx: o[kx],
+            oky: o[ky],
+            okz: o[kz],
+            sx: d[kx] * inv_dir[kz],
+            sy: d[ky] * inv_dir[kz],
+            sz: inv_dir[kz],
+        })
+    }
+
+    /// Every field of a `PreparedRay`, floats as bits.
+    fn prepared_bits(r: &PreparedRay) -> Vec<u64> {
+        let floats = [
+            r.origin.x,
+            r.origin.y,
+            r.origin.z,
+            r.dir.x,
+            r.dir.y,
+            r.dir.z,
+            r.tmax,
+            r.inv_dir.x,
+            r.inv_dir.y,
+            r.inv_dir.z,
+            r.okx,
+            r.oky,
+            r.okz,
+            r.sx,
+            r.sy,
+            r.sz,
+        ];
+        let ints = [r.oct_inv4 as u64, r.kx as u64, r.ky as u64, r.kz as u64];
+        floats
+            .iter()
+            .map(|f| f.to_bits() as u64)
+            .chain(ints)
+            .collect()
+    }
+
+    /// The branch-free `PreparedRay::new` equals the reference on random
+    /// rays and on the ties of the axis choice (equal |components|, signed
+    /// zeros), and refuses the same rays.
+    #[test]
+    fn prepared_ray_matches_reference() {
+        let mut rng = Rng(11);
+        let pick = [
+            0.0f32,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            -0.5,
+            3.0,
+            f32::MIN_POSITIVE,
+            -1e-30,
+            f32::MAX,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        for i in 0..200_000 {
+            let mut c = [0.0f32; 7];
+            for x in c.iter_mut() {
+                *x = if i % 2 == 0 {
+                    pick[(rng.u64() % pick.len() as u64) as usize]
+                } else {
+                    rng.range(-2.0, 2.0) as f32
+                };
+            }
+            let ray = Ray::new(
+                Vec3::new(c[0], c[1], c[2]),
+                Vec3::new(c[3], c[4], c[5]),
+                c[6].abs(),
+            );
+            let (a, b) = (PreparedRay::new(&ray), prepared_reference(&ray));
+            assert_eq!(a.is_some(), b.is_some(), "{ray:?}");
+            if let (Some(a), Some(b)) = (a, b) {
+                assert_eq!(prepared_bits(&a), prepared_bits(&b), "{ray:?}");
             }
         }
     }
