@@ -584,7 +584,6 @@ impl Bvh {
         let nodes = &self.cwbvh.nodes[..];
         let root = &nodes[0];
         let nr = node_test::NodeRay::new(r, root);
-        let tr = triangles::TriRay::new(r);
         let oct_inv4 = r.oct_inv4;
         let mut tmax = r.tmax;
         let mut best: Option<(u32, f32, f32, f32)> = None;
@@ -607,6 +606,11 @@ impl Bvh {
         }
         loop {
             if prim_bits != 0 {
+                // Built where it is used: LLVM still hoists the broadcasts out
+                // of the loop, once per ray, but after the root test (11
+                // instructions fewer a closest hit on the Cornell box than
+                // building it beside `nr`).
+                let tr = triangles::TriRay::new(r);
                 if let Some((slot, t, b1, b2)) =
                     self.intersect_primitives::<ANY, AVX2>(prim_base, prim_bits, ray, r, &tr, tmax)
                 {
