@@ -288,6 +288,11 @@ impl Bvh {
     /// The nearest hit with `0 < t < ray.tmax`, or `None` (also for a ray with
     /// a NaN or infinite origin or direction, a zero direction, or `tmax ≤ 0`).
     /// Between hits at exactly the same `t` the one found first wins.
+    // Never inlined (nor is `occluded`): benches/overhead.sh counts the
+    // instructions inside these two, and with both traversals out of line
+    // (`traverse_avx2`, `traverse_baseline`) LLVM inlined them into the
+    // renderer.
+    #[inline(never)]
     pub fn closest_hit(&self, ray: &Ray) -> Option<Hit> {
         self.traverse::<false>(ray).map(|h| self.slot_hit(h))
     }
@@ -306,6 +311,7 @@ impl Bvh {
     /// Whether anything is hit with `0 < t < ray.tmax` (`tmax` excluded: a
     /// shadow ray to a light at distance `tmax` is not blocked by the light's
     /// own surface there). Stops at the first blocker found.
+    #[inline(never)]
     pub fn occluded(&self, ray: &Ray) -> bool {
         self.traverse::<true>(ray).is_some()
     }
@@ -467,6 +473,16 @@ impl Bvh {
             // `traverse_avx2` is compiled for (`avx2_available`).
             return unsafe { self.traverse_avx2::<ANY>(ray) };
         }
+        self.traverse_baseline::<ANY>(ray)
+    }
+
+    /// The traversal without AVX2 (SSE2 on x86_64). Out of line there, as
+    /// `traverse_avx2` is: inlined, it gave `closest_hit` and `occluded`
+    /// the stack frame and saved registers of a traversal, which every ray
+    /// paid, those that take `traverse_avx2` too.
+    #[cfg_attr(target_arch = "x86_64", inline(never))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline(always))]
+    fn traverse_baseline<const ANY: bool>(&self, ray: &Ray) -> Option<(u32, f32, f32, f32)> {
         self.traverse_ray::<ANY, false>(ray)
     }
 
