@@ -443,8 +443,31 @@ fn unblocked_rays(world: &World, rays: &[Ray]) -> u32 {
     }
     let mut blocked = [false; PACKET_SIZE];
     world.bvh.occluded_each(rays, &mut blocked[..rays.len()]);
-    // The 8 bytes (each 0 or 1) to 8 bits: the multiplication adds byte j,
-    // shifted to bit 56 + j, into the top byte (no carries: distinct bits).
-    let blocked_bits = (u64::from_le_bytes(blocked.map(u8::from)) * 0x0102_0408_1020_4080) >> 56;
-    !(blocked_bits as u32) & ((1 << rays.len()) - 1)
+    unblocked_bits(blocked, rays.len())
+}
+
+/// Bit `j` set where `blocked[j]` is false, for `j < len`. The 8 bytes (each
+/// 0 or 1) become 8 bits in one multiplication: it adds byte `j`, shifted to
+/// bit 56 + j, into the top byte (no carries: distinct bits), and the other
+/// partial products land below bit 56 or wrap past bit 63 (hence `wrapping_mul`).
+fn unblocked_bits(blocked: [bool; PACKET_SIZE], len: usize) -> u32 {
+    let bytes = u64::from_le_bytes(blocked.map(u8::from));
+    let blocked_bits = (bytes.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32;
+    !blocked_bits & ((1 << len) - 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unblocked_bits_are_the_lanes_not_blocked() {
+        for pattern in 0u32..256 {
+            let blocked: [bool; PACKET_SIZE] = std::array::from_fn(|j| pattern >> j & 1 == 1);
+            for len in 0..=PACKET_SIZE {
+                let want = (0..len).filter(|&j| !blocked[j]).fold(0, |m, j| m | 1 << j);
+                assert_eq!(unblocked_bits(blocked, len), want, "{blocked:?}, {len}");
+            }
+        }
+    }
 }

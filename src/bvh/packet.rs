@@ -684,7 +684,8 @@ mod tests {
     /// Rays through the vertices and edge midpoints of a triangulated grid:
     /// with a power-of-two `dz` and integer coordinates, the watertight test's
     /// edge functions come out exactly 0 there, which sends the packet's
-    /// triangle test to its scalar fallback (`exact_zero`). Every ray hits
+    /// triangle test to its scalar fallback (`exact_zero`; checked when the
+    /// test was written, by making the fallback panic). Every ray hits
     /// the grid (no crack at a shared vertex or edge), as the single ray does.
     #[test]
     fn packets_through_vertices_and_edges_match_single_rays() {

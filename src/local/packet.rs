@@ -128,7 +128,8 @@ pub(super) struct Points<'a> {
 }
 
 /// One light's terms at the points: `lanes` holds those with a term (not
-/// zero, finite), which need a shadow ray toward `dir` over `distance`.
+/// zero, finite), which need a shadow ray from `origin` toward `dir`, ending
+/// at `tmax`.
 pub(super) struct Terms {
     pub(super) lanes: u32,
     pub(super) term: [__m256; 3],
