@@ -3,6 +3,8 @@
 
 mod common;
 
+use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays};
+
 use illum::render::{Mode, Rendered, render};
 use illum::sampler::SamplerKind;
 use illum::scene::{Scene, load_scene, parse_scene};
@@ -266,37 +268,14 @@ fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
 #[test]
 fn camera_ray_packets_and_single_paths_give_the_same_image() {
     for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
-        let mut s = scene(
+        let mut s = scene(&format!(
             r#"
             [render]
             width = 45
             height = 29
             spp = 3
             max_depth = -1
-            [camera]
-            eye = [0, 1.5, 5]
-            target = [0, 0, 0]
-            [materials.lamp]
-            kd = [0, 0, 0]
-            emission = [3, 3, 3]
-            [materials.shiny]
-            kd = [0.3, 0.5, 0.2]
-            ks = [0.5, 0.4, 0.4]
-            shininess = 40
-            [[objects]]
-            shape = "rectangle"
-            transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
-            [[objects]]
-            shape = "sphere"
-            material = "shiny"
-            [[objects]]
-            shape = "cube"
-            material = "shiny"
-            transform = { scale = 0.4, translate = [1.6, -0.6, 0.5] }
-            [[objects]]
-            shape = "rectangle"
-            material = "lamp"
-            transform = { scale = 0.4, rotate = { axis = [1, 0, 0], angle = 90 }, translate = [-1, 2, 0] }
+            {PACKET_TEST_OBJECTS}
             [[lights]]
             type = "point"
             position = [2, 2, 2]
@@ -312,38 +291,16 @@ fn camera_ray_packets_and_single_paths_give_the_same_image() {
             type = "directional"
             direction = [0.3, -1, -0.2]
             irradiance = [0.6, 0.6, 0.7]
-            "#,
-        );
+            "#
+        ));
         s.render.sampler = sampler;
         let mut w = World::build(&s).expect("scene builds");
-        let bits = |r: &Rendered| -> Vec<u32> {
-            r.image
-                .pixels
-                .iter()
-                .flat_map(|p| p.to_array().map(f32::to_bits))
-                .collect()
-        };
-        // The packets (AVX2) run wherever the CPU has AVX2: else this test
-        // would compare the single-ray path with itself.
-        #[cfg(target_arch = "x86_64")]
-        assert_eq!(
-            w.bvh.uses_avx2(),
-            std::arch::is_x86_feature_detected!("avx2")
+        let packets = assert_packets_match_single_rays(
+            &mut w,
+            Mode::Global,
+            illum::path::path_radiance,
+            &format!("{sampler:?}"),
         );
-        let packets = render(&w, Mode::Global, &|| {});
-        let single = illum::render::render_with(&w, illum::path::path_radiance, &|| {});
-        assert_eq!(
-            bits(&packets),
-            bits(&single),
-            "{sampler:?}: one path at a time"
-        );
-        assert_eq!(
-            packets.stats.rays, single.stats.rays,
-            "{sampler:?}: rays counted"
-        );
-        w.bvh.set_avx2(false);
-        let scalar = render(&w, Mode::Global, &|| {});
-        assert_eq!(bits(&packets), bits(&scalar), "{sampler:?}: without AVX2");
         // Not trivial: lit pixels, and pixels that miss everything.
         let lit = packets.image.pixels.iter().filter(|p| p.x > 0.0).count();
         assert!(lit > 500 && lit < 45 * 29, "{sampler:?}: {lit} lit pixels");

@@ -1,19 +1,14 @@
 //! The local model against closed forms, and the determinism of the image.
 
+mod common;
+
+use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays, image_bits};
 use glam::{DVec3, Vec3};
 use illum::render::{Mode, render};
 use illum::rng::Rng;
 use illum::scene::parse_scene;
 use illum::world::World;
 use std::path::Path;
-
-/// An image's pixels as bits, for bit-for-bit comparisons.
-fn bits(img: &illum::image::Image) -> Vec<u32> {
-    img.pixels
-        .iter()
-        .flat_map(|p| p.to_array().map(f32::to_bits))
-        .collect()
-}
 
 fn world(toml: &str) -> World {
     let scene = parse_scene(toml, Path::new("test.toml")).expect("scene parses");
@@ -227,8 +222,8 @@ fn image_is_bit_identical_for_any_thread_count() {
         let one = run(1, mode);
         let two = run(2, mode);
         let five = run(5, mode);
-        assert_eq!(bits(&one), bits(&two), "{mode:?}");
-        assert_eq!(bits(&one), bits(&five), "{mode:?}");
+        assert_eq!(image_bits(&one), image_bits(&two), "{mode:?}");
+        assert_eq!(image_bits(&one), image_bits(&five), "{mode:?}");
         assert!(one.mean().x > 0.0);
     }
 }
@@ -249,30 +244,7 @@ fn packets_and_single_rays_give_the_same_image() {
             height = 37
             spp = 2
             light_samples = 3
-            [camera]
-            eye = [0, 1.5, 5]
-            target = [0, 0, 0]
-            [materials.lamp]
-            kd = [0, 0, 0]
-            emission = [3, 3, 3]
-            [materials.shiny]
-            kd = [0.3, 0.5, 0.2]
-            ks = [0.5, 0.4, 0.4]
-            shininess = 40
-            [[objects]]
-            shape = "rectangle"
-            transform = {{ scale = 3, rotate = {{ axis = [1, 0, 0], angle = -90 }}, translate = [0, -1, 0] }}
-            [[objects]]
-            shape = "sphere"
-            material = "shiny"
-            [[objects]]
-            shape = "cube"
-            material = "shiny"
-            transform = {{ scale = 0.4, translate = [1.6, -0.6, 0.5] }}
-            [[objects]]
-            shape = "rectangle"
-            material = "lamp"
-            transform = {{ scale = 0.4, rotate = {{ axis = [1, 0, 0], angle = 90 }}, translate = [-1, 2, 0] }}
+            {PACKET_TEST_OBJECTS}
             [[lights]]
             type = "ambient"
             intensity = [0.05, 0.05, 0.05]
@@ -295,30 +267,11 @@ fn packets_and_single_rays_give_the_same_image() {
             irradiance = [0.6, 0.6, 0.7]
             "#
         ));
-        // The packets (AVX2) run wherever the CPU has AVX2: else this test
-        // would compare the single-ray path with itself.
-        #[cfg(target_arch = "x86_64")]
-        assert_eq!(
-            w.bvh.uses_avx2(),
-            std::arch::is_x86_feature_detected!("avx2")
-        );
-        let packets = render(&w, Mode::Local, &|| {});
-        let single = illum::render::render_with(&w, illum::local::local_radiance, &|| {});
-        assert_eq!(
-            bits(&packets.image),
-            bits(&single.image),
-            "{model}: one ray at a time"
-        );
-        assert_eq!(
-            packets.stats.rays, single.stats.rays,
-            "{model}: rays counted"
-        );
-        w.bvh.set_avx2(false);
-        let scalar = render(&w, Mode::Local, &|| {});
-        assert_eq!(
-            bits(&packets.image),
-            bits(&scalar.image),
-            "{model}: without AVX2"
+        let packets = assert_packets_match_single_rays(
+            &mut w,
+            Mode::Local,
+            illum::local::local_radiance,
+            model,
         );
         // Not trivial: lit pixels, and pixels that miss everything.
         let lit = packets.image.pixels.iter().filter(|p| p.x > 0.0).count();

@@ -2,8 +2,93 @@
 //! uses some of them).
 #![allow(dead_code)]
 
+use illum::intersect::Ray;
+use illum::render::{Mode, Rendered, render, render_with};
+use illum::sampler::Sampler;
+use illum::scene::Rgb;
+use illum::world::World;
 use std::path::PathBuf;
 use std::process::{Command, Output};
+
+/// An image's pixels as bits, for bit-for-bit comparisons.
+pub fn image_bits(img: &illum::image::Image) -> Vec<u32> {
+    img.pixels
+        .iter()
+        .flat_map(|p| p.to_array().map(f32::to_bits))
+        .collect()
+}
+
+/// The camera, materials and objects of the tests that hold packets to one
+/// ray at a time (`local_model`, `global_mode`): a floor, a specular sphere
+/// (analytic), a specular cube (a mesh), an emitting rectangle (an area
+/// light), and pixels that miss them all. Each test adds its `[render]` and
+/// its lights.
+pub const PACKET_TEST_OBJECTS: &str = r#"
+[camera]
+eye = [0, 1.5, 5]
+target = [0, 0, 0]
+[materials.lamp]
+kd = [0, 0, 0]
+emission = [3, 3, 3]
+[materials.shiny]
+kd = [0.3, 0.5, 0.2]
+ks = [0.5, 0.4, 0.4]
+shininess = 40
+[[objects]]
+shape = "rectangle"
+transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
+[[objects]]
+shape = "sphere"
+material = "shiny"
+[[objects]]
+shape = "cube"
+material = "shiny"
+transform = { scale = 0.4, translate = [1.6, -0.6, 0.5] }
+[[objects]]
+shape = "rectangle"
+material = "lamp"
+transform = { scale = 0.4, rotate = { axis = [1, 0, 0], angle = 90 }, translate = [-1, 2, 0] }
+"#;
+
+/// Renders `w` in `mode` three ways: with packets (`render`, AVX2 where
+/// the CPU has it), one camera ray at a time through `single` (the mode's
+/// one-ray integrator, via `render_with`), and with AVX2 turned off; asserts
+/// the three images are the same bit for bit and the first two count the
+/// same rays. `label` names the case in the messages. Returns the packet
+/// render, for the caller's own checks.
+pub fn assert_packets_match_single_rays(
+    w: &mut World,
+    mode: Mode,
+    single: impl Fn(&World, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
+    label: &str,
+) -> Rendered {
+    // The packets (AVX2) run wherever the CPU has AVX2: else this would
+    // compare the single-ray path with itself.
+    #[cfg(target_arch = "x86_64")]
+    assert_eq!(
+        w.bvh.uses_avx2(),
+        std::arch::is_x86_feature_detected!("avx2")
+    );
+    let packets = render(w, mode, &|| {});
+    let one_at_a_time = render_with(w, single, &|| {});
+    assert_eq!(
+        image_bits(&packets.image),
+        image_bits(&one_at_a_time.image),
+        "{label}: one at a time"
+    );
+    assert_eq!(
+        packets.stats.rays, one_at_a_time.stats.rays,
+        "{label}: rays counted"
+    );
+    w.bvh.set_avx2(false);
+    let scalar = render(w, mode, &|| {});
+    assert_eq!(
+        image_bits(&packets.image),
+        image_bits(&scalar.image),
+        "{label}: without AVX2"
+    );
+    packets
+}
 
 /// Runs the `illum` binary with `args`.
 pub fn illum(args: &[&str]) -> Output {
