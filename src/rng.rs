@@ -21,6 +21,11 @@ pub fn mix64(mut z: u64) -> u64 {
 
 const GOLDEN_GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
 
+/// The key of the stream of sample `sample` of pixel `pixel` under `seed`.
+fn stream_key(seed: u64, pixel: u64, sample: u64) -> u64 {
+    mix64(mix64(mix64(seed ^ 0x5eed) ^ pixel) ^ sample.wrapping_mul(GOLDEN_GAMMA))
+}
+
 /// The random stream of one sample of one pixel: number k (from 1) is
 /// mix64(key + k·γ), γ the golden gamma, wrapping.
 #[derive(Clone, Debug)]
@@ -33,8 +38,9 @@ pub struct Rng {
 impl Rng {
     /// The stream for sample `sample` of pixel `pixel` (row-major index) under `seed`.
     pub fn new(seed: u64, pixel: u64, sample: u64) -> Rng {
-        let key = mix64(mix64(mix64(seed ^ 0x5eed) ^ pixel) ^ sample.wrapping_mul(GOLDEN_GAMMA));
-        Rng { state: key }
+        Rng {
+            state: stream_key(seed, pixel, sample),
+        }
     }
 
     #[inline]
@@ -89,7 +95,7 @@ mod tests {
     #[test]
     fn the_stream_is_the_counter_based_definition() {
         let (seed, pixel, sample) = (3u64, 77u64, 5u64);
-        let key = mix64(mix64(mix64(seed ^ 0x5eed) ^ pixel) ^ sample.wrapping_mul(GOLDEN_GAMMA));
+        let key = stream_key(seed, pixel, sample);
         let mut rng = Rng::new(seed, pixel, sample);
         for k in 1..=1000u64 {
             assert_eq!(
