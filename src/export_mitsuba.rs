@@ -79,6 +79,8 @@ pub struct ExportSummary {
     pub plugins: Vec<&'static str>,
     /// What was dropped under `global_mode`, one line each.
     pub dropped: Vec<String>,
+    /// One line per material whose kd + ks > 1 ([`Material::energy_warning`]).
+    pub warnings: Vec<String>,
 }
 
 /// The export in memory: the XML and the files it references.
@@ -89,6 +91,8 @@ pub struct Exported {
     pub files: Vec<(String, Vec<u8>)>,
     pub plugins: Vec<&'static str>,
     pub dropped: Vec<String>,
+    /// One line per material whose kd + ks > 1 ([`Material::energy_warning`]).
+    pub warnings: Vec<String>,
 }
 
 fn fmt_f(v: f32) -> String {
@@ -462,7 +466,23 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         }
     }
     w.used = vec![false; materials.len()];
-    w.materials = materials;
+    // Mitsuba renders the physical reading (the classic model is refused, or
+    // read physically under `global_mode`), so it gets the same scaled kd
+    // and ks as illum (MODEL.md, "Physical reading of a classic material").
+    let warnings = materials
+        .iter()
+        .filter_map(|m| m.energy_warning(scene.keep_coefficients))
+        .collect();
+    w.materials = materials
+        .iter()
+        .map(|m| {
+            if scene.keep_coefficients {
+                m.clone()
+            } else {
+                m.physical_reading()
+            }
+        })
+        .collect();
 
     for p in &pending {
         let name = comment_safe(&scene.objects[p.object].name);
@@ -693,6 +713,7 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
         files,
         plugins: w.plugins,
         dropped,
+        warnings,
     })
 }
 
@@ -722,14 +743,24 @@ pub fn export_mitsuba(
         mesh_files: exported.files.iter().map(|(n, _)| n.clone()).collect(),
         plugins: exported.plugins,
         dropped: exported.dropped,
+        warnings: exported.warnings,
     })
 }
 
 /// `illum export-mitsuba SCENE -o DIR [--global-mode]`: loads, exports and
 /// prints what it wrote.
-pub fn run_cli(scene_path: &Path, dir: &Path, global_mode: bool) -> Result<(), String> {
-    let scene = crate::scene::load_scene(scene_path).map_err(|e| e.to_string())?;
+pub fn run_cli(
+    scene_path: &Path,
+    dir: &Path,
+    global_mode: bool,
+    keep_coefficients: bool,
+) -> Result<(), String> {
+    let mut scene = crate::scene::load_scene(scene_path).map_err(|e| e.to_string())?;
+    scene.keep_coefficients = keep_coefficients;
     let summary = export_mitsuba(&scene, dir, global_mode).map_err(|e| e.to_string())?;
+    for w in &summary.warnings {
+        eprintln!("warning: {w}");
+    }
     for d in &summary.dropped {
         eprintln!("note: dropped (the global mode ignores it): {d}");
     }
@@ -807,6 +838,41 @@ mod tests {
             "{}",
             e.xml
         );
+    }
+
+    /// MODEL.md, "Physical reading of a classic material": Mitsuba gets the
+    /// scaled coefficients illum renders with. kd 0.9, ks [0.6, 0.3, 0.1]:
+    /// m = 1.5, kd' = 0.59999996 (0.9 is 0.899999976 in f32), ks' = [0.4,
+    /// 0.2, 0.06666667] (f32 shortest forms, which Mitsuba reads back exactly).
+    #[test]
+    fn energy_creating_materials_are_exported_scaled_unless_kept() {
+        let toml = format!(
+            "{CAMERA}[materials.hot]\nkd = [0.9, 0.9, 0.9]\nks = [0.6, 0.3, 0.1]\nshininess = 8\n\
+             [[objects]]\nshape = \"rectangle\"\nmaterial = \"hot\"\n"
+        );
+        let mut s = scene(&toml);
+        let e = to_mitsuba(&s, false).unwrap();
+        assert!(
+            e.xml.contains(r#"<rgb name="kd" value="0.59999996, 0.59999996, 0.59999996"/><rgb name="ks" value="0.4, 0.2, 0.06666667"/>"#),
+            "{}",
+            e.xml
+        );
+        assert_eq!(e.warnings.len(), 1, "{:?}", e.warnings);
+        assert!(
+            e.warnings[0].contains("scales its kd and ks by 0.6667"),
+            "{:?}",
+            e.warnings
+        );
+        s.keep_coefficients = true;
+        let e = to_mitsuba(&s, false).unwrap();
+        assert!(
+            e.xml.contains(
+                r#"<rgb name="kd" value="0.9, 0.9, 0.9"/><rgb name="ks" value="0.6, 0.3, 0.1"/>"#
+            ),
+            "{}",
+            e.xml
+        );
+        assert!(e.warnings[0].contains("may diverge"), "{:?}", e.warnings);
     }
 
     #[test]

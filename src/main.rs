@@ -49,6 +49,10 @@ enum Command {
         /// settings, read a classic scene physically.
         #[arg(long)]
         global_mode: bool,
+        /// Write materials with kd + ks > 1 as the file gives them, not scaled by
+        /// 1/max(kd + ks) as illum's physical reading scales them (MODEL.md).
+        #[arg(long)]
+        keep_coefficients: bool,
     },
 }
 
@@ -133,6 +137,10 @@ struct Overrides {
     /// Worker threads (default: all cores). The image does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+    /// Read materials with kd + ks > 1 physically as the file gives them, instead of
+    /// scaling their kd and ks by 1/max(kd + ks) (MODEL.md): the global image may diverge.
+    #[arg(long)]
+    keep_coefficients: bool,
 }
 
 #[derive(Args)]
@@ -220,6 +228,10 @@ struct SweepArgs {
     /// Worker threads (default: all cores). The images do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+    /// Read materials with kd + ks > 1 physically as the file gives them (MODEL.md):
+    /// the reference and the global curves may diverge.
+    #[arg(long)]
+    keep_coefficients: bool,
 }
 
 impl TonemapArg {
@@ -256,6 +268,7 @@ impl Overrides {
         if self.no_shadows {
             r.shadows = false;
         }
+        scene.keep_coefficients |= self.keep_coefficients;
         check_render(r).map_err(|(field, message)| {
             let flag = field.replace('_', "-");
             if flag.is_empty() {
@@ -306,13 +319,6 @@ fn render_with_progress(world: &World, mode: Mode, label: &str) -> Rendered {
     rendered
 }
 
-/// MODEL.md: the global mode warns, once per material, when kd + ks > 1 in a channel.
-fn warn_energy(world: &World) {
-    for w in world.energy_warnings() {
-        eprintln!("warning: {w}");
-    }
-}
-
 fn report_non_finite(label: &str, r: &Rendered) {
     let s = &r.stats;
     if s.non_finite_samples > 0 {
@@ -334,7 +340,6 @@ fn console_renderer() -> impl FnMut(&World, Mode, &str) -> Rendered {
             for w in &world.warnings {
                 eprintln!("warning: {w}");
             }
-            warn_energy(world);
             warned = true;
         }
         let r = render_with_progress(world, mode, label);
@@ -373,6 +378,7 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
         seed: args.seed,
         sampler: None,
         threads: args.threads,
+        keep_coefficients: args.keep_coefficients,
     };
     overrides.apply(&mut scene)?;
     let spp = expand_spp(&args.spp).map_err(|e| format!("--spp: {e}"))?;
@@ -551,10 +557,12 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
     }
-    let world = build(&scene)?;
     if mode == Mode::Global {
-        warn_energy(&world);
+        // MODEL.md: the global mode always uses the physical reading (so a
+        // classic scene's materials are scaled as a physical one's).
+        scene.model = illum::scene::Model::Physical;
     }
+    let world = build(&scene)?;
     let label = mode.name();
     let rendered = pool.install(|| render_with_progress(&world, mode, label));
     write_image(
@@ -669,7 +677,8 @@ fn main() -> ExitCode {
             scene,
             output,
             global_mode,
-        } => illum::export_mitsuba::run_cli(scene, output, *global_mode),
+            keep_coefficients,
+        } => illum::export_mitsuba::run_cli(scene, output, *global_mode, *keep_coefficients),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

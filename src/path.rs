@@ -40,8 +40,9 @@ use glam::Vec3;
 /// bounce; Russian roulette keeps such a path going with q = 0.95): the path
 /// is ended when its throughput overflows and a non-finite term is dropped,
 /// so the image stays finite (an underestimate of an estimate that f32 cannot
-/// hold). MODEL.md: the global mode warns about such materials
-/// (`World::energy_warnings`).
+/// hold). MODEL.md: the physical reading scales such materials down to
+/// kd + ks ≤ 1 (`Material::physical_reading`) unless `--keep-coefficients`
+/// asks for the file's numbers, and warns about each.
 #[inline]
 fn add(radiance: &mut Rgb, contribution: Rgb) {
     let sum = *radiance + contribution;

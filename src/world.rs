@@ -300,13 +300,36 @@ impl World {
             })
             .sum();
         let lights = scene.lights.iter().filter_map(DeltaLight::new).collect();
+        // MODEL.md, "Physical reading of a classic material": the physical
+        // reading scales a material whose kd + ks exceeds 1 (one line each,
+        // the default grey and MTL materials included); the classic reading
+        // keeps the file's numbers and says nothing.
+        let physical = scene.model == Model::Physical;
+        let scale = physical && !scene.keep_coefficients;
+        let reading = |m: &Material| {
+            if scale {
+                m.physical_reading()
+            } else {
+                m.clone()
+            }
+        };
+        if physical {
+            warnings.extend(
+                materials
+                    .iter()
+                    .filter_map(|m| m.energy_warning(scene.keep_coefficients)),
+            );
+        }
 
         Ok(World {
             scene_path: scene.path.clone(),
             model: scene.model,
             settings: scene.render.clone(),
             camera: Camera::new(&scene.camera, scene.render.width, scene.render.height),
-            materials: materials.iter().map(SurfaceMaterial::new).collect(),
+            materials: materials
+                .iter()
+                .map(|m| SurfaceMaterial::new(&reading(m)))
+                .collect(),
             meshes,
             spheres,
             disks,
@@ -323,23 +346,6 @@ impl World {
                 bvh: bvh_time,
             },
         })
-    }
-
-    /// MODEL.md: "With kd + ks ≤ 1 in every channel no energy is created; the
-    /// global mode warns when a material breaks this." One line per material
-    /// that breaks it (the default grey and unused materials included).
-    pub fn energy_warnings(&self) -> Vec<String> {
-        self.materials
-            .iter()
-            .filter(|m| (m.kd + m.ks).max_element() > 1.0)
-            .map(|m| {
-                format!(
-                    "material `{}` has kd + ks > 1 in a channel ({:?}): it reflects more light than it receives",
-                    m.name,
-                    (m.kd + m.ks).to_array()
-                )
-            })
-            .collect()
     }
 
     pub fn triangle_count(&self) -> usize {

@@ -1229,22 +1229,92 @@ fn furnace(kd: f64, ks: f64, alpha: f64, max_depth: i32, spp: u32) -> String {
     )
 }
 
+/// MODEL.md, "Physical reading of a classic material": where m = max(kd + ks)
+/// exceeds 1 the physical reading uses kd/m and ks/m, with one warning
+/// naming the factor. Furnace at max_depth 2 (see
+/// `furnace_with_kd_plus_ks_one_converges_to_its_analytic_value`): every
+/// pixel is exactly kd' + ks'·(α+2)/2 with the scaled coefficients. kd 0.9,
+/// ks 0.3, α 10: m = 1.2, kd' = 0.75, ks' = 0.25, pixel 0.75 + 0.25·6 = 2.25
+/// (the file's numbers would give 0.9 + 0.3·6 = 2.7).
 #[test]
-fn energy_creating_materials_warn_and_stay_finite() {
-    for (kd, ks) in [(0.9, 0.3), (1e20, 1e20)] {
-        let w = world(&furnace(kd, ks, 10.0, -1, 16));
-        let warnings = w.energy_warnings();
-        assert_eq!(warnings.len(), 1, "{warnings:?}");
+fn energy_creating_materials_are_scaled_in_the_physical_reading() {
+    let w = world(&furnace(0.9, 0.3, 10.0, 2, 4));
+    assert_eq!(w.warnings.len(), 1, "{:?}", w.warnings);
+    assert!(
+        w.warnings[0].contains("`wall` has kd + ks = 1.2000 > 1 in a channel: the physical reading scales its kd and ks by 0.8333"),
+        "{}",
+        w.warnings[0]
+    );
+    let r = rendered(&w, Mode::Global);
+    for p in &r.image.pixels {
+        assert!((p.x - 2.25).abs() < 1e-5 * 2.25, "scaled: {} vs 2.25", p.x);
+    }
+    // The local mode reads the same scaled coefficients (identity 1).
+    let r = rendered(&w, Mode::Local);
+    for p in &r.image.pixels {
+        assert!((p.x - 2.25).abs() < 1e-5 * 2.25, "local: {} vs 2.25", p.x);
+    }
+
+    // --keep-coefficients: the file's numbers, and a warning that says so.
+    let mut s = scene(&furnace(0.9, 0.3, 10.0, 2, 4));
+    s.keep_coefficients = true;
+    let w = World::build(&s).expect("scene builds");
+    assert_eq!(w.warnings.len(), 1, "{:?}", w.warnings);
+    assert!(
+        w.warnings[0].contains("kept as the file gives it (--keep-coefficients)")
+            && w.warnings[0].contains("the global image may diverge"),
+        "{}",
+        w.warnings[0]
+    );
+    let r = rendered(&w, Mode::Global);
+    for p in &r.image.pixels {
+        assert!((p.x - 2.7).abs() < 1e-5 * 2.7, "kept: {} vs 2.7", p.x);
+    }
+
+    // The classic reading keeps the file's numbers and does not warn:
+    // kd·I·cos 0/1² + ks·I·1 = (0.9 + 0.3)·π.
+    let classic = format!("model = \"classic\"\n{}", furnace(0.9, 0.3, 10.0, 2, 4));
+    let w = world(&classic);
+    assert!(w.warnings.is_empty(), "{:?}", w.warnings);
+    let r = rendered(&w, Mode::Local);
+    let expected = 1.2 * std::f32::consts::PI;
+    for p in &r.image.pixels {
         assert!(
-            warnings[0].contains("`wall` has kd + ks > 1"),
-            "{}",
-            warnings[0]
+            (p.x - expected).abs() < 1e-5 * expected,
+            "classic: {} vs {expected}",
+            p.x
         );
+    }
+
+    let w = world(&furnace(0.6, 0.4, 10.0, -1, 1));
+    assert!(
+        w.warnings.is_empty(),
+        "kd + ks = 1 is allowed: {:?}",
+        w.warnings
+    );
+}
+
+/// Kept energy-creating coefficients (--keep-coefficients) with no depth
+/// limit: the throughput grows without bound, and the image stays finite
+/// (a path ends when its throughput overflows f32).
+#[test]
+fn kept_energy_creating_materials_stay_finite() {
+    for (kd, ks) in [(0.9, 0.3), (1e20, 1e20)] {
+        let mut s = scene(&furnace(kd, ks, 10.0, -1, 16));
+        s.keep_coefficients = true;
+        let w = World::build(&s).expect("scene builds");
+        assert_eq!(w.warnings.len(), 1, "{:?}", w.warnings);
         let r = rendered(&w, Mode::Global);
         assert_all_finite(&r, &format!("kd {kd} ks {ks}, max_depth -1"));
     }
-    let w = world(&furnace(0.6, 0.4, 10.0, -1, 1));
-    assert!(w.energy_warnings().is_empty(), "kd + ks = 1 is allowed");
+    // Scaled (the default), kd = ks = 1e20 becomes kd = ks = 0.5: finite too.
+    let w = world(&furnace(1e20, 1e20, 10.0, -1, 16));
+    assert!(
+        w.warnings[0].contains("kd + ks = 2.000e20 > 1 in a channel: the physical reading scales its kd and ks by 5.000e-21"),
+        "{}",
+        w.warnings[0]
+    );
+    assert_all_finite(&rendered(&w, Mode::Global), "kd = ks = 1e20 scaled");
 }
 
 /// A furnace with kd + ks = 1 (kd 0.6, ks 0.4, α = 3) and the analytic value

@@ -914,6 +914,7 @@ impl Cx<'_> {
         Ok(Scene {
             path: self.file.to_path_buf(),
             model,
+            keep_coefficients: false,
             render,
             camera,
             materials,

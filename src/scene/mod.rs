@@ -130,6 +130,71 @@ impl Material {
     pub fn is_emissive(&self) -> bool {
         self.emission.max_element() > 0.0
     }
+
+    /// MODEL.md, "Physical reading of a classic material": m = max over
+    /// channels of kd + ks, where it exceeds 1 (the coefficients create
+    /// energy when read physically); `None` where they do not. The test is
+    /// on the f32 sums (0.6 + 0.4 is 1 there, as in the file's decimals,
+    /// though their f32 values add to 1 + 1.5e-8 in f64); m itself is
+    /// summed in f64, so that kd + ks near f32::MAX does not overflow.
+    pub fn energy_excess(&self) -> Option<f64> {
+        if (self.kd + self.ks).max_element() <= 1.0 {
+            return None;
+        }
+        let sum = |c: usize| f64::from(self.kd[c]) + f64::from(self.ks[c]);
+        Some(sum(0).max(sum(1)).max(sum(2)))
+    }
+
+    /// The coefficients the physical reading uses (MODEL.md, "Physical
+    /// reading of a classic material"): kd/m and ks/m where
+    /// m = [`energy_excess`](Self::energy_excess) > 1, one factor for both so
+    /// that the hue and the diffuse/specular balance stay; the material as
+    /// it is otherwise. ka (the local model's ambient coefficient, which the
+    /// global mode drops), α and Le keep the file's values: the rule names
+    /// kd and ks only.
+    pub fn physical_reading(&self) -> Material {
+        let Some(m) = self.energy_excess() else {
+            return self.clone();
+        };
+        let scaled = |c: Rgb| c.as_dvec3() / m;
+        Material {
+            kd: scaled(self.kd).as_vec3(),
+            ks: scaled(self.ks).as_vec3(),
+            ..self.clone()
+        }
+    }
+
+    /// The warning line for a material whose coefficients create energy in
+    /// the physical reading (`None` for one that does not): the factor it is
+    /// scaled by, or, with `keep_coefficients`, that it is kept and what
+    /// follows.
+    pub fn energy_warning(&self, keep_coefficients: bool) -> Option<String> {
+        let m = self.energy_excess()?;
+        Some(if keep_coefficients {
+            format!(
+                "material `{}` has kd + ks = {} > 1 in a channel, kept as the file gives it (--keep-coefficients): it reflects more light than it receives, and the global image may diverge",
+                self.name,
+                readable(m)
+            )
+        } else {
+            format!(
+                "material `{}` has kd + ks = {} > 1 in a channel: the physical reading scales its kd and ks by {} (MODEL.md; --keep-coefficients keeps the file's numbers)",
+                self.name,
+                readable(m),
+                readable(1.0 / m)
+            )
+        })
+    }
+}
+
+/// Four decimals for the usual magnitudes, four significant digits in
+/// scientific notation beyond them (a factor of 5e-21 is not "0.0000").
+fn readable(x: f64) -> String {
+    if (1e-2..1e4).contains(&x) {
+        format!("{x:.4}")
+    } else {
+        format!("{x:.3e}")
+    }
 }
 
 /// What an object is, in its local frame (before `Object::to_world`).
@@ -211,10 +276,69 @@ pub struct Scene {
     /// The file it came from (for messages and relative paths).
     pub path: PathBuf,
     pub model: Model,
+    /// Read the coefficients physically as the file gives them, even where
+    /// kd + ks > 1 ([`Material::physical_reading`] is not applied). Not a
+    /// scene-file field: the command line's `--keep-coefficients` (MODEL.md:
+    /// "A command-line flag keeps the file's numbers").
+    pub keep_coefficients: bool,
     pub render: RenderSettings,
     pub camera: Camera,
     /// Every `[materials.*]` table, in file order (presets resolved).
     pub materials: Vec<Material>,
     pub objects: Vec<Object>,
     pub lights: Vec<Light>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lecture's brass: kd + ks in red = 0.780392 + 0.992157 = 1.772549,
+    /// so the physical reading divides kd and ks by 1.772549 (×0.564158):
+    /// kd' = [0.440265, 0.320796, 0.064159], ks' = [0.559735, 0.530973,
+    /// 0.455752] (by hand), whose red sum is 1; ka, α and Le stay.
+    #[test]
+    fn the_physical_reading_scales_brass_by_one_factor() {
+        let brass = presets::preset("brass").unwrap();
+        let m = brass.energy_excess().expect("brass creates energy");
+        assert!((m - 1.772549).abs() < 1e-6, "{m}");
+        let p = brass.physical_reading();
+        let close = |a: Rgb, b: [f32; 3]| (0..3).all(|i| (a[i] - b[i]).abs() < 2e-6);
+        assert!(close(p.kd, [0.440265, 0.320796, 0.064159]), "{}", p.kd);
+        assert!(close(p.ks, [0.559735, 0.530973, 0.455752]), "{}", p.ks);
+        assert!(((p.kd + p.ks).max_element() - 1.0).abs() < 1e-6);
+        assert_eq!(
+            (p.ka, p.shininess, p.emission),
+            (brass.ka, brass.shininess, brass.emission)
+        );
+        assert_eq!(
+            brass.energy_warning(false).unwrap(),
+            "material `brass` has kd + ks = 1.7725 > 1 in a channel: the physical reading scales its kd and ks by 0.5642 (MODEL.md; --keep-coefficients keeps the file's numbers)"
+        );
+        assert_eq!(
+            brass.energy_warning(true).unwrap(),
+            "material `brass` has kd + ks = 1.7725 > 1 in a channel, kept as the file gives it (--keep-coefficients): it reflects more light than it receives, and the global image may diverge"
+        );
+    }
+
+    /// kd + ks ≤ 1 (in the f32 sums, as the file's decimals say) is left alone.
+    #[test]
+    fn materials_that_conserve_energy_are_unchanged() {
+        let mut m = Material::default_grey();
+        m.kd = Vec3::splat(0.6);
+        m.ks = Vec3::splat(0.4);
+        assert_eq!(m.energy_excess(), None);
+        assert_eq!(m.physical_reading(), m);
+        assert_eq!(m.energy_warning(false), None);
+        // The lecture's black plastic: kd + ks = 0.01 + 0.50 (its polished
+        // silver, 0.2775 + 0.773911 = 1.051, is scaled).
+        let plastic = presets::preset("black_plastic").unwrap();
+        assert_eq!(plastic.physical_reading(), plastic);
+        assert!(
+            presets::preset("polished_silver")
+                .unwrap()
+                .energy_excess()
+                .is_some()
+        );
+    }
 }
