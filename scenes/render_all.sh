@@ -2,7 +2,8 @@
 # Regenerates every picture in scenes/renders/ (the ones README.md shows):
 # each scene in the local mode at its own settings, the four shading modes,
 # the Cornell box in the global mode, and `illum compare` strips and ladders
-# for cornell.toml and lecture.toml.
+# for cornell.toml and lecture.toml, and the kitchen's strip at 320×180,
+# 64 spp (about 30 s here).
 #   bash scenes/render_all.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,3 +28,10 @@ for scene in cornell lecture; do
   cp "$tmp/report.json" "$out/${scene}_report.json"
   rm -rf "$tmp"
 done
+
+tmp=$(mktemp -d)
+"$illum" compare scenes/kitchen.toml -o "$tmp" --width 320 --height 180 --spp 64 \
+  | grep -v "^-> " > "$out/kitchen_compare.txt"
+cp "$tmp/compare.png" "$out/kitchen_compare.png"
+cp "$tmp/report.json" "$out/kitchen_report.json"
+rm -rf "$tmp"

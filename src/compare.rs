@@ -20,7 +20,8 @@
 
 use crate::canvas::{Canvas, viridis};
 use crate::image::{
-    Image, ImageError, Tonemap, write_bytes_atomically, write_image, write_png_rgb8,
+    Image, ImageError, KEY_VALUE, Tonemap, key_exposure, write_bytes_atomically, write_image,
+    write_png_rgb8,
 };
 use crate::intersect::Ray;
 pub use crate::metrics::{ErrorFigures, error_figures};
@@ -37,7 +38,9 @@ use std::path::Path;
 pub struct CompareOptions {
     /// max_depth values for the bounce ladder (empty: no ladder).
     pub ladder: Vec<i32>,
-    pub exposure: f32,
+    /// Exposure in stops for every PNG; `None`: [`key_exposure`] of the
+    /// global image, one exposure for all of them.
+    pub exposure: Option<f32>,
     pub tonemap: Tonemap,
 }
 
@@ -75,6 +78,10 @@ pub struct CompareReport {
     pub max_depth: i32,
     pub seed: u64,
     pub renders: Vec<RenderSummary>,
+    /// The exposure (stops) that every PNG of the comparison shares.
+    pub exposure: f32,
+    /// Where it came from: `--exposure`, or the global image's key value.
+    pub exposure_from: String,
     /// The scene's ambient intensity Ia.
     pub scene_ambient: [f64; 3],
     /// Σ indirect / Σ global over all pixels and channels.
@@ -281,8 +288,20 @@ pub fn compare(
         .sum();
     let indirect_sum: f64 = indirect.pixels.iter().map(|p| p.element_sum() as f64).sum();
 
-    // Files: the renders.
-    let (exposure, tonemap) = (options.exposure, options.tonemap);
+    // Files: the renders. Every PNG (local, global, the strip's panels, the
+    // ladder) shares one exposure, so that local and global are seen at the
+    // same brightness: the user's, or the one that puts the global image's
+    // log-average luminance at middle grey (Reinhard's key value).
+    let tonemap = options.tonemap;
+    let (exposure, exposure_from) = match options.exposure {
+        Some(e) => (e, "--exposure".to_string()),
+        None => (
+            key_exposure(&global.image),
+            format!(
+                "the global image's log-average luminance at {KEY_VALUE} (Reinhard et al. 2002's key value)"
+            ),
+        ),
+    };
     write_image(&local.image, &dir.join("local.exr"), exposure, tonemap)?;
     write_image(&local.image, &dir.join("local.png"), exposure, tonemap)?;
     write_image(&global.image, &dir.join("global.exr"), exposure, tonemap)?;
@@ -381,6 +400,8 @@ pub fn compare(
         max_depth: scene.render.max_depth,
         seed: scene.render.seed,
         renders,
+        exposure,
+        exposure_from,
         scene_ambient: ambient.to_array().map(f64::from),
         indirect_fraction: if global_sum > 0.0 {
             indirect_sum / global_sum
@@ -454,6 +475,11 @@ fn report_html(r: &CompareReport, dir: &Path) -> Result<String, CompareError> {
     for note in &r.notes {
         html += &format!("<p><strong>Note:</strong> {}</p>\n", escape(note));
     }
+    html += &format!(
+        "<p>Every picture is shown at one exposure, {:+.2} stops ({}).</p>\n",
+        r.exposure,
+        escape(&r.exposure_from)
+    );
     html += &embed("compare.png")?;
     html += "\n<h2>Numbers</h2>\n<table>\n<tr><th>figure</th><th>value</th></tr>\n";
     html += &format!(

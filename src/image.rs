@@ -336,6 +336,34 @@ pub fn srgb_encode(v: f64) -> f64 {
     }
 }
 
+/// Reinhard et al.'s key value (2002, "Photographic Tone Reproduction for
+/// Digital Images", §3.1): the log-average luminance is mapped to 0.18, a
+/// "normal-key" scene's middle grey.
+pub const KEY_VALUE: f64 = 0.18;
+
+/// The exposure in stops that maps `img`'s log-average luminance to
+/// [`KEY_VALUE`]: log₂(0.18 / L̄), L̄ = exp(mean ln L) over the pixels with
+/// finite L > 0, L the Rec. 709 luminance 0.2126 R + 0.7152 G + 0.0722 B.
+/// Reinhard adds a small δ to L instead of skipping L = 0; here the pixels
+/// no light reaches (a black background) are left out, so that they do not
+/// drag the average down and blow out the lit part. 0 for an image with no
+/// lit pixel.
+pub fn key_exposure(img: &Image) -> f32 {
+    let (mut sum, mut n) = (0.0f64, 0u64);
+    for p in &img.pixels {
+        let l = 0.2126 * f64::from(p.x) + 0.7152 * f64::from(p.y) + 0.0722 * f64::from(p.z);
+        if l > 0.0 && l.is_finite() {
+            sum += l.ln();
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return 0.0;
+    }
+    let log_average = (sum / n as f64).exp();
+    (KEY_VALUE / log_average).log2() as f32
+}
+
 /// 2^exposure, the factor an exposure in stops applies.
 pub fn exposure_scale(exposure: f32) -> f64 {
     f64::from(exposure).exp2()
@@ -557,6 +585,27 @@ pub fn read_exr(path: &Path) -> Result<Image, ImageError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two pixels of luminance 0.5 and 2 (grey): log-average 1, so the
+    /// exposure is log₂ 0.18 = −2.4739 stops; a black pixel and a NaN one
+    /// change nothing; an all-black image gets 0.
+    #[test]
+    fn key_exposure_maps_the_log_average_to_middle_grey() {
+        let img = Image::from_pixels(
+            4,
+            1,
+            vec![
+                Vec3::splat(0.5),
+                Vec3::splat(2.0),
+                Vec3::ZERO,
+                Vec3::splat(f32::NAN),
+            ],
+        );
+        let e = key_exposure(&img);
+        assert!((f64::from(e) - 0.18f64.log2()).abs() < 1e-6, "{e}");
+        assert!((f64::from(e) + 2.473931).abs() < 1e-5, "{e}");
+        assert_eq!(key_exposure(&Image::filled(2, 2, Vec3::ZERO)), 0.0);
+    }
 
     /// A fresh empty folder under the system's temporary folder, removed on drop.
     struct TempDir(PathBuf);

@@ -174,9 +174,10 @@ struct CompareArgs {
     ladder: Vec<i32>,
     #[command(flatten)]
     overrides: Overrides,
-    /// Exposure in stops, for the PNG images.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    exposure: f32,
+    /// Exposure in stops, shared by every PNG image (default: the one that maps the
+    /// global image's log-average luminance to 0.18, Reinhard's key value).
+    #[arg(long, allow_hyphen_values = true)]
+    exposure: Option<f32>,
     /// Tone curve for the PNG images.
     #[arg(long, value_enum, default_value = "clamp")]
     tonemap: TonemapArg,
@@ -352,6 +353,11 @@ fn run_compare(args: &CompareArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
     check_depths("--ladder: each max_depth", &args.ladder)?;
+    if let Some(e) = args.exposure.filter(|e| !e.is_finite()) {
+        return Err(format!(
+            "--exposure must be a finite number of stops, got {e}"
+        ));
+    }
     let pool = thread_pool(args.overrides.threads)?;
     let options = CompareOptions {
         ladder: args.ladder.clone(),
@@ -519,6 +525,10 @@ fn print_compare_table(r: &CompareReport) {
     println!(
         "  its standard error             {}",
         rgb(r.best_fit_ambient_standard_error)
+    );
+    println!(
+        "exposure of the PNGs              {:+.2} stops ({})",
+        r.exposure, r.exposure_from
     );
     for (name, e) in [
         ("local vs global", r.local_vs_global),

@@ -231,3 +231,65 @@ fn render_makes_the_output_folder() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.metadata().unwrap().len() > 0);
 }
+
+/// The lecture's scene (classic model) in the global mode: its brass
+/// (kd + ks = 1.7725 in red) and polished silver (1.0514) are read
+/// physically scaled, one warning line each with the factor; with
+/// `--keep-coefficients` the warning says the global image may diverge.
+/// `illum compare --exposure nan` is refused.
+#[test]
+fn energy_creating_materials_are_named_with_their_factor() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = common::temp_dir("cli", "energy");
+    let scene = root.join("scenes/lecture.toml");
+    let out = dir.join("g.exr");
+    let base = [
+        "render",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--mode",
+        "global",
+        "--width",
+        "8",
+        "--height",
+        "8",
+        "--spp",
+        "1",
+    ];
+    let o = illum(&base);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("warning: material `brass` has kd + ks = 1.7725 > 1 in a channel: the physical reading scales its kd and ks by 0.5642"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("warning: material `silver` has kd + ks = 1.0514 > 1"),
+        "{stderr}"
+    );
+    let o = illum(&[&base[..], &["--keep-coefficients"]].concat());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("`brass` has kd + ks = 1.7725 > 1 in a channel, kept as the file gives it (--keep-coefficients)"),
+        "{stderr}"
+    );
+    // The local mode of a classic scene keeps the file's numbers: no warning.
+    let o = illum(&base[..4]);
+    assert!(o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("kd + ks"));
+
+    let o = illum(&[
+        "compare",
+        scene.to_str().unwrap(),
+        "-o",
+        dir.join("c").to_str().unwrap(),
+        "--exposure",
+        "nan",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: --exposure must be a finite number of stops, got NaN"
+    );
+}

@@ -101,3 +101,78 @@ fn compare_runs_on_the_cornell_box() {
     let share = report["indirect_fraction"].as_f64().unwrap();
     assert!(share > 0.15 && share < 0.4, "indirect fraction {share}");
 }
+
+/// Every PNG of a comparison is encoded at one exposure: without
+/// `--exposure`, log₂(0.18 / L̄) with L̄ the log-average Rec. 709 luminance
+/// of the global image's lit pixels (Reinhard's key value; recomputed here
+/// from global.exr), and with it, the given stops. Checked by decoding
+/// local.png and global.png against their EXRs encoded at the report's
+/// exposure, byte for byte.
+#[test]
+fn every_png_shares_one_exposure_from_the_global_image_or_the_flag() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for flag in [None, Some("1.5")] {
+        let out = common::temp_dir("compare", &format!("exposure_{}", flag.unwrap_or("key")));
+        let scene = root.join("scenes/cornell.toml");
+        let mut args = vec![
+            "compare",
+            scene.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--width",
+            "16",
+            "--height",
+            "16",
+            "--spp",
+            "4",
+        ];
+        if let Some(e) = flag {
+            args.extend(["--exposure", e]);
+        }
+        let o = common::illum(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap())
+                .unwrap();
+        let exposure = report["exposure"].as_f64().unwrap() as f32;
+        let global = illum::image::read_exr(&out.join("global.exr")).unwrap();
+        match flag {
+            Some(_) => assert_eq!(exposure, 1.5),
+            None => {
+                let lit: Vec<f64> = global
+                    .pixels
+                    .iter()
+                    .map(|p| 0.2126 * p.x as f64 + 0.7152 * p.y as f64 + 0.0722 * p.z as f64)
+                    .filter(|&l| l > 0.0)
+                    .collect();
+                let log_average =
+                    (lit.iter().map(|l| l.ln()).sum::<f64>() / lit.len() as f64).exp();
+                let expected = (0.18 / log_average).log2();
+                assert!(
+                    (f64::from(exposure) - expected).abs() < 1e-4,
+                    "{exposure} vs {expected}"
+                );
+                assert!(
+                    report["exposure_from"]
+                        .as_str()
+                        .unwrap()
+                        .contains("key value"),
+                    "{}",
+                    report["exposure_from"]
+                );
+            }
+        }
+        for name in ["local", "global"] {
+            let linear = illum::image::read_exr(&out.join(format!("{name}.exr"))).unwrap();
+            let png = ::image::open(out.join(format!("{name}.png")))
+                .unwrap()
+                .to_rgb8();
+            for (p, q) in linear.pixels.iter().zip(png.pixels()) {
+                let expected = [p.x, p.y, p.z].map(|c| {
+                    illum::image::encode_channel(c, exposure, illum::image::Tonemap::Clamp)
+                });
+                assert_eq!(q.0, expected, "{name}.png at exposure {exposure}");
+            }
+        }
+    }
+}
