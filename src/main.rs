@@ -181,13 +181,24 @@ struct SweepArgs {
     /// Folder for sweep.csv, sweep.json, sweep.png (created if absent).
     #[arg(short, long)]
     output: PathBuf,
-    /// The truth, as a linear EXR of the scene's size. Without it the sweep renders
-    /// one first: global mode, no depth limit, --reference-spp samples.
+    /// The truth, as a linear EXR of the scene's size (its noise is read from REF.json
+    /// beside it, when an earlier sweep wrote one). Without it the sweep renders one
+    /// first: global mode, --reference-spp samples, at --reference-depth.
     #[arg(long)]
     reference: Option<PathBuf>,
-    /// Samples per pixel of the reference the sweep renders.
+    /// Samples per pixel of the reference the sweep renders (at least 2: its noise is
+    /// measured from the spread of its samples, and must be at most a third of the
+    /// smallest error, or the sweep is refused).
     #[arg(long, default_value_t = 1024)]
     reference_spp: u32,
+    /// max_depth of the reference the sweep renders (-1 = no limit). Default: the
+    /// deepest --max-depth (-1 if any is -1), or the scene's max_depth without --max-depth.
+    #[arg(long, allow_hyphen_values = true)]
+    reference_depth: Option<i32>,
+    /// A robust relMSE (relMSE without the largest 0.01 % of pixel errors) to reach: the
+    /// sweep names each curve's cheapest render that reaches it, and the cheapest of all.
+    #[arg(long, allow_hyphen_values = true)]
+    target_error: Option<f64>,
     /// Samples per pixel, rising; `...` goes on doubling: 1,2,4,...,1024.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,...,256")]
     spp: Vec<String>,
@@ -208,7 +219,9 @@ struct SweepArgs {
     /// Samplers to sweep, one curve each (the reference always uses the independent one).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "independent")]
     sampler: Vec<SamplerArg>,
-    /// Mitsuba's curve (CSV: variant,spp,seconds,error), drawn on the same axes.
+    /// Mitsuba's curve (CSV: variant,spp,seconds,error,robust_relmse, as
+    /// tests/mitsuba/sweep_mitsuba.py writes it; or the older form without
+    /// robust_relmse), drawn on the same axes.
     #[arg(long)]
     mitsuba_csv: Option<PathBuf>,
     #[arg(long)]
@@ -377,8 +390,19 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     overrides.apply(&mut scene)?;
     let spp = expand_spp(&args.spp).map_err(|e| format!("--spp: {e}"))?;
     check_depths("--max-depth: each value", &args.max_depth)?;
-    if args.reference_spp == 0 {
-        return Err("--reference-spp must be at least 1".into());
+    if args.reference_spp < 2 {
+        return Err(format!(
+            "--reference-spp must be at least 2 (the reference's noise is measured from the spread of its samples), got {}",
+            args.reference_spp
+        ));
+    }
+    if let Some(d) = args.reference_depth {
+        check_depths("--reference-depth", &[d])?;
+    }
+    if let Some(e) = args.target_error.filter(|e| !(*e > 0.0 && e.is_finite())) {
+        return Err(format!(
+            "--target-error must be a robust relMSE above 0, got {e}"
+        ));
     }
     if let Some(t) = args.time_budget.filter(|t| !(*t > 0.0 && t.is_finite())) {
         return Err(format!(
@@ -399,11 +423,19 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
         time_budget: args.time_budget,
         reference: args.reference.clone(),
         reference_spp: args.reference_spp,
+        reference_depth: args.reference_depth,
         mitsuba_csv: args.mitsuba_csv.clone(),
+        target_error: args.target_error,
     };
     if options.reference.is_none() {
+        let depth = illum::sweep::reference_depth(
+            options.reference_depth,
+            &options.max_depths,
+            scene.render.max_depth,
+        );
         eprintln!(
-            "no --reference: rendering one first (global mode, no depth limit, {} spp, seed {}) to {}",
+            "no --reference: rendering one first (global mode, {}, {} spp, seed {}) to {}",
+            illum::sweep::reference::depth_words(depth),
             options.reference_spp,
             illum::sweep::reference_seed(scene.render.seed),
             args.output.join("reference.exr").display()
@@ -418,16 +450,20 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// The sweep's table: one row per render (RMSE, relMSE, robust relMSE:
+/// relMSE without the largest 0.01 % of pixel errors, FLIP), the curves'
+/// bias and slope, the time to Mitsuba's errors, the Pareto front, the
+/// target, the reference's noise and the notes.
 fn print_sweep_table(r: &SweepReport) {
     println!(
-        "{:<30} {:>6} {:>9} {:>9} {:>11} {:>11} {:>8}",
-        "curve", "spp", "seconds", "Mrays/s", "RMSE", "relMSE", "FLIP"
+        "{:<30} {:>6} {:>9} {:>9} {:>11} {:>11} {:>11} {:>8}",
+        "curve", "spp", "seconds", "Mrays/s", "RMSE", "relMSE", "robust", "FLIP"
     );
     for p in &r.points {
         let label = &p.curve;
         println!(
-            "{label:<30} {:>6} {:>9.3} {:>9.2} {:>11.3e} {:>11.3e} {:>8.4}",
-            p.spp, p.seconds, p.mrays_per_second, p.rmse, p.relmse, p.flip
+            "{label:<30} {:>6} {:>9.3} {:>9.2} {:>11.3e} {:>11.3e} {:>11.3e} {:>8.4}",
+            p.spp, p.seconds, p.mrays_per_second, p.rmse, p.relmse, p.robust_relmse, p.flip
         );
     }
     for c in &r.curves {
@@ -457,29 +493,53 @@ fn print_sweep_table(r: &SweepReport) {
         );
     }
     for c in r.curves.iter().filter(|c| c.mode == "global") {
-        let mut ratios: Vec<(f64, u32)> = r
+        let equal: Vec<&illum::sweep::EqualError> = r
             .time_to_mitsuba_error
             .iter()
             .filter(|e| e.curve == c.label)
+            .collect();
+        let Some(first) = equal.first() else {
+            continue;
+        };
+        let mut ratios: Vec<(f64, u32)> = equal
+            .iter()
             .map(|e| (e.mitsuba_seconds / e.seconds, e.mitsuba_spp))
             .collect();
-        if ratios.is_empty() {
-            continue;
-        }
         let list: Vec<String> = ratios
             .iter()
             .map(|(q, spp)| format!("{q:.2} at {spp}"))
             .collect();
         ratios.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let unverified = if first.verified {
+            ""
+        } else {
+            " (unverified: the reference's noise is unknown)"
+        };
         println!(
-            "{}: speed to equal error over Mitsuba's, median {:.2}× ({} spp of Mitsuba's)",
+            "{}: speed to equal {} over Mitsuba's, median {:.2}× ({} spp of Mitsuba's){unverified}",
             c.label,
+            first.metric.name(),
             ratios[ratios.len() / 2].0,
             list.join(", ")
         );
     }
-    if let Some(n) = r.reference.noise_rmse {
-        println!("the reference's own noise: RMSE {n:.3e}");
+    println!("Pareto front (no render is both faster and closer, robust relMSE), by time:");
+    for p in &r.pareto_front {
+        println!(
+            "  {:<30} {:>6} spp {:>9.3} s  robust relMSE {:.3e}",
+            p.curve, p.spp, p.seconds, p.robust_relmse
+        );
+    }
+    if let Some(t) = &r.target {
+        println!("target: {}", t.summary);
+    }
+    let check = &r.reference_check;
+    match check.noise_rmse {
+        Some(n) => println!(
+            "the reference's own noise: RMSE {n:.3e}, at most a third of the smallest error, RMSE {:.3e} ({})",
+            check.smallest_rmse, check.smallest_at
+        ),
+        None => println!("the reference's own noise: unknown (see the note)"),
     }
     for n in &r.notes {
         println!("note: {n}");

@@ -1,22 +1,30 @@
-//! The sweep's chart, `sweep.png`: error against time on log-log axes, one
-//! curve per mode and depth, each point labelled with its spp, the 1/√time
-//! slope of unbiased Monte Carlo, the local model's bias (where its curve
-//! goes flat), the reference's own noise when known, and Mitsuba's curve
-//! when given.
+//! The sweep's chart, `sweep.png`: error against time on log-log axes, in
+//! two panels, one curve per mode and depth, each point labelled with its
+//! spp, and Mitsuba's curve when given.
+//!
+//! - Above, the RMSE: the 1/√time slope of unbiased Monte Carlo, the local
+//!   model's bias (where its curve goes flat) and the reference's own noise
+//!   when known.
+//! - Below, the robust relMSE (relMSE without the largest 0.01 % of pixel
+//!   errors), in which the Pareto front and the target are measured: the
+//!   1/time slope of unbiased Monte Carlo, the Pareto front's renders ringed
+//!   in black, and `--target-error` as a horizontal line with its label and
+//!   the least model that reaches it.
 //!
 //! Drawn with plotters into an RGB buffer; its text uses DejaVu Sans, bundled
 //! in `assets/fonts/` (Bitstream Vera licence, `assets/fonts/LICENSE`), so the
 //! labels are the same on a machine without fonts.
 
 use crate::canvas::Canvas;
-use crate::sweep::{SweepPoint, SweepReport};
+use crate::sweep::{MitsubaPoint, SweepPoint, SweepReport};
+use plotters::coord::combinators::{LogCoord, WithKeyPoints};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use std::sync::Once;
 
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 pub const CHART_WIDTH: u32 = 1280;
-pub const CHART_HEIGHT: u32 = 860;
+pub const CHART_HEIGHT: u32 = 1560;
 
 fn register_font() {
     static ONCE: Once = Once::new();
@@ -54,23 +62,61 @@ pub fn sweep_chart(report: &SweepReport) -> Canvas {
 
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
+/// The two panels' errors.
+#[derive(Clone, Copy, PartialEq)]
+enum Panel {
+    Rmse,
+    Robust,
+}
+
+impl Panel {
+    fn of(self, p: &SweepPoint) -> f64 {
+        match self {
+            Panel::Rmse => p.rmse,
+            Panel::Robust => p.robust_relmse,
+        }
+    }
+
+    fn of_mitsuba(self, m: &MitsubaPoint) -> Option<f64> {
+        match self {
+            Panel::Rmse => Some(m.error),
+            Panel::Robust => m.robust_relmse,
+        }
+    }
+}
+
 fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
     let root = BitMapBackend::with_buffer(buffer, (CHART_WIDTH, CHART_HEIGHT)).into_drawing_area();
     root.fill(&WHITE)?;
+    let (top, bottom) = root.split_vertically(CHART_HEIGHT * 11 / 20);
+    draw_panel(report, &top, Panel::Rmse)?;
+    draw_panel(report, &bottom, Panel::Robust)?;
+    root.present()?;
+    Ok(())
+}
 
+fn draw_panel(
+    report: &SweepReport,
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    panel: Panel,
+) -> DrawResult {
+    let target = report.target.as_ref().filter(|_| panel == Panel::Robust);
     // Axis ranges over everything drawn (positive values only: log axes).
     let mut xs: Vec<f64> = report.points.iter().map(|p| p.seconds).collect();
     xs.extend(report.mitsuba.iter().map(|m| m.seconds));
-    let mut ys: Vec<f64> = report.points.iter().map(|p| p.rmse).collect();
-    ys.extend(report.mitsuba.iter().map(|m| m.error));
-    ys.extend(
-        report
-            .curves
-            .iter()
-            .filter(|c| c.mode == "local")
-            .map(|c| c.bias_rmse),
-    );
-    ys.extend(report.reference.noise_rmse);
+    let mut ys: Vec<f64> = report.points.iter().map(|p| panel.of(p)).collect();
+    ys.extend(report.mitsuba.iter().filter_map(|m| panel.of_mitsuba(m)));
+    if panel == Panel::Rmse {
+        ys.extend(
+            report
+                .curves
+                .iter()
+                .filter(|c| c.mode == "local")
+                .map(|c| c.bias_rmse),
+        );
+        ys.extend(report.reference.noise_rmse);
+    }
+    ys.extend(target.map(|t| t.error));
     let positive = |v: &Vec<f64>| {
         v.iter()
             .copied()
@@ -91,17 +137,35 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
     let (y0, y1) = range(&ys);
     let ((x_labelled, x_grid), (y_labelled, y_grid)) = (log_ticks(x0, x1), log_ticks(y0, y1));
 
-    let title = format!(
-        "speed against error: {} ({}×{}), reference {}",
-        short_name(&report.scene),
-        report.width,
-        report.height,
-        match report.reference.spp {
-            Some(n) => format!("illum global, no depth limit, {n} spp"),
-            None => short_name(&report.reference.path),
+    let reference = match (report.reference.spp, report.reference.max_depth) {
+        (Some(n), Some(d)) => format!(
+            "illum global, {}, {n} spp",
+            crate::sweep::reference::depth_words(d)
+        ),
+        _ => short_name(&report.reference.path),
+    };
+    let unverified = if report.reference_check.verified {
+        ""
+    } else {
+        " (its noise unknown: unverified)"
+    };
+    let title = match panel {
+        Panel::Rmse => format!(
+            "speed against error: {} ({}×{}), reference {reference}{unverified}",
+            short_name(&report.scene),
+            report.width,
+            report.height,
+        ),
+        Panel::Robust => {
+            "robust relMSE (the largest 0.01 % of pixel errors left out), Pareto front ringed"
+                .to_string()
         }
-    );
-    let mut chart = ChartBuilder::on(&root)
+    };
+    let y_desc = match panel {
+        Panel::Rmse => "RMSE against the reference (log)",
+        Panel::Robust => "robust relMSE against the reference (log)",
+    };
+    let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 24))
         .margin(16)
         .x_label_area_size(56)
@@ -119,7 +183,7 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
     chart
         .configure_mesh()
         .x_desc("wall-clock seconds (log)")
-        .y_desc("RMSE against the reference (log)")
+        .y_desc(y_desc)
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
         .light_line_style(RGBColor(235, 235, 235))
@@ -148,9 +212,9 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         let pts: Vec<&SweepPoint> = report
             .points
             .iter()
-            .filter(|p| p.curve == curve.label && p.rmse > 0.0)
+            .filter(|p| p.curve == curve.label && panel.of(p) > 0.0)
             .collect();
-        let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.seconds, p.rmse)).collect();
+        let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.seconds, panel.of(p))).collect();
         if dashed {
             chart
                 .draw_series(DashedLineSeries::new(
@@ -178,7 +242,7 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         }
         // A dot, its spp just above and to the right of it.
         chart.draw_series(pts.iter().map(|p| {
-            EmptyElement::at((p.seconds, p.rmse))
+            EmptyElement::at((p.seconds, panel.of(p)))
                 + Circle::new((0, 0), 5, colour.filled())
                 + Text::new(
                     p.spp.to_string(),
@@ -191,7 +255,7 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         {
             slope_anchor = Some((line[line.len() / 2], curve.bias_rmse));
         }
-        if local && curve.bias_rmse > 0.0 && !bias_drawn {
+        if panel == Panel::Rmse && local && curve.bias_rmse > 0.0 && !bias_drawn {
             bias_drawn = true;
             let flat = match curve.flattens_at_spp {
                 Some(n) => format!(", flat from {n} spp"),
@@ -224,9 +288,14 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         }
     }
 
-    // Monte Carlo's 1/√time through the middle of the least biased global curve.
+    // Monte Carlo's 1/√time (RMSE; 1/time in relMSE, a squared error)
+    // through the middle of the least biased global curve.
     if let Some(((tx, ty), _)) = slope_anchor {
-        let at = |x: f64| ty * (x / tx).powf(-0.5);
+        let power = match panel {
+            Panel::Rmse => -0.5,
+            Panel::Robust => -1.0,
+        };
+        let at = |x: f64| ty * (x / tx).powf(power);
         let grey = RGBColor(110, 110, 110);
         chart
             .draw_series(DashedLineSeries::new(
@@ -235,12 +304,19 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
                 6,
                 grey.stroke_width(2),
             ))?
-            .label("∝ 1/√time (unbiased Monte Carlo)")
+            .label(match panel {
+                Panel::Rmse => "∝ 1/√time (unbiased Monte Carlo)",
+                Panel::Robust => "∝ 1/time (unbiased Monte Carlo)",
+            })
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 24, y)], grey.stroke_width(2))
             });
     }
-    if let Some(noise) = report.reference.noise_rmse.filter(|n| *n > 0.0) {
+    if let Some(noise) = report
+        .reference
+        .noise_rmse
+        .filter(|n| *n > 0.0 && panel == Panel::Rmse)
+    {
         let grey = RGBColor(120, 120, 120);
         chart
             .draw_series(DashedLineSeries::new(
@@ -258,14 +334,15 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
             });
     }
 
-    // Mitsuba's curve.
-    if !report.mitsuba.is_empty() {
-        let m: Vec<(f64, f64)> = report
-            .mitsuba
-            .iter()
-            .filter(|p| p.error > 0.0)
-            .map(|p| (p.seconds, p.error))
-            .collect();
+    // Mitsuba's curve (in the lower panel only when its CSV has the robust relMSE).
+    let mitsuba: Vec<(f64, f64, u32)> = report
+        .mitsuba
+        .iter()
+        .filter_map(|p| Some((p.seconds, panel.of_mitsuba(p)?, p.spp)))
+        .filter(|p| p.1 > 0.0)
+        .collect();
+    if !mitsuba.is_empty() {
+        let m: Vec<(f64, f64)> = mitsuba.iter().map(|p| (p.0, p.1)).collect();
         let variant = report.mitsuba[0].variant.clone();
         chart
             .draw_series(DashedLineSeries::new(
@@ -276,15 +353,19 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
             ))?
             .label(format!("Mitsuba 3 ({variant})"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2)));
-        chart.draw_series(report.mitsuba.iter().filter(|p| p.error > 0.0).map(|p| {
-            EmptyElement::at((p.seconds, p.error))
+        chart.draw_series(mitsuba.iter().map(|&(seconds, error, spp)| {
+            EmptyElement::at((seconds, error))
                 + TriangleMarker::new((0, 0), 6, BLACK.filled())
                 + Text::new(
-                    p.spp.to_string(),
+                    spp.to_string(),
                     (7, 4),
                     ("sans-serif", 14).into_font().color(&BLACK),
                 )
         }))?;
+    }
+
+    if panel == Panel::Robust {
+        draw_front_and_target(report, &mut chart, (x0, x1))?;
     }
 
     chart
@@ -294,7 +375,75 @@ fn draw(report: &SweepReport, buffer: &mut [u8]) -> DrawResult {
         .border_style(RGBColor(200, 200, 200))
         .label_font(("sans-serif", 16))
         .draw()?;
-    root.present()?;
+    Ok(())
+}
+
+type LogChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<WithKeyPoints<LogCoord<f64>>, WithKeyPoints<LogCoord<f64>>>,
+>;
+
+/// The lower panel's Pareto front (its renders ringed in black, joined by a
+/// thin line) and the target error (a horizontal line, labelled with the
+/// least model that reaches it).
+fn draw_front_and_target<'a>(
+    report: &SweepReport,
+    chart: &mut LogChart<'a, 'a>,
+    (x0, x1): (f64, f64),
+) -> DrawResult {
+    let front: Vec<(f64, f64)> = report
+        .pareto_front
+        .iter()
+        .filter(|p| p.robust_relmse > 0.0)
+        .map(|p| (p.seconds, p.robust_relmse))
+        .collect();
+    if !front.is_empty() {
+        let ring = BLACK.stroke_width(2);
+        chart
+            .draw_series(LineSeries::new(
+                front.clone(),
+                BLACK.mix(0.35).stroke_width(1),
+            ))?
+            .label("Pareto front: no render is both faster and closer")
+            .legend(move |(x, y)| EmptyElement::at((x + 12, y)) + Circle::new((0, 0), 9, ring));
+        chart.draw_series(front.iter().map(|&p| Circle::new(p, 10, ring)))?;
+    }
+    if let Some(t) = &report.target {
+        let orange = RGBColor(230, 120, 0);
+        let reached = match &t.cheapest {
+            Some(c) => format!("{}, {} spp, {} s", c.curve, c.spp, format_number(c.seconds)),
+            None => "no render reaches it".into(),
+        };
+        chart
+            .draw_series(LineSeries::new(
+                vec![(x0, t.error), (x1, t.error)],
+                orange.stroke_width(2),
+            ))?
+            .label(format!(
+                "target robust relMSE {}: least model {reached}",
+                format_number(t.error)
+            ))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], orange.stroke_width(2))
+            });
+        // Its label just above the line, at the left.
+        chart.draw_series(std::iter::once(
+            EmptyElement::at((x0, t.error))
+                + Text::new(
+                    format!("target {}", format_number(t.error)),
+                    (8, -22),
+                    ("sans-serif", 18).into_font().color(&orange),
+                ),
+        ))?;
+        if let Some(c) = &t.cheapest {
+            chart.draw_series(std::iter::once(Circle::new(
+                (c.seconds, c.robust_relmse),
+                15,
+                orange.stroke_width(3),
+            )))?;
+        }
+    }
     Ok(())
 }
 

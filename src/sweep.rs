@@ -5,8 +5,23 @@
 //!
 //! - The reference is an EXR the user gives (read by [`read_exr`], the same
 //!   code as everywhere else), or one the sweep renders first: global mode,
-//!   max_depth −1, `reference_spp` samples, with a seed of its own so that its
-//!   noise is independent of the renders it judges.
+//!   `reference_spp` samples, at the deepest of the curves' max_depth (−1 if
+//!   any is −1; the scene's without `--max-depth`) unless `reference_depth`
+//!   says otherwise ([`reference::reference_depth`]), with a seed of its own so
+//!   that its noise is independent of the renders it judges.
+//! - The reference's own noise must be at most a third of the smallest error
+//!   measured against it, or the sweep is refused after its renders, before
+//!   it writes any result ([`reference::check_reference`]); where that noise is
+//!   unknown (an EXR without its REF.json), the results say they are unverified.
+//! - Each render's error: RMSE, relMSE, FLIP, and the robust relMSE (relMSE
+//!   with ε = 0.01 and the largest 0.01 % of per-pixel errors left out,
+//!   [`robust_relmse`]), which a few fireflies cannot rule. The time to
+//!   Mitsuba's errors, the Pareto front and the target error are all in the
+//!   robust relMSE (by RMSE only against an old 4-column Mitsuba CSV, which
+//!   has no robust column; a note says so).
+//! - The sweep ends with the Pareto front of all its renders (error against
+//!   time) and, given a target error, the least model that reaches it
+//!   ([`front`]).
 //! - As in `illum compare`, both modes use the physical reading, Phong
 //!   shading and shadow rays, so the local mode's error is its distance from
 //!   the truth, not a difference of conventions.
@@ -21,13 +36,19 @@
 //!   own noise falls below that bias, and more samples no longer help.
 
 use crate::image::{ImageError, Tonemap, read_exr, write_bytes_atomically, write_image};
-use crate::metrics::{error_figures, flip_mean};
+use crate::metrics::{error_figures, flip_mean, robust_relmse};
 use crate::render::{Mode, Rendered};
 use crate::sampler::SamplerKind;
 use crate::scene::Scene;
 use crate::world::{BuildError, World};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+
+pub mod front;
+pub mod reference;
+
+pub use front::{TargetReport, pareto_front, target};
+pub use reference::{ReferenceCheck, check_reference, reference_depth};
 
 /// What `illum sweep` takes besides the scene.
 #[derive(Clone, Debug)]
@@ -46,8 +67,14 @@ pub struct SweepOptions {
     pub reference: Option<PathBuf>,
     /// Samples per pixel of the reference the sweep renders.
     pub reference_spp: u32,
-    /// Mitsuba's curve (variant, spp, seconds, error), as the cross-check script writes it.
+    /// max_depth of the reference the sweep renders; None: the deepest
+    /// curve's ([`reference_depth`]).
+    pub reference_depth: Option<i32>,
+    /// Mitsuba's curve (variant, spp, seconds, error[, robust_relmse]), as
+    /// `tests/mitsuba/sweep_mitsuba.py` writes it.
     pub mitsuba_csv: Option<PathBuf>,
+    /// A robust relMSE to reach: the sweep names the least model that does.
+    pub target_error: Option<f64>,
 }
 
 /// One render of the sweep.
@@ -67,6 +94,8 @@ pub struct SweepPoint {
     pub samples_per_second: f64,
     pub rmse: f64,
     pub relmse: f64,
+    /// relMSE without the largest 0.01 % of per-pixel errors (metrics.rs).
+    pub robust_relmse: f64,
     /// Mean LDR-FLIP of the PNG a user would see (metrics.rs).
     pub flip: f64,
     /// sqrt(mean(variance) / spp): the render's own noise, in RMSE units
@@ -82,31 +111,78 @@ pub struct MitsubaPoint {
     pub seconds: f64,
     /// RMSE against the same reference.
     pub error: f64,
+    /// Its robust relMSE against the same reference (None: an old CSV of
+    /// four columns).
+    pub robust_relmse: Option<f64>,
+}
+
+/// The error a time-to-equal-error ratio is taken in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    Rmse,
+    RobustRelmse,
+}
+
+impl Metric {
+    /// A render's error in this metric.
+    pub fn of(self, p: &SweepPoint) -> f64 {
+        match self {
+            Metric::Rmse => p.rmse,
+            Metric::RobustRelmse => p.robust_relmse,
+        }
+    }
+
+    /// A Mitsuba render's error in this metric (None: not in its CSV).
+    pub fn of_mitsuba(self, m: &MitsubaPoint) -> Option<f64> {
+        match self {
+            Metric::Rmse => Some(m.error),
+            Metric::RobustRelmse => m.robust_relmse,
+        }
+    }
+
+    /// "RMSE", "robust relMSE".
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::Rmse => "RMSE",
+            Metric::RobustRelmse => "robust relMSE",
+        }
+    }
 }
 
 /// The time a curve takes to reach an error of Mitsuba's.
 #[derive(Clone, Debug, Serialize)]
 pub struct EqualError {
     pub curve: String,
+    /// The error both are measured in: the robust relMSE, or RMSE where
+    /// Mitsuba's CSV has no robust column.
+    pub metric: Metric,
+    /// False where the reference's noise is unknown: the errors may be the
+    /// reference's own noise, and the ratio then means nothing.
+    pub verified: bool,
     pub mitsuba_spp: u32,
     pub mitsuba_seconds: f64,
-    /// Mitsuba's RMSE there.
+    /// Mitsuba's error there, in `metric`.
     pub error: f64,
     /// When the curve first gets that low: interpolated in log-log between
     /// the two renders around the crossing.
     pub seconds: f64,
 }
 
-/// When the points (in rising spp) first reach `error`: log-log interpolation
-/// between the last render above it and the first at or below it; None if
-/// none gets there.
-pub fn seconds_to_error(points: &[&SweepPoint], error: f64) -> Option<f64> {
-    let k = points.iter().position(|p| p.rmse <= error)?;
+/// When the points (in rising spp) first reach `error` in `metric`: log-log
+/// interpolation between the last render above it and the first at or below
+/// it (that render's time where an error is 0); None if none gets there.
+pub fn seconds_to_error(points: &[&SweepPoint], error: f64, metric: Metric) -> Option<f64> {
+    let k = points.iter().position(|p| metric.of(p) <= error)?;
     let at = points[k];
     let Some(before) = k.checked_sub(1).map(|j| points[j]) else {
         return Some(at.seconds);
     };
-    let f = (before.rmse.ln() - error.ln()) / (before.rmse.ln() - at.rmse.ln());
+    let (e0, e1) = (metric.of(before), metric.of(at));
+    if !(error > 0.0 && e1 > 0.0) {
+        return Some(at.seconds);
+    }
+    let f = (e0.ln() - error.ln()) / (e0.ln() - e1.ln());
     Some((before.seconds.ln() + f * (at.seconds.ln() - before.seconds.ln())).exp())
 }
 
@@ -153,6 +229,8 @@ pub struct SweepReport {
     pub height: u32,
     pub seed: u64,
     pub reference: ReferenceInfo,
+    /// The reference's noise against the smallest error ([`check_reference`]).
+    pub reference_check: ReferenceCheck,
     pub points: Vec<SweepPoint>,
     pub curves: Vec<CurveSummary>,
     /// For each global curve, the first of its renders that is closer to the
@@ -160,9 +238,14 @@ pub struct SweepReport {
     pub global_beats_local: Vec<(String, f64, u32)>,
     /// For each global curve of the deepest max_depth (Mitsuba's) and each of
     /// Mitsuba's renders, the time the curve takes to reach that render's
-    /// error (when given Mitsuba's curve).
+    /// error (when given Mitsuba's curve), in the robust relMSE (RMSE for an
+    /// old CSV without it).
     pub time_to_mitsuba_error: Vec<EqualError>,
     pub mitsuba: Vec<MitsubaPoint>,
+    /// The renders no other beats on both time and robust relMSE, by time.
+    pub pareto_front: Vec<SweepPoint>,
+    /// The least model that reaches `--target-error` (None: not given).
+    pub target: Option<TargetReport>,
     pub notes: Vec<String>,
 }
 
@@ -174,6 +257,9 @@ pub enum SweepError {
     Image(#[from] ImageError),
     #[error("{path}: {message}")]
     Input { path: String, message: String },
+    /// The reference is too noisy for the errors it is to measure.
+    #[error("{0}")]
+    Refused(String),
 }
 
 /// One curve of the sweep: a mode, its depth (global mode) and a sampler.
@@ -260,7 +346,12 @@ pub fn expand_spp(items: &[String]) -> Result<Vec<u32>, String> {
     Ok(out)
 }
 
-/// Reads Mitsuba's curve: a header `variant,spp,seconds,error` and one row per render.
+/// The header of Mitsuba's curve as `sweep_mitsuba.py` writes it: `error`
+/// is the RMSE; `robust_relmse` the robust relMSE (metrics.rs).
+pub const MITSUBA_CSV_HEADER: &str = "variant,spp,seconds,error,robust_relmse";
+
+/// Reads Mitsuba's curve: a header [`MITSUBA_CSV_HEADER`], or the older
+/// `variant,spp,seconds,error` (no robust relMSE), and one row per render.
 pub fn read_mitsuba_csv(path: &Path) -> Result<Vec<MitsubaPoint>, SweepError> {
     let err = |line: usize, message: String| SweepError::Input {
         path: format!("{}:{line}", path.display()),
@@ -277,23 +368,33 @@ pub fn read_mitsuba_csv(path: &Path) -> Result<Vec<MitsubaPoint>, SweepError> {
     let Some((_, header)) = lines.next() else {
         return Err(err(
             1,
-            "empty file; expected the header variant,spp,seconds,error".into(),
+            format!("empty file; expected the header {MITSUBA_CSV_HEADER}"),
         ));
     };
-    let columns: Vec<&str> = header.split(',').map(str::trim).collect();
-    if columns != ["variant", "spp", "seconds", "error"] {
-        return Err(err(
-            1,
-            format!("header must be variant,spp,seconds,error, got {header:?}"),
-        ));
-    }
+    let header_text = header
+        .split(',')
+        .map(str::trim)
+        .collect::<Vec<_>>()
+        .join(",");
+    let width = match header_text.as_str() {
+        MITSUBA_CSV_HEADER => 5,
+        "variant,spp,seconds,error" => 4,
+        _ => {
+            return Err(err(
+                1,
+                format!(
+                    "header must be {MITSUBA_CSV_HEADER} (or the older variant,spp,seconds,error), got {header:?}"
+                ),
+            ));
+        }
+    };
     let mut points = Vec::new();
     for (i, line) in lines {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != 4 {
+        if fields.len() != width {
             return Err(err(
                 i + 1,
-                format!("expected 4 fields, got {}", fields.len()),
+                format!("expected {width} fields, got {}", fields.len()),
             ));
         }
         let number = |k: usize, name: &str| -> Result<f64, SweepError> {
@@ -309,6 +410,10 @@ pub fn read_mitsuba_csv(path: &Path) -> Result<Vec<MitsubaPoint>, SweepError> {
             .parse::<u32>()
             .map_err(|_| err(i + 1, format!("spp: {:?} is not a whole number", fields[1])))?;
         let (seconds, error) = (number(2, "seconds")?, number(3, "error")?);
+        let robust_relmse = match width {
+            5 => Some(number(4, "robust_relmse")?),
+            _ => None,
+        };
         if seconds <= 0.0 {
             return Err(err(
                 i + 1,
@@ -320,6 +425,7 @@ pub fn read_mitsuba_csv(path: &Path) -> Result<Vec<MitsubaPoint>, SweepError> {
             spp,
             seconds,
             error,
+            robust_relmse,
         });
     }
     Ok(points)
@@ -332,8 +438,11 @@ pub fn reference_seed(seed: u64) -> u64 {
 }
 
 /// Runs the sweep and writes DIR/sweep.{csv,json,png} (and DIR/reference.exr
-/// when it renders the reference). `renderer` renders a world in a mode with
-/// a label (the command line puts a progress bar around it).
+/// with its reference.json when it renders the reference). `renderer`
+/// renders a world in a mode with a label (the command line puts a progress
+/// bar around it). A sweep whose reference is too noisy for its errors is
+/// refused ([`SweepError::Refused`]) after its renders and before it writes
+/// sweep.*: nothing but the reference is written then.
 pub fn sweep(
     scene: &Scene,
     options: &SweepOptions,
@@ -354,51 +463,16 @@ pub fn sweep(
 
     // The reference.
     let (reference, reference_info) = match &options.reference {
-        Some(path) => {
-            let img = read_exr(path)?;
-            if (img.width, img.height) != (width, height) {
-                return Err(SweepError::Input {
-                    path: path.display().to_string(),
-                    message: format!(
-                        "the reference is {}×{} pixels but the scene renders {width}×{height}; pass --width {} --height {} or another reference",
-                        img.width, img.height, img.width, img.height
-                    ),
-                });
-            }
-            if let Some(i) = img.pixels.iter().position(|p| !p.is_finite()) {
-                return Err(SweepError::Input {
-                    path: path.display().to_string(),
-                    message: format!(
-                        "pixel ({}, {}) is not finite",
-                        i as u32 % width,
-                        i as u32 / width
-                    ),
-                });
-            }
-            // A reference that an earlier sweep rendered says how noisy it is
-            // in the REF.json beside it.
-            let info = std::fs::read_to_string(path.with_extension("json"))
-                .ok()
-                .and_then(|text| serde_json::from_str::<ReferenceInfo>(&text).ok())
-                .map(|saved| ReferenceInfo {
-                    path: path.display().to_string(),
-                    rendered: false,
-                    ..saved
-                })
-                .unwrap_or(ReferenceInfo {
-                    path: path.display().to_string(),
-                    rendered: false,
-                    spp: None,
-                    max_depth: None,
-                    seconds: None,
-                    noise_rmse: None,
-                });
-            (img, info)
-        }
+        Some(path) => given_reference(path, width, height)?,
         None => {
             let (spp, seed) = (world.settings.spp, world.settings.seed);
+            let depth = reference_depth(
+                options.reference_depth,
+                &options.max_depths,
+                scene.render.max_depth,
+            );
             world.settings.spp = options.reference_spp;
-            world.settings.max_depth = -1;
+            world.settings.max_depth = depth;
             world.settings.seed = reference_seed(seed);
             world.settings.sampler = SamplerKind::Independent;
             let r = renderer(&world, Mode::Global, "reference");
@@ -410,7 +484,7 @@ pub fn sweep(
                 path: path.display().to_string(),
                 rendered: true,
                 spp: Some(options.reference_spp),
-                max_depth: Some(-1),
+                max_depth: Some(depth),
                 seconds: Some(r.stats.wall.as_secs_f64()),
                 noise_rmse: noise_rmse(&r, options.reference_spp),
             };
@@ -421,27 +495,7 @@ pub fn sweep(
         }
     };
 
-    // The curves.
-    let samplers = if options.samplers.is_empty() {
-        vec![SamplerKind::Independent]
-    } else {
-        options.samplers.clone()
-    };
-    let mut curves: Vec<Curve> = Vec::new();
-    for &mode in &options.modes {
-        let depths: Vec<Option<i32>> = match mode {
-            Mode::Local => vec![None],
-            Mode::Global if options.max_depths.is_empty() => vec![Some(scene.render.max_depth)],
-            Mode::Global => options.max_depths.iter().map(|&d| Some(d)).collect(),
-        };
-        for max_depth in depths {
-            curves.extend(samplers.iter().map(|&sampler| Curve {
-                mode,
-                max_depth,
-                sampler,
-            }));
-        }
-    }
+    let curves = curves_of(&scene, options);
     // One untimed 1-spp render per mode first: the first render of a process
     // also pays for the thread pool's start and cold caches, which would
     // bend the curves at their first point.
@@ -480,11 +534,24 @@ pub fn sweep(
                 samples_per_second: pixels * f64::from(spp) / seconds.max(1e-9),
                 rmse: e.rmse,
                 relmse: e.relmse,
+                robust_relmse: robust_relmse(&r.image, &reference),
                 flip: flip_mean(&r.image, &reference, 0.0, Tonemap::Clamp),
                 noise_rmse: noise_rmse(&r, spp),
             });
         }
     }
+
+    // Is the reference good enough for these errors? Refused before any result is written.
+    let (smallest_rmse, smallest_at) = smallest_error(&points, &mitsuba);
+    let reference_check = check_reference(&reference_info, smallest_rmse, &smallest_at)
+        .map_err(SweepError::Refused)?;
+    if !reference_check.verified {
+        notes.push(reference::unknown_noise_note(
+            &reference_info.path,
+            &reference_check,
+        ));
+    }
+
     let curve_summaries: Vec<CurveSummary> = curves
         .iter()
         .filter_map(|c| summarise(&points, c, reference_info.noise_rmse.unwrap_or(0.0)))
@@ -509,31 +576,54 @@ pub fn sweep(
         .iter()
         .filter_map(|c| c.max_depth)
         .max_by_key(|&d| if d < 0 { i32::MAX } else { d });
-    let mut time_to_mitsuba_error = Vec::new();
-    for c in curve_summaries
+    let deepest_curves: Vec<String> = curve_summaries
         .iter()
         .filter(|c| c.mode == "global" && c.max_depth == deepest)
-    {
-        let own: Vec<&SweepPoint> = points.iter().filter(|p| p.curve == c.label).collect();
+        .map(|c| c.label.clone())
+        .collect();
+    let metric = if mitsuba.iter().all(|m| m.robust_relmse.is_some()) {
+        Metric::RobustRelmse
+    } else {
+        notes.push(
+            "Mitsuba's CSV has no robust_relmse column (an older sweep_mitsuba.py): the time-to-equal-error ratios are by RMSE, \
+             which a few fireflies can rule; rerun tests/mitsuba/sweep_mitsuba.py for the robust relMSE"
+                .into(),
+        );
+        Metric::Rmse
+    };
+    let mut time_to_mitsuba_error = Vec::new();
+    for label in &deepest_curves {
+        let own: Vec<&SweepPoint> = points.iter().filter(|p| &p.curve == label).collect();
         for m in &mitsuba {
-            if let Some(seconds) = seconds_to_error(&own, m.error) {
+            let Some(error) = metric.of_mitsuba(m) else {
+                continue;
+            };
+            if let Some(seconds) = seconds_to_error(&own, error, metric) {
                 time_to_mitsuba_error.push(EqualError {
-                    curve: c.label.clone(),
+                    curve: label.clone(),
+                    metric,
+                    verified: reference_check.verified,
                     mitsuba_spp: m.spp,
                     mitsuba_seconds: m.seconds,
-                    error: m.error,
+                    error,
                     seconds,
                 });
             }
         }
     }
 
+    let labels: Vec<String> = curve_summaries.iter().map(|c| c.label.clone()).collect();
     let report = SweepReport {
         scene: scene.path.display().to_string(),
         width,
         height,
         seed: scene.render.seed,
         reference: reference_info,
+        reference_check,
+        pareto_front: pareto_front(&points),
+        target: options
+            .target_error
+            .map(|e| target(&points, &labels, &deepest_curves, e)),
         points,
         curves: curve_summaries,
         global_beats_local,
@@ -547,6 +637,93 @@ pub fn sweep(
     let png = crate::plot::sweep_chart(&report);
     crate::image::write_png_rgb8(&dir.join("sweep.png"), png.width, png.height, &png.rgb)?;
     Ok(report)
+}
+
+/// A reference the user gives: of the scene's size, finite, and with its
+/// noise from the REF.json beside it when an earlier sweep wrote one.
+fn given_reference(
+    path: &Path,
+    width: u32,
+    height: u32,
+) -> Result<(crate::image::Image, ReferenceInfo), SweepError> {
+    let img = read_exr(path)?;
+    if (img.width, img.height) != (width, height) {
+        return Err(SweepError::Input {
+            path: path.display().to_string(),
+            message: format!(
+                "the reference is {}×{} pixels but the scene renders {width}×{height}; pass --width {} --height {} or another reference",
+                img.width, img.height, img.width, img.height
+            ),
+        });
+    }
+    if let Some(i) = img.pixels.iter().position(|p| !p.is_finite()) {
+        return Err(SweepError::Input {
+            path: path.display().to_string(),
+            message: format!(
+                "pixel ({}, {}) is not finite",
+                i as u32 % width,
+                i as u32 / width
+            ),
+        });
+    }
+    // A reference that an earlier sweep rendered says how noisy it is
+    // in the REF.json beside it.
+    let info = std::fs::read_to_string(path.with_extension("json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<ReferenceInfo>(&text).ok())
+        .map(|saved| ReferenceInfo {
+            path: path.display().to_string(),
+            rendered: false,
+            ..saved
+        })
+        .unwrap_or(ReferenceInfo {
+            path: path.display().to_string(),
+            rendered: false,
+            spp: None,
+            max_depth: None,
+            seconds: None,
+            noise_rmse: None,
+        });
+    Ok((img, info))
+}
+
+/// The sweep's curves: each mode, each of its depths (global mode), each sampler.
+fn curves_of(scene: &Scene, options: &SweepOptions) -> Vec<Curve> {
+    let samplers = if options.samplers.is_empty() {
+        vec![SamplerKind::Independent]
+    } else {
+        options.samplers.clone()
+    };
+    let mut curves: Vec<Curve> = Vec::new();
+    for &mode in &options.modes {
+        let depths: Vec<Option<i32>> = match mode {
+            Mode::Local => vec![None],
+            Mode::Global if options.max_depths.is_empty() => vec![Some(scene.render.max_depth)],
+            Mode::Global => options.max_depths.iter().map(|&d| Some(d)).collect(),
+        };
+        for max_depth in depths {
+            curves.extend(samplers.iter().map(|&sampler| Curve {
+                mode,
+                max_depth,
+                sampler,
+            }));
+        }
+    }
+    curves
+}
+
+/// The smallest RMSE measured against the reference, the sweep's renders'
+/// and Mitsuba's, and which render it is (∞ and "" when there is none).
+fn smallest_error(points: &[SweepPoint], mitsuba: &[MitsubaPoint]) -> (f64, String) {
+    let ours = points
+        .iter()
+        .map(|p| (p.rmse, format!("{}, {} spp", p.curve, p.spp)));
+    let theirs = mitsuba
+        .iter()
+        .map(|m| (m.error, format!("Mitsuba 3 {}, {} spp", m.variant, m.spp)));
+    ours.chain(theirs)
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .unwrap_or((f64::INFINITY, String::new()))
 }
 
 /// A curve's last point, its bias and where it flattens.
@@ -596,12 +773,12 @@ fn summarise(points: &[SweepPoint], curve: &Curve, reference_noise: f64) -> Opti
 /// sweep.csv: one row per render.
 pub fn sweep_csv(report: &SweepReport) -> String {
     let mut s = String::from(
-        "mode,max_depth,sampler,spp,seconds,rays,mrays_per_second,samples_per_second,rmse,relmse,flip,noise_rmse\n",
+        "mode,max_depth,sampler,spp,seconds,rays,mrays_per_second,samples_per_second,rmse,relmse,robust_relmse,flip,noise_rmse\n",
     );
     for p in &report.points {
         let depth = p.max_depth.map(|d| d.to_string()).unwrap_or_default();
         s += &format!(
-            "{},{depth},{},{},{:.6},{},{:.3},{:.1},{:.6e},{:.6e},{:.6},{}\n",
+            "{},{depth},{},{},{:.6},{},{:.3},{:.1},{:.6e},{:.6e},{:.6e},{:.6},{}\n",
             p.mode,
             p.sampler,
             p.spp,
@@ -611,6 +788,7 @@ pub fn sweep_csv(report: &SweepReport) -> String {
             p.samples_per_second,
             p.rmse,
             p.relmse,
+            p.robust_relmse,
             p.flip,
             p.noise_rmse.map(|n| format!("{n:.6e}")).unwrap_or_default()
         );
@@ -688,6 +866,7 @@ mod tests {
             samples_per_second: 0.0,
             rmse,
             relmse: 0.0,
+            robust_relmse: rmse * rmse,
             flip: 0.0,
             noise_rmse: noise,
         }
@@ -762,9 +941,14 @@ mod tests {
             .map(|&t| point("global", 1, t, 0.4 / t.sqrt(), None))
             .collect();
         let refs: Vec<&SweepPoint> = pts.iter().collect();
-        assert!((seconds_to_error(&refs, 0.1).unwrap() - 16.0).abs() < 1e-9);
-        assert_eq!(seconds_to_error(&refs, 0.5), Some(2.0));
-        assert_eq!(seconds_to_error(&refs, 0.01), None);
+        let rmse = Metric::Rmse;
+        assert!((seconds_to_error(&refs, 0.1, rmse).unwrap() - 16.0).abs() < 1e-9);
+        assert_eq!(seconds_to_error(&refs, 0.5, rmse), Some(2.0));
+        assert_eq!(seconds_to_error(&refs, 0.01, rmse), None);
+        // The same in the robust relMSE (here rmse²: 0.16/t): 0.01 at t = 16.
+        let robust = Metric::RobustRelmse;
+        assert!((seconds_to_error(&refs, 0.01, robust).unwrap() - 16.0).abs() < 1e-9);
+        assert_eq!(seconds_to_error(&refs, 1e-4, robust), None);
     }
 
     #[test]
@@ -780,9 +964,23 @@ mod tests {
             "good.csv",
             "variant,spp,seconds,error\nllvm_ad_rgb,4,0.12,0.05\nllvm_ad_rgb,16,0.3,0.025\n",
         );
+        // The older form, of four columns: no robust relMSE.
         let pts = read_mitsuba_csv(&good).unwrap();
         assert_eq!(pts.len(), 2);
         assert_eq!((pts[1].spp, pts[1].seconds, pts[1].error), (16, 0.3, 0.025));
+        assert_eq!(pts[1].robust_relmse, None);
+        let robust = write(
+            "robust.csv",
+            "variant,spp,seconds,error,robust_relmse\nllvm_ad_rgb,4,0.12,0.05,0.0031\n",
+        );
+        let pts = read_mitsuba_csv(&robust).unwrap();
+        assert_eq!((pts[0].error, pts[0].robust_relmse), (0.05, Some(0.0031)));
+        let short = write(
+            "short.csv",
+            "variant,spp,seconds,error,robust_relmse\nllvm_ad_rgb,4,0.12,0.05\n",
+        );
+        let e = read_mitsuba_csv(&short).unwrap_err().to_string();
+        assert!(e.ends_with("short.csv:2: expected 5 fields, got 4"), "{e}");
         let bad = write(
             "bad.csv",
             "variant,spp,seconds,error\nllvm_ad_rgb,4,0.12,0.05\nllvm_ad_rgb,16,fast,0.025\n",
@@ -795,7 +993,7 @@ mod tests {
         let header = write("header.csv", "spp,seconds\n1,2\n");
         let e = read_mitsuba_csv(&header).unwrap_err().to_string();
         assert!(
-            e.contains("header.csv:1: header must be variant,spp,seconds,error"),
+            e.contains("header.csv:1: header must be variant,spp,seconds,error,robust_relmse (or the older variant,spp,seconds,error), got \"spp,seconds\""),
             "{e}"
         );
         std::fs::remove_dir_all(&dir).unwrap();
