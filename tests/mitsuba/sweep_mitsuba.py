@@ -7,11 +7,16 @@
 Exports the scene (``illum export-mitsuba --global-mode``), renders it in
 Mitsuba 3.9.1 (``llvm_ad_rgb`` when it loads, else ``scalar_rgb``; the
 variant is in the file) with the ``path`` integrator at the reference's size,
-once per spp, and writes ``variant,spp,seconds,error``: the wall time of the
-render (each spp is rendered once untimed first with the same seed, so that
-Dr.Jit's kernel compilation is not counted: Mitsuba "after its JIT warm-up") and its RMSE
-against the reference over all pixels and channels, the same formula as
-illum's (src/metrics.rs).
+once per spp, and writes ``variant,spp,seconds,error,robust_relmse``: the wall
+time of the render (each spp is rendered once untimed first with the same seed,
+so that Dr.Jit's kernel compilation is not counted: Mitsuba "after its JIT
+warm-up"), its RMSE against the reference over all pixels and channels
+(``error``), and its robust relMSE (relMSE with epsilon 0.01, the largest
+0.01 % of per-pixel errors left out), by the same formulas as illum's
+(src/metrics.rs; here tests/mitsuba/error_metrics.py, which checks itself
+against the Rust unit test's hand-computed example when run). ``illum sweep``
+takes its time-to-equal-error ratios in the robust relMSE (by RMSE only from
+an older CSV without that column).
 
 Also prints, at each spp, illum's samples per second relative to Mitsuba's
 when given ``--illum-json`` (an ``illum sweep`` report of the same scene).
@@ -21,8 +26,8 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 
+import error_metrics
 import mitsuba_common as mc
 
 import mitsuba as mi
@@ -80,18 +85,19 @@ def main():
             if p['mode'] == 'global' and p['max_depth'] == depth and p.get('sampler', 'independent') == 'independent':
                 illum_rate[p['spp']] = p['samples_per_second']
 
-    rows = ['variant,spp,seconds,error']
+    rows = ['variant,spp,seconds,error,robust_relmse']
     print(f'Mitsuba {mi.__version__} {variant}, {w}x{h}, max_depth {depth}')
-    print(f"{'spp':>6} {'seconds':>9} {'RMSE':>11} {'Msamples/s':>11} {'illum/Mitsuba':>14}")
+    print(f"{'spp':>6} {'seconds':>9} {'RMSE':>11} {'robust':>11} {'Msamples/s':>11} {'illum/Mitsuba':>14}")
     for spp in expand_spp(args.spp):
         # After the same call once untimed (mc.time_plain: Dr.Jit's compilation
         # and the warm-up's own run are not counted).
         seconds, arr = mc.time_plain(scene, spp, seed=args.seed)
-        rmse = float(np.sqrt(np.mean((arr - reference) ** 2)))
+        rmse = error_metrics.rmse(arr, reference)
+        robust = error_metrics.robust_relmse(arr, reference)
         rate = w * h * spp / seconds
         ratio = f'{illum_rate[spp] / rate:14.2f}' if spp in illum_rate else f"{'-':>14}"
-        print(f'{spp:6d} {seconds:9.3f} {rmse:11.4e} {rate / 1e6:11.3f} {ratio}', flush=True)
-        rows.append(f'{variant},{spp},{seconds:.6f},{rmse:.6e}')
+        print(f'{spp:6d} {seconds:9.3f} {rmse:11.4e} {robust:11.4e} {rate / 1e6:11.3f} {ratio}', flush=True)
+        rows.append(f'{variant},{spp},{seconds:.6f},{rmse:.6e},{robust:.6e}')
     tmp = out.with_suffix('.csv.tmp')
     tmp.write_text('\n'.join(rows) + '\n')
     tmp.replace(out)
