@@ -4,11 +4,12 @@
 # one machine.
 #
 #   bash benches/sweep.sh [SCENE] [OUT]        (default scenes/cornell.toml, out/sweep)
-#   SPP=1,2,4,...,256 DEPTHS=3,8 SAMPLERS=independent,sobol REFERENCE_SPP=1024 bash benches/sweep.sh
+#   SPP=1,2,4,...,256 DEPTHS=3,8 SAMPLERS=independent,sobol REFERENCE_SPP=16384 REFERENCE_DEPTH=-1 bash benches/sweep.sh
 #
-# 1. illum sweep renders the reference (global, no depth limit);
+# 1. illum sweep renders the reference (global, REFERENCE_DEPTH: default -1, no depth limit);
 # 2. tests/mitsuba/sweep_mitsuba.py renders the scene in Mitsuba (llvm_ad_rgb
-#    after its JIT warm-up) at the same spp and the last max_depth, against it;
+#    after its JIT warm-up) at the same spp and the last max_depth, against it
+#    (RMSE and robust relMSE);
 # 3. illum sweep renders its curves against the same reference and draws
 #    Mitsuba's beside them: OUT/sweep.png, sweep.csv, sweep.json, mitsuba.csv;
 #    then the speed ratio at equal spp is printed.
@@ -23,8 +24,14 @@ mitsuba_depth=${depths##*,}
 source tests/mitsuba/setup.sh
 cargo build --release --quiet --bin illum --example mitsuba_compare
 illum=./target/release/illum
-# 1. The reference (the one cheap curve beside it is thrown away).
-"$illum" sweep "$scene" -o "$out" --modes global --max-depth 1 --spp 1 --reference-spp "${REFERENCE_SPP:-1024}"
+# 1. The reference (the one cheap curve beside it is thrown away; without
+#    --reference-depth the reference would take that curve's max_depth 1).
+#    16384 spp: the sweep refuses a reference whose noise is more than a third
+#    of the smallest error; against 1024 spp (noise RMSE 0.0058 on the Cornell
+#    box) the Sobol curve's 0.0074 at 256 spp is refused, and about 13 200 spp
+#    are needed (scenes/renders/cornell_sweep.json).
+"$illum" sweep "$scene" -o "$out" --modes global --max-depth 1 --spp 1 --reference-spp "${REFERENCE_SPP:-16384}" \
+    --reference-depth "${REFERENCE_DEPTH:--1}"
 # 2. Mitsuba's curve against it.
 python3 tests/mitsuba/sweep_mitsuba.py "$scene" --reference "$out/reference.exr" -o "$out/mitsuba.csv" \
     --spp "$spp" --max-depth "$mitsuba_depth" --no-build
