@@ -266,9 +266,7 @@ fn a_reference_too_noisy_for_the_errors_is_refused_with_both_numbers() {
     // The two numbers: the noise above a third of the error.
     let number_after = |marker: &str| -> f64 {
         let rest = &e[e.find(marker).unwrap() + marker.len()..];
-        rest[..rest.find(|c: char| c == ',' || c == ' ').unwrap()]
-            .parse()
-            .unwrap()
+        rest[..rest.find([',', ' ']).unwrap()].parse().unwrap()
     };
     let noise = number_after("own noise, RMSE ");
     let smallest = number_after("to measure, RMSE ");
