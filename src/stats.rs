@@ -32,36 +32,24 @@ impl BlockComparison {
     }
 }
 
-/// Complementary error function, |error| < 1.2e-7 (Numerical Recipes' erfcc, Chebyshev fit).
-pub fn erfc(x: f64) -> f64 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let r = t
-        * (-z * z - 1.265_512_23
-            + t * (1.000_023_68
-                + t * (0.374_091_96
-                    + t * (0.096_784_18
-                        + t * (-0.186_288_06
-                            + t * (0.278_868_07
-                                + t * (-1.135_203_98
-                                    + t * (1.488_515_87
-                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-            .exp();
-    if x >= 0.0 { r } else { 2.0 - r }
-}
+/// The complementary error function, erfc(x) = 2/√π ∫ₓ^∞ e^(−t²) dt:
+/// `statrs`' implementation (Boost's rational fits). In statrs 0.19.1 its
+/// relative error is about 1e-10 everywhere, the far tail included (1.03e-10
+/// at most on [0, 6] against mpmath; the fits' interval constants carry 10
+/// digits, which statrs' pull request #412 restores after that release).
+/// The thresholds do not go through it: `two_sided_z` uses statrs' erfc⁻¹,
+/// accurate to 3e-16 relative on p in [1e-15, 1] (same comparison).
+pub use statrs::function::erf::erfc;
 
-/// The |z| whose two-sided normal tail probability is `p` (bisection on erfc).
+/// The |z| whose two-sided standard normal tail probability P(|Z| > z) is
+/// `p`: z = √2 · erfc⁻¹(p). `p` in (0, 1] gives z in [0, ∞); `p` = 0 gives
+/// ∞; `p` outside [0, 1] (no probability of a two-sided tail) or NaN gives NaN.
 pub fn two_sided_z(p: f64) -> f64 {
-    let (mut lo, mut hi) = (0.0f64, 40.0f64);
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if erfc(mid / std::f64::consts::SQRT_2) > p {
-            lo = mid
-        } else {
-            hi = mid
-        }
+    if (0.0..=1.0).contains(&p) {
+        std::f64::consts::SQRT_2 * statrs::function::erf::erfc_inv(p)
+    } else {
+        f64::NAN
     }
-    0.5 * (lo + hi)
 }
 
 /// diff / sqrt(var): the z-score of a difference of means with variance
@@ -78,9 +66,19 @@ pub fn z_score(diff: f64, var: f64) -> f64 {
 }
 
 /// The |z| each of `tests` tests must stay under for the family to be at
-/// level `alpha`: Šidák's correction, each test at 1 − (1 − alpha)^(1/tests).
+/// level `alpha`: Šidák's correction, each test at level `sidak_level`.
+/// `alpha` outside [0, 1] gives NaN (see `two_sided_z`).
 pub fn sidak_threshold(alpha: f64, tests: f64) -> f64 {
-    two_sided_z(1.0 - (1.0 - alpha).powf(1.0 / tests))
+    two_sided_z(sidak_level(alpha, tests))
+}
+
+/// The per-test level of Šidák's correction for `tests` tests at
+/// family-wise level `alpha`: 1 − (1 − alpha)^(1/tests), evaluated as
+/// −expm1(ln(1 − alpha) / tests), which keeps its digits where
+/// (1 − alpha)^(1/tests) is within 1e-7 of 1 (the plain formula's
+/// subtraction loses half of them there).
+pub fn sidak_level(alpha: f64, tests: f64) -> f64 {
+    -((-alpha).ln_1p() / tests).exp_m1()
 }
 
 /// Compares image `a` (rendered at `spp_a`, per-pixel sample variance
@@ -164,12 +162,97 @@ pub fn block_z_test(
 mod tests {
     use super::*;
 
+    /// |a − b| within `rel` of |b|.
+    fn close(a: f64, b: f64, rel: f64) -> bool {
+        (a - b).abs() <= rel * b.abs()
+    }
+
     #[test]
-    fn normal_tail_values() {
-        // Two-sided: P(|Z| > 1.959964) = 0.05, P(|Z| > 3.290527) = 0.001.
-        assert!((two_sided_z(0.05) - 1.959_964).abs() < 1e-4);
-        assert!((two_sided_z(0.001) - 3.290_527).abs() < 1e-4);
-        assert!((erfc(0.0) - 1.0).abs() < 1e-7);
+    fn erfc_matches_its_tabulated_tail() {
+        // erfc(4) and erfc(5) from mpmath 1.3 at 40 digits (erfc(4) =
+        // 1.5417257900280018852e-8, erfc(5) = 1.5374597944280348502e-12);
+        // the former Numerical Recipes fit (|error| < 1.2e-7) was wrong there
+        // by more than the values themselves. 1e-9 relative: statrs 0.19.1's
+        // erfc is good to 1e-10 (see `erfc`), 2.5e-11 at these two points.
+        assert!(
+            close(erfc(4.0), 1.541_725_790_028_002e-8, 1e-9),
+            "{}",
+            erfc(4.0)
+        );
+        assert!(
+            close(erfc(5.0), 1.537_459_794_428_035e-12, 1e-9),
+            "{}",
+            erfc(5.0)
+        );
+        assert_eq!(erfc(0.0), 1.0);
+        // erfc(−x) = 2 − erfc(x), erfc(1) = 0.15729920705028513 (mpmath).
+        assert!(close(erfc(-1.0), 2.0 - 0.157_299_207_050_285_13, 1e-9));
+    }
+
+    #[test]
+    fn two_sided_z_matches_published_normal_quantiles() {
+        // Standard normal percentage points, as tabulated in Abramowitz &
+        // Stegun, Handbook of Mathematical Functions, ch. 26 (the same digits
+        // from mpmath 1.3, √2·erfinv(1 − p)): P(|Z| > z) = p for
+        // z_0.975 = 1.959964, z_0.9995 = 3.290527, z_0.99995 = 3.890592,
+        // z_(1 − 1e-6/2) = 4.891638.
+        for (p, z) in [
+            (0.05, 1.959_964),
+            (1e-3, 3.290_527),
+            (1e-4, 3.890_592),
+            (1e-6, 4.891_638),
+        ] {
+            assert!(
+                (two_sided_z(p) - z).abs() < 1e-6,
+                "p {p}: {}",
+                two_sided_z(p)
+            );
+        }
+        assert_eq!(two_sided_z(1.0), 0.0);
+        assert_eq!(two_sided_z(0.0), f64::INFINITY);
+        assert!(two_sided_z(-0.1).is_nan() && two_sided_z(1.5).is_nan());
+        assert!(two_sided_z(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn two_sided_z_inverts_the_normal_tail() {
+        // P(|Z| > z) = erfc(z/√2): the two are each other's inverse far into
+        // the tail, to erfc's 1e-10 (see `erfc`).
+        for p in [0.3, 1e-3, 3.25e-7, 1e-12] {
+            let tail = erfc(two_sided_z(p) / std::f64::consts::SQRT_2);
+            assert!(close(tail, p, 1e-9), "p {p}: {tail}");
+        }
+        // z for p = 1e-12 from mpmath 1.3 at 40 digits: 7.1305068481713244607.
+        assert!((two_sided_z(1e-12) - 7.130_506_848_171_324).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sidak_thresholds_match_independent_values() {
+        // One test: the plain two-sided quantile, z_0.975 = 1.959964.
+        assert!((sidak_threshold(0.05, 1.0) - 1.959_964).abs() < 1e-6);
+        // The family level whose per-test level is exactly 1e-6 over 1000
+        // tests, α = 1 − (1 − 1e-6)^1000, gives back z_(1 − 1e-6/2) = 4.891638.
+        let alpha = 1.0 - (1.0 - 1e-6f64).powi(1000);
+        assert!(close(sidak_level(alpha, 1000.0), 1e-6, 1e-9));
+        assert!((sidak_threshold(alpha, 1000.0) - 4.891_638).abs() < 1e-6);
+        // The cross-check's case at 256×256 (1024 blocks × 3 channels + 3
+        // image means) at α = 1e-3, and 768 tests at α = 0.01; per-test level
+        // 1 − (1 − α)^(1/m) and z = √2·erfinv(1 − p) from mpmath 1.3 at 40
+        // digits: p = 3.25365909209488e-7, z = 5.10812817999248;
+        // p = 1.30862891830174e-5, z = 4.35865722461063.
+        assert!(close(
+            sidak_level(1e-3, 3075.0),
+            3.253_659_092_094_88e-7,
+            1e-12
+        ));
+        assert!((sidak_threshold(1e-3, 3075.0) - 5.108_128_179_992_48).abs() < 1e-12);
+        assert!(close(
+            sidak_level(0.01, 768.0),
+            1.308_628_918_301_74e-5,
+            1e-12
+        ));
+        assert!((sidak_threshold(0.01, 768.0) - 4.358_657_224_610_63).abs() < 1e-12);
+        assert!(sidak_threshold(1.5, 10.0).is_nan());
     }
 
     #[test]
