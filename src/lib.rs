@@ -16,6 +16,7 @@
 //! - `render.rs`, `image.rs`: the image loop and image files;
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
 //!   error, the error metrics, the sweep's chart;
+//! - `canvas.rs`, `font.rs`: the pictures' RGB canvas and the bundled font that labels them;
 //! - `export_mitsuba.rs`, `crosscheck.rs`: the scene as a Mitsuba 3 scene, and the
 //!   noise-aware comparison of an illum render with a Mitsuba render of it.
 
@@ -31,6 +32,7 @@ pub mod canvas;
 pub mod compare;
 pub mod crosscheck;
 pub mod export_mitsuba;
+pub mod font;
 pub mod geometry;
 pub mod image;
 pub mod intersect;

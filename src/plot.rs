@@ -4,26 +4,26 @@
 //! goes flat), the reference's own noise when known, and Mitsuba's curve
 //! when given.
 //!
-//! Drawn with plotters into an RGB buffer; its text uses DejaVu Sans, bundled
-//! in `assets/fonts/` (Bitstream Vera licence, `assets/fonts/LICENSE`), so the
-//! labels are the same on a machine without fonts.
+//! Drawn with plotters into an RGB buffer; its text uses the bundled DejaVu
+//! Sans (`font.rs`), as every other picture's does.
 
 use crate::canvas::Canvas;
+use crate::font::DEJAVU_SANS;
 use crate::sweep::{SweepPoint, SweepReport};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use std::sync::Once;
 
-const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 pub const CHART_WIDTH: u32 = 1280;
 pub const CHART_HEIGHT: u32 = 860;
 
 fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).unwrap_or_else(
-            |_| panic!("the bundled font assets/fonts/DejaVuSans.ttf is a valid TrueType font"),
-        );
+        plotters::style::register_font("sans-serif", FontStyle::Normal, DEJAVU_SANS)
+            .unwrap_or_else(|_| {
+                panic!("the bundled font assets/fonts/DejaVuSans.ttf is a valid TrueType font")
+            });
     });
 }
 
