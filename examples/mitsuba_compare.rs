@@ -9,10 +9,23 @@
 //!
 //! With `--candidate IMG.exr --candidate-spp N` it compares that image (and
 //! its IMG.var.exr) with the reference instead of rendering SCENE: the
-//! cross-check uses it to show Mitsuba's own far-from-origin error.
+//! cross-check uses it to show Mitsuba's own error at scale 1 and whether
+//! Mitsuba's renders at two scales agree.
+//!
+//! `--centre X,Y,Z --scale K` first moves the scene so that the centre is at
+//! the origin and scales it by K (`illum::crosscheck::moved_and_scaled`);
+//! with `--export-mitsuba DIR` it only writes that scene as Mitsuba XML
+//! (`illum export-mitsuba --global-mode`) into DIR and prints `scene.xml`'s
+//! path: the cross-check renders Mitsuba's side there.
+//!
+//! cargo run --release --example mitsuba_compare -- SCENE --centre X,Y,Z --scale K --export-mitsuba DIR
 
 use clap::Parser;
-use illum::crosscheck::{Estimate, compare, render_global, variance_path};
+use glam::DVec3;
+use illum::crosscheck::{
+    Estimate, compare, moved_and_scaled, render_global, variance_path, worst_block_change,
+};
+use illum::export_mitsuba::export_mitsuba;
 use illum::image::{Tonemap, write_image};
 use illum::scene::load_scene;
 use std::path::PathBuf;
@@ -21,18 +34,31 @@ use std::process::ExitCode;
 #[derive(Parser)]
 struct Args {
     scene: PathBuf,
+    /// The point moved to the origin before scaling (default: the origin).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    centre: Option<Vec<f64>>,
+    /// The scale about the centre (positions ×K, point and spot intensities ×K²).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// Only export the (moved and scaled) scene to Mitsuba into this folder.
     #[arg(long)]
-    reference: PathBuf,
-    #[arg(long)]
-    reference_spp: u32,
-    #[arg(long)]
-    width: u32,
-    #[arg(long)]
-    height: u32,
-    #[arg(long)]
-    spp: u32,
-    #[arg(long, allow_hyphen_values = true)]
-    max_depth: i32,
+    export_mitsuba: Option<PathBuf>,
+    #[arg(long, required_unless_present = "export_mitsuba")]
+    reference: Option<PathBuf>,
+    #[arg(long, required_unless_present = "export_mitsuba")]
+    reference_spp: Option<u32>,
+    #[arg(long, required_unless_present_any = ["export_mitsuba", "candidate"])]
+    width: Option<u32>,
+    #[arg(long, required_unless_present_any = ["export_mitsuba", "candidate"])]
+    height: Option<u32>,
+    #[arg(long, required_unless_present_any = ["export_mitsuba", "candidate"])]
+    spp: Option<u32>,
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        required_unless_present_any = ["export_mitsuba", "candidate"]
+    )]
+    max_depth: Option<i32>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Also write illum's image (and its variance beside it, NAME.var.exr).
@@ -48,16 +74,38 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let run = || -> Result<String, String> {
-        let reference =
-            Estimate::read(&args.reference, args.reference_spp).map_err(|e| e.to_string())?;
+        let scene = || -> Result<_, String> {
+            let scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
+            let centre = match args.centre.as_deref() {
+                None => DVec3::ZERO,
+                Some(&[x, y, z]) => DVec3::new(x, y, z),
+                Some(c) => return Err(format!("--centre needs 3 numbers, not {}", c.len())),
+            };
+            Ok(moved_and_scaled(&scene, centre, args.scale))
+        };
+        if let Some(dir) = &args.export_mitsuba {
+            let summary = export_mitsuba(&scene()?, dir, true).map_err(|e| e.to_string())?;
+            return Ok(serde_json::json!({ "scene_xml": summary.scene_xml }).to_string());
+        }
+        let reference = Estimate::read(
+            args.reference.as_deref().expect("required"),
+            args.reference_spp.expect("required"),
+        )
+        .map_err(|e| e.to_string())?;
         let (candidate, seconds, non_finite) =
             if let (Some(c), Some(spp)) = (&args.candidate, args.candidate_spp) {
                 (Estimate::read(c, spp).map_err(|e| e.to_string())?, 0.0, 0)
             } else {
-                let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
+                let spp = args.spp.expect("required");
+                let mut scene = scene()?;
                 let r = &mut scene.render;
-                (r.width, r.height, r.spp, r.max_depth, r.seed) =
-                    (args.width, args.height, args.spp, args.max_depth, args.seed);
+                (r.width, r.height, r.spp, r.max_depth, r.seed) = (
+                    args.width.expect("required"),
+                    args.height.expect("required"),
+                    spp,
+                    args.max_depth.expect("required"),
+                    args.seed,
+                );
                 let rendered = render_global(&scene).map_err(|e| e.to_string())?;
                 if let Some(out) = &args.save {
                     write_image(&rendered.image, out, 0.0, Tonemap::Clamp)
@@ -67,7 +115,7 @@ fn main() -> ExitCode {
                 }
                 let s = rendered.stats;
                 (
-                    Estimate::from_rendered(&rendered, args.spp),
+                    Estimate::from_rendered(&rendered, spp),
                     s.wall.as_secs_f64(),
                     s.non_finite_samples,
                 )
@@ -75,6 +123,7 @@ fn main() -> ExitCode {
         let v = compare(&candidate, &reference);
         let json = serde_json::json!({
             "relmse": v.relmse,
+            "worst_block_change": worst_block_change(&candidate.image, &reference.image),
             "max_abs_z": v.max_abs_z,
             "max_block_z": v.max_block_z,
             "worst_block": [v.worst_block.0, v.worst_block.1, v.worst_block.2],
