@@ -1,34 +1,48 @@
 #!/usr/bin/env python3
-"""The live Mitsuba 3 cross-check of illum's global mode (issue #4).
+"""The live Mitsuba 3 cross-check of illum's global mode (issues #4, #14).
 
     python3 tests/mitsuba/crosscheck.py [SCENE.toml ...] [--depths 2,3,8] [--size 128]
-                                        [--spp 64] [--mitsuba-spp 1024] [--quick] [--out DIR]
+                                        [--spp 64] [--mitsuba-spp 1024] [--scale K]
+                                        [--centre X,Y,Z] [--at-scale-1] [--quick] [--out DIR]
 
 For each scene and max_depth: export it (``illum export-mitsuba
 --global-mode``; a scene Mitsuba cannot express is listed as refused, with
-illum's reason), render it in Mitsuba 3.9.1 (``llvm_ad_rgb`` when it loads,
-else ``scalar_rgb``; the variant is printed) with the ``path`` integrator and
-per-pixel variance, render it in illum at the same resolution and depth, and
-compare the two by the noise-aware test of ``illum::crosscheck`` (8x8 block
-means and whole-image means, z-scores from both sides' per-pixel variances,
-Sidak-corrected at family-wise level 1e-3 per case): the same code as
-``tests/mitsuba_references.rs``, run through ``examples/mitsuba_compare.rs``.
+illum's reason) moved so that its centre (the camera's target, or
+mitsuba_common.CENTRES) is at the origin and scaled by k (default 100:
+positions x k, point and spot intensities x k^2, radiance unchanged; see
+``illum::crosscheck::moved_and_scaled``), where Mitsuba's ray offset of
+8.94e-5 (1 + max|p|) is negligible (MODEL.md, last paragraph); render it in
+Mitsuba 3.9.1 (``llvm_ad_rgb`` when it loads, else ``scalar_rgb``; the variant
+is printed) with the ``path`` integrator and per-pixel variance, at k and, with
+another seed, at 10k; compare those two by the block test below: where they
+differ, Mitsuba has not converged in scale and the case is reported as
+"Mitsuba not converged in scale", not counted as illum's pass or failure.
+Else render the scene as it is in illum at the same resolution and depth and
+compare it with Mitsuba's render at k by the noise-aware test of
+``illum::crosscheck`` (8x8 block means and whole-image means, z-scores from
+both sides' per-pixel variances, Sidak-corrected at family-wise level 1e-3
+per case): the same code as ``tests/mitsuba_references.rs``, run through
+``examples/mitsuba_compare.rs``.
 
 Default scenes: every scene in scenes/ at max_depth 2, 3 and its own, and
-tests/scenes/ (specular 2 and 6, spots 2, bunny 2 and 5). Always also the
-far-from-origin case of MODEL.md: illum's render of tests/scenes/far.toml
-(10^4 from the origin) against Mitsuba's render of the same scene at the
-origin, and, for the record, Mitsuba's own render at 10^4 against it (Mitsuba
-3.9.1 loses the shadows there: expected to fail, not counted).
+tests/scenes/ (specular 2 and 6, spots 2, bunny 2 and 5, far 3, ear 2).
+For far.toml (10^4 from the origin) and ear.toml (a close-up of the bunny's
+ear), and for every case with --at-scale-1, a row for the record: Mitsuba's
+own render at scale 1 (the same seed) against its render at k (expected to
+fail: Mitsuba 3.9.1 loses shadows there; not counted), with illum against
+that scale-1 render and each renderer's worst 8x8-block change between scale
+1 and k (``illum::crosscheck::worst_block_change``; illum renders the moved
+and scaled scene with the same seed).
 
-Prints one table (scene, max_depth, relMSE, max|z|, bias, verdict, illum
-seconds, Mitsuba seconds, illum's speed relative to Mitsuba at equal spp) and
-writes it to DIR/crosscheck.json (and as Markdown to DIR/crosscheck.md). Exit code 0 only when every case passes.
+Prints one table (scene, max_depth, relMSE, max|z|, bias, verdict, and
+max|z| of Mitsuba at 10k against k) and writes it to DIR/crosscheck.json (and
+as Markdown to DIR/crosscheck.md). No timings: the seconds are in the JSON
+for the record; speed is measured by benches/ (README, "Speed"). Exit code 0
+only when every counted case passes.
 """
 
 import argparse
 import json
-import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -38,10 +52,15 @@ import mitsuba_common as mc
 import mitsuba as mi
 
 ROOT = mc.ROOT
-SPECIAL = {'tests/scenes/far.toml', 'tests/scenes/far_origin.toml'}
+# far_origin.toml is far.toml moved to the origin (centre (10^4, 0, 10^4), k = 1),
+# the Mitsuba scene of the stored reference far_d3; the live check scales far.toml itself.
+SKIP = {'tests/scenes/far_origin.toml'}
 TEST_SCENES = [('tests/scenes/specular.toml', [2, 6]), ('tests/scenes/spots.toml', [2]),
-               ('tests/scenes/bunny.toml', [2, 5])]
+               ('tests/scenes/bunny.toml', [2, 5]), ('tests/scenes/far.toml', [3]),
+               ('tests/scenes/ear.toml', [2])]
+AT_SCALE_1 = {'tests/scenes/far.toml', 'tests/scenes/ear.toml'}
 QUICK = [('scenes/cornell.toml', [3]), ('scenes/spot.toml', [2]), ('tests/scenes/specular.toml', [2])]
+NOT_CONVERGED = 'Mitsuba not converged in scale'
 
 
 def default_cases():
@@ -60,54 +79,66 @@ def film_size(scene_toml, size):
     return size, max(8, int(round(size * h / w / 8)) * 8)
 
 
-def run_case(scene, depth, args, variant, out, seed, illum_scene=None):
+def case_placement(scene, args):
+    centre, k = mc.placement(scene)
+    if args.centre:
+        centre = [float(x) for x in args.centre.split(',')]
+    return centre, (args.scale or k)
+
+
+def run_case(scene, depth, args, variant, out, seed):
     """One comparison; returns the row."""
     name = Path(scene).stem
     tag = f'{name}_d{depth}'
-    try:
-        xml = mc.export(ROOT / scene, out / 'export' / name)
-    except RuntimeError as e:
-        return {'scene': illum_scene or scene, 'max_depth': depth, 'verdict': 'refused', 'reason': str(e)}
+    centre, k = case_placement(scene, args)
     w, h = film_size(ROOT / scene, args.size)
-    sc = mc.load(xml, w, h, depth)
-    mean, var, n, m_seconds = mc.render_estimate(sc, variant, args.mitsuba_spp, depth, 5, seed=seed)
     ref = out / f'{tag}.mitsuba.exr'
-    mc.write_exr(ref, mean)
-    mc.write_exr(mc.variance_path(ref), var)
-    plain_seconds, _ = mc.time_plain(sc, args.spp, seed=seed)
-    r = mc.compare_with_illum(ROOT / (illum_scene or scene), ref, n, w, h, args.spp, depth, seed=7,
+    try:
+        m = mc.converged_in_scale(ROOT / scene, centre, k, out / 'export' / name, w, h, depth,
+                                  args.mitsuba_spp, variant, seed, ref)
+    except RuntimeError as e:
+        return {'scene': scene, 'max_depth': depth, 'verdict': 'refused', 'reason': str(e)}
+    r = mc.compare_with_illum(ROOT / scene, ref, m['spp'], w, h, args.spp, depth, seed=7,
                               save=out / f'{tag}.illum.exr')
+    verdict = NOT_CONVERGED if not m['converged'] else 'pass' if r['passes'] else 'FAIL'
     return {
-        'scene': illum_scene or scene, 'mitsuba_scene': scene, 'max_depth': depth, 'width': w, 'height': h,
-        'illum_spp': args.spp, 'mitsuba_spp': n, 'relmse': r['relmse'], 'max_abs_z': r['max_abs_z'],
-        'threshold': r['threshold'], 'fraction_beyond_4_sigma': r['fraction_beyond_4_sigma'],
-        'bias': r['relative_bias'], 'block_noise': r['median_block_noise'],
-        'verdict': 'pass' if r['passes'] else 'FAIL', 'illum_seconds': r['illum_seconds'],
-        'mitsuba_seconds': plain_seconds, 'mitsuba_reference_seconds': m_seconds,
-        'speed_ratio': plain_seconds / r['illum_seconds'] if r['illum_seconds'] > 0 else None,
+        'scene': scene, 'max_depth': depth, 'width': w, 'height': h, 'centre': centre, 'scale': k,
+        'illum_spp': args.spp, 'mitsuba_spp': m['spp'], 'seed': seed, 'relmse': r['relmse'],
+        'max_abs_z': r['max_abs_z'], 'image_z': r['image_z'], 'threshold': r['threshold'],
+        'fraction_beyond_4_sigma': r['fraction_beyond_4_sigma'], 'bias': r['relative_bias'],
+        'block_noise': r['median_block_noise'], 'verdict': verdict, 'counted': m['converged'],
+        'scale_check_max_abs_z': m['check']['max_abs_z'], 'scale_check': m['check']['summary'],
+        'illum_seconds': r['illum_seconds'], 'mitsuba_reference_seconds': m['seconds'],
         'summary': r['summary'],
     }
 
 
-def mitsuba_far_case(args, variant, out, seed):
-    """Mitsuba's render at 10^4 against its render at the origin (expected to fail)."""
-    xml = mc.export(ROOT / 'tests/scenes/far.toml', out / 'export' / 'far')
-    w, h = film_size(ROOT / 'tests/scenes/far.toml', args.size)
-    sc = mc.load(xml, w, h, 3)
-    mean, var, n, _ = mc.render_estimate(sc, variant, args.mitsuba_spp, 3, 5, seed=seed)
-    cand = out / 'far_d3.mitsuba_far.exr'
-    mc.write_exr(cand, mean)
-    mc.write_exr(mc.variance_path(cand), var)
-    p = subprocess.run([str(mc.compare_binary()), str(ROOT / 'tests/scenes/far.toml'), '--reference',
-                        str(out / 'far_origin_d3.mitsuba.exr'), '--reference-spp', str(n), '--width', str(w),
-                        '--height', str(h), '--spp', str(args.spp), '--max-depth', '3', '--candidate', str(cand),
-                        '--candidate-spp', str(n)], capture_output=True, text=True, check=True)
-    r = json.loads(p.stdout)
+def mitsuba_at_scale_1(case, args, variant, out):
+    """For the record: Mitsuba's render of the scene as it is against its render at k (the same seed)."""
+    scene, depth, w, h = case['scene'], case['max_depth'], case['width'], case['height']
+    tag = f'{Path(scene).stem}_d{depth}'
+    ref = out / f'{tag}.mitsuba.exr'
+    cand = out / f'{tag}.mitsuba_scale1.exr'
+    n, _, _ = mc.render_at_scale(ROOT / scene, None, 1.0, out / 'export' / f'{tag}_scale1', w, h, depth,
+                                 args.mitsuba_spp, variant, case['seed'], cand)
+    r = mc.compare_images(ROOT / scene, cand, n, ref, case['mitsuba_spp'])
+    illum_at_1 = mc.compare_with_illum(ROOT / scene, cand, n, w, h, args.spp, depth, seed=7)
+    illum_at_k = mc.compare_with_illum(ROOT / scene, ref, case['mitsuba_spp'], w, h, args.spp, depth, seed=7,
+                                       save=out / f'{tag}.illum_scaled.exr', centre=case['centre'],
+                                       scale=case['scale'])
+    illum_change = mc.compare_images(ROOT / scene, out / f'{tag}.illum_scaled.exr', args.spp,
+                                     out / f'{tag}.illum.exr', args.spp)
     return {
-        'scene': 'tests/scenes/far.toml (Mitsuba itself)', 'mitsuba_scene': 'tests/scenes/far_origin.toml',
-        'max_depth': 3, 'relmse': r['relmse'], 'max_abs_z': r['max_abs_z'], 'threshold': r['threshold'],
-        'bias': r['relative_bias'], 'verdict': 'Mitsuba fails (expected)' if not r['passes'] else 'Mitsuba passes',
+        'scene': f'{scene} (Mitsuba itself at scale 1)', 'max_depth': depth, 'relmse': r['relmse'],
+        'max_abs_z': r['max_abs_z'], 'image_z': r['image_z'], 'threshold': r['threshold'],
+        'bias': r['relative_bias'],
+        'verdict': 'Mitsuba fails (expected)' if not r['passes'] else 'Mitsuba passes',
         'summary': r['summary'], 'counted': False,
+        'mitsuba_worst_block_change': r['worst_block_change'],
+        'illum_worst_block_change': illum_change['worst_block_change'],
+        'illum_against_mitsuba_at_scale_1': {'max_abs_z': illum_at_1['max_abs_z'],
+                                             'image_z': illum_at_1['image_z'], 'summary': illum_at_1['summary']},
+        'illum_scaled_against_mitsuba': illum_at_k['summary'],
     }
 
 
@@ -117,14 +148,13 @@ def fmt_row(r):
         return f"{r['scene']:<40} {'-':>5}  refused: {reason}"
     t = lambda k, f: (f % r[k]) if r.get(k) is not None else '-'  # noqa: E731
     return (f"{r['scene']:<40} {r['max_depth']:>5} {t('relmse', '%9.2e')} {t('max_abs_z', '%7.2f')} "
-            f"{100 * r['bias']:+8.3f}% {r['verdict']:<8} {t('illum_seconds', '%8.2f')} {t('mitsuba_seconds', '%8.2f')} "
-            f"{t('speed_ratio', '%7.2f')}")
+            f"{100 * r['bias']:+8.3f}% {r['verdict']:<8} {t('scale_check_max_abs_z', '%7.2f')}")
 
 
 def markdown(rows):
     """The table as Markdown (README.md's "Results")."""
-    out = ['| scene | max_depth | relMSE | max \\|z\\| | bias | verdict | illum s | Mitsuba s | speed |',
-           '|---|---|---|---|---|---|---|---|---|']
+    out = ['| scene | max_depth | relMSE | max \\|z\\| | bias | verdict | Mitsuba 10k vs k: max \\|z\\| |',
+           '|---|---|---|---|---|---|---|']
     seen = set()
     for r in rows:
         if r['verdict'] == 'refused':
@@ -132,17 +162,16 @@ def markdown(rows):
                 continue
             seen.add(r['scene'])
             reason = r['reason'].split('cannot export to Mitsuba 3: ')[-1].split(' (local-mode')[0]
-            out.append(f"| {r['scene']} | - | | | | refused: {reason} | | | |")
+            out.append(f"| {r['scene']} | - | | | | refused: {reason} | |")
             continue
         f = lambda k, fmt: (fmt % r[k]) if r.get(k) is not None else '-'  # noqa: E731
         out.append(f"| {r['scene']} | {r['max_depth']} | {f('relmse', '%.2e')} | {f('max_abs_z', '%.2f')} | "
-                   f"{100 * r['bias']:+.3f} % | {r['verdict']} | {f('illum_seconds', '%.2f')} | "
-                   f"{f('mitsuba_seconds', '%.2f')} | {f('speed_ratio', '%.2f')} |")
+                   f"{100 * r['bias']:+.3f} % | {r['verdict']} | {f('scale_check_max_abs_z', '%.2f')} |")
     return '\n'.join(out) + '\n'
 
 
 HEADER = (f"{'scene':<40} {'depth':>5} {'relMSE':>9} {'max|z|':>7} {'bias':>9} {'verdict':<8} "
-          f"{'illum s':>8} {'Mitsuba s':>8} {'speed':>7}")
+          f"{'10k vs k':>8}")
 
 
 def main():
@@ -152,6 +181,11 @@ def main():
     ap.add_argument('--size', type=int, default=128, help='image width in pixels (height keeps the aspect)')
     ap.add_argument('--spp', type=int, default=64, help="illum's samples per pixel")
     ap.add_argument('--mitsuba-spp', type=int, default=1024, help="Mitsuba's samples per pixel")
+    ap.add_argument('--scale', type=float, help=f'k: Mitsuba renders at k and 10k (default {mc.SCALE:g})')
+    ap.add_argument('--centre', help='X,Y,Z: the point moved to the origin before scaling, for every scene '
+                    '(default: mitsuba_common.CENTRES, else the camera target)')
+    ap.add_argument('--at-scale-1', action='store_true',
+                    help="every case also against Mitsuba's render at scale 1, for the record")
     ap.add_argument('--quick', action='store_true', help='the CI subset: cornell at 3, spot at 2, specular at 2, 64 px')
     ap.add_argument('--out', default=str(ROOT / 'out' / 'crosscheck'), help='folder for images and crosscheck.json')
     ap.add_argument('--no-build', action='store_true', help='do not run cargo build first')
@@ -182,7 +216,7 @@ def main():
     print(HEADER)
     seed = 1
     for scene, depths in cases:
-        if scene in SPECIAL:
+        if scene in SKIP:
             continue
         for d in depths:
             row = run_case(scene, d, args, variant, out, seed)
@@ -191,17 +225,16 @@ def main():
             print(fmt_row(row), flush=True)
             if row['verdict'] == 'refused':
                 break  # the same reason at every depth
-    if not args.quick and not args.scenes:
-        row = run_case('tests/scenes/far_origin.toml', 3, args, variant, out, seed,
-                       illum_scene='tests/scenes/far.toml')
-        row['note'] = "illum at 10^4 against Mitsuba's render of the same scene at the origin"
-        rows.append(row)
-        print(fmt_row(row) + "   (against Mitsuba at the origin)", flush=True)
-        m = mitsuba_far_case(args, variant, out, seed + 1)
-        rows.append(m)
-        print(fmt_row(m), flush=True)
-
+            if scene in AT_SCALE_1 or args.at_scale_1:
+                m = mitsuba_at_scale_1(row, args, variant, out)
+                rows.append(m)
+                print(fmt_row(m) + f"   (Mitsuba's worst block changes by {100 * m['mitsuba_worst_block_change']:.2f} %"
+                      f" from scale 1 to {row['scale']:g}, illum's by {100 * m['illum_worst_block_change']:.3f} %)",
+                      flush=True)
     counted = [r for r in rows if r.get('counted', True) and r['verdict'] != 'refused']
+    for r in rows:
+        if r['verdict'] == NOT_CONVERGED:
+            print(f"{NOT_CONVERGED}: {r['scene']} at max_depth {r['max_depth']} (not counted): {r['scale_check']}")
     failed = [r for r in counted if r['verdict'] != 'pass']
     result = {'mitsuba': mi.__version__, 'variant': variant, 'size': args.size, 'illum_spp': args.spp,
               'mitsuba_spp': args.mitsuba_spp, 'cases': rows, 'passed': len(counted) - len(failed),

@@ -78,11 +78,52 @@ def compare_binary():
     return ROOT / 'target' / 'release' / 'examples' / 'mitsuba_compare'
 
 
-def export(scene_toml, out_dir, global_mode=True):
-    """``illum export-mitsuba``; returns scene.xml's path, or raises with illum's message."""
-    cmd = [str(illum_binary()), 'export-mitsuba', str(scene_toml), '-o', str(out_dir)]
-    if global_mode:
-        cmd.append('--global-mode')
+# Mitsuba's side of every comparison is rendered with the scene moved so that
+# a centre is at the origin and scaled by SCALE about it (MODEL.md, last
+# paragraph), and again at 10 x SCALE to show that it has converged in scale.
+SCALE = 100.0
+# The centre where the camera's target is not the right one (default_centre).
+CENTRES = {
+    # The point of the ear's lit rim seen at the middle of 8x8 block (7, 11)
+    # (pixel (60, 92)). About the camera's target, 0.052 away from it, Mitsuba's
+    # offset there stays 8.94e-5 (1/k + 0.052) in scene units at any scale k,
+    # enough to leave that block at |z| 5.5 against illum (k = 100) while k and
+    # 10k agree; about this point Mitsuba's image there moves to illum's
+    # (README, "Mitsuba cross-check", and src/crosscheck.rs).
+    'tests/scenes/ear.toml': [-0.0745, 0.8775, -0.0253],
+}
+
+
+def placement(scene_rel):
+    """(centre, scale) of Mitsuba's render of a scene (its path relative to the repository)."""
+    return CENTRES.get(scene_rel) or default_centre(ROOT / scene_rel), SCALE
+
+
+def default_centre(scene_toml):
+    """The point Mitsuba's side is scaled about by default: the camera's target,
+    the middle of what the image shows (the origin for a `matrix` camera)."""
+    import tomllib
+    camera = tomllib.loads(Path(scene_toml).read_text()).get('camera', {})
+    return [float(x) for x in camera.get('target', [0.0, 0.0, 0.0])]
+
+
+def export(scene_toml, out_dir, global_mode=True, centre=None, scale=1.0):
+    """``illum export-mitsuba``; returns scene.xml's path, or raises with illum's message.
+
+    With a centre or a scale other than 1: the scene moved so that `centre` is
+    at the origin and scaled by `scale` about it (positions x scale, point and
+    spot intensities x scale^2: ``illum::crosscheck::moved_and_scaled``),
+    exported in the global mode by examples/mitsuba_compare.rs.
+    """
+    if centre is None and scale == 1:
+        cmd = [str(illum_binary()), 'export-mitsuba', str(scene_toml), '-o', str(out_dir)]
+        if global_mode:
+            cmd.append('--global-mode')
+    else:
+        assert global_mode, 'a moved or scaled scene is exported in the global mode only'
+        c = centre if centre is not None else [0.0, 0.0, 0.0]
+        cmd = [str(compare_binary()), str(scene_toml), f'--centre={c[0]!r},{c[1]!r},{c[2]!r}',
+               '--scale', repr(float(scale)), '--export-mitsuba', str(out_dir)]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(p.stderr.strip())
@@ -162,16 +203,65 @@ def variance_path(mean_exr):
 
 
 def compare_with_illum(scene_toml, reference_exr, reference_spp, width, height, spp, max_depth, seed=1,
-                       save=None):
+                       save=None, centre=None, scale=1.0):
     """Runs the Rust comparison (examples/mitsuba_compare.rs): illum's global
-    mode against the reference, the same test as tests/mitsuba_references.rs."""
+    mode against the reference, the same test as tests/mitsuba_references.rs.
+    With a centre or a scale, illum renders the scene moved and scaled as
+    ``export`` moves and scales it (to show that illum's image does not change)."""
     import json
     cmd = [str(compare_binary()), str(scene_toml), '--reference', str(reference_exr),
            '--reference-spp', str(reference_spp), '--width', str(width), '--height', str(height),
            '--spp', str(spp), '--max-depth', str(max_depth), '--seed', str(seed)]
+    if centre is not None or scale != 1:
+        c = centre if centre is not None else [0.0, 0.0, 0.0]
+        cmd += [f'--centre={c[0]!r},{c[1]!r},{c[2]!r}', '--scale', repr(float(scale))]
     if save is not None:
         cmd += ['--save', str(save)]
     p = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
     if p.returncode != 0:
         raise RuntimeError(p.stderr.strip())
     return json.loads(p.stdout)
+
+
+def compare_images(scene_toml, candidate_exr, candidate_spp, reference_exr, reference_spp):
+    """Two stored estimates (each with its NAME.var.exr) by the same block
+    z-test (examples/mitsuba_compare.rs --candidate); returns its JSON, with
+    ``worst_block_change`` (``illum::crosscheck::worst_block_change``)."""
+    import json
+    cmd = [str(compare_binary()), str(scene_toml), '--reference', str(reference_exr),
+           '--reference-spp', str(reference_spp), '--candidate', str(candidate_exr),
+           '--candidate-spp', str(candidate_spp)]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise RuntimeError(p.stderr.strip())
+    return json.loads(p.stdout)
+
+
+def render_at_scale(scene_toml, centre, scale, work, width, height, max_depth, spp, variant, seed, exr):
+    """Mitsuba's estimate of the scene moved by -centre and scaled by `scale`
+    (``export``), written to `exr` and its .var.exr; returns (spp, seconds, scene)."""
+    xml = export(scene_toml, Path(work) / f'scale_{scale:g}', centre=centre, scale=scale)
+    sc = load(xml, width, height, max_depth)
+    mean, var, n, seconds = render_estimate(sc, variant, spp, max_depth, 5, seed=seed)
+    write_exr(exr, mean)
+    write_exr(variance_path(exr), var)
+    return n, seconds, sc
+
+
+def converged_in_scale(scene_toml, centre, scale, work, width, height, max_depth, spp, variant, seed, exr):
+    """Mitsuba's side where its ray offset is negligible (MODEL.md, last paragraph).
+
+    Renders the scene moved by -centre and scaled by `scale` into `exr` (the
+    reference), and again at 10 x `scale` with another seed into
+    NAME.scale10.exr, and compares the two by the block z-test: Mitsuba has
+    converged in scale when they agree within noise. Returns a dict: spp,
+    seconds (the reference's), scene (the loaded reference scene), converged,
+    and check (the comparison's JSON).
+    """
+    n, seconds, sc = render_at_scale(scene_toml, centre, scale, work, width, height, max_depth, spp,
+                                     variant, seed, exr)
+    exr10 = Path(exr).with_name(Path(exr).stem + '.scale10.exr')
+    n10, _, _ = render_at_scale(scene_toml, centre, 10 * scale, work, width, height, max_depth, spp,
+                                variant, seed + 500, exr10)
+    check = compare_images(scene_toml, exr10, n10, exr, n)
+    return {'spp': n, 'seconds': seconds, 'scene': sc, 'converged': check['passes'], 'check': check}
