@@ -1,12 +1,18 @@
 //! illum's global mode against the stored Mitsuba 3 references of
-//! `tests/references/` (issue #4), with no Python: each reference is a
-//! Mitsuba 3.9.1 render (`NAME.exr`), its per-pixel sample variance
-//! (`NAME.var.exr`) and how it was made (`NAME.json`, written by
-//! `tests/mitsuba/regenerate_references.py`). illum renders the same scene at
-//! the same resolution and max_depth, and `illum::crosscheck::compare` (8×8
-//! block z-scores and whole-image z-scores from both sides' variances,
+//! `tests/references/` (issues #4, #14), with no Python: each reference is a
+//! Mitsuba 3.9.1 render (`NAME.exr`) of the scene moved so that a centre is at
+//! the origin and scaled by k (`illum::crosscheck::moved_and_scaled`, where
+//! Mitsuba's ray offset is negligible: MODEL.md, last paragraph; converged in
+//! scale, k against 10k), its per-pixel sample variance (`NAME.var.exr`) and
+//! how it was made (`NAME.json`, written by
+//! `tests/mitsuba/regenerate_references.py`). illum renders the scene as it
+//! is at the same resolution and max_depth, and `illum::crosscheck::compare`
+//! (8×8 block z-scores and whole-image z-scores from both sides' variances,
 //! Šidák-corrected at family-wise level 1e-3) decides, as in the live
 //! cross-check `tests/mitsuba/crosscheck.py`.
+//!
+//! Where Mitsuba's own render at scale 1 is stored too (`NAME.scale1.exr`),
+//! a test shows that it fails against the reference: the scaling is needed.
 //!
 //! The sensitivity tests show that the comparison can fail: the same scene
 //! with its light 2 % brighter, or seen from a camera moved by one pixel,
@@ -61,7 +67,7 @@ impl Case {
     fn scene(&self) -> Scene {
         let m = &self.meta;
         let mut scene =
-            load_scene(&root().join(m["illum_scene"].as_str().unwrap())).expect("scene loads");
+            load_scene(&root().join(m["scene"].as_str().unwrap())).expect("scene loads");
         let r = &mut scene.render;
         r.width = m["width"].as_u64().unwrap() as u32;
         r.height = m["height"].as_u64().unwrap() as u32;
@@ -70,6 +76,22 @@ impl Case {
         r.spp = m["illum_spp"].as_u64().unwrap() as u32;
         r.seed = 7;
         scene
+    }
+
+    fn uses_the_bunny(&self) -> bool {
+        let scene = self.meta["scene"].as_str().unwrap();
+        scene.contains("bunny") || scene.contains("ear")
+    }
+
+    /// Mitsuba's render of the scene as it is (scale 1), `NAME.scale1.exr`.
+    fn mitsuba_at_scale_1(&self) -> Estimate {
+        let m = &self.meta["scale_1"];
+        let file = m["file"].as_str().expect("scale_1.file");
+        Estimate::read(
+            &root().join("tests/references").join(file),
+            m["spp"].as_u64().expect("scale_1.spp") as u32,
+        )
+        .unwrap_or_else(|e| panic!("{file}: {e}"))
     }
 
     fn verdict(&self, scene: &Scene) -> Verdict {
@@ -82,7 +104,7 @@ impl Case {
         eprintln!(
             "{} ({} at max_depth {}): {}",
             self.name,
-            self.meta["illum_scene"],
+            self.meta["scene"],
             scene.render.max_depth,
             v.summary()
         );
@@ -93,7 +115,7 @@ impl Case {
 /// illum matches the reference.
 fn matches(name: &'static str) {
     let c = case(name);
-    if c.meta["illum_scene"].as_str().unwrap().contains("bunny") && !assets_present() {
+    if c.uses_the_bunny() && !assets_present() {
         panic!("../shared/assets/bunny.obj is missing");
     }
     let v = c.verdict(&c.scene());
@@ -166,6 +188,43 @@ fn bunny_smooth_normals_depth_5() {
 #[test]
 fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
     matches("far_d3");
+}
+
+/// Mitsuba's own render of far.toml where it is (10^4 from the origin) loses
+/// the shadows: it fails against its render moved to the origin and scaled,
+/// so the reference must be made there (MODEL.md, last paragraph).
+#[test]
+fn mitsuba_far_from_the_origin_fails_against_its_render_at_the_origin() {
+    mitsuba_at_scale_1_fails("far_d3");
+}
+
+/// MODEL.md: a close-up of the bunny's ear (`tests/scenes/ear.toml`), whose
+/// grazing shadow boundaries Mitsuba's offset moves at scale 1.
+#[test]
+fn ear_tip_close_up_matches_mitsuba_scaled_up() {
+    matches("ear_d2");
+}
+
+/// Mitsuba's own render of the ear close-up at scale 1 fails against its
+/// render scaled ×100 about the ear (its offset, 8.94·10⁻⁵·(1 + max|p|),
+/// about 1.7·10⁻⁴ there, moves the shadow boundaries on the ear), so the
+/// reference must be made scaled up. Both Mitsuba renders use the same seed:
+/// their noise is correlated, the test's z-scores understate the difference.
+#[test]
+fn mitsuba_ear_tip_close_up_at_scale_1_fails_against_its_render_scaled_up() {
+    mitsuba_at_scale_1_fails("ear_d2");
+}
+
+/// Mitsuba's stored render at scale 1 does not pass against the reference.
+fn mitsuba_at_scale_1_fails(name: &'static str) {
+    let c = case(name);
+    let v = compare(&c.mitsuba_at_scale_1(), &c.reference);
+    eprintln!("{name}, Mitsuba at scale 1: {}", v.summary());
+    assert!(
+        !v.passes(),
+        "{name}: Mitsuba's render at scale 1 passed against its render scaled up: {}",
+        v.summary()
+    );
 }
 
 // ---- The Sobol sampler (`--sampler sobol`) converges to the same images. Its
