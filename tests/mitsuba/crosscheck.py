@@ -94,10 +94,12 @@ def run_case(scene, depth, args, variant, out, seed):
     w, h = film_size(ROOT / scene, args.size)
     ref = out / f'{tag}.mitsuba.exr'
     try:
-        m = mc.converged_in_scale(ROOT / scene, centre, k, out / 'export' / name, w, h, depth,
-                                  args.mitsuba_spp, variant, seed, ref)
+        # The scene as it is first: a refusal names the file's own numbers.
+        mc.export(ROOT / scene, out / 'export' / name / 'scale_1')
     except RuntimeError as e:
         return {'scene': scene, 'max_depth': depth, 'verdict': 'refused', 'reason': str(e)}
+    m = mc.converged_in_scale(ROOT / scene, centre, k, out / 'export' / name, w, h, depth,
+                              args.mitsuba_spp, variant, seed, ref)
     r = mc.compare_with_illum(ROOT / scene, ref, m['spp'], w, h, args.spp, depth, seed=7,
                               save=out / f'{tag}.illum.exr')
     verdict = NOT_CONVERGED if not m['converged'] else 'pass' if r['passes'] else 'FAIL'
