@@ -54,8 +54,9 @@
 //! - at scale 1 illum fails against Mitsuba: max|z| 152.8, image z −42.5
 //!   (max|p| about 0.93, the offset 1.7·10⁻⁴);
 //! - moved to the ear's lit rim (`CENTRES`) and scaled ×100: max|z| 2.71,
-//!   image z −1.01, pass (max|p| ≤ 14, the offset 1.3·10⁻³ in scaled units,
-//!   1.3·10⁻⁵ in the scene's); Mitsuba at ×1000 against ×100: max|z| 2.08;
+//!   image z −1.01, pass (max|p| up to about 14 at the frame's edges, so the
+//!   offset is at most about 1.3·10⁻⁵ in scene units there and 9·10⁻⁷ at the
+//!   rim); Mitsuba at ×1000 against ×100: max|z| 2.08;
 //! - between scale 1 and ×100 (same seed) the worst 8×8 block
 //!   ([`worst_block_change`]) of illum's image changes by 0.020 %, of
 //!   Mitsuba's by 28.7 % (its scale-1 render against its ×100 one: max|z| 255).
@@ -64,14 +65,15 @@
 //! 8.94·10⁻⁵·max|p − centre|, does not shrink with k, so two scales about one
 //! centre cannot see it. About the camera's target (−0.06, 0.93, −0.06), the
 //! ear's rim at block (7, 11) is 0.052 from the centre, and illum fails there
-//! (max|z| 5.48 at k = 100, 4.61 at k = 1000) while Mitsuba's ×100 and ×1000
-//! agree (2.66). The independent computation: Mitsuba's render about that
-//! rim point instead (its offset there 5× smaller) differs from its render
-//! about the target at block (7, 11) (z 4.88, both at ×1000) and agrees with
-//! illum (max|z| 3.12 at ×100, 2.23 at ×1000), whose image does not change
-//! with the centre or the scale. So the ear's centre is that point; a scene
-//! whose sensitive regions are far apart would need one centre per image
-//! tile (not done).
+//! (max|z| 6.35, image z −1.29 at k = 100; 5.60 at k = 1000: `--centre=-0.06,0.93,-0.06
+//! [--scale 1000]`) while Mitsuba's 10k and k agree (max|z| 2.08). The
+//! independent computation: Mitsuba's render about that rim point instead
+//! (its offset there 6× smaller) differs from its render about the target at
+//! block (7, 11) (max|z| 5.09, both at ×1000) and agrees with illum (2.71 at
+//! ×100, 2.37 at ×1000), whose image does not change with the centre or the
+//! scale. So the ear's centre is that point; a scene whose offset-sensitive
+//! regions are far apart would need one centre per image tile (not done).
+//! The commands: README, "Mitsuba cross-check".
 
 use crate::compare::error_figures;
 use crate::image::{Image, ImageError, read_exr};

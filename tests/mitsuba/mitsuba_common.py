@@ -87,7 +87,7 @@ CENTRES = {
     # The point of the ear's lit rim seen at the middle of 8x8 block (7, 11)
     # (pixel (60, 92)). About the camera's target, 0.052 away from it, Mitsuba's
     # offset there stays 8.94e-5 (1/k + 0.052) in scene units at any scale k,
-    # enough to leave that block at |z| 5.5 against illum (k = 100) while k and
+    # enough to leave that block at |z| 6.35 against illum (k = 100) while k and
     # 10k agree; about this point Mitsuba's image there moves to illum's
     # (README, "Mitsuba cross-check", and src/crosscheck.rs).
     'tests/scenes/ear.toml': [-0.0745, 0.8775, -0.0253],
