@@ -16,6 +16,7 @@
 //! - `render.rs`, `image.rs`: the image loop and image files;
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
 //!   error, the error metrics, the sweep's chart;
+//! - `view.rs`, `view/`: `illum view`, the live page of local against global;
 //! - `export_mitsuba.rs`, `crosscheck.rs`: the scene as a Mitsuba 3 scene, and the
 //!   noise-aware comparison of an illum render with a Mitsuba render of it.
 
@@ -48,4 +49,5 @@ pub mod scene;
 pub mod shapes;
 pub mod stats;
 pub mod sweep;
+pub mod view;
 pub mod world;

@@ -1,0 +1,413 @@
+//! `illum view`: a local web page that shows the local and the global image
+//! of one camera side by side, with controls built from the scene file.
+//!
+//! Threads: a tokio runtime (two workers) runs the axum server; one render
+//! thread (`renderer.rs`) renders on rayon's pool. Handlers only read what
+//! the render thread publishes (PNG encoding runs on tokio's blocking pool),
+//! so no request waits for a render.
+//!
+//! Routes (every error is JSON `{"error": "...", "field": "..."}` where a
+//! field is to blame):
+//! - `GET /`: the page (`view/page.html`, compiled in: no CDN, no build step);
+//! - `GET /api/scene`: the controls' current values (`edit::Controls`);
+//! - `GET /api/state`: the latest edit's generation, the local and global
+//!   frames' ids, generations, spp and whether complete (the local: not the
+//!   1-spp preview; the global: refinement over), the figures, a render error;
+//! - `GET /local.png`, `GET /global.png` (`?exposure=STOPS&tonemap=clamp|reinhard|aces`,
+//!   default 0 and clamp, as `illum render`): the current frame as the PNG
+//!   `illum render` writes of that image; 503 before the first frame;
+//! - `POST /api/edit` (JSON `edit::Edit`): checked by the scene file's rules;
+//!   200 `{"generation": N}`, or 400 naming the field (the scene is kept);
+//! - `POST /api/save`: writes the latest accepted edit as
+//!   `SAVE_DIR/<scene name>-view.toml` (a fixed name: nothing from a request
+//!   reaches the file system), which `illum render` renders to the local PNG
+//!   shown, bit for bit;
+//! - anything else: 404. Bodies over [`BODY_LIMIT`] bytes get 413; a body
+//!   that is not JSON of the edit's shape gets 400 with serde's message.
+
+pub mod edit;
+pub mod renderer;
+
+use crate::image::{Image, Tonemap};
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::{DefaultBodyLimit, Query, State};
+use axum::http::{StatusCode, header};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use edit::{Controls, Edit, EditError, SceneDocument};
+use renderer::{Frame, Shared, lock};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+/// The largest request body accepted, in bytes.
+pub const BODY_LIMIT: usize = 64 * 1024;
+
+/// The page, compiled into the binary.
+const PAGE: &str = include_str!("view/page.html");
+
+/// What `illum view` takes besides the scene and the address.
+#[derive(Clone, Debug)]
+pub struct ViewOptions {
+    /// Where "save" writes the edited scene (created if absent).
+    pub save_dir: PathBuf,
+    /// `[render]` fields set over the file's (`width`, `height`, `spp`), kept in a saved scene.
+    pub render: Vec<(&'static str, u32)>,
+}
+
+/// A running view: the server and the render thread. Dropping it stops both.
+pub struct ViewServer {
+    addr: SocketAddr,
+    shared: Arc<Shared>,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    server: Option<JoinHandle<()>>,
+    render: Option<JoinHandle<()>>,
+}
+
+impl ViewServer {
+    /// The address the server listens on (the port chosen where 0 was asked).
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// `http://ADDR/`.
+    pub fn url(&self) -> String {
+        format!("http://{}/", self.addr)
+    }
+
+    /// Blocks until the server ends (it does not by itself).
+    pub fn wait(mut self) {
+        if let Some(server) = self.server.take() {
+            let _ = server.join();
+        }
+    }
+}
+
+impl Drop for ViewServer {
+    fn drop(&mut self) {
+        self.shared.stop();
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        for t in [self.server.take(), self.render.take()]
+            .into_iter()
+            .flatten()
+        {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Loads the scene file `scene`, binds `addr` and serves the view; the
+/// first local and global renders start at once.
+pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<ViewServer, String> {
+    let (mut document, mut parsed) = SceneDocument::load(scene)?;
+    if !options.render.is_empty() {
+        parsed = document
+            .override_render(&options.render)
+            .map_err(|e| format!("{}: {e}", scene.display()))?;
+    }
+    let listener =
+        std::net::TcpListener::bind(addr).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    listener
+        .set_nonblocking(true)
+        .map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let shared = Shared::new(document, parsed);
+    let app_state = AppState {
+        shared: shared.clone(),
+        save_dir: options.save_dir,
+        png_cache: Arc::new(Mutex::new(Vec::new())),
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the server: {e}"))?;
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let server = std::thread::Builder::new()
+        .name("illum-view-server".into())
+        .spawn(move || {
+            runtime.block_on(async move {
+                let listener = match tokio::net::TcpListener::from_std(listener) {
+                    Ok(l) => l,
+                    Err(e) => {
+                        eprintln!("error: cannot listen: {e}");
+                        return;
+                    }
+                };
+                let served = axum::serve(listener, router(app_state))
+                    .with_graceful_shutdown(async {
+                        let _ = rx.await;
+                    })
+                    .await;
+                if let Err(e) = served {
+                    eprintln!("error: the server stopped: {e}");
+                }
+            })
+        })
+        .map_err(|e| e.to_string())?;
+    let render_shared = shared.clone();
+    let render = std::thread::Builder::new()
+        .name("illum-view-render".into())
+        .spawn(move || renderer::run(&render_shared))
+        .map_err(|e| e.to_string())?;
+    Ok(ViewServer {
+        addr,
+        shared,
+        shutdown: Some(tx),
+        server: Some(server),
+        render: Some(render),
+    })
+}
+
+#[derive(Clone)]
+struct AppState {
+    shared: Arc<Shared>,
+    save_dir: PathBuf,
+    /// The last PNGs encoded: (frame id, exposure bits, tonemap) → bytes.
+    png_cache: Arc<Mutex<Vec<(PngKey, Arc<Vec<u8>>)>>>,
+}
+
+type PngKey = (u64, u32, Tonemap);
+
+/// How many encoded PNGs are kept (a few exposures of the two current frames).
+const PNG_CACHE_LEN: usize = 6;
+
+fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/", get(|| async { Html(PAGE) }))
+        .route("/api/scene", get(controls))
+        .route("/api/state", get(current_state))
+        .route("/api/edit", post(apply_edit))
+        .route("/api/save", post(save))
+        .route("/local.png", get(local_png))
+        .route("/global.png", get(global_png))
+        .fallback(|| async { error(StatusCode::NOT_FOUND, None, "no such page".into()) })
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .with_state(state)
+}
+
+fn error(status: StatusCode, field: Option<&str>, message: String) -> Response {
+    let body = match field {
+        Some(f) => json!({ "error": format!("{f}: {message}"), "field": f, "message": message }),
+        None => json!({ "error": message }),
+    };
+    (status, axum::Json(body)).into_response()
+}
+
+async fn controls(State(s): State<AppState>) -> Response {
+    let doc = lock(&s.shared.document).clone();
+    match doc.parse() {
+        Ok(scene) => axum::Json(Controls::of(&scene, &doc)).into_response(),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, Some(&e.field), e.message),
+    }
+}
+
+#[derive(Serialize)]
+struct FrameState {
+    id: u64,
+    generation: u64,
+    spp: u32,
+    complete: bool,
+}
+
+fn frame_state(f: &Option<Frame>) -> Option<FrameState> {
+    f.as_ref().map(|f| FrameState {
+        id: f.id,
+        generation: f.generation,
+        spp: f.spp,
+        complete: f.complete,
+    })
+}
+
+async fn current_state(State(s): State<AppState>) -> Response {
+    let generation = s
+        .shared
+        .generation
+        .load(std::sync::atomic::Ordering::SeqCst);
+    let p = lock(&s.shared.published);
+    axum::Json(json!({
+        "generation": generation,
+        "local": frame_state(&p.local),
+        "global": frame_state(&p.global),
+        "figures": p.figures,
+        "error": p.error,
+        "max_global_spp": renderer::MAX_GLOBAL_SPP,
+    }))
+    .into_response()
+}
+
+async fn apply_edit(State(s): State<AppState>, body: Bytes) -> Response {
+    let edit: Edit = match serde_json::from_slice(&body) {
+        Ok(e) => e,
+        Err(e) => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                None,
+                format!("the edit is not valid JSON of the edit's shape: {e}"),
+            );
+        }
+    };
+    let shared = s.shared.clone();
+    // parse_scene checks that mesh files exist: file system work, off the async workers.
+    let result = tokio::task::spawn_blocking(move || -> Result<u64, EditError> {
+        let mut doc = lock(&shared.document);
+        let (edited, scene) = doc.edited(&edit)?;
+        *doc = edited;
+        let generation = shared.generation.load(std::sync::atomic::Ordering::SeqCst) + 1;
+        shared.submit(generation, scene);
+        Ok(generation)
+    })
+    .await;
+    match result {
+        Ok(Ok(generation)) => axum::Json(json!({ "generation": generation })).into_response(),
+        Ok(Err(e)) => error(StatusCode::BAD_REQUEST, Some(&e.field), e.message),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+    }
+}
+
+/// The saved scene's file name: the scene file's stem, letters, digits, `-`
+/// and `_` only, then `-view.toml`.
+pub fn saved_file_name(scene: &Path) -> String {
+    let stem: String = scene
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+        .collect();
+    let stem = if stem.is_empty() {
+        "scene".into()
+    } else {
+        stem
+    };
+    format!("{stem}-view.toml")
+}
+
+async fn save(State(s): State<AppState>) -> Response {
+    let shared = s.shared.clone();
+    let dir = s.save_dir.clone();
+    let result = tokio::task::spawn_blocking(move || -> Result<(PathBuf, u64), String> {
+        let doc = lock(&shared.document);
+        let generation = shared.generation.load(std::sync::atomic::Ordering::SeqCst);
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
+        let path = dir.join(saved_file_name(&doc.path));
+        let text = format!(
+            "# Saved by `illum view` from {} (edit {generation}).\n{}",
+            doc.path.display(),
+            doc.saved_text()
+        );
+        crate::image::write_bytes_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
+        Ok((path, generation))
+    })
+    .await;
+    match result {
+        Ok(Ok((path, generation))) => {
+            axum::Json(json!({ "path": path.display().to_string(), "generation": generation }))
+                .into_response()
+        }
+        Ok(Err(e)) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+    }
+}
+
+/// `?exposure=STOPS&tonemap=NAME` of the image routes (`frame` is the page's cache-buster).
+#[derive(Deserialize)]
+struct PngQuery {
+    exposure: Option<f32>,
+    tonemap: Option<String>,
+    #[allow(dead_code)]
+    frame: Option<u64>,
+}
+
+async fn local_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
+    png(s, q, |p| p.local.clone()).await
+}
+
+async fn global_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
+    png(s, q, |p| p.global.clone()).await
+}
+
+async fn png(
+    State(s): State<AppState>,
+    Query(q): Query<PngQuery>,
+    which: impl Fn(&renderer::Published) -> Option<Frame>,
+) -> Response {
+    let exposure = q.exposure.unwrap_or(0.0);
+    if !exposure.is_finite() {
+        return error(
+            StatusCode::BAD_REQUEST,
+            Some("exposure"),
+            format!("must be a finite number of stops, got {exposure}"),
+        );
+    }
+    let tonemap = match q.tonemap.as_deref().unwrap_or("clamp").parse::<Tonemap>() {
+        Ok(t) => t,
+        Err(e) => return error(StatusCode::BAD_REQUEST, Some("tonemap"), e.to_string()),
+    };
+    let Some(frame) = which(&lock(&s.shared.published)) else {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            None,
+            "not rendered yet".into(),
+        );
+    };
+    let key = (frame.id, exposure.to_bits(), tonemap);
+    let cached = lock(&s.png_cache)
+        .iter()
+        .find(|(k, _)| *k == key)
+        .map(|(_, b)| b.clone());
+    let bytes = match cached {
+        Some(b) => b,
+        None => {
+            let image = frame.image.clone();
+            match tokio::task::spawn_blocking(move || encode_png(&image, exposure, tonemap)).await {
+                Ok(Ok(b)) => {
+                    let b = Arc::new(b);
+                    let mut cache = lock(&s.png_cache);
+                    if cache.len() >= PNG_CACHE_LEN {
+                        cache.remove(0);
+                    }
+                    cache.push((key, b.clone()));
+                    b
+                }
+                Ok(Err(e)) => return error(StatusCode::INTERNAL_SERVER_ERROR, None, e),
+                Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+            }
+        }
+    };
+    (
+        [
+            (header::CONTENT_TYPE, "image/png".to_string()),
+            (header::CACHE_CONTROL, "no-store".to_string()),
+            (
+                header::HeaderName::from_static("x-illum-frame"),
+                format!("{} {} {}", frame.id, frame.generation, frame.spp),
+            ),
+        ],
+        bytes.as_ref().clone(),
+    )
+        .into_response()
+}
+
+/// The PNG `illum render` writes of `image` (`image::write_image`: 8-bit
+/// sRGB, the `image` crate's PNG encoder at its defaults), in memory.
+pub fn encode_png(image: &Image, exposure: f32, tonemap: Tonemap) -> Result<Vec<u8>, String> {
+    use ::image::ImageEncoder;
+    let mut bytes = Vec::new();
+    ::image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(
+            &image.to_srgb8(exposure, tonemap),
+            image.width,
+            image.height,
+            ::image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| e.to_string())?;
+    Ok(bytes)
+}

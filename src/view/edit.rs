@@ -1,0 +1,458 @@
+//! The page's edits, applied to the scene file's TOML document and checked by
+//! the scene file's own rules.
+//!
+//! Rules:
+//! - The scene is held as its TOML document (`toml::Table`). An edit sets
+//!   values in a copy of it; the copy is written out as text and read back by
+//!   [`parse_scene`], so an edited value passes exactly the checks a value in
+//!   a file passes, and a bad one gets the same message, naming the field.
+//!   Only an edit that parses replaces the document.
+//! - What an edit may set: each light's `position`, `direction` (a spot's
+//!   `target` is then dropped: the two are alternatives) and `intensity`
+//!   (`irradiance` for a directional light); each `[materials.NAME]`'s `kd`,
+//!   `ks`, `shininess`, `emission`; `[render]`'s `shading`, `shadows`,
+//!   `max_depth`. Lights are named by their index in `[[lights]]`.
+//! - JSON values map to TOML values one to one (integer to integer, float to
+//!   float, string, boolean, array); the strings `"nan"`, `"inf"` and
+//!   `"-inf"` stand for the floats JSON cannot write, so that the scene
+//!   file's rule, not the transport, refuses them. `null` and objects are
+//!   refused here, naming the field.
+//! - The saved scene is the document with each mesh's `file` made absolute
+//!   (against the scene file's folder), so that it renders the same from
+//!   any folder.
+
+use crate::scene::{Light, Scene, SceneError, parse_scene};
+use serde::{Deserialize, Serialize};
+use serde_json::Value as Json;
+use std::path::{Path, PathBuf};
+use toml::{Table, Value as Toml};
+
+/// One edit from the page: every field is optional, absent ones stay as they are.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Edit {
+    #[serde(default)]
+    pub lights: Vec<LightEdit>,
+    #[serde(default)]
+    pub materials: Vec<MaterialEdit>,
+    pub shading: Option<Json>,
+    pub shadows: Option<Json>,
+    pub max_depth: Option<Json>,
+}
+
+/// New values for `[[lights]]` entry `index`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LightEdit {
+    pub index: usize,
+    pub position: Option<Json>,
+    pub direction: Option<Json>,
+    /// `intensity`, or `irradiance` for a directional light.
+    pub intensity: Option<Json>,
+}
+
+/// New values for `[materials.NAME]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialEdit {
+    pub name: String,
+    pub kd: Option<Json>,
+    pub ks: Option<Json>,
+    pub shininess: Option<Json>,
+    pub emission: Option<Json>,
+}
+
+/// Why an edit was refused: the field it names and what is wrong.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EditError {
+    pub field: String,
+    pub message: String,
+}
+
+impl EditError {
+    fn new(field: impl Into<String>, message: impl Into<String>) -> EditError {
+        EditError {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The scene file's error without its line (which would be a line of the
+    /// generated text, not of the user's file).
+    fn from_scene(e: SceneError) -> EditError {
+        EditError::new(e.field, e.message)
+    }
+}
+
+impl std::fmt::Display for EditError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
+/// The scene being edited: its TOML document and where the file is.
+#[derive(Clone, Debug)]
+pub struct SceneDocument {
+    /// The scene file: messages name it, relative mesh paths resolve against its folder.
+    pub path: PathBuf,
+    pub table: Table,
+}
+
+impl SceneDocument {
+    /// Reads the scene file: its text must be a valid scene.
+    pub fn load(path: &Path) -> Result<(SceneDocument, Scene), String> {
+        let scene = crate::scene::load_scene(path).map_err(|e| e.to_string())?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: cannot read the scene file: {e}", path.display()))?;
+        let table: Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let doc = SceneDocument {
+            path: path.to_path_buf(),
+            table,
+        };
+        // The document as the view writes it must mean what the file means.
+        doc.parse().map_err(|e| e.to_string())?;
+        Ok((doc, scene))
+    }
+
+    /// Sets `[render]` fields from the command line (`--width` …) in the
+    /// document, so that a saved scene keeps them; checked as an edit is.
+    pub fn override_render(&mut self, fields: &[(&str, u32)]) -> Result<Scene, EditError> {
+        let mut doc = self.clone();
+        let render = doc
+            .table
+            .entry("render")
+            .or_insert_with(|| Toml::Table(Table::new()));
+        let Some(render) = render.as_table_mut() else {
+            return Err(EditError::new("render", "must be a table"));
+        };
+        for &(key, value) in fields {
+            render.insert(key.to_string(), Toml::Integer(i64::from(value)));
+        }
+        let scene = doc.parse()?;
+        *self = doc;
+        Ok(scene)
+    }
+
+    /// The document as TOML text.
+    pub fn text(&self) -> String {
+        toml::to_string(&self.table).expect("a TOML table always serialises")
+    }
+
+    /// The document read as a scene, by the scene file's rules.
+    pub fn parse(&self) -> Result<Scene, EditError> {
+        parse_scene(&self.text(), &self.path).map_err(EditError::from_scene)
+    }
+
+    /// This document with `edit` applied, and the scene it means; `self` is
+    /// untouched (a refused edit changes nothing).
+    pub fn edited(&self, edit: &Edit) -> Result<(SceneDocument, Scene), EditError> {
+        let mut doc = self.clone();
+        doc.apply(edit)?;
+        let scene = doc.parse()?;
+        Ok((doc, scene))
+    }
+
+    fn apply(&mut self, edit: &Edit) -> Result<(), EditError> {
+        for l in &edit.lights {
+            let field = format!("lights[{}]", l.index);
+            let lights = self.table.get_mut("lights").and_then(Toml::as_array_mut);
+            let count = lights.as_ref().map_or(0, |a| a.len());
+            let Some(light) = lights
+                .and_then(|a| a.get_mut(l.index))
+                .and_then(Toml::as_table_mut)
+            else {
+                return Err(EditError::new(
+                    field,
+                    format!("no such light (the scene has {count})"),
+                ));
+            };
+            let directional = light.get("type").and_then(Toml::as_str) == Some("directional");
+            set(light, &field, "position", &l.position)?;
+            if l.direction.is_some() {
+                light.remove("target");
+            }
+            set(light, &field, "direction", &l.direction)?;
+            let intensity = if directional {
+                "irradiance"
+            } else {
+                "intensity"
+            };
+            set(light, &field, intensity, &l.intensity)?;
+        }
+        for m in &edit.materials {
+            let field = format!("materials.{}", m.name);
+            let Some(material) = self
+                .table
+                .get_mut("materials")
+                .and_then(Toml::as_table_mut)
+                .and_then(|t| t.get_mut(&m.name))
+                .and_then(Toml::as_table_mut)
+            else {
+                return Err(EditError::new(field, "no such material in the scene file"));
+            };
+            set(material, &field, "kd", &m.kd)?;
+            set(material, &field, "ks", &m.ks)?;
+            set(material, &field, "shininess", &m.shininess)?;
+            set(material, &field, "emission", &m.emission)?;
+        }
+        if edit.shading.is_some() || edit.shadows.is_some() || edit.max_depth.is_some() {
+            let render = self
+                .table
+                .entry("render")
+                .or_insert_with(|| Toml::Table(Table::new()));
+            let Some(render) = render.as_table_mut() else {
+                return Err(EditError::new("render", "must be a table"));
+            };
+            set(render, "render", "shading", &edit.shading)?;
+            set(render, "render", "shadows", &edit.shadows)?;
+            set(render, "render", "max_depth", &edit.max_depth)?;
+        }
+        Ok(())
+    }
+
+    /// The text of the scene to save: the document with every mesh `file`
+    /// absolute, resolved against the scene file's folder.
+    pub fn saved_text(&self) -> String {
+        let mut doc = self.clone();
+        let folder = self.path.parent().unwrap_or(Path::new(""));
+        let folder = std::path::absolute(folder).unwrap_or_else(|_| folder.to_path_buf());
+        if let Some(objects) = doc.table.get_mut("objects").and_then(Toml::as_array_mut) {
+            for o in objects.iter_mut().filter_map(Toml::as_table_mut) {
+                if let Some(Toml::String(file)) = o.get_mut("file") {
+                    let absolute = folder.join(&*file);
+                    *file = absolute.to_string_lossy().into_owned();
+                }
+            }
+        }
+        doc.text()
+    }
+}
+
+/// Sets `table[key]` to `value` converted to TOML, when given.
+fn set(table: &mut Table, at: &str, key: &str, value: &Option<Json>) -> Result<(), EditError> {
+    if let Some(v) = value {
+        let field = format!("{at}.{key}");
+        table.insert(key.to_string(), to_toml(v, &field)?);
+    }
+    Ok(())
+}
+
+/// A JSON value as the TOML value a file would hold (see the module's rules).
+fn to_toml(v: &Json, field: &str) -> Result<Toml, EditError> {
+    Ok(match v {
+        Json::Bool(b) => Toml::Boolean(*b),
+        Json::Number(n) => match n.as_i64() {
+            Some(i) => Toml::Integer(i),
+            None => Toml::Float(n.as_f64().unwrap_or(f64::NAN)),
+        },
+        Json::String(s) => match s.as_str() {
+            "nan" | "NaN" => Toml::Float(f64::NAN),
+            "inf" | "Infinity" => Toml::Float(f64::INFINITY),
+            "-inf" | "-Infinity" => Toml::Float(f64::NEG_INFINITY),
+            _ => Toml::String(s.clone()),
+        },
+        Json::Array(items) => Toml::Array(
+            items
+                .iter()
+                .enumerate()
+                .map(|(i, x)| to_toml(x, &format!("{field}[{i}]")))
+                .collect::<Result<_, _>>()?,
+        ),
+        Json::Null => return Err(EditError::new(field, "must be a value, got null")),
+        Json::Object(_) => return Err(EditError::new(field, "must be a value, got an object")),
+    })
+}
+
+/// What the page's controls are built from: the scene's current values.
+#[derive(Debug, Serialize)]
+pub struct Controls {
+    pub scene: String,
+    pub width: u32,
+    pub height: u32,
+    pub lights: Vec<LightControl>,
+    pub materials: Vec<MaterialControl>,
+    pub shading: &'static str,
+    pub shadows: bool,
+    pub max_depth: i32,
+}
+
+#[derive(Debug, Serialize)]
+pub struct LightControl {
+    pub index: usize,
+    /// "point", "spot", "directional" or "ambient".
+    pub kind: &'static str,
+    pub position: Option<[f32; 3]>,
+    /// Unit length, as the scene reads it.
+    pub direction: Option<[f32; 3]>,
+    /// Intensity (irradiance for a directional light).
+    pub intensity: [f32; 3],
+}
+
+#[derive(Debug, Serialize)]
+pub struct MaterialControl {
+    pub name: String,
+    pub kd: [f32; 3],
+    pub ks: [f32; 3],
+    pub shininess: f32,
+    pub emission: [f32; 3],
+}
+
+impl Controls {
+    /// The controls of `scene` (the `[materials.*]` tables only: an OBJ's MTL
+    /// materials are not in the file to edit).
+    pub fn of(scene: &Scene, doc: &SceneDocument) -> Controls {
+        let in_file = doc.table.get("materials").and_then(Toml::as_table);
+        let lights = scene
+            .lights
+            .iter()
+            .enumerate()
+            .map(|(index, l)| {
+                let (kind, position, direction, intensity) = match l {
+                    Light::Ambient { intensity } => ("ambient", None, None, *intensity),
+                    Light::Point {
+                        position,
+                        intensity,
+                        ..
+                    } => ("point", Some(*position), None, *intensity),
+                    Light::Spot {
+                        position,
+                        direction,
+                        intensity,
+                        ..
+                    } => ("spot", Some(*position), Some(*direction), *intensity),
+                    Light::Directional {
+                        direction,
+                        irradiance,
+                        ..
+                    } => ("directional", None, Some(*direction), *irradiance),
+                };
+                LightControl {
+                    index,
+                    kind,
+                    position: position.map(|p| p.to_array()),
+                    direction: direction.map(|d| d.to_array()),
+                    intensity: intensity.to_array(),
+                }
+            })
+            .collect();
+        let materials = scene
+            .materials
+            .iter()
+            .filter(|m| in_file.is_some_and(|t| t.contains_key(&m.name)))
+            .map(|m| MaterialControl {
+                name: m.name.clone(),
+                kd: m.kd.to_array(),
+                ks: m.ks.to_array(),
+                shininess: m.shininess,
+                emission: m.emission.to_array(),
+            })
+            .collect();
+        let r = &scene.render;
+        Controls {
+            scene: doc.path.display().to_string(),
+            width: r.width,
+            height: r.height,
+            lights,
+            materials,
+            shading: match r.shading {
+                crate::scene::Shading::None => "none",
+                crate::scene::Shading::Flat => "flat",
+                crate::scene::Shading::Gouraud => "gouraud",
+                crate::scene::Shading::Phong => "phong",
+            },
+            shadows: r.shadows,
+            max_depth: r.max_depth,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENE: &str = r#"
+[camera]
+eye = [0, 0, 3]
+target = [0, 0, 0]
+[materials.white]
+kd = 0.5
+[[objects]]
+shape = "sphere"
+material = "white"
+[[lights]]
+type = "spot"
+position = [0, 2, 0]
+target = [0, 0, 0]
+intensity = 4
+[[lights]]
+type = "directional"
+direction = [0, -1, 0]
+irradiance = 1
+"#;
+
+    fn doc() -> SceneDocument {
+        SceneDocument {
+            path: PathBuf::from("view-test.toml"),
+            table: toml::from_str(SCENE).unwrap(),
+        }
+    }
+
+    fn edit(json: &str) -> Edit {
+        serde_json::from_str(json).unwrap()
+    }
+
+    /// A spot's new direction replaces its target; a directional light's
+    /// intensity control sets its irradiance.
+    #[test]
+    fn edits_set_the_fields_a_file_would_hold() {
+        let e = edit(
+            r#"{"lights": [{"index": 0, "direction": [0, -2, 0]}, {"index": 1, "intensity": [2, 3, 4]}],
+                "materials": [{"name": "white", "shininess": 7.5}], "shading": "flat", "max_depth": -1}"#,
+        );
+        let (doc, scene) = doc().edited(&e).unwrap();
+        let light = doc.table["lights"][0].as_table().unwrap();
+        assert!(!light.contains_key("target"));
+        match &scene.lights[0] {
+            Light::Spot { direction, .. } => assert_eq!(direction.to_array(), [0.0, -1.0, 0.0]),
+            l => panic!("{l:?}"),
+        }
+        match &scene.lights[1] {
+            Light::Directional { irradiance, .. } => {
+                assert_eq!(irradiance.to_array(), [2.0, 3.0, 4.0])
+            }
+            l => panic!("{l:?}"),
+        }
+        assert_eq!(scene.materials[0].shininess, 7.5);
+        assert_eq!(scene.render.shading, crate::scene::Shading::Flat);
+        assert_eq!(scene.render.max_depth, -1);
+    }
+
+    /// A value out of range gets the scene file's message for that field
+    /// (the same text a file with that value gets), and changes nothing.
+    #[test]
+    fn a_bad_value_gets_the_scene_files_message() {
+        let d = doc();
+        let e = edit(r#"{"materials": [{"name": "white", "shininess": "nan"}]}"#);
+        let err = d.edited(&e).unwrap_err();
+        let file = SCENE.replace("kd = 0.5", "kd = 0.5\nshininess = nan");
+        let want = parse_scene(&file, Path::new("x.toml")).unwrap_err();
+        assert_eq!((err.field, err.message), (want.field, want.message));
+        assert_eq!(d.table, doc().table);
+
+        let e = edit(r#"{"lights": [{"index": 5, "intensity": 1}]}"#);
+        assert_eq!(
+            d.edited(&e).unwrap_err().to_string(),
+            "lights[5]: no such light (the scene has 2)"
+        );
+        let e = edit(r#"{"materials": [{"name": "gold", "kd": 1}]}"#);
+        assert_eq!(
+            d.edited(&e).unwrap_err().to_string(),
+            "materials.gold: no such material in the scene file"
+        );
+        let e = edit(r#"{"materials": [{"name": "white", "kd": [1, null, 1]}]}"#);
+        assert_eq!(
+            d.edited(&e).unwrap_err().to_string(),
+            "materials.white.kd[1]: must be a value, got null"
+        );
+    }
+}

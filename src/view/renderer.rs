@@ -1,0 +1,405 @@
+//! The view's render thread: the local image of the latest edit at once,
+//! then the global image refined round by round, and the live figures.
+//!
+//! Rules:
+//! - One thread renders (on rayon's pool); the web server only reads what it
+//!   publishes, so a request never waits for a render.
+//! - Each accepted edit gets the next generation number and replaces the one
+//!   pending slot: a flood of edits leaves one render to do, the latest.
+//! - A render in flight is abandoned as soon as the generation moves on: its
+//!   integrator returns black for every packet once the counter has changed
+//!   (checked per packet of up to 8 pixels), and the image is thrown away.
+//!   Uncancelled, the integrator is the one `render::render` uses, so the
+//!   local image is `illum render`'s bit for bit.
+//! - The local image: the scene as edited, local mode, the scene's shading,
+//!   shadows, spp and seed (exactly `illum render SCENE`); where spp > 1 a
+//!   1-spp preview (same seed) is published first, marked not complete.
+//! - The global image: the scene in the physical reading (as `illum render
+//!   --mode global`), in rounds of 1, 1, 2, 4, … spp (at most
+//!   [`MAX_ROUND_SPP`] a round) until [`MAX_GLOBAL_SPP`] in all. Round k
+//!   (k ≥ 1) uses the seed `seed ^ k·0x9E3779B97F4A7C15` (round 0 the
+//!   scene's own), so the rounds are independent; the frame is their running
+//!   mean weighted by spp, accumulated in f64. Same scene, same frames.
+//! - The figures, after each global round: mean radiance of the local and
+//!   the global frame; the indirect share Σ(global − direct)/Σ global, with
+//!   direct the local model without ambient on `compare::comparable`'s scene
+//!   (as `illum compare` takes it); RMSE and relMSE of the local frame shown
+//!   against the global frame (`metrics::error_figures`).
+
+use super::edit::SceneDocument;
+use crate::compare::comparable;
+use crate::image::Image;
+use crate::intersect::Ray;
+use crate::metrics::{ErrorFigures, error_figures};
+use crate::render::{Mode, Rendered, render_packets_with};
+use crate::sampler::Sampler;
+use crate::scene::{Model, Rgb, Scene};
+use crate::world::World;
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+
+/// The most samples per pixel one global round renders.
+pub const MAX_ROUND_SPP: u32 = 64;
+/// The global refinement stops at this many samples per pixel.
+pub const MAX_GLOBAL_SPP: u32 = 4096;
+
+/// A published image.
+#[derive(Clone)]
+pub struct Frame {
+    /// Unique per published frame (local and global share the counter).
+    pub id: u64,
+    /// The edit it shows.
+    pub generation: u64,
+    pub spp: u32,
+    /// The local frame: rendered at the scene's spp (not the 1-spp preview).
+    /// The global frame: at [`MAX_GLOBAL_SPP`], refinement over.
+    pub complete: bool,
+    pub image: Arc<Image>,
+}
+
+/// The compare report's figures for the current frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct Figures {
+    pub generation: u64,
+    pub global_spp: u32,
+    pub local_mean_radiance: [f64; 3],
+    pub global_mean_radiance: [f64; 3],
+    /// Σ (global − direct) / Σ global over all pixels and channels; `None`
+    /// until the direct image is rendered (after the first global round).
+    pub indirect_share: Option<f64>,
+    pub local_vs_global: ErrorFigures,
+}
+
+/// What the render thread publishes and the server reads.
+#[derive(Default)]
+pub struct Published {
+    pub local: Option<Frame>,
+    pub global: Option<Frame>,
+    pub figures: Option<Figures>,
+    /// Why the latest edit could not be rendered (the scene failed to build).
+    pub error: Option<String>,
+}
+
+/// The latest accepted edit, not yet picked up by the render thread.
+struct Pending {
+    generation: u64,
+    scene: Scene,
+}
+
+/// State shared by the server and the render thread.
+pub struct Shared {
+    /// The generation of the latest accepted edit.
+    pub generation: AtomicU64,
+    /// The document of the latest accepted edit (held while an edit is checked).
+    pub document: Mutex<SceneDocument>,
+    pub published: Mutex<Published>,
+    pending: Mutex<Option<Pending>>,
+    wake: Condvar,
+    stop: AtomicBool,
+    next_frame_id: AtomicU64,
+}
+
+impl Shared {
+    pub fn new(document: SceneDocument, scene: Scene) -> Arc<Shared> {
+        Arc::new(Shared {
+            generation: AtomicU64::new(0),
+            document: Mutex::new(document),
+            published: Mutex::new(Published::default()),
+            pending: Mutex::new(Some(Pending {
+                generation: 0,
+                scene,
+            })),
+            wake: Condvar::new(),
+            stop: AtomicBool::new(false),
+            next_frame_id: AtomicU64::new(0),
+        })
+    }
+
+    /// Hands the render thread `scene` as the edit `generation` (called with
+    /// the document's lock held, so generations arrive in order), replacing
+    /// any edit it has not started on.
+    pub fn submit(&self, generation: u64, scene: Scene) {
+        self.generation.store(generation, Ordering::SeqCst);
+        *lock(&self.pending) = Some(Pending { generation, scene });
+        self.wake.notify_all();
+    }
+
+    /// Asks the render thread to end (it does after the packet in flight).
+    pub fn stop(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.generation.fetch_add(1, Ordering::SeqCst);
+        let _guard = lock(&self.pending);
+        self.wake.notify_all();
+    }
+
+    fn frame(&self, generation: u64, spp: u32, complete: bool, image: Image) -> Frame {
+        Frame {
+            id: self.next_frame_id.fetch_add(1, Ordering::SeqCst),
+            generation,
+            spp,
+            complete,
+            image: Arc::new(image),
+        }
+    }
+
+    /// Publishes a local frame of the latest edit (the global frame and the
+    /// figures of an earlier one go).
+    fn publish_local(&self, frame: Frame) {
+        let mut published = lock(&self.published);
+        if self.current(frame.generation) {
+            if published
+                .global
+                .as_ref()
+                .is_some_and(|g| g.generation != frame.generation)
+            {
+                published.global = None;
+                published.figures = None;
+            }
+            published.local = Some(frame);
+            published.error = None;
+        }
+    }
+
+    fn current(&self, generation: u64) -> bool {
+        self.generation.load(Ordering::SeqCst) == generation && !self.stop.load(Ordering::SeqCst)
+    }
+}
+
+/// A poisoned lock (a panic elsewhere) still holds consistent data here:
+/// every write under these locks is a single assignment.
+pub fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The render thread's loop; returns when [`Shared::stop`] is called.
+pub fn run(shared: &Shared) {
+    let mut job: Option<Job> = None;
+    loop {
+        let pending = {
+            let mut slot = lock(&shared.pending);
+            loop {
+                if shared.stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                if slot.is_some() || job.as_ref().is_some_and(|j| !j.converged()) {
+                    break slot.take();
+                }
+                slot = shared.wake.wait(slot).unwrap_or_else(|e| e.into_inner());
+            }
+        };
+        if let Some(p) = pending {
+            job = Job::start(shared, p);
+        } else if let Some(j) = job.as_mut() {
+            j.refine(shared);
+        }
+    }
+}
+
+/// The renders of one edit.
+struct Job {
+    generation: u64,
+    global_scene: Scene,
+    global_world: World,
+    local: Frame,
+    /// `compare::comparable`'s scene, the direct image's, where it is not
+    /// `global_scene` (whose world then renders it).
+    direct_scene: Option<Scene>,
+    direct: Option<Image>,
+    /// Σ spp_k · image_k over the rounds so far, per channel.
+    sum: Vec<[f64; 3]>,
+    spp: u32,
+    round: u64,
+}
+
+impl Job {
+    /// Renders the local image of `p` (published at once); `None` if the
+    /// edit was superseded meanwhile or the scene failed to build (the error
+    /// is published).
+    fn start(shared: &Shared, p: Pending) -> Option<Job> {
+        let g = p.generation;
+        let mut global_scene = p.scene.clone();
+        global_scene.model = Model::Physical;
+        let (direct_scene, _) = comparable(&p.scene, "the view");
+        let local_world = match World::build(&p.scene) {
+            Ok(w) => w,
+            Err(e) => {
+                lock(&shared.published).error = Some(e.to_string());
+                return None;
+            }
+        };
+        let mut local_world = local_world;
+        let spp = local_world.settings.spp;
+        if spp > 1 {
+            local_world.settings.spp = 1;
+            let preview = cancellable(shared, g, &local_world, Mode::Local)?;
+            local_world.settings.spp = spp;
+            shared.publish_local(shared.frame(g, 1, false, preview.image));
+        }
+        let local = cancellable(shared, g, &local_world, Mode::Local)?;
+        let local = shared.frame(g, spp, true, local.image);
+        shared.publish_local(local.clone());
+        // The scene of a physical model is the global mode's: one build for both.
+        let global_world = if global_scene == p.scene {
+            local_world
+        } else {
+            match World::build(&global_scene) {
+                Ok(w) => w,
+                Err(e) => {
+                    lock(&shared.published).error = Some(e.to_string());
+                    return None;
+                }
+            }
+        };
+        let pixels = global_world.settings.width as usize * global_world.settings.height as usize;
+        Some(Job {
+            generation: g,
+            direct_scene: (direct_scene != global_scene).then_some(direct_scene),
+            global_scene,
+            global_world,
+            local,
+            direct: None,
+            sum: vec![[0.0; 3]; pixels],
+            spp: 0,
+            round: 0,
+        })
+    }
+
+    /// The local model without ambient on the direct scene; `None` if
+    /// superseded or it failed to build (the error is published).
+    fn render_direct(&mut self, shared: &Shared) -> Option<Image> {
+        let mut own;
+        let world = match &self.direct_scene {
+            Some(scene) => match World::build(scene) {
+                Ok(w) => {
+                    own = w;
+                    &mut own
+                }
+                Err(e) => {
+                    lock(&shared.published).error = Some(e.to_string());
+                    return None;
+                }
+            },
+            None => &mut self.global_world,
+        };
+        let (ambient, spp) = (world.ambient, world.settings.spp);
+        world.ambient = Rgb::ZERO;
+        world.settings.spp = self.global_scene.render.spp;
+        let direct = cancellable(shared, self.generation, world, Mode::Local);
+        world.ambient = ambient;
+        world.settings.spp = spp;
+        direct.map(|d| d.image)
+    }
+
+    fn converged(&self) -> bool {
+        self.spp >= MAX_GLOBAL_SPP
+    }
+
+    /// Renders the next global round and publishes the running mean and the
+    /// figures; the direct image of the figures after the first round (so
+    /// that the first global frame comes as soon as it can).
+    fn refine(&mut self, shared: &Shared) {
+        if self.spp > 0 && self.direct.is_none() {
+            let Some(direct) = self.render_direct(shared) else {
+                self.spp = MAX_GLOBAL_SPP;
+                return;
+            };
+            self.direct = Some(direct);
+        }
+        let round_spp = if self.spp == 0 {
+            1
+        } else {
+            self.spp.min(MAX_ROUND_SPP)
+        };
+        let base_seed = self.global_world.settings.seed;
+        self.global_world.settings.spp = round_spp;
+        self.global_world.settings.seed =
+            base_seed ^ self.round.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let rendered = cancellable(shared, self.generation, &self.global_world, Mode::Global);
+        self.global_world.settings.seed = base_seed;
+        let Some(rendered) = rendered else {
+            // Superseded: the next pending edit replaces this job.
+            self.spp = MAX_GLOBAL_SPP;
+            return;
+        };
+        let weight = f64::from(round_spp);
+        for (s, p) in self.sum.iter_mut().zip(&rendered.image.pixels) {
+            for c in 0..3 {
+                s[c] += weight * f64::from(p[c]);
+            }
+        }
+        self.spp += round_spp;
+        self.round += 1;
+        let n = f64::from(self.spp);
+        let (w, h) = (rendered.image.width, rendered.image.height);
+        let mean = Image::from_pixels(
+            w,
+            h,
+            self.sum
+                .iter()
+                .map(|s| Rgb::new((s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32))
+                .collect(),
+        );
+        let figures = figures(
+            self.generation,
+            self.spp,
+            &self.local.image,
+            self.direct.as_ref(),
+            &mean,
+        );
+        let frame = shared.frame(self.generation, self.spp, self.converged(), mean);
+        let mut published = lock(&shared.published);
+        // Published only while current: a stale frame never replaces a newer one.
+        if shared.current(self.generation) {
+            published.global = Some(frame);
+            published.figures = Some(figures);
+        }
+    }
+}
+
+fn figures(
+    generation: u64,
+    spp: u32,
+    local: &Image,
+    direct: Option<&Image>,
+    global: &Image,
+) -> Figures {
+    let sum = |img: &Image| -> f64 { img.pixels.iter().map(|p| f64::from(p.element_sum())).sum() };
+    let global_sum = sum(global);
+    Figures {
+        generation,
+        global_spp: spp,
+        local_mean_radiance: local.mean_f64(),
+        global_mean_radiance: global.mean_f64(),
+        indirect_share: direct.map(|d| {
+            if global_sum > 0.0 {
+                (global_sum - sum(d)) / global_sum
+            } else {
+                0.0
+            }
+        }),
+        local_vs_global: error_figures(local, global),
+    }
+}
+
+/// `render::render(world, mode)`, abandoned (`None`) once the edit
+/// `generation` is no longer the latest.
+fn cancellable(shared: &Shared, generation: u64, world: &World, mode: Mode) -> Option<Rendered> {
+    type Integrator = fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]);
+    let integrator: Integrator = match mode {
+        Mode::Local => crate::local::local_radiance_packet,
+        Mode::Global => crate::path::path_radiance_packet,
+    };
+    let rendered = render_packets_with(
+        world,
+        |w: &World, rays: &[Ray], samplers: &mut [Sampler], count: &mut u64, out: &mut [Rgb]| {
+            if shared.current(generation) {
+                integrator(w, rays, samplers, count, out);
+            } else {
+                out.fill(Rgb::ZERO);
+            }
+        },
+        &|| {},
+    );
+    shared.current(generation).then_some(rendered)
+}

@@ -1,0 +1,427 @@
+//! `illum view`: the server in-process on an ephemeral port, spoken to with
+//! plain HTTP/1.1 over `TcpStream` (every wait bounded).
+
+use illum::view::{ViewOptions, ViewServer, serve};
+use serde_json::Value;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// A small scene: a floor and a shiny sphere under a point light, an
+/// emitting rectangle, ambient light; 48×36 so that the global mode is quick.
+const SCENE: &str = r#"
+[render]
+width = 48
+height = 36
+spp = 2
+max_depth = 4
+
+[camera]
+eye = [0, 1.5, 5]
+target = [0, 0, 0]
+
+[materials.shiny]
+kd = [0.3, 0.5, 0.2]
+ks = [0.5, 0.4, 0.4]
+shininess = 40
+
+[materials.lamp]
+kd = [0, 0, 0]
+emission = [3, 3, 3]
+
+[[objects]]
+shape = "rectangle"
+transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
+
+[[objects]]
+shape = "sphere"
+material = "shiny"
+
+[[objects]]
+shape = "rectangle"
+material = "lamp"
+transform = { scale = 0.4, rotate = { axis = [1, 0, 0], angle = 90 }, translate = [-1, 2, 0] }
+
+[[lights]]
+type = "point"
+position = [1, 3, 2]
+intensity = [8, 8, 8]
+
+[[lights]]
+type = "ambient"
+intensity = 0.05
+"#;
+
+/// A fresh folder for one test, with the scene file in it.
+fn setup(name: &str) -> (PathBuf, PathBuf) {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("view-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("scene.toml");
+    std::fs::write(&scene, SCENE).unwrap();
+    (dir, scene)
+}
+
+fn start(name: &str) -> (ViewServer, PathBuf) {
+    let (dir, scene) = setup(name);
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: Vec::new(),
+    };
+    let server = serve(&scene, "127.0.0.1:0".parse().unwrap(), options).unwrap();
+    (server, dir)
+}
+
+struct Reply {
+    status: u16,
+    headers: String,
+    body: Vec<u8>,
+}
+
+impl Reply {
+    fn json(&self) -> Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
+    }
+}
+
+/// One request on its own connection (`Connection: close`: the body runs to EOF).
+fn request(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> Reply {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+        body.len()
+    );
+    s.write_all(head.as_bytes()).unwrap();
+    // The server may answer (413) before it has read all of a large body.
+    let _ = s.write_all(body);
+    let mut reply = Vec::new();
+    let _ = s.read_to_end(&mut reply);
+    let split = reply
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("an HTTP reply");
+    let headers = String::from_utf8_lossy(&reply[..split]).into_owned();
+    let status = headers[9..12].parse().unwrap();
+    Reply {
+        status,
+        headers,
+        body: reply[split + 4..].to_vec(),
+    }
+}
+
+fn get(addr: SocketAddr, path: &str) -> Reply {
+    request(addr, "GET", path, b"")
+}
+
+fn post(addr: SocketAddr, path: &str, body: &str) -> Reply {
+    request(addr, "POST", path, body.as_bytes())
+}
+
+/// Polls `/api/state` until `done` holds (at most 120 s, every 20 ms).
+fn wait_for(addr: SocketAddr, what: &str, done: impl Fn(&Value) -> bool) -> Value {
+    let start = Instant::now();
+    loop {
+        let state = get(addr, "/api/state").json();
+        if done(&state) {
+            return state;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "timed out waiting for {what}: {state}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The generation of the local frame, once complete (not the 1-spp preview).
+fn local_generation(state: &Value) -> Option<u64> {
+    (state["local"]["complete"] == true)
+        .then(|| state["local"]["generation"].as_u64())
+        .flatten()
+}
+
+/// The control of material `name` in `/api/scene`'s answer.
+fn material<'a>(controls: &'a Value, name: &str) -> &'a Value {
+    controls["materials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == name)
+        .unwrap_or_else(|| panic!("no material {name} in {controls}"))
+}
+
+const PNG_MAGIC: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+#[test]
+fn the_page_is_served_and_unknown_routes_are_404() {
+    let (server, _dir) = start("page");
+    let page = get(server.addr(), "/");
+    assert_eq!(page.status, 200);
+    assert!(
+        page.headers
+            .to_ascii_lowercase()
+            .contains("content-type: text/html")
+    );
+    let text = String::from_utf8(page.body).unwrap();
+    assert!(text.contains("<title>illum view</title>"));
+    // Plain HTML and JS, nothing fetched from elsewhere.
+    assert!(!text.contains("http://") && !text.contains("https://"));
+    for route in [
+        "/api/scene",
+        "/api/state",
+        "/api/edit",
+        "/api/save",
+        ".png?exposure=",
+    ] {
+        assert!(text.contains(route), "the page uses {route}");
+    }
+    let missing = get(server.addr(), "/etc/passwd");
+    assert_eq!(missing.status, 404);
+    assert_eq!(missing.json()["error"], "no such page");
+
+    // The controls come from the scene file.
+    let c = get(server.addr(), "/api/scene").json();
+    assert_eq!(c["lights"][0]["kind"], "point");
+    assert_eq!(
+        c["lights"][0]["position"],
+        serde_json::json!([1.0, 3.0, 2.0])
+    );
+    assert_eq!(c["lights"][1]["kind"], "ambient");
+    assert_eq!(material(&c, "shiny")["shininess"], 40.0);
+    assert_eq!(
+        material(&c, "lamp")["emission"],
+        serde_json::json!([3.0, 3.0, 3.0])
+    );
+    assert_eq!(
+        (c["shading"].as_str(), c["max_depth"].as_i64()),
+        (Some("phong"), Some(4))
+    );
+}
+
+/// The central promise: the page's local image is what `illum render` makes
+/// of the saved scene, byte for byte, after an edit.
+#[test]
+fn after_a_light_edit_the_local_png_is_what_illum_render_makes_of_the_saved_scene() {
+    let (server, dir) = start("save");
+    let addr = server.addr();
+    wait_for(addr, "the first local image", |s| {
+        local_generation(s) == Some(0)
+    });
+    let before = get(addr, "/local.png?exposure=0.5");
+    assert_eq!(before.status, 200);
+    assert!(
+        before
+            .headers
+            .to_ascii_lowercase()
+            .contains("content-type: image/png")
+    );
+    assert!(before.body.starts_with(PNG_MAGIC));
+
+    let edit = post(
+        addr,
+        "/api/edit",
+        r#"{"lights": [{"index": 0, "position": [-1.5, 2.5, 1], "intensity": [3, 9, 6]}],
+            "materials": [{"name": "shiny", "shininess": 12.5}]}"#,
+    );
+    assert_eq!(edit.status, 200, "{}", String::from_utf8_lossy(&edit.body));
+    let generation = edit.json()["generation"].as_u64().unwrap();
+    assert_eq!(generation, 1);
+    wait_for(addr, "the edited local image", |s| {
+        local_generation(s) == Some(generation)
+    });
+    let after = get(addr, "/local.png?exposure=0.5");
+    assert_eq!(after.status, 200);
+    assert!(after.body.starts_with(PNG_MAGIC));
+    assert_ne!(after.body, before.body, "the edit changes the image");
+
+    let saved = post(addr, "/api/save", "");
+    assert_eq!(
+        saved.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&saved.body)
+    );
+    let saved = saved.json();
+    assert_eq!(saved["generation"], generation);
+    let path = PathBuf::from(saved["path"].as_str().unwrap());
+    assert_eq!(path, dir.join("saved").join("scene-view.toml"));
+
+    let out = dir.join("rendered.png");
+    let run = Command::new(env!("CARGO_BIN_EXE_illum"))
+        .args([
+            "render",
+            path.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .args(["--exposure", "0.5"])
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let rendered = std::fs::read(&out).unwrap();
+    assert!(
+        rendered == after.body,
+        "illum render of the saved scene differs from the page's local PNG"
+    );
+    // And the unedited scene renders to the first image: the edit, not the
+    // saving, made the difference.
+    let out0 = dir.join("original.png");
+    let run = Command::new(env!("CARGO_BIN_EXE_illum"))
+        .args(["render", dir.join("scene.toml").to_str().unwrap()])
+        .args(["-o", out0.to_str().unwrap(), "--exposure", "0.5"])
+        .output()
+        .unwrap();
+    assert!(run.status.success());
+    assert!(std::fs::read(&out0).unwrap() == before.body);
+}
+
+/// What `parse_scene` says of the scene file with `line` added under
+/// `[materials.shiny]`: field and message.
+fn file_error(line: &str) -> (String, String) {
+    let text = SCENE.replace("shininess = 40", line);
+    let e = illum::scene::parse_scene(&text, Path::new("x.toml")).unwrap_err();
+    (e.field, e.message)
+}
+
+#[test]
+fn out_of_range_values_get_the_scene_files_message_and_the_server_goes_on() {
+    let (server, _dir) = start("invalid");
+    let addr = server.addr();
+    wait_for(addr, "the first local image", |s| {
+        local_generation(s) == Some(0)
+    });
+    for (value, line) in [("-1", "shininess = -1"), ("\"nan\"", "shininess = nan")] {
+        let r = post(
+            addr,
+            "/api/edit",
+            &format!(r#"{{"materials": [{{"name": "shiny", "shininess": {value}}}]}}"#),
+        );
+        assert_eq!(r.status, 400);
+        let j = r.json();
+        let (field, message) = file_error(line);
+        assert_eq!(field, "materials.shiny.shininess");
+        assert_eq!(j["field"], field.as_str());
+        assert_eq!(j["message"], message.as_str());
+        assert_eq!(j["error"], format!("{field}: {message}").as_str());
+    }
+    let r = post(
+        addr,
+        "/api/edit",
+        r#"{"lights": [{"index": 9, "intensity": 1}]}"#,
+    );
+    assert_eq!(r.status, 400);
+    assert_eq!(
+        r.json()["error"],
+        "lights[9]: no such light (the scene has 2)"
+    );
+    let r = post(addr, "/api/edit", r#"{"max_depth": 0}"#);
+    assert_eq!(r.status, 400);
+    assert_eq!(r.json()["field"], "render.max_depth");
+    // Nothing was accepted: the scene and the generation are as they were.
+    let state = get(addr, "/api/state").json();
+    assert_eq!(state["generation"], 0);
+    assert_eq!(
+        material(&get(addr, "/api/scene").json(), "shiny")["shininess"],
+        40.0
+    );
+    assert_eq!(get(addr, "/local.png").status, 200);
+    let r = get(addr, "/local.png?exposure=nan");
+    assert_eq!(r.status, 400);
+    assert_eq!(r.json()["field"], "exposure");
+}
+
+#[test]
+fn bad_bodies_get_413_and_400() {
+    let (server, _dir) = start("bodies");
+    let addr = server.addr();
+    let big = format!(
+        r#"{{"materials": [{{"name": "{}"}}]}}"#,
+        "x".repeat(illum::view::BODY_LIMIT)
+    );
+    assert_eq!(post(addr, "/api/edit", &big).status, 413);
+    let r = post(addr, "/api/edit", "{\"lights\": [");
+    assert_eq!(r.status, 400);
+    let message = r.json()["error"].as_str().unwrap().to_string();
+    assert!(
+        message.starts_with("the edit is not valid JSON"),
+        "{message}"
+    );
+    let r = post(addr, "/api/edit", r#"{"colour": 1}"#);
+    assert_eq!(r.status, 400);
+    assert!(
+        r.json()["error"]
+            .as_str()
+            .unwrap()
+            .contains("unknown field `colour`")
+    );
+    // Still serving.
+    assert_eq!(get(addr, "/api/state").status, 200);
+}
+
+#[test]
+fn the_global_spp_rises_and_an_edit_restarts_it() {
+    let (server, _dir) = start("global");
+    let addr = server.addr();
+    let first = wait_for(addr, "a global frame", |s| {
+        s["global"]["spp"].as_u64() >= Some(1)
+    });
+    let spp = first["global"]["spp"].as_u64().unwrap();
+    let later = wait_for(addr, "more global samples", |s| {
+        s["global"]["spp"].as_u64() >= Some(spp * 4)
+    });
+    assert!(later["global"]["id"].as_u64() > first["global"]["id"].as_u64());
+    let f = &later["figures"];
+    assert_eq!(f["global_spp"], later["global"]["spp"]);
+    assert!(f["local_vs_global"]["rmse"].as_f64().unwrap() > 0.0);
+    // Light that arrives after two or more bounces, at max_depth 4.
+    let converged = wait_for(addr, "64 spp", |s| s["global"]["spp"].as_u64() >= Some(64));
+    let share = converged["figures"]["indirect_share"].as_f64().unwrap();
+    assert!((0.03..1.0).contains(&share), "{share}");
+    let global = get(addr, "/global.png");
+    assert_eq!(global.status, 200);
+    assert!(global.body.starts_with(PNG_MAGIC));
+
+    // An edit: the global image starts again from 1 spp, for the new generation.
+    let r = post(addr, "/api/edit", r#"{"max_depth": 2}"#);
+    assert_eq!(r.status, 200);
+    let restarted = wait_for(addr, "the edit's global frame", |s| {
+        s["global"]["generation"] == 1
+    });
+    assert_eq!(restarted["figures"]["generation"], 1);
+    // At max_depth 2 the global image is direct light only (MODEL.md,
+    // identity 1): the indirect share is noise around 0.
+    let converged = wait_for(addr, "64 spp of the edit", |s| {
+        s["global"]["generation"] == 1 && s["global"]["spp"].as_u64() >= Some(64)
+    });
+    let share = converged["figures"]["indirect_share"].as_f64().unwrap();
+    assert!(share.abs() < 0.02, "{share}");
+}
+
+/// A flood of edits leaves one render to do: the last edit is what the
+/// page ends up showing, and the generations count every accepted edit.
+#[test]
+fn a_flood_of_edits_ends_on_the_last_one() {
+    let (server, _dir) = start("flood");
+    let addr = server.addr();
+    for i in 0..30 {
+        let body = format!(r#"{{"lights": [{{"index": 0, "intensity": [{i}, 1, 1]}}]}}"#);
+        assert_eq!(post(addr, "/api/edit", &body).status, 200);
+    }
+    let state = wait_for(addr, "the last edit's local image", |s| {
+        local_generation(s) == Some(30)
+    });
+    assert_eq!(state["generation"], 30);
+    let c = get(addr, "/api/scene").json();
+    assert_eq!(
+        c["lights"][0]["intensity"],
+        serde_json::json!([29.0, 1.0, 1.0])
+    );
+}
