@@ -1,4 +1,4 @@
-//! The `illum` command line: `illum render`, `compare`, `sweep`, `info` and `export-mitsuba`.
+//! The `illum` command line: `illum render`, `compare`, `sweep`, `view`, `info` and `export-mitsuba`.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use illum::compare::{CompareOptions, CompareReport, compare};
@@ -33,6 +33,9 @@ enum Command {
     /// Speed against error: render at rising spp, each mode and depth, against a reference;
     /// writes sweep.csv, sweep.json and the chart sweep.png.
     Sweep(SweepArgs),
+    /// Live: a local web page with the local and the global image side by side,
+    /// the scene's lights and materials as controls, the figures as the global image converges.
+    View(ViewArgs),
     /// Describe a scene: objects, triangles, lights, materials, BVH.
     Info {
         /// The scene file (TOML).
@@ -676,12 +679,81 @@ fn shape_name(shape: &illum::scene::Shape) -> String {
     }
 }
 
+#[derive(Args)]
+struct ViewArgs {
+    /// The scene file (TOML).
+    scene: PathBuf,
+    /// Port to listen on (0: any free one).
+    #[arg(long, default_value_t = 7878)]
+    port: u16,
+    /// Address to listen on; anything but the loopback lets others on that network use the page.
+    #[arg(long, default_value = "127.0.0.1")]
+    host: String,
+    /// Open the page in the default browser (xdg-open).
+    #[arg(long)]
+    open: bool,
+    /// Folder that "save" writes the edited scene into (created if absent).
+    #[arg(long, default_value = "illum-view-out")]
+    save_dir: PathBuf,
+    /// Over the scene's [render] (a saved scene keeps them).
+    #[arg(long)]
+    width: Option<u32>,
+    #[arg(long)]
+    height: Option<u32>,
+    /// Samples per pixel of the local image (the global one refines on its own).
+    #[arg(long)]
+    spp: Option<u32>,
+}
+
+fn run_view(args: &ViewArgs) -> Result<(), String> {
+    use std::net::ToSocketAddrs;
+    let addr = (args.host.as_str(), args.port)
+        .to_socket_addrs()
+        .map_err(|e| format!("--host {}: {e}", args.host))?
+        .next()
+        .ok_or_else(|| format!("--host {}: no address", args.host))?;
+    let render = [
+        ("width", args.width),
+        ("height", args.height),
+        ("spp", args.spp),
+    ]
+    .into_iter()
+    .filter_map(|(field, v)| v.map(|v| (field, v)))
+    .collect();
+    let options = illum::view::ViewOptions {
+        save_dir: args.save_dir.clone(),
+        render,
+    };
+    let server = illum::view::serve(&args.scene, addr, options)?;
+    if !server.addr().ip().is_loopback() {
+        eprintln!(
+            "warning: listening on {}: anyone who can reach this machine on that network can use the page (render, edit, save into {})",
+            server.addr(),
+            args.save_dir.display()
+        );
+    }
+    println!("illum view: {}", server.url());
+    if args.open
+        && let Err(e) = std::process::Command::new("xdg-open")
+            .arg(server.url())
+            .spawn()
+    {
+        eprintln!(
+            "warning: cannot open a browser (xdg-open: {e}); open {} yourself",
+            server.url()
+        );
+    }
+    server.wait();
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Render(args) => run_render(args),
         Command::Compare(args) => run_compare(args),
         Command::Sweep(args) => run_sweep(args),
+        Command::View(args) => run_view(args),
         Command::Info { scene } => run_info(scene),
         Command::ExportMitsuba {
             scene,
