@@ -170,10 +170,13 @@ struct AppState {
     shared: Arc<Shared>,
     save_dir: PathBuf,
     /// The last PNGs encoded: (frame id, exposure bits, tonemap) → bytes.
-    png_cache: Arc<Mutex<Vec<(PngKey, Arc<Vec<u8>>)>>>,
+    png_cache: Arc<Mutex<PngCache>>,
 }
 
 type PngKey = (u64, u32, Tonemap);
+
+/// The last PNGs encoded, oldest first.
+type PngCache = Vec<(PngKey, Arc<Vec<u8>>)>;
 
 /// How many encoded PNGs are kept (a few exposures of the two current frames).
 const PNG_CACHE_LEN: usize = 6;
