@@ -304,7 +304,7 @@ async fn save(State(s): State<AppState>) -> Response {
         let text = format!(
             "# Saved by `illum view` from {} (edit {generation}).\n{}",
             doc.path.display(),
-            doc.saved_text()
+            doc.saved_text().map_err(|e| e.to_string())?
         );
         crate::image::write_bytes_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
         Ok((path, generation))

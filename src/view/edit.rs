@@ -134,13 +134,14 @@ impl SceneDocument {
     }
 
     /// The document as TOML text.
-    pub fn text(&self) -> String {
-        toml::to_string(&self.table).expect("a TOML table always serialises")
+    pub fn text(&self) -> Result<String, EditError> {
+        toml::to_string(&self.table)
+            .map_err(|e| EditError::new("<file>", format!("cannot be written as TOML: {e}")))
     }
 
     /// The document read as a scene, by the scene file's rules.
     pub fn parse(&self) -> Result<Scene, EditError> {
-        parse_scene(&self.text(), &self.path).map_err(EditError::from_scene)
+        parse_scene(&self.text()?, &self.path).map_err(EditError::from_scene)
     }
 
     /// This document with `edit` applied, and the scene it means; `self` is
@@ -212,7 +213,7 @@ impl SceneDocument {
 
     /// The text of the scene to save: the document with every mesh `file`
     /// absolute, resolved against the scene file's folder.
-    pub fn saved_text(&self) -> String {
+    pub fn saved_text(&self) -> Result<String, EditError> {
         let mut doc = self.clone();
         let folder = self.path.parent().unwrap_or(Path::new(""));
         let folder = std::path::absolute(folder).unwrap_or_else(|_| folder.to_path_buf());

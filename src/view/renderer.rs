@@ -403,3 +403,113 @@ fn cancellable(shared: &Shared, generation: u64, world: &World, mode: Mode) -> O
     );
     shared.current(generation).then_some(rendered)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::render;
+    use std::path::PathBuf;
+
+    const SCENE: &str = r#"
+[render]
+width = 12
+height = 8
+spp = 3
+[camera]
+eye = [0, 1, 4]
+target = [0, 0, 0]
+[materials.lamp]
+kd = 0
+emission = 4
+[[objects]]
+shape = "sphere"
+[[objects]]
+shape = "rectangle"
+transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
+[[objects]]
+shape = "rectangle"
+material = "lamp"
+transform = { scale = 0.5, rotate = { axis = [1, 0, 0], angle = 90 }, translate = [0, 2, 0] }
+[[lights]]
+type = "point"
+position = [1, 2, 2]
+intensity = 5
+"#;
+
+    fn bits(img: &Image) -> Vec<u32> {
+        img.pixels
+            .iter()
+            .flat_map(|p| p.to_array().map(f32::to_bits))
+            .collect()
+    }
+
+    fn started() -> (Arc<Shared>, Job, Scene) {
+        let path = PathBuf::from("renderer-test.toml");
+        let scene = crate::scene::parse_scene(SCENE, &path).unwrap();
+        let doc = SceneDocument {
+            path,
+            table: toml::from_str(SCENE).unwrap(),
+        };
+        let shared = Shared::new(doc, scene.clone());
+        let pending = lock(&shared.pending).take().unwrap();
+        let job = Job::start(&shared, pending).unwrap();
+        (shared, job, scene)
+    }
+
+    /// The local frame is `illum render`'s image; the first global frame is
+    /// `illum render --mode global --spp 1`'s; then the spp double, and two
+    /// runs of the same scene give the same frames bit for bit.
+    #[test]
+    fn the_rounds_start_from_illum_renders_images_and_repeat_exactly() {
+        let (shared, mut job, scene) = started();
+        let local = render(&World::build(&scene).unwrap(), Mode::Local, &|| {});
+        assert_eq!(bits(&job.local.image), bits(&local.image));
+        assert!(job.local.complete && job.local.spp == 3);
+
+        let mut one_spp = scene.clone();
+        one_spp.render.spp = 1;
+        let global = render(&World::build(&one_spp).unwrap(), Mode::Global, &|| {});
+        job.refine(&shared);
+        let first = lock(&shared.published).global.clone().unwrap();
+        assert_eq!((first.spp, first.generation), (1, 0));
+        assert_eq!(bits(&first.image), bits(&global.image));
+        assert!(
+            lock(&shared.published)
+                .figures
+                .as_ref()
+                .unwrap()
+                .indirect_share
+                .is_none()
+        );
+
+        let mut spps = Vec::new();
+        for _ in 0..4 {
+            job.refine(&shared);
+            spps.push(lock(&shared.published).global.as_ref().unwrap().spp);
+        }
+        assert_eq!(spps, [2, 4, 8, 16]);
+        let figures = lock(&shared.published).figures.clone().unwrap();
+        assert!(figures.indirect_share.is_some());
+        let last = lock(&shared.published).global.clone().unwrap();
+        assert!(!last.complete);
+
+        let (again_shared, mut again, _) = started();
+        for _ in 0..5 {
+            again.refine(&again_shared);
+        }
+        let again = lock(&again_shared.published).global.clone().unwrap();
+        assert_eq!(bits(&again.image), bits(&last.image));
+    }
+
+    /// A newer edit abandons the render in flight: nothing of the older
+    /// generation is published after it.
+    #[test]
+    fn a_newer_edit_abandons_the_older_render() {
+        let (shared, mut job, scene) = started();
+        shared.submit(1, scene);
+        job.refine(&shared);
+        assert!(lock(&shared.published).global.is_none());
+        assert!(job.converged(), "the abandoned job asks for no more rounds");
+        assert_eq!(lock(&shared.pending).as_ref().unwrap().generation, 1);
+    }
+}
