@@ -425,3 +425,59 @@ fn a_flood_of_edits_ends_on_the_last_one() {
         serde_json::json!([29.0, 1.0, 1.0])
     );
 }
+
+/// The command: `illum view SCENE --port 0` prints the URL it serves; with
+/// a host other than the loopback it warns first that anyone on that
+/// network can use the page.
+#[test]
+fn illum_view_prints_its_url_and_warns_off_the_loopback() {
+    use std::io::BufRead;
+    let (dir, scene) = setup("cli");
+    for (host, warns) in [("127.0.0.1", false), ("0.0.0.0", true)] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_illum"))
+            .args([
+                "view",
+                scene.to_str().unwrap(),
+                "--port",
+                "0",
+                "--host",
+                host,
+            ])
+            .args(["--save-dir", dir.join("saved").to_str().unwrap()])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        // Ends at the URL's line, or at EOF if the command failed.
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let url = line.trim().strip_prefix("illum view: ").map(str::to_string);
+        let addr: Option<SocketAddr> = url.as_deref().and_then(|u| {
+            u.strip_prefix("http://")?
+                .trim_end_matches('/')
+                .replace("0.0.0.0", "127.0.0.1")
+                .parse()
+                .ok()
+        });
+        let page = addr.map(|a| get(a, "/").status);
+        child.kill().unwrap();
+        let _ = child.wait();
+        let mut stderr = String::new();
+        child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut stderr)
+            .unwrap();
+        assert_eq!(page, Some(200), "{line} {stderr}");
+        assert_eq!(
+            stderr.contains("warning: listening on 0.0.0.0:")
+                && stderr
+                    .contains("anyone who can reach this machine on that network can use the page"),
+            warns,
+            "{stderr}"
+        );
+    }
+}
