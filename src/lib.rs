@@ -17,6 +17,7 @@
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
 //!   error, the error metrics, the sweep's chart;
 //! - `canvas.rs`, `font.rs`: the pictures' RGB canvas and the bundled font that labels them;
+//! - `view.rs`, `view/`: `illum view`, the live page of local against global;
 //! - `export_mitsuba.rs`, `crosscheck.rs`: the scene as a Mitsuba 3 scene, and the
 //!   noise-aware comparison of an illum render with a Mitsuba render of it.
 
@@ -50,4 +51,5 @@ pub mod scene;
 pub mod shapes;
 pub mod stats;
 pub mod sweep;
+pub mod view;
 pub mod world;
