@@ -33,6 +33,9 @@ enum Command {
     /// Speed against error: render at rising spp, each mode and depth, against a reference;
     /// writes sweep.csv, sweep.json and the chart sweep.png.
     Sweep(SweepArgs),
+    /// Merge the part files of one render (`render --samples` or `--part`) into its image,
+    /// bit for bit the one-process render's, and its per-pixel variance beside it (NAME.var.exr).
+    Merge(MergeArgs),
     /// Describe a scene: objects, triangles, lights, materials, BVH.
     Info {
         /// The scene file (TOML).
@@ -154,6 +157,31 @@ struct RenderArgs {
     mode: ModeArg,
     #[command(flatten)]
     overrides: Overrides,
+    /// Exposure in stops, for PNG output.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    exposure: f32,
+    /// Tone curve for PNG output.
+    #[arg(long, value_enum, default_value = "clamp")]
+    tonemap: TonemapArg,
+    /// Render only sample indices A to B−1 of every pixel, to a part file (-o PART.npz)
+    /// for `illum merge`.
+    #[arg(long, value_name = "A..B", conflicts_with = "part")]
+    samples: Option<String>,
+    /// Render the K-th of N equal ranges of the spp (K counts from 1: 1/4 is the first
+    /// quarter), to a part file (-o PART.npz) for `illum merge`.
+    #[arg(long, value_name = "K/N")]
+    part: Option<String>,
+}
+
+/// `illum merge`'s arguments.
+#[derive(Args)]
+struct MergeArgs {
+    /// The part files (.npz), in any order; their sample ranges must tile 0..spp.
+    #[arg(required = true)]
+    parts: Vec<PathBuf>,
+    /// Output image: .exr (or .png); the variance is written beside it as NAME.var.exr.
+    #[arg(short, long)]
+    output: PathBuf,
     /// Exposure in stops, for PNG output.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     exposure: f32,
@@ -320,12 +348,14 @@ fn render_with_progress(world: &World, mode: Mode, label: &str) -> Rendered {
 }
 
 fn report_non_finite(label: &str, r: &Rendered) {
-    let s = &r.stats;
-    if s.non_finite_samples > 0 {
-        let (x, y) = s.first_non_finite.unwrap_or_default();
+    report_dropped(label, r.stats.non_finite_samples, r.stats.first_non_finite);
+}
+
+fn report_dropped(label: &str, count: u64, first: Option<(u32, u32)>) {
+    if count > 0 {
+        let (x, y) = first.unwrap_or_default();
         eprintln!(
-            "warning: {label}: {} samples were NaN or infinite and were dropped (first at pixel {x}, {y})",
-            s.non_finite_samples
+            "warning: {label}: {count} samples were NaN, infinite or of magnitude 2^31 or more and were dropped (first at pixel {x}, {y})"
         );
     }
 }
@@ -550,6 +580,7 @@ fn print_compare_table(r: &CompareReport) {
 fn run_render(args: &RenderArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
+    let part = part_samples(args, scene.render.spp)?;
     let mode = args.mode.mode();
     let pool = thread_pool(args.overrides.threads)?;
     // The output's folder is made if absent (README: `-o out/cornell.png` on a fresh clone).
@@ -563,6 +594,9 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         scene.model = illum::scene::Model::Physical;
     }
     let world = build(&scene)?;
+    if let Some(samples) = part {
+        return pool.install(|| run_render_part(&scene, &world, mode, samples, &args.output));
+    }
     let label = mode.name();
     let rendered = pool.install(|| render_with_progress(&world, mode, label));
     write_image(
@@ -580,6 +614,88 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         s.rays,
         s.mrays_per_second(),
         args.output.display()
+    );
+    Ok(())
+}
+
+/// The samples of a part render: `--samples` or `--part`, or all of them for
+/// an `-o` ending in .npz; `None` for an image. A part goes to a .npz only.
+fn part_samples(args: &RenderArgs, spp: u32) -> Result<Option<std::ops::Range<u32>>, String> {
+    let npz = args
+        .output
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("npz"));
+    let samples = illum::parts::requested_samples(args.samples.as_deref(), args.part.as_deref(), spp)?;
+    match (samples, npz) {
+        (Some(_), false) => Err(format!(
+            "{}: --samples and --part write a part file, whose name ends in .npz",
+            args.output.display()
+        )),
+        (None, true) => Ok(Some(0..spp)),
+        (samples, _) => Ok(samples),
+    }
+}
+
+/// `illum render` of a part: the sums of samples `samples` to the part file `output`.
+fn run_render_part(
+    scene: &Scene,
+    world: &World,
+    mode: Mode,
+    samples: std::ops::Range<u32>,
+    output: &std::path::Path,
+) -> Result<(), String> {
+    let label = format!("{} {}..{}", mode.name(), samples.start, samples.end);
+    let bar = progress_bar(world.settings.height, &label);
+    let (part, stats) = illum::parts::render_part(scene, world, mode, samples, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    part.write(output).map_err(|e| e.to_string())?;
+    report_dropped(&label, stats.non_finite_samples, stats.first_non_finite);
+    println!(
+        "{:.3} s, {} rays, {:.2} Mrays/s, samples {}..{} of {} -> {}",
+        stats.wall.as_secs_f64(),
+        stats.rays,
+        stats.mrays_per_second(),
+        part.header.samples[0],
+        part.header.samples[1],
+        part.header.settings.spp,
+        output.display()
+    );
+    Ok(())
+}
+
+fn run_merge(args: &MergeArgs) -> Result<(), String> {
+    let merged = illum::parts::merge(&args.parts)?;
+    if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
+    }
+    let variance_path = illum::parts::variance_path(&args.output);
+    if variance_path == args.output {
+        return Err(format!(
+            "{}: the image and its variance would be one file; name the image otherwise",
+            args.output.display()
+        ));
+    }
+    let tonemap = args.tonemap.tonemap();
+    write_image(&merged.image, &args.output, args.exposure, tonemap).map_err(|e| e.to_string())?;
+    write_image(&merged.variance, &variance_path, 0.0, tonemap).map_err(|e| e.to_string())?;
+    let label = format!("merge of {} parts", args.parts.len());
+    report_dropped(
+        &label,
+        merged.dropped_samples,
+        merged.first_dropped.map(|[x, y]| (x, y)),
+    );
+    let s = &merged.header.settings;
+    println!(
+        "{} parts, {} × {}, {} spp, {} mode, {} rays -> {} (variance: {})",
+        args.parts.len(),
+        s.width,
+        s.height,
+        s.spp,
+        s.mode,
+        merged.rays,
+        args.output.display(),
+        variance_path.display()
     );
     Ok(())
 }
@@ -672,6 +788,7 @@ fn main() -> ExitCode {
         Command::Render(args) => run_render(args),
         Command::Compare(args) => run_compare(args),
         Command::Sweep(args) => run_sweep(args),
+        Command::Merge(args) => run_merge(args),
         Command::Info { scene } => run_info(scene),
         Command::ExportMitsuba {
             scene,

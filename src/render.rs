@@ -2,8 +2,9 @@
 //!
 //! Determinism: sample s of pixel (x, y) draws its random numbers from
 //! `Sampler::new(kind, seed, y·width + x, s)` alone and the samples of a pixel are summed
-//! in order by one thread, so the image is bit-identical for any number of
-//! threads. The pixel is the mean over its square (1-pixel box filter): each
+//! exactly, in fixed point (`sample_sum`), so the image is bit-identical for
+//! any number of threads, and for any split of the samples into parts
+//! ([`render_sums`], `parts`) merged afterwards. The pixel is the mean over its square (1-pixel box filter): each
 //! sample jitters the film position uniformly within the pixel.
 //!
 //! The integrator is handed the camera rays of up to [`PACKET_SIZE`]
@@ -15,11 +16,14 @@
 use crate::bvh::PACKET_SIZE;
 use crate::image::Image;
 use crate::intersect::Ray;
+use crate::sample_sum::{SampleSum, in_range};
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
 use crate::world::World;
 use glam::Vec3;
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
+use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
@@ -55,7 +59,8 @@ pub struct RenderStats {
     pub wall: Duration,
     /// Rays cast: camera, shadow and bounce rays.
     pub rays: u64,
-    /// Samples that came out NaN or infinite, dropped (counted as zero).
+    /// Samples that came out NaN, infinite or beyond the sums' range
+    /// (`sample_sum::CHANNEL_LIMIT`), dropped (counted as zero).
     pub non_finite_samples: u64,
     /// The first pixel (x, y) that had one.
     pub first_non_finite: Option<(u32, u32)>,
@@ -88,18 +93,14 @@ where
 /// Renders `world` with an integrator that takes the camera rays of up to
 /// [`PACKET_SIZE`] neighbouring pixels of a row at once (same sample index),
 /// each with its pixel's sampler, and writes their radiance to `out`; `count`
-/// counts the rays cast. The pixels' sums run over the samples in order, as
-/// one ray at a time would: the image does not depend on the packets.
+/// counts the rays cast. The pixels' sums are exact ([`SampleSum`]): the image
+/// does not depend on the packets, nor on the order of the samples.
 pub fn render_packets_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + Sync)) -> Rendered
 where
     F: Fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
 {
     let start = Instant::now();
-    let settings = &world.settings;
-    let (width, height, spp) = (settings.width, settings.height, settings.spp.max(1));
-    let total_rays = AtomicU64::new(0);
-    let first_bad = AtomicU64::new(u64::MAX);
-    let bad_count = AtomicU64::new(0);
+    let (width, height, spp) = image_size(world);
 
     // Each row is written in place, by whichever thread renders it, into
     // buffers that are not zeroed first: every pixel of every row is written
@@ -107,77 +108,151 @@ where
     let pixel_count = width as usize * height as usize;
     let mut means: Vec<Rgb> = Vec::with_capacity(pixel_count);
     let mut variances: Vec<Rgb> = Vec::with_capacity(pixel_count);
-    means.spare_capacity_mut()[..pixel_count]
+    let rows = means.spare_capacity_mut()[..pixel_count]
         .par_chunks_mut(width as usize)
-        .zip(variances.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize))
-        .enumerate()
-        .for_each(|(y, (mean_row, var_row))| {
-            let y = y as u32;
-            let mut rays = 0u64;
-            let mut packet = CameraPacket::new(world);
-            let mut radiances = [Rgb::ZERO; PACKET_SIZE];
-            for x0 in (0..width).step_by(PACKET_SIZE) {
-                let n = (width - x0).min(PACKET_SIZE as u32) as usize;
-                let pixel0 = y as u64 * width as u64 + x0 as u64;
-                let mut sum = [Rgb::ZERO; PACKET_SIZE];
-                let mut sum_sq = [Rgb::ZERO; PACKET_SIZE];
-                for s in 0..spp {
-                    packet.start_sample(world, pixel0, x0, y, n, s);
-                    radiance(
-                        world,
-                        &packet.rays[..n],
-                        &mut packet.samplers[..n],
-                        &mut rays,
-                        &mut radiances[..n],
-                    );
-                    for i in 0..n {
-                        let l = radiances[i];
-                        if l.is_finite() {
-                            sum[i] += l;
-                            // Only a variance needs it.
-                            if spp > 1 {
-                                sum_sq[i] += l * l;
-                            }
-                        } else {
-                            bad_count.fetch_add(1, Ordering::Relaxed);
-                            first_bad.fetch_min(pixel0 + i as u64, Ordering::Relaxed);
-                        }
-                    }
-                }
-                let count = spp as f32;
-                let (mean_row, var_row) =
-                    (&mut mean_row[x0 as usize..], &mut var_row[x0 as usize..]);
-                for i in 0..n {
-                    let mean = sum[i] / count;
-                    mean_row[i].write(mean);
-                    var_row[i].write(if spp > 1 {
-                        ((sum_sq[i] - sum[i] * mean) / (count - 1.0)).max(Rgb::ZERO)
-                    } else {
-                        Rgb::ZERO
-                    });
-                }
-            }
-            total_rays.fetch_add(rays, Ordering::Relaxed);
-            on_row();
-        });
-    // SAFETY: the rows above wrote all `pixel_count` pixels of both buffers
-    // (the packets of a row cover x = 0..width; a panic in a row would have
-    // propagated before this point).
+        .zip(variances.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize));
+    let mut stats = sum_packets_with(
+        world,
+        radiance,
+        0..spp,
+        rows,
+        |(mean_row, var_row), x, sum| {
+            mean_row[x].write(sum.mean(spp));
+            var_row[x].write(sum.variance(spp));
+        },
+        on_row,
+    );
+    // SAFETY: `sum_packets_with` wrote all `pixel_count` pixels of both
+    // buffers (the packets of a row cover x = 0..width; a panic in a row
+    // would have propagated before this point).
     unsafe {
         means.set_len(pixel_count);
         variances.set_len(pixel_count);
     }
-    let first = first_bad.load(Ordering::Relaxed);
+    stats.wall = start.elapsed();
     Rendered {
         image: Image::from_pixels(width, height, means),
         variance: Image::from_pixels(width, height, variances),
-        stats: RenderStats {
-            wall: start.elapsed(),
-            rays: total_rays.load(Ordering::Relaxed),
-            non_finite_samples: bad_count.load(Ordering::Relaxed),
-            first_non_finite: (first != u64::MAX)
-                .then(|| ((first % width as u64) as u32, (first / width as u64) as u32)),
-        },
+        stats,
+    }
+}
+
+/// Width, height and spp (at least 1) of the render of `world`.
+fn image_size(world: &World) -> (u32, u32, u32) {
+    let settings = &world.settings;
+    (settings.width, settings.height, settings.spp.max(1))
+}
+
+/// The exact sums of sample indices `samples` of every pixel of `world` in
+/// `mode`, row-major: what a part of a render holds (`crate::parts`). Sample s
+/// of a pixel is the very sample s of the whole render (the same sampler
+/// stream), so the sums of parts that cover 0..spp add up to the whole
+/// render's sums. `samples` must lie within 0..spp.
+pub fn render_sums(
+    world: &World,
+    mode: Mode,
+    samples: Range<u32>,
+    on_row: &(dyn Fn() + Sync),
+) -> (Vec<SampleSum>, RenderStats) {
+    let start = Instant::now();
+    let (width, height, spp) = image_size(world);
+    assert!(
+        samples.start < samples.end && samples.end <= spp,
+        "samples {samples:?} outside 0..{spp}"
+    );
+    let pixel_count = width as usize * height as usize;
+    let mut sums: Vec<SampleSum> = Vec::with_capacity(pixel_count);
+    let rows = sums.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize);
+    let write = |row: &mut &mut [MaybeUninit<SampleSum>], x: usize, sum: &SampleSum| {
+        row[x].write(*sum);
+    };
+    let mut stats = match mode {
+        Mode::Local => sum_packets_with(
+            world,
+            crate::local::local_radiance_packet,
+            samples,
+            rows,
+            write,
+            on_row,
+        ),
+        Mode::Global => sum_packets_with(
+            world,
+            crate::path::path_radiance_packet,
+            samples,
+            rows,
+            write,
+            on_row,
+        ),
+    };
+    // SAFETY: as in `render_packets_with`, every pixel was written.
+    unsafe { sums.set_len(pixel_count) };
+    stats.wall = start.elapsed();
+    (sums, stats)
+}
+
+/// The image loop: for each row of `rows` (in parallel, one row per task),
+/// the packets of the row, each summing sample indices `samples` in order;
+/// `write(row, x, sum)` stores pixel x's sums. Returns the statistics (but
+/// for the wall time, which the callers measure).
+fn sum_packets_with<F, Row, W>(
+    world: &World,
+    radiance: F,
+    samples: Range<u32>,
+    rows: impl IndexedParallelIterator<Item = Row>,
+    write: W,
+    on_row: &(dyn Fn() + Sync),
+) -> RenderStats
+where
+    F: Fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
+    Row: Send,
+    W: Fn(&mut Row, usize, &SampleSum) + Sync,
+{
+    let (width, _, _) = image_size(world);
+    let total_rays = AtomicU64::new(0);
+    let first_bad = AtomicU64::new(u64::MAX);
+    let bad_count = AtomicU64::new(0);
+    rows.enumerate().for_each(|(y, mut row)| {
+        let y = y as u32;
+        let mut rays = 0u64;
+        let mut packet = CameraPacket::new(world);
+        let mut radiances = [Rgb::ZERO; PACKET_SIZE];
+        for x0 in (0..width).step_by(PACKET_SIZE) {
+            let n = (width - x0).min(PACKET_SIZE as u32) as usize;
+            let pixel0 = y as u64 * width as u64 + x0 as u64;
+            let mut sums = [SampleSum::default(); PACKET_SIZE];
+            for s in samples.clone() {
+                packet.start_sample(world, pixel0, x0, y, n, s);
+                radiance(
+                    world,
+                    &packet.rays[..n],
+                    &mut packet.samplers[..n],
+                    &mut rays,
+                    &mut radiances[..n],
+                );
+                for i in 0..n {
+                    let l = radiances[i];
+                    if in_range(l) {
+                        sums[i].add_sample(l);
+                    } else {
+                        bad_count.fetch_add(1, Ordering::Relaxed);
+                        first_bad.fetch_min(pixel0 + i as u64, Ordering::Relaxed);
+                    }
+                }
+            }
+            for (i, sum) in sums[..n].iter().enumerate() {
+                write(&mut row, x0 as usize + i, sum);
+            }
+        }
+        total_rays.fetch_add(rays, Ordering::Relaxed);
+        on_row();
+    });
+    let first = first_bad.load(Ordering::Relaxed);
+    RenderStats {
+        wall: Duration::ZERO,
+        rays: total_rays.load(Ordering::Relaxed),
+        non_finite_samples: bad_count.load(Ordering::Relaxed),
+        first_non_finite: (first != u64::MAX)
+            .then(|| ((first % width as u64) as u32, (first / width as u64) as u32)),
     }
 }
 

@@ -1,0 +1,549 @@
+//! Parts of a render and their merge: `illum render SCENE --samples A..B -o
+//! PART.npz` (or `--part K/N`) renders sample indices A..B−1 of every pixel,
+//! the very samples a full render draws at those indices, and `illum merge
+//! PART... -o OUT.exr` adds the parts' exact sums (`sample_sum`) and writes the
+//! image and its variance, bit for bit those of the one-process render.
+//!
+//! # The part file
+//! A NumPy `.npz` (`npz`: a zip of stored `.npy` arrays), chosen because
+//! NumPy, and anything that reads zip and NumPy's simple array header, opens
+//! it without illum (`numpy.load(PART)`), and because it holds exact 64-bit
+//! words (an EXR holds no integers wide enough). Three arrays:
+//! - `header`: uint8, the UTF-8 bytes of a JSON object ([`PartHeader`]):
+//!   `format` ("illum part"), `version` (1), `illum_version`, `scene` (the
+//!   path given, for messages only), `scene_hash` ("sha256:" and 64 hex
+//!   digits, see [`scene_content_hash`]), `scene_files` (the files hashed),
+//!   `settings` ([`PartSettings`]: every setting that shapes the image),
+//!   `samples` ([A, B]: indices A..B−1), `scale_bits` (64: the sums' unit is
+//!   2^−64), `dropped_samples`, `first_dropped` ([x, y] or null), `rays`;
+//! - `sum`: uint64, shape (height, width, 3, 2): per pixel and channel the
+//!   i128 Σ trunc(x · 2^64) as two's complement words, low word first;
+//! - `sum_sq`: uint64, shape (height, width, 3, 3): the unsigned 192-bit
+//!   Σ trunc(x² · 2^64), lowest word first.
+//!
+//! # The merge's rules
+//! Every part must have the same `format`, `version`, `illum_version`,
+//! `scale_bits`, `scene_hash` and settings as the first one named; their
+//! sample ranges, in any order, must tile 0..spp: no overlap, no gap, the
+//! start 0 and the end spp each in a part. Each refusal names the files.
+//! Parts rendered by different builds of illum with the same version may
+//! still differ (the version is the crate's, not a commit's): render all
+//! parts with one build.
+
+use crate::image::{Image, ImageError, write_bytes_atomically};
+use crate::npz::{self, Array};
+use crate::render::{Mode, RenderStats, render_sums};
+use crate::sample_sum::{SCALE_BITS, SampleSum};
+use crate::scene::{Model, Scene, Shading, Shape};
+use crate::world::World;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::fs::File;
+use std::io::BufReader;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+/// The header's `format`.
+pub const FORMAT: &str = "illum part";
+/// The header's `version`.
+pub const VERSION: u32 = 1;
+
+/// Every setting that shapes the image; two parts merge only if theirs are
+/// equal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PartSettings {
+    /// "local" or "global".
+    pub mode: String,
+    pub width: u32,
+    pub height: u32,
+    /// The whole render's spp (not the part's).
+    pub spp: u32,
+    pub max_depth: i32,
+    pub rr_depth: u32,
+    /// "none", "flat", "gouraud" or "phong".
+    pub shading: String,
+    pub shadows: bool,
+    pub light_samples: u32,
+    pub seed: u64,
+    /// "independent" or "sobol".
+    pub sampler: String,
+    pub keep_coefficients: bool,
+    /// "physical" or "classic", as rendered (the global mode is always physical).
+    pub model: String,
+}
+
+impl PartSettings {
+    /// The settings of `scene` rendered in `mode`.
+    pub fn of(scene: &Scene, mode: Mode) -> PartSettings {
+        let r = &scene.render;
+        PartSettings {
+            mode: mode.name().into(),
+            width: r.width,
+            height: r.height,
+            spp: r.spp,
+            max_depth: r.max_depth,
+            rr_depth: r.rr_depth,
+            shading: match r.shading {
+                Shading::None => "none",
+                Shading::Flat => "flat",
+                Shading::Gouraud => "gouraud",
+                Shading::Phong => "phong",
+            }
+            .into(),
+            shadows: r.shadows,
+            light_samples: r.light_samples,
+            seed: r.seed,
+            sampler: r.sampler.name().into(),
+            keep_coefficients: scene.keep_coefficients,
+            model: match (mode, scene.model) {
+                (Mode::Global, _) | (_, Model::Physical) => "physical",
+                (Mode::Local, Model::Classic) => "classic",
+            }
+            .into(),
+        }
+    }
+}
+
+/// The part file's `header` array, as JSON (see the module documentation).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PartHeader {
+    pub format: String,
+    pub version: u32,
+    pub illum_version: String,
+    pub scene: String,
+    pub scene_hash: String,
+    pub scene_files: Vec<String>,
+    pub settings: PartSettings,
+    /// [A, B]: sample indices A..B−1.
+    pub samples: [u32; 2],
+    pub scale_bits: u32,
+    pub dropped_samples: u64,
+    pub first_dropped: Option<[u32; 2]>,
+    pub rays: u64,
+}
+
+/// A part: its header and its sums, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Part {
+    pub header: PartHeader,
+    pub sums: Vec<SampleSum>,
+}
+
+/// The sample range a `--samples A..B` or `--part K/N` asks for, for a render
+/// of `spp` samples; `None` for neither. The errors name the flag and say the
+/// rule: A < B ≤ spp; 1 ≤ K ≤ N ≤ spp (K counts from 1), part K being
+/// floor((K−1)·spp/N)..floor(K·spp/N).
+pub fn requested_samples(
+    samples: Option<&str>,
+    part: Option<&str>,
+    spp: u32,
+) -> Result<Option<Range<u32>>, String> {
+    match (samples, part) {
+        (Some(text), _) => parse_samples(text, spp).map(Some),
+        (None, Some(text)) => parse_part(text, spp).map(Some),
+        (None, None) => Ok(None),
+    }
+}
+
+fn parse_samples(text: &str, spp: u32) -> Result<Range<u32>, String> {
+    let malformed = || format!("--samples expects A..B (sample indices A to B−1, e.g. 0..256), got {text:?}");
+    let (a, b) = text.split_once("..").ok_or_else(malformed)?;
+    let (a, b): (u32, u32) = (
+        a.trim().parse().map_err(|_| malformed())?,
+        b.trim().parse().map_err(|_| malformed())?,
+    );
+    if a >= b {
+        return Err(format!("--samples {text}: the range is empty (A must be below B)"));
+    }
+    if b > spp {
+        return Err(format!(
+            "--samples {text}: B = {b} is beyond the render's spp {spp} (the samples are 0..{spp})"
+        ));
+    }
+    Ok(a..b)
+}
+
+fn parse_part(text: &str, spp: u32) -> Result<Range<u32>, String> {
+    let malformed = || format!("--part expects K/N (the K-th of N parts, from 1, e.g. 1/4), got {text:?}");
+    let (k, n) = text.split_once('/').ok_or_else(malformed)?;
+    let (k, n): (u32, u32) = (
+        k.trim().parse().map_err(|_| malformed())?,
+        n.trim().parse().map_err(|_| malformed())?,
+    );
+    if n == 0 {
+        return Err(format!("--part {text}: N must be at least 1"));
+    }
+    if n > spp {
+        return Err(format!(
+            "--part {text}: {spp} spp split into at most {spp} parts"
+        ));
+    }
+    if k == 0 || k > n {
+        return Err(format!(
+            "--part {text}: K must be 1 to {n} (parts count from 1)"
+        ));
+    }
+    let at = |i: u32| (u64::from(i) * u64::from(spp) / u64::from(n)) as u32;
+    Ok(at(k - 1)..at(k))
+}
+
+/// The SHA-256 of what `scene` was read from, and the files hashed, in order:
+/// the scene file, then per object in file order each mesh's OBJ file and,
+/// for a mesh without a material of the scene's own, the MTL files its
+/// `mtllib` lines name (relative to the OBJ, as the mesh loader reads them;
+/// a missing one, which the loader warns about, enters as "missing"). Each
+/// file enters as its length (u64, little-endian) and its bytes, so no two
+/// different sets of contents hash alike; paths do not enter, so a copy of
+/// the scene elsewhere (another machine) hashes the same.
+pub fn scene_content_hash(scene: &Scene) -> Result<(String, Vec<PathBuf>), String> {
+    let mut hash = Sha256::new();
+    let mut files = Vec::new();
+    let read = |path: &Path| {
+        std::fs::read(path).map_err(|e| format!("cannot read {} to hash it: {e}", path.display()))
+    };
+    let add = |hash: &mut Sha256, bytes: Option<&[u8]>| match bytes {
+        Some(b) => {
+            hash.update((b.len() as u64).to_le_bytes());
+            hash.update(b);
+        }
+        None => hash.update(u64::MAX.to_le_bytes()),
+    };
+    add(&mut hash, Some(&read(&scene.path)?));
+    files.push(scene.path.clone());
+    for object in &scene.objects {
+        let Shape::Mesh { path, .. } = &object.shape else {
+            continue;
+        };
+        let obj = read(path)?;
+        add(&mut hash, Some(&obj));
+        files.push(path.clone());
+        if object.material.is_some() {
+            continue;
+        }
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        for line in String::from_utf8_lossy(&obj).lines() {
+            let line = line.trim();
+            if line.split_whitespace().next() != Some("mtllib") {
+                continue;
+            }
+            let lib = dir.join(line.split_once(char::is_whitespace).unwrap_or_default().1.trim());
+            add(&mut hash, std::fs::read(&lib).ok().as_deref());
+            files.push(lib);
+        }
+    }
+    let hex: String = hash.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    Ok((format!("sha256:{hex}"), files))
+}
+
+/// Renders samples `samples` of `world` (built from `scene`) in `mode`.
+pub fn render_part(
+    scene: &Scene,
+    world: &World,
+    mode: Mode,
+    samples: Range<u32>,
+    on_row: &(dyn Fn() + Sync),
+) -> Result<(Part, RenderStats), String> {
+    let (scene_hash, files) = scene_content_hash(scene)?;
+    let (sums, stats) = render_sums(world, mode, samples.clone(), on_row);
+    let header = PartHeader {
+        format: FORMAT.into(),
+        version: VERSION,
+        illum_version: env!("CARGO_PKG_VERSION").into(),
+        scene: scene.path.display().to_string(),
+        scene_hash,
+        scene_files: files.iter().map(|f| f.display().to_string()).collect(),
+        settings: PartSettings::of(scene, mode),
+        samples: [samples.start, samples.end],
+        scale_bits: SCALE_BITS,
+        dropped_samples: stats.non_finite_samples,
+        first_dropped: stats.first_non_finite.map(|(x, y)| [x, y]),
+        rays: stats.rays,
+    };
+    Ok((Part { header, sums }, stats))
+}
+
+impl Part {
+    /// The `.npz` file's bytes.
+    pub fn to_npz(&self) -> Vec<u8> {
+        let s = &self.header.settings;
+        let (h, w) = (s.height as usize, s.width as usize);
+        let mut sum = Vec::with_capacity(self.sums.len() * 6);
+        let mut sum_sq = Vec::with_capacity(self.sums.len() * 9);
+        for p in &self.sums {
+            for c in 0..3 {
+                let v = p.sum[c] as u128;
+                sum.extend([v as u64, (v >> 64) as u64]);
+                let low = p.sum_sq_low[c];
+                sum_sq.extend([low as u64, (low >> 64) as u64, p.sum_sq_high[c]]);
+            }
+        }
+        let header = serde_json::to_vec_pretty(&self.header).expect("a header is JSON");
+        npz::to_npz(&[
+            ("header", &Array::bytes(header)),
+            ("sum", &Array::u64s(vec![h, w, 3, 2], &sum)),
+            ("sum_sq", &Array::u64s(vec![h, w, 3, 3], &sum_sq)),
+        ])
+    }
+
+    /// Writes the part file, whole or not at all.
+    pub fn write(&self, path: &Path) -> Result<(), ImageError> {
+        write_bytes_atomically(path, &self.to_npz())
+    }
+}
+
+/// Reads a part file's header; the error names the file.
+pub fn read_header(path: &Path) -> Result<PartHeader, String> {
+    let [header] = read_arrays(path, ["header"])?;
+    let header: PartHeader = serde_json::from_slice(&header.data)
+        .map_err(|e| format!("{}: not an illum part file (its header: {e})", path.display()))?;
+    if header.format != FORMAT || header.version != VERSION || header.scale_bits != SCALE_BITS {
+        return Err(format!(
+            "{}: a part file of format {:?} version {} with sums in units of 2^-{}; this illum reads {FORMAT:?} version {VERSION}, units of 2^-{SCALE_BITS}",
+            path.display(),
+            header.format,
+            header.version,
+            header.scale_bits
+        ));
+    }
+    let s = &header.settings;
+    let pixels = u64::from(s.width) * u64::from(s.height);
+    if pixels == 0 || pixels > 1 << 28 {
+        return Err(format!(
+            "{}: its header's image is {} × {} pixels",
+            path.display(),
+            s.width,
+            s.height
+        ));
+    }
+    Ok(header)
+}
+
+/// Reads a whole part file; the error names the file and the array.
+pub fn read_part(path: &Path) -> Result<Part, String> {
+    let header = read_header(path)?;
+    let [sum, sum_sq] = read_arrays(path, ["sum", "sum_sq"])?;
+    let s = &header.settings;
+    let (h, w) = (s.height as usize, s.width as usize);
+    let words = |array: Array, name: &str, k: usize| {
+        let shape = vec![h, w, 3, k];
+        match array.to_u64s() {
+            Some(v) if array.shape == shape => Ok(v),
+            _ => Err(format!(
+                "{}: array {name} is {} of shape {:?}; the header's {w} × {h} image needs uint64 (<u8) of shape {shape:?}",
+                path.display(),
+                array.descr,
+                array.shape
+            )),
+        }
+    };
+    let sum = words(sum, "sum", 2)?;
+    let sum_sq = words(sum_sq, "sum_sq", 3)?;
+    let sums = sum
+        .chunks_exact(6)
+        .zip(sum_sq.chunks_exact(9))
+        .map(|(v, q)| SampleSum {
+            sum: std::array::from_fn(|c| {
+                (u128::from(v[2 * c]) | u128::from(v[2 * c + 1]) << 64) as i128
+            }),
+            sum_sq_low: std::array::from_fn(|c| {
+                u128::from(q[3 * c]) | u128::from(q[3 * c + 1]) << 64
+            }),
+            sum_sq_high: std::array::from_fn(|c| q[3 * c + 2]),
+        })
+        .collect();
+    Ok(Part { header, sums })
+}
+
+/// The arrays `names` of the `.npz` at `path`; the error names the file.
+fn read_arrays<const N: usize>(path: &Path, names: [&str; N]) -> Result<[Array; N], String> {
+    let file = File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    npz::read_arrays(BufReader::new(file), names)
+        .map_err(|e| format!("{}: not an illum part file ({e})", path.display()))
+}
+
+/// A merged render: the image, its variance, the first part's header (its
+/// settings) and the totals of the parts' counts.
+pub struct Merged {
+    pub image: Image,
+    pub variance: Image,
+    pub header: PartHeader,
+    pub dropped_samples: u64,
+    /// The first pixel (row-major) that dropped a sample, in any part.
+    pub first_dropped: Option<[u32; 2]>,
+    pub rays: u64,
+}
+
+/// Checks that the parts at `paths` make one render (see the module
+/// documentation) and merges them; the errors name the files.
+pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
+    let first_path = paths.first().ok_or("no part files to merge")?;
+    let headers = paths
+        .iter()
+        .map(|p| read_header(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let first = &headers[0];
+    for (path, h) in paths.iter().zip(&headers).skip(1) {
+        check_same_render(first_path, first, path, h)?;
+    }
+    check_tiling(paths, &headers)?;
+
+    let s = &first.settings;
+    let mut sums = vec![SampleSum::default(); s.width as usize * s.height as usize];
+    let (mut dropped, mut first_dropped, mut rays) = (0u64, None, 0u64);
+    for (path, h) in paths.iter().zip(&headers) {
+        let part = read_part(path)?;
+        if &part.header != h {
+            return Err(format!("{}: the file changed while it was merged", path.display()));
+        }
+        for (total, p) in sums.iter_mut().zip(&part.sums) {
+            *total = total.checked_add(p).ok_or_else(|| {
+                format!(
+                    "{}: its sums overflow the merge's (not sums illum rendered)",
+                    path.display()
+                )
+            })?;
+        }
+        dropped += h.dropped_samples;
+        rays += h.rays;
+        let row_major = |p: [u32; 2]| (p[1], p[0]);
+        first_dropped = match (first_dropped, h.first_dropped) {
+            (Some(a), Some(b)) => Some(if row_major(b) < row_major(a) { b } else { a }),
+            (a, b) => a.or(b),
+        };
+    }
+    let spp = s.spp;
+    let image = Image::from_pixels(s.width, s.height, sums.iter().map(|p| p.mean(spp)).collect());
+    let variance = Image::from_pixels(
+        s.width,
+        s.height,
+        sums.iter().map(|p| p.variance(spp)).collect(),
+    );
+    Ok(Merged {
+        image,
+        variance,
+        header: first.clone(),
+        dropped_samples: dropped,
+        first_dropped,
+        rays,
+    })
+}
+
+/// Refuses two parts of different builds, scenes or settings, naming both
+/// files and the first difference.
+fn check_same_render(
+    a_path: &Path,
+    a: &PartHeader,
+    b_path: &Path,
+    b: &PartHeader,
+) -> Result<(), String> {
+    let (a_name, b_name) = (a_path.display(), b_path.display());
+    if a.illum_version != b.illum_version {
+        return Err(format!(
+            "cannot merge {a_name} and {b_name}: rendered by illum {} and {}",
+            a.illum_version, b.illum_version
+        ));
+    }
+    if a.scene_hash != b.scene_hash {
+        return Err(format!(
+            "cannot merge {a_name} and {b_name}: parts of different scenes (the content of {} and {} differs: {} against {})",
+            a.scene, b.scene, a.scene_hash, b.scene_hash
+        ));
+    }
+    if a.settings != b.settings {
+        let (sa, sb) = (
+            serde_json::to_value(&a.settings).expect("settings are JSON"),
+            serde_json::to_value(&b.settings).expect("settings are JSON"),
+        );
+        let field = sa
+            .as_object()
+            .and_then(|o| o.iter().find(|(k, v)| sb.get(k.as_str()) != Some(v)))
+            .map(|(k, v)| format!("{k} {v} against {}", sb[k.as_str()]))
+            .unwrap_or_default();
+        return Err(format!(
+            "cannot merge {a_name} and {b_name}: parts of different settings ({field})"
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses ranges that do not tile 0..spp, naming the files.
+fn check_tiling(paths: &[PathBuf], headers: &[PartHeader]) -> Result<(), String> {
+    let spp = headers[0].settings.spp;
+    let mut order: Vec<usize> = (0..headers.len()).collect();
+    order.sort_by_key(|&i| (headers[i].samples, i));
+    let range = |i: usize| {
+        let [a, b] = headers[i].samples;
+        format!("{} (samples {a}..{b})", paths[i].display())
+    };
+    for &i in &order {
+        let [a, b] = headers[i].samples;
+        if a >= b || b > spp {
+            return Err(format!(
+                "{}: its samples {a}..{b} are not a range within the render's 0..{spp}",
+                paths[i].display()
+            ));
+        }
+    }
+    let first = order[0];
+    if headers[first].samples[0] > 0 {
+        return Err(format!(
+            "cannot merge: samples 0..{} are in no part (the first, {}, starts at {})",
+            headers[first].samples[0],
+            range(first),
+            headers[first].samples[0]
+        ));
+    }
+    for pair in order.windows(2) {
+        let (p, q) = (pair[0], pair[1]);
+        let (end, start) = (headers[p].samples[1], headers[q].samples[0]);
+        if start < end {
+            return Err(format!(
+                "cannot merge: {} and {} overlap (samples {start}..{} are in both)",
+                range(p),
+                range(q),
+                end.min(headers[q].samples[1])
+            ));
+        }
+        if start > end {
+            return Err(format!(
+                "cannot merge: samples {end}..{start} are in no part (a gap between {} and {})",
+                range(p),
+                range(q)
+            ));
+        }
+    }
+    let last = order[order.len() - 1];
+    let end = headers[last].samples[1];
+    if end < spp {
+        return Err(format!(
+            "cannot merge: samples {end}..{spp} are in no part (the last, {}, ends at {end}; the render has {spp} spp)",
+            range(last)
+        ));
+    }
+    Ok(())
+}
+
+/// Where `illum merge` writes the variance of the image at `image`:
+/// beside it, `NAME.var.exr` (as the Mitsuba references in tests/references).
+pub fn variance_path(image: &Path) -> PathBuf {
+    let stem = image
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    image.with_file_name(format!("{stem}.var.exr"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn part_k_of_n_splits_evenly_from_1() {
+        let ranges: Vec<_> = (1..=7).map(|k| parse_part(&format!("{k}/7"), 1024).unwrap()).collect();
+        assert_eq!(ranges[0], 0..146);
+        assert_eq!(ranges[6].end, 1024);
+        assert!(ranges.windows(2).all(|w| w[0].end == w[1].start));
+        assert_eq!(parse_part("1/1", 5).unwrap(), 0..5);
+        assert_eq!(parse_samples(" 3 .. 9", 16).unwrap(), 3..9);
+    }
+}
