@@ -625,7 +625,8 @@ fn part_samples(args: &RenderArgs, spp: u32) -> Result<Option<std::ops::Range<u3
         .output
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("npz"));
-    let samples = illum::parts::requested_samples(args.samples.as_deref(), args.part.as_deref(), spp)?;
+    let samples =
+        illum::parts::requested_samples(args.samples.as_deref(), args.part.as_deref(), spp)?;
     match (samples, npz) {
         (Some(_), false) => Err(format!(
             "{}: --samples and --part write a part file, whose name ends in .npz",

@@ -214,13 +214,15 @@ mod tests {
         let npy = a.to_npy();
         assert_eq!(&npy[..10], b"\x93NUMPY\x01\x00\x76\x00");
         let header = std::str::from_utf8(&npy[10..128]).unwrap();
-        assert!(header.starts_with(
-            "{'descr': '<u8', 'fortran_order': False, 'shape': (2, 3), }"
-        ));
+        assert!(header.starts_with("{'descr': '<u8', 'fortran_order': False, 'shape': (2, 3), }"));
         assert!(header.ends_with(" \n"));
         assert_eq!(npy.len(), 128 + 48);
         let one = Array::bytes(b"abc".to_vec()).to_npy();
-        assert!(std::str::from_utf8(&one[10..64]).unwrap().contains("'shape': (3,), }"));
+        assert!(
+            std::str::from_utf8(&one[10..128])
+                .unwrap()
+                .contains("'shape': (3,), }")
+        );
     }
 
     #[test]

@@ -146,14 +146,17 @@ pub fn requested_samples(
 }
 
 fn parse_samples(text: &str, spp: u32) -> Result<Range<u32>, String> {
-    let malformed = || format!("--samples expects A..B (sample indices A to B−1, e.g. 0..256), got {text:?}");
+    let malformed =
+        || format!("--samples expects A..B (sample indices A to B−1, e.g. 0..256), got {text:?}");
     let (a, b) = text.split_once("..").ok_or_else(malformed)?;
     let (a, b): (u32, u32) = (
         a.trim().parse().map_err(|_| malformed())?,
         b.trim().parse().map_err(|_| malformed())?,
     );
     if a >= b {
-        return Err(format!("--samples {text}: the range is empty (A must be below B)"));
+        return Err(format!(
+            "--samples {text}: the range is empty (A must be below B)"
+        ));
     }
     if b > spp {
         return Err(format!(
@@ -164,7 +167,8 @@ fn parse_samples(text: &str, spp: u32) -> Result<Range<u32>, String> {
 }
 
 fn parse_part(text: &str, spp: u32) -> Result<Range<u32>, String> {
-    let malformed = || format!("--part expects K/N (the K-th of N parts, from 1, e.g. 1/4), got {text:?}");
+    let malformed =
+        || format!("--part expects K/N (the K-th of N parts, from 1, e.g. 1/4), got {text:?}");
     let (k, n) = text.split_once('/').ok_or_else(malformed)?;
     let (k, n): (u32, u32) = (
         k.trim().parse().map_err(|_| malformed())?,
@@ -226,7 +230,12 @@ pub fn scene_content_hash(scene: &Scene) -> Result<(String, Vec<PathBuf>), Strin
             if line.split_whitespace().next() != Some("mtllib") {
                 continue;
             }
-            let lib = dir.join(line.split_once(char::is_whitespace).unwrap_or_default().1.trim());
+            let lib = dir.join(
+                line.split_once(char::is_whitespace)
+                    .unwrap_or_default()
+                    .1
+                    .trim(),
+            );
             add(&mut hash, std::fs::read(&lib).ok().as_deref());
             files.push(lib);
         }
@@ -294,8 +303,12 @@ impl Part {
 /// Reads a part file's header; the error names the file.
 pub fn read_header(path: &Path) -> Result<PartHeader, String> {
     let [header] = read_arrays(path, ["header"])?;
-    let header: PartHeader = serde_json::from_slice(&header.data)
-        .map_err(|e| format!("{}: not an illum part file (its header: {e})", path.display()))?;
+    let header: PartHeader = serde_json::from_slice(&header.data).map_err(|e| {
+        format!(
+            "{}: not an illum part file (its header: {e})",
+            path.display()
+        )
+    })?;
     if header.format != FORMAT || header.version != VERSION || header.scale_bits != SCALE_BITS {
         return Err(format!(
             "{}: a part file of format {:?} version {} with sums in units of 2^-{}; this illum reads {FORMAT:?} version {VERSION}, units of 2^-{SCALE_BITS}",
@@ -393,7 +406,10 @@ pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
     for (path, h) in paths.iter().zip(&headers) {
         let part = read_part(path)?;
         if &part.header != h {
-            return Err(format!("{}: the file changed while it was merged", path.display()));
+            return Err(format!(
+                "{}: the file changed while it was merged",
+                path.display()
+            ));
         }
         for (total, p) in sums.iter_mut().zip(&part.sums) {
             *total = total.checked_add(p).ok_or_else(|| {
@@ -412,7 +428,11 @@ pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
         };
     }
     let spp = s.spp;
-    let image = Image::from_pixels(s.width, s.height, sums.iter().map(|p| p.mean(spp)).collect());
+    let image = Image::from_pixels(
+        s.width,
+        s.height,
+        sums.iter().map(|p| p.mean(spp)).collect(),
+    );
     let variance = Image::from_pixels(
         s.width,
         s.height,
@@ -539,7 +559,9 @@ mod tests {
 
     #[test]
     fn part_k_of_n_splits_evenly_from_1() {
-        let ranges: Vec<_> = (1..=7).map(|k| parse_part(&format!("{k}/7"), 1024).unwrap()).collect();
+        let ranges: Vec<_> = (1..=7)
+            .map(|k| parse_part(&format!("{k}/7"), 1024).unwrap())
+            .collect();
         assert_eq!(ranges[0], 0..146);
         assert_eq!(ranges[6].end, 1024);
         assert!(ranges.windows(2).all(|w| w[0].end == w[1].start));

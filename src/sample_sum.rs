@@ -209,7 +209,13 @@ mod tests {
     #[test]
     fn only_finite_samples_below_the_limit_are_summed() {
         assert!(in_range(Rgb::new(2_147_483_520.0, -2_147_483_520.0, 0.0)));
-        for bad in [CHANNEL_LIMIT, -CHANNEL_LIMIT, f32::NAN, f32::INFINITY, f32::MAX] {
+        for bad in [
+            CHANNEL_LIMIT,
+            -CHANNEL_LIMIT,
+            f32::NAN,
+            f32::INFINITY,
+            f32::MAX,
+        ] {
             assert!(!in_range(Rgb::new(0.5, bad, 0.5)), "{bad}");
         }
     }

@@ -1,0 +1,559 @@
+//! Parts and merge (`illum render --samples A..B` / `--part K/N`, `illum
+//! merge`): the merged image and variance are the one-process render's bit
+//! for bit, for any split; every refusal says why and names the files.
+
+mod common;
+
+use common::{illum, image_bits, temp_dir};
+use illum::image::read_exr;
+use illum::render::{Mode, render};
+use illum::sampler::SamplerKind;
+use illum::scene::load_scene;
+use illum::world::World;
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+const SIZE: &str = "8";
+const SPP: u32 = 1024;
+
+fn cornell() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell.toml")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// `illum render SCENE -o OUT` at 8×8, 1024 spp, with `extra` flags; asserts success.
+fn render_ok(scene: &Path, out: &Path, extra: &[&str]) {
+    let o = render_cli(scene, out, extra);
+    assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+}
+
+fn render_cli(scene: &Path, out: &Path, extra: &[&str]) -> Output {
+    let spp = SPP.to_string();
+    let mut args = vec![
+        "render",
+        s(scene),
+        "-o",
+        s(out),
+        "--width",
+        SIZE,
+        "--height",
+        SIZE,
+        "--spp",
+        &spp,
+    ];
+    args.extend_from_slice(extra);
+    illum(&args)
+}
+
+fn merge_cli(parts: &[PathBuf], out: &Path) -> Output {
+    let mut args = vec!["merge"];
+    args.extend(parts.iter().map(|p| s(p)));
+    args.extend(["-o", s(out)]);
+    illum(&args)
+}
+
+/// Asserts that `merge` of `parts` fails with a message containing each of
+/// `expected`, and writes nothing.
+fn assert_merge_refused(dir: &Path, parts: &[PathBuf], expected: &[&str]) {
+    let out = dir.join("refused.exr");
+    let o = merge_cli(parts, &out);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    for e in expected {
+        assert!(err.contains(e), "expected {e:?} in: {err}");
+    }
+    assert!(!out.exists() && !dir.join("refused.var.exr").exists());
+}
+
+/// The library's one-process render of the Cornell box at 8×8, 1024 spp.
+fn library_render(mode: Mode, sampler: SamplerKind) -> illum::render::Rendered {
+    let mut scene = load_scene(&cornell()).unwrap();
+    let r = &mut scene.render;
+    (r.width, r.height, r.spp, r.sampler) = (8, 8, SPP, sampler);
+    render(&World::build(&scene).unwrap(), mode, &|| {})
+}
+
+/// The splits: 1, 2, 7 and 64 equal parts, and four unequal ones.
+fn splits() -> Vec<Vec<Vec<String>>> {
+    let part = |n: u32| {
+        (1..=n)
+            .map(|k| vec!["--part".to_string(), format!("{k}/{n}")])
+            .collect::<Vec<_>>()
+    };
+    let unequal = ["0..1", "1..100", "100..1000", "1000..1024"]
+        .map(|r| vec!["--samples".to_string(), r.to_string()])
+        .to_vec();
+    vec![part(1), part(2), part(7), part(64), unequal]
+}
+
+/// For each mode and sampler, and each split of the 1024 samples, the merge
+/// of the parts (given in reverse order) writes the EXR `illum render`
+/// writes, byte for byte, and the library render's image and variance, bit
+/// for bit.
+#[test]
+fn merged_parts_are_the_one_process_render_bit_for_bit() {
+    let dir = temp_dir("parts", "bits");
+    for mode in ["local", "global"] {
+        for sampler in ["independent", "sobol"] {
+            let common = ["--mode", mode, "--sampler", sampler];
+            let whole = dir.join(format!("{mode}-{sampler}.exr"));
+            render_ok(&cornell(), &whole, &common);
+            let whole_bytes = std::fs::read(&whole).unwrap();
+            let lib = library_render(
+                if mode == "local" {
+                    Mode::Local
+                } else {
+                    Mode::Global
+                },
+                if sampler == "sobol" {
+                    SamplerKind::Sobol
+                } else {
+                    SamplerKind::Independent
+                },
+            );
+            assert!(lib.variance.mean().x > 0.0, "a variance to compare");
+            assert_eq!(
+                image_bits(&read_exr(&whole).unwrap()),
+                image_bits(&lib.image)
+            );
+            for (n, split) in splits().iter().enumerate() {
+                let label = format!("{mode} {sampler} split {n} ({} parts)", split.len());
+                let mut parts = Vec::new();
+                for (k, flags) in split.iter().enumerate() {
+                    let part = dir.join(format!("part-{k}.npz"));
+                    let mut extra: Vec<&str> = common.to_vec();
+                    extra.extend(flags.iter().map(String::as_str));
+                    render_ok(&cornell(), &part, &extra);
+                    parts.push(part);
+                }
+                parts.reverse();
+                let merged = dir.join("merged.exr");
+                let o = merge_cli(&parts, &merged);
+                assert!(o.status.success(), "{label}: {}", stderr(&o));
+                assert_eq!(
+                    std::fs::read(&merged).unwrap(),
+                    whole_bytes,
+                    "{label}: image"
+                );
+                let variance = read_exr(&dir.join("merged.var.exr")).unwrap();
+                assert_eq!(
+                    image_bits(&variance),
+                    image_bits(&lib.variance),
+                    "{label}: variance"
+                );
+                for p in &parts {
+                    std::fs::remove_file(p).unwrap();
+                }
+            }
+        }
+    }
+}
+
+/// A whole render written as a part (`-o X.npz`, no --samples) merges alone
+/// into the image; the part file does not depend on --threads; numpy's layout:
+/// the header is JSON bytes with the settings and the range.
+#[test]
+fn a_part_is_the_same_for_any_thread_count_and_reads_back() {
+    let dir = temp_dir("parts", "threads");
+    let mut files = Vec::new();
+    for threads in ["1", "2"] {
+        let part = dir.join(format!("t{threads}.npz"));
+        render_ok(
+            &cornell(),
+            &part,
+            &[
+                "--mode",
+                "global",
+                "--samples",
+                "3..40",
+                "--threads",
+                threads,
+            ],
+        );
+        files.push(std::fs::read(&part).unwrap());
+    }
+    assert_eq!(files[0], files[1], "--threads 1 and 2 differ");
+    let part = illum::parts::read_part(&dir.join("t1.npz")).unwrap();
+    let h = &part.header;
+    assert_eq!(h.samples, [3, 40]);
+    assert_eq!(
+        (h.settings.width, h.settings.height, h.settings.spp),
+        (8, 8, SPP)
+    );
+    assert_eq!(
+        (h.settings.mode.as_str(), h.settings.sampler.as_str()),
+        ("global", "independent")
+    );
+    assert_eq!(h.format, "illum part");
+    assert!(h.scene_hash.starts_with("sha256:") && h.scene_hash.len() == 7 + 64);
+    assert_eq!(part.sums.len(), 64);
+    // Written back, the same bytes.
+    assert_eq!(part.to_npz(), files[0]);
+
+    let whole_part = dir.join("whole.npz");
+    render_ok(&cornell(), &whole_part, &[]);
+    let (whole, merged) = (dir.join("whole.exr"), dir.join("merged.exr"));
+    render_ok(&cornell(), &whole, &[]);
+    let o = merge_cli(&[whole_part], &merged);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(&merged).unwrap(),
+        std::fs::read(&whole).unwrap()
+    );
+}
+
+/// Renders part `range` (a `--samples` value) of `scene` to DIR/NAME.npz.
+fn part(dir: &Path, scene: &Path, name: &str, range: &str, extra: &[&str]) -> PathBuf {
+    let out = dir.join(format!("{name}.npz"));
+    let mut flags = vec!["--samples", range];
+    flags.extend_from_slice(extra);
+    render_ok(scene, &out, &flags);
+    out
+}
+
+#[test]
+fn merge_refuses_overlaps_gaps_and_missing_ends() {
+    let dir = temp_dir("parts", "tiling");
+    let c = cornell();
+    let a = part(&dir, &c, "a", "0..600", &[]);
+    let b = part(&dir, &c, "b", "500..1024", &[]);
+    let d = part(&dir, &c, "d", "700..1024", &[]);
+    let e = part(&dir, &c, "e", "0..1000", &[]);
+    let f = part(&dir, &c, "f", "100..1024", &[]);
+    let name = |p: &PathBuf| p.display().to_string();
+    assert_merge_refused(
+        &dir,
+        &[b.clone(), a.clone()],
+        &[
+            "cannot merge: ",
+            &format!(
+                "{} (samples 0..600) and {} (samples 500..1024) overlap (samples 500..600 are in both)",
+                name(&a),
+                name(&b)
+            ),
+        ],
+    );
+    assert_merge_refused(
+        &dir,
+        &[a.clone(), d.clone()],
+        &[&format!(
+            "cannot merge: samples 600..700 are in no part (a gap between {} (samples 0..600) and {} (samples 700..1024))",
+            name(&a),
+            name(&d)
+        )],
+    );
+    assert_merge_refused(
+        &dir,
+        &[e.clone()],
+        &[&format!(
+            "cannot merge: samples 1000..1024 are in no part (the last, {} (samples 0..1000), ends at 1000; the render has 1024 spp)",
+            name(&e)
+        )],
+    );
+    assert_merge_refused(
+        &dir,
+        &[f.clone()],
+        &[&format!(
+            "cannot merge: samples 0..100 are in no part (the first, {} (samples 100..1024), starts at 100)",
+            name(&f)
+        )],
+    );
+    // The same part twice overlaps itself.
+    assert_merge_refused(
+        &dir,
+        &[a.clone(), a.clone()],
+        &["overlap (samples 0..600 are in both)"],
+    );
+}
+
+#[test]
+fn merge_refuses_parts_of_different_settings() {
+    let dir = temp_dir("parts", "settings");
+    let c = cornell();
+    let a = part(&dir, &c, "a", "0..512", &[]);
+    for (name, flags, difference) in [
+        ("seed", &["--seed", "7"][..], "seed 0 against 7"),
+        (
+            "mode",
+            &["--mode", "global"][..],
+            "mode \"local\" against \"global\"",
+        ),
+        (
+            "sampler",
+            &["--sampler", "sobol"][..],
+            "sampler \"independent\" against \"sobol\"",
+        ),
+        ("depth", &["--max-depth", "3"][..], "max_depth 8 against 3"),
+        (
+            "shadows",
+            &["--no-shadows"][..],
+            "shadows true against false",
+        ),
+        (
+            "keep",
+            &["--keep-coefficients"][..],
+            "keep_coefficients false against true",
+        ),
+    ] {
+        let b = part(&dir, &c, name, "512..1024", flags);
+        assert_merge_refused(
+            &dir,
+            &[a.clone(), b.clone()],
+            &[&format!(
+                "cannot merge {} and {}: parts of different settings ({difference})",
+                a.display(),
+                b.display()
+            )],
+        );
+    }
+    // The whole render's spp is a setting: 0..512 of 1024 is not 0..512 of 512.
+    let out = dir.join("spp.npz");
+    let o = illum(&[
+        "render",
+        s(&c),
+        "-o",
+        s(&out),
+        "--width",
+        SIZE,
+        "--height",
+        SIZE,
+        "--spp",
+        "512",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_merge_refused(
+        &dir,
+        &[a, out],
+        &["parts of different settings (spp 1024 against 512)"],
+    );
+}
+
+/// The scene's content, not its name: a byte changed in the scene file, in
+/// a mesh's OBJ or in its MTL makes another scene; a copy elsewhere is the same.
+#[test]
+fn merge_refuses_parts_of_different_scenes() {
+    let dir = temp_dir("parts", "scenes");
+    let toml = std::fs::read_to_string(cornell()).unwrap();
+    let (one, two) = (dir.join("one.toml"), dir.join("two.toml"));
+    std::fs::write(&one, &toml).unwrap();
+    std::fs::write(&two, format!("{toml}\n# changed\n")).unwrap();
+    let a = part(&dir, &one, "a", "0..512", &[]);
+    let b = part(&dir, &two, "b", "512..1024", &[]);
+    assert_merge_refused(
+        &dir,
+        &[a.clone(), b.clone()],
+        &[&format!(
+            "cannot merge {} and {}: parts of different scenes (the content of {} and {} differs: sha256:",
+            a.display(),
+            b.display(),
+            one.display(),
+            two.display()
+        )],
+    );
+    // A copy of the same bytes under another name is the same scene.
+    let copy = dir.join("copy.toml");
+    std::fs::write(&copy, &toml).unwrap();
+    let c = part(&dir, &copy, "c", "512..1024", &[]);
+    let o = merge_cli(&[a, c], &dir.join("ok.exr"));
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // A mesh and its material library.
+    let mesh_scene = dir.join("mesh.toml");
+    std::fs::write(
+        &mesh_scene,
+        "[render]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 3]\ntarget = [0, 0, 0]\n\
+         [[objects]]\nshape = \"mesh\"\nfile = \"tri.obj\"\n\
+         [[lights]]\ntype = \"point\"\nposition = [0, 0, 2]\nintensity = [5, 5, 5]\n",
+    )
+    .unwrap();
+    let obj = "mtllib tri.mtl\nv -1 -1 0\nv 1 -1 0\nv 0 1 0\nusemtl red\nf 1 2 3\n";
+    let mtl = "newmtl red\nKd 0.8 0.1 0.1\n";
+    let write_mesh = |obj: &str, mtl: &str| {
+        std::fs::write(dir.join("tri.obj"), obj).unwrap();
+        std::fs::write(dir.join("tri.mtl"), mtl).unwrap();
+    };
+    write_mesh(obj, mtl);
+    let first = part(&dir, &mesh_scene, "m1", "0..512", &[]);
+    let header = illum::parts::read_header(&first).unwrap();
+    assert_eq!(header.scene_files.len(), 3, "{:?}", header.scene_files);
+    for (name, obj, mtl) in [
+        ("obj", format!("{obj}# changed\n"), mtl.to_string()),
+        ("mtl", obj.to_string(), format!("{mtl}Ks 0.1 0.1 0.1\n")),
+    ] {
+        write_mesh(&obj, &mtl);
+        let second = part(&dir, &mesh_scene, name, "512..1024", &[]);
+        assert_merge_refused(
+            &dir,
+            &[first.clone(), second],
+            &["parts of different scenes"],
+        );
+    }
+}
+
+#[test]
+fn merge_refuses_what_is_not_a_part_file() {
+    let dir = temp_dir("parts", "not-parts");
+    let good = part(&dir, &cornell(), "good", "0..1024", &[]);
+    let text = dir.join("text.npz");
+    std::fs::write(&text, "not a zip").unwrap();
+    assert_merge_refused(
+        &dir,
+        &[good.clone(), text.clone()],
+        &[&format!(
+            "{}: not an illum part file (not an .npz file (a zip archive): ",
+            text.display()
+        )],
+    );
+    let exr = dir.join("image.exr");
+    render_ok(&cornell(), &exr, &[]);
+    assert_merge_refused(
+        &dir,
+        &[exr.clone()],
+        &[&format!(
+            "{}: not an illum part file (not an .npz file",
+            exr.display()
+        )],
+    );
+    let missing = dir.join("missing.npz");
+    assert_merge_refused(
+        &dir,
+        &[missing.clone()],
+        &[&format!("cannot read {}: ", missing.display())],
+    );
+    // An .npz without the arrays of a part (numpy's own would do the same).
+    let other = dir.join("other.npz");
+    std::fs::write(
+        &other,
+        illum::npz::to_npz(&[("x", &illum::npz::Array::bytes(vec![1, 2]))]),
+    )
+    .unwrap();
+    assert_merge_refused(
+        &dir,
+        &[other.clone()],
+        &[&format!(
+            "{}: not an illum part file (no array \"header\" in the archive)",
+            other.display()
+        )],
+    );
+    // A header that is not a part's JSON.
+    let json = dir.join("json.npz");
+    std::fs::write(
+        &json,
+        illum::npz::to_npz(&[(
+            "header",
+            &illum::npz::Array::bytes(b"{\"format\": 1}".to_vec()),
+        )]),
+    )
+    .unwrap();
+    assert_merge_refused(
+        &dir,
+        &[json.clone()],
+        &[&format!(
+            "{}: not an illum part file (its header: ",
+            json.display()
+        )],
+    );
+    // Sums of the wrong shape for the header's image: a header that says 4 wide.
+    let file = std::fs::File::open(&good).unwrap();
+    let [header, sum, sum_sq] = illum::npz::read_arrays(file, ["header", "sum", "sum_sq"]).unwrap();
+    let text = String::from_utf8(header.data).unwrap();
+    assert!(text.contains("\"width\": 8"), "{text}");
+    let narrow =
+        illum::npz::Array::bytes(text.replace("\"width\": 8", "\"width\": 4").into_bytes());
+    let bad_shape = dir.join("shape.npz");
+    std::fs::write(
+        &bad_shape,
+        illum::npz::to_npz(&[("header", &narrow), ("sum", &sum), ("sum_sq", &sum_sq)]),
+    )
+    .unwrap();
+    assert_merge_refused(
+        &dir,
+        &[bad_shape.clone()],
+        &[&format!(
+            "{}: array sum is <u8 of shape [8, 8, 3, 2]; the header's 4 × 8 image needs uint64 (<u8) of shape [8, 4, 3, 2]",
+            bad_shape.display()
+        )],
+    );
+}
+
+/// Bad --samples and --part values: each refused, naming the flag and the rule.
+#[test]
+fn bad_sample_ranges_are_refused() {
+    let dir = temp_dir("parts", "flags");
+    let out = dir.join("p.npz");
+    for (flags, expected) in [
+        (
+            &["--samples", "5..5"][..],
+            "--samples 5..5: the range is empty (A must be below B)",
+        ),
+        (
+            &["--samples", "9..3"][..],
+            "--samples 9..3: the range is empty (A must be below B)",
+        ),
+        (
+            &["--samples", "0..1025"][..],
+            "--samples 0..1025: B = 1025 is beyond the render's spp 1024 (the samples are 0..1024)",
+        ),
+        (
+            &["--samples", "0-9"][..],
+            "--samples expects A..B (sample indices A to B−1, e.g. 0..256), got \"0-9\"",
+        ),
+        (
+            &["--samples", "..9"][..],
+            "--samples expects A..B (sample indices A to B−1, e.g. 0..256), got \"..9\"",
+        ),
+        (
+            &["--part", "0/4"][..],
+            "--part 0/4: K must be 1 to 4 (parts count from 1)",
+        ),
+        (
+            &["--part", "5/4"][..],
+            "--part 5/4: K must be 1 to 4 (parts count from 1)",
+        ),
+        (&["--part", "1/0"][..], "--part 1/0: N must be at least 1"),
+        (
+            &["--part", "1/2048"][..],
+            "--part 1/2048: 1024 spp split into at most 1024 parts",
+        ),
+        (
+            &["--part", "half"][..],
+            "--part expects K/N (the K-th of N parts, from 1, e.g. 1/4), got \"half\"",
+        ),
+        (
+            &["--part", "1/4/2"][..],
+            "--part expects K/N (the K-th of N parts, from 1, e.g. 1/4), got \"1/4/2\"",
+        ),
+    ] {
+        let o = render_cli(&cornell(), &out, flags);
+        assert_eq!(o.status.code(), Some(1), "{flags:?}: {}", stderr(&o));
+        assert_eq!(stderr(&o), format!("error: {expected}\n"), "{flags:?}");
+        assert!(!out.exists());
+    }
+    // A part goes to a .npz only.
+    let exr = dir.join("p.exr");
+    let o = render_cli(&cornell(), &exr, &["--part", "1/2"]);
+    assert_eq!(
+        stderr(&o),
+        format!(
+            "error: {}: --samples and --part write a part file, whose name ends in .npz\n",
+            exr.display()
+        )
+    );
+    assert!(!exr.exists());
+    // Not both.
+    let o = render_cli(&cornell(), &out, &["--part", "1/2", "--samples", "0..9"]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "clap refuses both: {}",
+        stderr(&o)
+    );
+    assert!(stderr(&o).contains("cannot be used with"), "{}", stderr(&o));
+}
