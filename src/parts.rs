@@ -14,16 +14,17 @@
 //!   path given, for messages only), `scene_hash` ("sha256:" and 64 hex
 //!   digits, see [`scene_content_hash`]), `scene_files` (the files hashed),
 //!   `settings` ([`PartSettings`]: every setting that shapes the image),
-//!   `samples` ([A, B]: indices A..B−1), `scale_bits` (64: the sums' unit is
-//!   2^−64), `dropped_samples`, `first_dropped` ([x, y] or null), `rays`;
+//!   `samples` ([A, B]: indices A..B−1), `sum_scale_bits` (64: `sum`'s unit
+//!   is 2^−64), `sum_sq_scale_bits` (46: `sum_sq`'s unit is 2^−46),
+//!   `dropped_samples`, `first_dropped` ([x, y] or null), `rays`;
 //! - `sum`: uint64, shape (height, width, 3, 2): per pixel and channel the
 //!   i128 Σ trunc(x · 2^64) as two's complement words, low word first;
 //! - `sum_sq`: uint64, shape (height, width, 3, 3): the unsigned 192-bit
-//!   Σ trunc(x² · 2^64), lowest word first.
+//!   Σ trunc(x² · 2^46), lowest word first.
 //!
 //! # The merge's rules
 //! Every part must have the same `format`, `version`, `illum_version`,
-//! `scale_bits`, `scene_hash` and settings as the first one named; their
+//! units, `scene_hash` and settings as the first one named; their
 //! sample ranges, in any order, must tile 0..spp: no overlap, no gap, the
 //! start 0 and the end spp each in a part. Each refusal names the files.
 //! Parts rendered by different builds of illum with the same version may
@@ -33,7 +34,7 @@
 use crate::image::{Image, ImageError, write_bytes_atomically};
 use crate::npz::{self, Array};
 use crate::render::{Mode, RenderStats, render_sums};
-use crate::sample_sum::{SCALE_BITS, SampleSum};
+use crate::sample_sum::{SUM_SCALE_BITS, SUM_SQ_SCALE_BITS, SampleSum};
 use crate::scene::{Model, Scene, Shading, Shape};
 use crate::world::World;
 use serde::{Deserialize, Serialize};
@@ -116,7 +117,10 @@ pub struct PartHeader {
     pub settings: PartSettings,
     /// [A, B]: sample indices A..B−1.
     pub samples: [u32; 2],
-    pub scale_bits: u32,
+    /// 64: `sum` is in units of 2^−64.
+    pub sum_scale_bits: u32,
+    /// 46: `sum_sq` is in units of 2^−46.
+    pub sum_sq_scale_bits: u32,
     pub dropped_samples: u64,
     pub first_dropped: Option<[u32; 2]>,
     pub rays: u64,
@@ -263,7 +267,8 @@ pub fn render_part(
         scene_files: files.iter().map(|f| f.display().to_string()).collect(),
         settings: PartSettings::of(scene, mode),
         samples: [samples.start, samples.end],
-        scale_bits: SCALE_BITS,
+        sum_scale_bits: SUM_SCALE_BITS,
+        sum_sq_scale_bits: SUM_SQ_SCALE_BITS,
         dropped_samples: stats.non_finite_samples,
         first_dropped: stats.first_non_finite.map(|(x, y)| [x, y]),
         rays: stats.rays,
@@ -309,13 +314,18 @@ pub fn read_header(path: &Path) -> Result<PartHeader, String> {
             path.display()
         )
     })?;
-    if header.format != FORMAT || header.version != VERSION || header.scale_bits != SCALE_BITS {
+    if header.format != FORMAT
+        || header.version != VERSION
+        || header.sum_scale_bits != SUM_SCALE_BITS
+        || header.sum_sq_scale_bits != SUM_SQ_SCALE_BITS
+    {
         return Err(format!(
-            "{}: a part file of format {:?} version {} with sums in units of 2^-{}; this illum reads {FORMAT:?} version {VERSION}, units of 2^-{SCALE_BITS}",
+            "{}: a part file of format {:?} version {} with sums in units of 2^-{} and 2^-{}; this illum reads {FORMAT:?} version {VERSION}, units of 2^-{SUM_SCALE_BITS} and 2^-{SUM_SQ_SCALE_BITS}",
             path.display(),
             header.format,
             header.version,
-            header.scale_bits
+            header.sum_scale_bits,
+            header.sum_sq_scale_bits
         ));
     }
     let s = &header.settings;

@@ -16,7 +16,7 @@
 use crate::bvh::PACKET_SIZE;
 use crate::image::Image;
 use crate::intersect::Ray;
-use crate::sample_sum::{SampleSum, in_range};
+use crate::sample_sum::{RUN_LENGTH, SampleRun, SampleSum};
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
 use crate::world::World;
@@ -220,6 +220,7 @@ where
             let n = (width - x0).min(PACKET_SIZE as u32) as usize;
             let pixel0 = y as u64 * width as u64 + x0 as u64;
             let mut sums = [SampleSum::default(); PACKET_SIZE];
+            let mut runs = [SampleRun::default(); PACKET_SIZE];
             for s in samples.clone() {
                 packet.start_sample(world, pixel0, x0, y, n, s);
                 radiance(
@@ -230,17 +231,21 @@ where
                     &mut radiances[..n],
                 );
                 for i in 0..n {
-                    let l = radiances[i];
-                    if in_range(l) {
-                        sums[i].add_sample(l);
-                    } else {
+                    if !runs[i].add_sample(radiances[i]) {
                         bad_count.fetch_add(1, Ordering::Relaxed);
                         first_bad.fetch_min(pixel0 + i as u64, Ordering::Relaxed);
                     }
                 }
+                // A run holds at most RUN_LENGTH samples.
+                if (s - samples.start) % RUN_LENGTH == RUN_LENGTH - 1 {
+                    for i in 0..n {
+                        runs[i].fold_into(&mut sums[i]);
+                    }
+                }
             }
-            for (i, sum) in sums[..n].iter().enumerate() {
-                write(&mut row, x0 as usize + i, sum);
+            for i in 0..n {
+                runs[i].fold_into(&mut sums[i]);
+                write(&mut row, x0 as usize + i, &sums[i]);
             }
         }
         total_rays.fetch_add(rays, Ordering::Relaxed);

@@ -8,7 +8,7 @@
 //! - x in units of 2^−64, rounded toward zero: `trunc(x · 2^64)`, summed in an
 //!   i128 ([`SampleSum::sum`]);
 //! - x² (exact in f64: 24-bit mantissas make a 48-bit product) in units of
-//!   2^−64, rounded toward zero: `trunc(x² · 2^64)`, summed in 192 bits, an
+//!   2^−46, rounded toward zero: `trunc(x² · 2^46)`, summed in 192 bits, an
 //!   unsigned low u128 and high u64 ([`SampleSum::sum_sq_low`], `sum_sq_high`).
 //!
 //! Integer addition is associative, so the sums are the same for any order and
@@ -18,33 +18,46 @@
 //! summed; one with a NaN, an infinite or a larger channel is dropped (counted
 //! as zero, as NaN and ∞ samples always were) and reported by the render's
 //! warning. A pixel has fewer than 2^32 samples (spp is a u32), so |Σ| < 2^31 ·
-//! 2^64 · 2^32 = 2^127 fits the i128, and Σx² < 2^62 · 2^64 · 2^32 = 2^158 the
+//! 2^64 · 2^32 = 2^127 fits the i128, and Σx² < 2^62 · 2^46 · 2^32 = 2^140 the
 //! 192 bits: no sum can overflow.
 //!
-//! **Resolution**: 2^−64 ≈ 5.4·10^−20 for both. A channel with |x| ≥ 2^−40 is
-//! converted exactly (its f32 ulp is at least 2^−63), and so is the square of
-//! one with |x| ≥ 2^−9; below that a sample loses less than 2^−64 to the
-//! rounding. So for any radiance a render meets the sums are the exact sums of
-//! the f32 samples, a little more accurate than the f32 running sums that
-//! came before them.
+//! **Resolution**: 2^−64 ≈ 5.4·10^−20 for x, 2^−46 ≈ 1.4·10^−14 for x². A
+//! channel with |x| ≥ 2^−40 is converted exactly (its f32 ulp is at least
+//! 2^−63), and so is the square of one with |x| ≥ 1; below that a sample
+//! loses less than one unit to the rounding. So the sums of the pixel values
+//! are the exact sums of the f32 samples for any radiance a render meets,
+//! more accurate than the f32 running sums that came before them.
+//!
+//! **Cost**: each conversion is two f64-to-i64 conversions (a whole part and
+//! a fraction, both exact); a render adds them to i64 words of a
+//! [`SampleRun`] (one instruction each), which it folds into the wide sums
+//! every [`RUN_LENGTH`] samples, before any word can overflow.
 //!
 //! # From the sums to the pixel
 //! With n the spp of the whole render (dropped samples count in n, as zeros):
 //! mean = (Σ · 2^−64) / n, and the unbiased sample variance
-//! (Σx² − Σ · mean) / (n − 1), clamped at 0 (0 for n = 1), both computed in f64
+//! (Σx² − Σ · mean) / (n − 1), clamped at 0 (0 for n = 1; and at f32::MAX,
+//! which only sums no render makes reach), both computed in f64
 //! from the sums converted to f64, then rounded to f32. The sums are finite, so
 //! neither is NaN or infinite.
 
 use crate::scene::Rgb;
 
-/// The fixed point's unit is 2^−SCALE_BITS.
-pub const SCALE_BITS: u32 = 64;
+/// The unit of [`SampleSum::sum`] is 2^−SUM_SCALE_BITS.
+pub const SUM_SCALE_BITS: u32 = 64;
+/// The unit of the squares' sum is 2^−SUM_SQ_SCALE_BITS.
+pub const SUM_SQ_SCALE_BITS: u32 = 46;
 
 /// A channel must be below this in magnitude (2^31) to be summed.
 pub const CHANNEL_LIMIT: f32 = 2_147_483_648.0;
 
-/// 2^64 as an f64.
-const SCALE: f64 = 18_446_744_073_709_551_616.0;
+/// The most samples a [`SampleRun`] holds before it must be folded.
+pub const RUN_LENGTH: u32 = 256;
+
+const TWO_24: f64 = 16_777_216.0;
+const TWO_40: f64 = 1_099_511_627_776.0;
+const TWO_54: f64 = 18_014_398_509_481_984.0;
+const TWO_MINUS_8: f64 = 1.0 / 256.0;
 
 /// The exact sums of a pixel's samples, per channel (R, G, B): see the module
 /// documentation for the units.
@@ -52,7 +65,7 @@ const SCALE: f64 = 18_446_744_073_709_551_616.0;
 pub struct SampleSum {
     /// Σ trunc(x · 2^64).
     pub sum: [i128; 3],
-    /// The low 128 bits of Σ trunc(x² · 2^64).
+    /// The low 128 bits of Σ trunc(x² · 2^46).
     pub sum_sq_low: [u128; 3],
     /// The bits above those 128.
     pub sum_sq_high: [u64; 3],
@@ -65,38 +78,70 @@ pub fn in_range(l: Rgb) -> bool {
     l.abs().cmplt(Rgb::splat(CHANNEL_LIMIT)).all()
 }
 
-/// trunc(x · 2^64) for |x| < 2^31.
-#[inline(always)]
-fn fixed(x: f32) -> i128 {
-    let m = f64::from(x.abs());
-    let whole = m as i64;
-    // The fraction of an f32 has at most 24 significant bits: exact in f64,
-    // and so is its product with 2^64 (< 2^64).
-    let fraction = ((m - whole as f64) * SCALE) as u64;
-    let v = ((whole as i128) << 64) | fraction as i128;
-    if x.is_sign_negative() { -v } else { v }
+/// The sums of at most [`RUN_LENGTH`] samples, in i64 words per channel:
+/// trunc(x · 2^64) = whole · 2^40 + fraction with whole = trunc(x · 2^24)
+/// (|whole| < 2^55) and |fraction| < 2^40; trunc(x² · 2^46) = whole_sq · 2^54
+/// + fraction_sq with whole_sq = trunc(x² · 2^−8) < 2^54 and fraction_sq <
+/// 2^54. 256 of each stay below 2^63.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SampleRun {
+    whole: [i64; 3],
+    fraction: [i64; 3],
+    whole_sq: [i64; 3],
+    fraction_sq: [i64; 3],
 }
 
-/// trunc(x² · 2^64) for |x| < 2^31, below 2^126.
-#[inline(always)]
-fn fixed_square(x: f32) -> u128 {
-    let q = f64::from(x) * f64::from(x);
-    let whole = q as u64;
-    // q has at most 48 significant bits, so its fraction is exact too.
-    let fraction = ((q - whole as f64) * SCALE) as u64;
-    ((whole as u128) << 64) | fraction as u128
+impl SampleRun {
+    /// Adds the sample if [`in_range`] accepts it, and says whether it did.
+    /// At most [`RUN_LENGTH`] samples between two [`SampleRun::fold_into`].
+    #[inline(always)]
+    pub fn add_sample(&mut self, l: Rgb) -> bool {
+        if !in_range(l) {
+            return false;
+        }
+        for c in 0..3 {
+            let x = f64::from(l[c]);
+            // Exact: x has at most 24 significant bits, x² at most 48, so
+            // the products with powers of two and the fractions are exact.
+            let y = x * TWO_24;
+            let p = x * x * TWO_MINUS_8;
+            // SAFETY: |x| < 2^31 (`in_range`), so |y| < 2^55, |(y − whole) ·
+            // 2^40| < 2^40, 0 ≤ p < 2^54 and (p − whole_sq) · 2^54 < 2^54:
+            // all finite and within i64, as `to_int_unchecked` needs.
+            unsafe {
+                let whole = y.to_int_unchecked::<i64>();
+                let whole_sq = p.to_int_unchecked::<i64>();
+                self.whole[c] += whole;
+                self.fraction[c] += ((y - whole as f64) * TWO_40).to_int_unchecked::<i64>();
+                self.whole_sq[c] += whole_sq;
+                self.fraction_sq[c] += ((p - whole_sq as f64) * TWO_54).to_int_unchecked::<i64>();
+            }
+        }
+        true
+    }
+
+    /// Adds the run to `sum` and empties it.
+    #[inline]
+    pub fn fold_into(&mut self, sum: &mut SampleSum) {
+        for c in 0..3 {
+            sum.sum[c] += ((self.whole[c] as i128) << 40) + self.fraction[c] as i128;
+            let sq = ((self.whole_sq[c] as u128) << 54) + self.fraction_sq[c] as u128;
+            let (low, carry) = sum.sum_sq_low[c].overflowing_add(sq);
+            sum.sum_sq_low[c] = low;
+            sum.sum_sq_high[c] += u64::from(carry);
+        }
+        *self = SampleRun::default();
+    }
 }
 
 impl SampleSum {
-    /// Adds a sample that [`in_range`] accepts.
-    #[inline(always)]
-    pub fn add_sample(&mut self, l: Rgb) {
-        for c in 0..3 {
-            self.sum[c] += fixed(l[c]);
-            let (low, carry) = self.sum_sq_low[c].overflowing_add(fixed_square(l[c]));
-            self.sum_sq_low[c] = low;
-            self.sum_sq_high[c] += u64::from(carry);
-        }
+    /// Adds one sample if [`in_range`] accepts it, and says whether it did
+    /// (a render adds its samples through a [`SampleRun`]).
+    pub fn add_sample(&mut self, l: Rgb) -> bool {
+        let mut run = SampleRun::default();
+        let added = run.add_sample(l);
+        run.fold_into(self);
+        added
     }
 
     /// `self + other`, or `None` where a sum would overflow (which sums of at
@@ -116,12 +161,13 @@ impl SampleSum {
 
     /// Σx per channel, in f64.
     fn sum_f64(&self, c: usize) -> f64 {
-        self.sum[c] as f64 / SCALE
+        self.sum[c] as f64 * (-(SUM_SCALE_BITS as f64)).exp2()
     }
 
-    /// Σx² per channel, in f64.
+    /// Σx² per channel, in f64: (high · 2^128 + low) · 2^−46.
     fn sum_sq_f64(&self, c: usize) -> f64 {
-        self.sum_sq_high[c] as f64 * SCALE + self.sum_sq_low[c] as f64 / SCALE
+        let unit = (-(SUM_SQ_SCALE_BITS as f64)).exp2();
+        self.sum_sq_high[c] as f64 * (128.0f64.exp2() * unit) + self.sum_sq_low[c] as f64 * unit
     }
 
     /// The pixel's mean over `n` samples (n ≥ 1).
@@ -130,7 +176,8 @@ impl SampleSum {
         Rgb::from_array(std::array::from_fn(|c| (self.sum_f64(c) / n) as f32))
     }
 
-    /// The unbiased sample variance over `n` samples, clamped at 0; 0 for n ≤ 1.
+    /// The unbiased sample variance over `n` samples, clamped to 0..f32::MAX;
+    /// 0 for n ≤ 1.
     pub fn variance(&self, n: u32) -> Rgb {
         if n <= 1 {
             return Rgb::ZERO;
@@ -139,7 +186,9 @@ impl SampleSum {
         Rgb::from_array(std::array::from_fn(|c| {
             let sum = self.sum_f64(c);
             let mean = sum / n;
-            ((self.sum_sq_f64(c) - sum * mean) / (n - 1.0)).max(0.0) as f32
+            // The clamp above only matters for sums no render makes (a
+            // part file's own), which could otherwise reach f32's ∞.
+            ((self.sum_sq_f64(c) - sum * mean) / (n - 1.0)).clamp(0.0, f64::from(f32::MAX)) as f32
         }))
     }
 }
@@ -149,7 +198,7 @@ mod tests {
     use super::*;
 
     /// The conversion against the definition, in exact integer arithmetic
-    /// from the f32's bits: trunc(x · 2^64) and trunc(x² · 2^64).
+    /// from the f32's bits: trunc(x · 2^64) and trunc(x² · 2^46).
     fn reference(x: f32) -> (i128, u128) {
         let bits = x.abs().to_bits();
         let (exp, man) = ((bits >> 23) as i32, u128::from(bits & 0x7f_ffff));
@@ -161,10 +210,10 @@ mod tests {
         };
         let shift = |v: u128, by: i32| if by >= 0 { v << by } else { v >> -by };
         let v = shift(m, k + 64) as i128;
-        let sq = if 2 * k + 64 < -127 {
+        let sq = if 2 * k + 46 < -127 {
             0
         } else {
-            shift(m * m, 2 * k + 64)
+            shift(m * m, 2 * k + 46)
         };
         (if x.is_sign_negative() { -v } else { v }, sq)
     }
@@ -201,8 +250,10 @@ mod tests {
         }
         for x in values {
             let (v, sq) = reference(x);
-            assert_eq!(fixed(x), v, "{x:e}");
-            assert_eq!(fixed_square(x), sq, "{x:e}");
+            let mut s = SampleSum::default();
+            assert!(s.add_sample(Rgb::new(x, 0.0, 0.0)));
+            assert_eq!(s.sum[0], v, "{x:e}");
+            assert_eq!((s.sum_sq_low[0], s.sum_sq_high[0]), (sq, 0), "{x:e}");
         }
     }
 
@@ -227,41 +278,51 @@ mod tests {
     fn sums_are_exact_in_any_grouping() {
         let samples = [1.0f32, 2.0, 4.0, 0.1, 1e-12, 3e8];
         let mut all = SampleSum::default();
-        samples.iter().for_each(|&x| all.add_sample(Rgb::splat(x)));
+        samples
+            .iter()
+            .for_each(|&x| assert!(all.add_sample(Rgb::splat(x))));
         for split in 0..=samples.len() {
             let (mut a, mut b) = (SampleSum::default(), SampleSum::default());
             samples[..split]
                 .iter()
-                .for_each(|&x| a.add_sample(Rgb::splat(x)));
+                .for_each(|&x| assert!(a.add_sample(Rgb::splat(x))));
             samples[split..]
                 .iter()
                 .rev()
-                .for_each(|&x| b.add_sample(Rgb::splat(x)));
+                .for_each(|&x| assert!(b.add_sample(Rgb::splat(x))));
             assert_eq!(b.checked_add(&a), Some(all), "split at {split}");
         }
         let mut three = SampleSum::default();
         [1.0f32, 2.0, 4.0]
             .iter()
-            .for_each(|&x| three.add_sample(Rgb::new(x, -x, 0.0)));
+            .for_each(|&x| assert!(three.add_sample(Rgb::new(x, -x, 0.0))));
         assert_eq!(three.mean(3), Rgb::new(7.0 / 3.0, -7.0 / 3.0, 0.0));
         let v = three.variance(3);
         assert_eq!(v, Rgb::new(7.0 / 3.0, 7.0 / 3.0, 0.0), "{v}");
         assert_eq!(three.variance(1), Rgb::ZERO);
     }
 
-    /// The square sums carry into their high word, and the largest sums a
-    /// render can make stay finite.
+    /// The square sums carry into their high word (2^22 samples of the
+    /// largest channel: big² · 2^46 · 2^22 > 2^128), runs fold exactly, and
+    /// the largest sums a render can make stay finite.
     #[test]
     fn the_square_sums_carry_and_stay_finite() {
         let big = 2_147_483_520.0f32;
         let mut s = SampleSum::default();
-        for _ in 0..8 {
-            s.add_sample(Rgb::splat(big));
+        let mut run = SampleRun::default();
+        for k in 0..(1u32 << 22) {
+            assert!(run.add_sample(Rgb::splat(big)));
+            if k % RUN_LENGTH == RUN_LENGTH - 1 {
+                run.fold_into(&mut s);
+            }
         }
-        // 8 · big² · 2^64 = big² · 2^67: above 2^128.
-        let exact = (big as u128).pow(2) << 3;
-        assert_eq!(s.sum_sq_high[0], (exact >> 64) as u64);
-        assert_eq!(s.sum_sq_low[0], exact << 64);
+        run.fold_into(&mut s);
+        // big² · 2^68 as 192 bits: big² < 2^62 shifted by 68.
+        let square = (big as u128).pow(2);
+        assert_eq!(s.sum_sq_high[0], (square >> 60) as u64);
+        assert_eq!(s.sum_sq_low[0], square << 68);
+        assert_eq!(s.sum[0], (big as i128) << 86);
+        assert_eq!(s.mean(1 << 22).x, big);
         let huge = SampleSum {
             sum: [i128::MAX; 3],
             sum_sq_low: [u128::MAX; 3],
