@@ -580,7 +580,7 @@ fn print_compare_table(r: &CompareReport) {
 fn run_render(args: &RenderArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
-    let part = part_samples(args, scene.render.spp)?;
+    let part = part_samples(args, &scene.render)?;
     let mode = args.mode.mode();
     let pool = thread_pool(args.overrides.threads)?;
     // The output's folder is made if absent (README: `-o out/cornell.png` on a fresh clone).
@@ -620,21 +620,32 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
 
 /// The samples of a part render: `--samples` or `--part`, or all of them for
 /// an `-o` ending in .npz; `None` for an image. A part goes to a .npz only.
-fn part_samples(args: &RenderArgs, spp: u32) -> Result<Option<std::ops::Range<u32>>, String> {
+fn part_samples(
+    args: &RenderArgs,
+    render: &illum::scene::RenderSettings,
+) -> Result<Option<std::ops::Range<u32>>, String> {
+    let spp = render.spp;
     let npz = args
         .output
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("npz"));
     let samples =
         illum::parts::requested_samples(args.samples.as_deref(), args.part.as_deref(), spp)?;
-    match (samples, npz) {
-        (Some(_), false) => Err(format!(
-            "{}: --samples and --part write a part file, whose name ends in .npz",
-            args.output.display()
-        )),
-        (None, true) => Ok(Some(0..spp)),
-        (samples, _) => Ok(samples),
+    let samples = match (samples, npz) {
+        (Some(_), false) => {
+            return Err(format!(
+                "{}: --samples and --part write a part file, whose name ends in .npz",
+                args.output.display()
+            ));
+        }
+        (None, true) => Some(0..spp),
+        (samples, _) => samples,
+    };
+    if samples.is_some() {
+        let memory = illum::render::machine_memory();
+        illum::parts::check_part_memory(render.width, render.height, memory)?;
     }
+    Ok(samples)
 }
 
 /// `illum render` of a part: the sums of samples `samples` to the part file `output`.

@@ -248,6 +248,26 @@ pub fn scene_content_hash(scene: &Scene) -> Result<(String, Vec<PathBuf>), Strin
     Ok((format!("sha256:{hex}"), files))
 }
 
+/// Bytes per pixel a part render or a merge may hold at its peak: the sums
+/// (128), their words (120) and the file's bytes, in memory twice while the
+/// archive is made or read (2 × 120), and slack.
+pub const PART_PEAK_BYTES_PER_PIXEL: u64 = 512;
+
+/// Refuses a part render or merge of `width` × `height` pixels that would
+/// need more memory than `available` bytes (the machine's:
+/// `render::machine_memory`).
+pub fn check_part_memory(width: u32, height: u32, available: Option<u64>) -> Result<(), String> {
+    let need = u64::from(width) * u64::from(height) * PART_PEAK_BYTES_PER_PIXEL;
+    match available {
+        Some(have) if need > have => Err(format!(
+            "parts too large for this machine: {width} × {height} pixels of sums need about {:.1} GiB, it has {:.1} GiB",
+            need as f64 / (1u64 << 30) as f64,
+            have as f64 / (1u64 << 30) as f64
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// Renders samples `samples` of `world` (built from `scene`) in `mode`.
 pub fn render_part(
     scene: &Scene,
@@ -281,21 +301,25 @@ impl Part {
     pub fn to_npz(&self) -> Vec<u8> {
         let s = &self.header.settings;
         let (h, w) = (s.height as usize, s.width as usize);
-        let mut sum = Vec::with_capacity(self.sums.len() * 6);
-        let mut sum_sq = Vec::with_capacity(self.sums.len() * 9);
+        let mut sum = Vec::with_capacity(self.sums.len() * 6 * 8);
+        let mut sum_sq = Vec::with_capacity(self.sums.len() * 9 * 8);
         for p in &self.sums {
             for c in 0..3 {
-                let v = p.sum[c] as u128;
-                sum.extend([v as u64, (v >> 64) as u64]);
-                let low = p.sum_sq_low[c];
-                sum_sq.extend([low as u64, (low >> 64) as u64, p.sum_sq_high[c]]);
+                sum.extend_from_slice(&p.sum[c].to_le_bytes());
+                sum_sq.extend_from_slice(&p.sum_sq_low[c].to_le_bytes());
+                sum_sq.extend_from_slice(&p.sum_sq_high[c].to_le_bytes());
             }
         }
         let header = serde_json::to_vec_pretty(&self.header).expect("a header is JSON");
+        let words = |shape: Vec<usize>, data: Vec<u8>| Array {
+            descr: "<u8".into(),
+            shape,
+            data,
+        };
         npz::to_npz(&[
             ("header", &Array::bytes(header)),
-            ("sum", &Array::u64s(vec![h, w, 3, 2], &sum)),
-            ("sum_sq", &Array::u64s(vec![h, w, 3, 3], &sum_sq)),
+            ("sum", &words(vec![h, w, 3, 2], sum)),
+            ("sum_sq", &words(vec![h, w, 3, 3], sum_sq)),
         ])
     }
 
@@ -409,6 +433,11 @@ pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
         check_same_render(first_path, first, path, h)?;
     }
     check_tiling(paths, &headers)?;
+    check_part_memory(
+        first.settings.width,
+        first.settings.height,
+        crate::render::machine_memory(),
+    )?;
 
     let s = &first.settings;
     let mut sums = vec![SampleSum::default(); s.width as usize * s.height as usize];
@@ -577,5 +606,16 @@ mod tests {
         assert!(ranges.windows(2).all(|w| w[0].end == w[1].start));
         assert_eq!(parse_part("1/1", 5).unwrap(), 0..5);
         assert_eq!(parse_samples(" 3 .. 9", 16).unwrap(), 3..9);
+    }
+
+    /// 1920 × 1080 × 512 bytes = 0.99 GiB: refused on a machine of 0.5 GiB.
+    #[test]
+    fn parts_too_large_for_the_machine_are_refused() {
+        assert_eq!(
+            check_part_memory(1920, 1080, Some(1 << 29)).unwrap_err(),
+            "parts too large for this machine: 1920 × 1080 pixels of sums need about 1.0 GiB, it has 0.5 GiB"
+        );
+        assert_eq!(check_part_memory(1920, 1080, Some(2 << 30)), Ok(()));
+        assert_eq!(check_part_memory(1920, 1080, None), Ok(()));
     }
 }

@@ -80,9 +80,9 @@ pub fn in_range(l: Rgb) -> bool {
 
 /// The sums of at most [`RUN_LENGTH`] samples, in i64 words per channel:
 /// trunc(x · 2^64) = whole · 2^40 + fraction with whole = trunc(x · 2^24)
-/// (|whole| < 2^55) and |fraction| < 2^40; trunc(x² · 2^46) = whole_sq · 2^54
-/// + fraction_sq with whole_sq = trunc(x² · 2^−8) < 2^54 and fraction_sq <
-/// 2^54. 256 of each stay below 2^63.
+/// (|whole| < 2^55) and |fraction| < 2^40; trunc(x² · 2^46) =
+/// whole_sq · 2^54 + fraction_sq with whole_sq = trunc(x² · 2^−8) < 2^54 and
+/// fraction_sq < 2^54. 256 of each stay below 2^63.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct SampleRun {
     whole: [i64; 3],

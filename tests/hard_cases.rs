@@ -1296,16 +1296,36 @@ fn energy_creating_materials_are_scaled_in_the_physical_reading() {
 
 /// Kept energy-creating coefficients (--keep-coefficients) with no depth
 /// limit: the throughput grows without bound, and the image stays finite
-/// (a path ends when its throughput overflows f32).
+/// (a path ends when its throughput overflows f32). Every sample the path
+/// tracer returns is finite; the image loop drops those of magnitude 2^31 or
+/// more (beyond its exact sums' range, `sample_sum`), and only those.
 #[test]
 fn kept_energy_creating_materials_stay_finite() {
+    use std::sync::atomic::{AtomicU64, Ordering};
     for (kd, ks) in [(0.9, 0.3), (1e20, 1e20)] {
         let mut s = scene(&furnace(kd, ks, 10.0, -1, 16));
         s.keep_coefficients = true;
         let w = World::build(&s).expect("scene builds");
         assert_eq!(w.warnings.len(), 1, "{:?}", w.warnings);
-        let r = rendered(&w, Mode::Global);
-        assert_all_finite(&r, &format!("kd {kd} ks {ks}, max_depth -1"));
+        let beyond = AtomicU64::new(0);
+        let r = illum::render::render_packets_with(
+            &w,
+            |w, rays, samplers, count, out| {
+                illum::path::path_radiance_packet(w, rays, samplers, count, out);
+                for l in out.iter() {
+                    assert!(l.is_finite(), "kd {kd} ks {ks}: a sample {l}");
+                    if l.abs().max_element() >= illum::sample_sum::CHANNEL_LIMIT {
+                        beyond.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            },
+            &|| {},
+        );
+        assert_eq!(r.stats.non_finite_samples, beyond.load(Ordering::Relaxed));
+        assert!(
+            r.image.is_finite() && r.variance.is_finite(),
+            "kd {kd} ks {ks}"
+        );
     }
     // Scaled (the default), kd = ks = 1e20 becomes kd = ks = 0.5: finite too.
     let w = world(&furnace(1e20, 1e20, 10.0, -1, 16));

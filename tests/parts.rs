@@ -61,9 +61,10 @@ fn merge_cli(parts: &[PathBuf], out: &Path) -> Output {
 
 /// Asserts that `merge` of `parts` fails with a message containing each of
 /// `expected`, and writes nothing.
-fn assert_merge_refused(dir: &Path, parts: &[PathBuf], expected: &[&str]) {
+fn assert_merge_refused(dir: &Path, parts: &[&PathBuf], expected: &[&str]) {
     let out = dir.join("refused.exr");
-    let o = merge_cli(parts, &out);
+    let parts: Vec<PathBuf> = parts.iter().map(|p| p.to_path_buf()).collect();
+    let o = merge_cli(&parts, &out);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let err = stderr(&o);
     for e in expected {
@@ -230,7 +231,7 @@ fn merge_refuses_overlaps_gaps_and_missing_ends() {
     let name = |p: &PathBuf| p.display().to_string();
     assert_merge_refused(
         &dir,
-        &[b.clone(), a.clone()],
+        &[&b, &a],
         &[
             "cannot merge: ",
             &format!(
@@ -242,7 +243,7 @@ fn merge_refuses_overlaps_gaps_and_missing_ends() {
     );
     assert_merge_refused(
         &dir,
-        &[a.clone(), d.clone()],
+        &[&a, &d],
         &[&format!(
             "cannot merge: samples 600..700 are in no part (a gap between {} (samples 0..600) and {} (samples 700..1024))",
             name(&a),
@@ -251,7 +252,7 @@ fn merge_refuses_overlaps_gaps_and_missing_ends() {
     );
     assert_merge_refused(
         &dir,
-        &[e.clone()],
+        &[&e],
         &[&format!(
             "cannot merge: samples 1000..1024 are in no part (the last, {} (samples 0..1000), ends at 1000; the render has 1024 spp)",
             name(&e)
@@ -259,18 +260,14 @@ fn merge_refuses_overlaps_gaps_and_missing_ends() {
     );
     assert_merge_refused(
         &dir,
-        &[f.clone()],
+        &[&f],
         &[&format!(
             "cannot merge: samples 0..100 are in no part (the first, {} (samples 100..1024), starts at 100)",
             name(&f)
         )],
     );
     // The same part twice overlaps itself.
-    assert_merge_refused(
-        &dir,
-        &[a.clone(), a.clone()],
-        &["overlap (samples 0..600 are in both)"],
-    );
+    assert_merge_refused(&dir, &[&a, &a], &["overlap (samples 0..600 are in both)"]);
 }
 
 #[test]
@@ -305,7 +302,7 @@ fn merge_refuses_parts_of_different_settings() {
         let b = part(&dir, &c, name, "512..1024", flags);
         assert_merge_refused(
             &dir,
-            &[a.clone(), b.clone()],
+            &[&a, &b],
             &[&format!(
                 "cannot merge {} and {}: parts of different settings ({difference})",
                 a.display(),
@@ -330,7 +327,7 @@ fn merge_refuses_parts_of_different_settings() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_merge_refused(
         &dir,
-        &[a, out],
+        &[&a, &out],
         &["parts of different settings (spp 1024 against 512)"],
     );
 }
@@ -348,7 +345,7 @@ fn merge_refuses_parts_of_different_scenes() {
     let b = part(&dir, &two, "b", "512..1024", &[]);
     assert_merge_refused(
         &dir,
-        &[a.clone(), b.clone()],
+        &[&a, &b],
         &[&format!(
             "cannot merge {} and {}: parts of different scenes (the content of {} and {} differs: sha256:",
             a.display(),
@@ -389,11 +386,7 @@ fn merge_refuses_parts_of_different_scenes() {
     ] {
         write_mesh(&obj, &mtl);
         let second = part(&dir, &mesh_scene, name, "512..1024", &[]);
-        assert_merge_refused(
-            &dir,
-            &[first.clone(), second],
-            &["parts of different scenes"],
-        );
+        assert_merge_refused(&dir, &[&first, &second], &["parts of different scenes"]);
     }
 }
 
@@ -405,7 +398,7 @@ fn merge_refuses_what_is_not_a_part_file() {
     std::fs::write(&text, "not a zip").unwrap();
     assert_merge_refused(
         &dir,
-        &[good.clone(), text.clone()],
+        &[&good, &text],
         &[&format!(
             "{}: not an illum part file (not an .npz file (a zip archive): ",
             text.display()
@@ -415,7 +408,7 @@ fn merge_refuses_what_is_not_a_part_file() {
     render_ok(&cornell(), &exr, &[]);
     assert_merge_refused(
         &dir,
-        &[exr.clone()],
+        &[&exr],
         &[&format!(
             "{}: not an illum part file (not an .npz file",
             exr.display()
@@ -424,7 +417,7 @@ fn merge_refuses_what_is_not_a_part_file() {
     let missing = dir.join("missing.npz");
     assert_merge_refused(
         &dir,
-        &[missing.clone()],
+        &[&missing],
         &[&format!("cannot read {}: ", missing.display())],
     );
     // An .npz without the arrays of a part (numpy's own would do the same).
@@ -436,7 +429,7 @@ fn merge_refuses_what_is_not_a_part_file() {
     .unwrap();
     assert_merge_refused(
         &dir,
-        &[other.clone()],
+        &[&other],
         &[&format!(
             "{}: not an illum part file (no array \"header\" in the archive)",
             other.display()
@@ -454,7 +447,7 @@ fn merge_refuses_what_is_not_a_part_file() {
     .unwrap();
     assert_merge_refused(
         &dir,
-        &[json.clone()],
+        &[&json],
         &[&format!(
             "{}: not an illum part file (its header: ",
             json.display()
@@ -475,7 +468,7 @@ fn merge_refuses_what_is_not_a_part_file() {
     .unwrap();
     assert_merge_refused(
         &dir,
-        &[bad_shape.clone()],
+        &[&bad_shape],
         &[&format!(
             "{}: array sum is <u8 of shape [8, 8, 3, 2]; the header's 4 × 8 image needs uint64 (<u8) of shape [8, 4, 3, 2]",
             bad_shape.display()
