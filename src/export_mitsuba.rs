@@ -469,20 +469,8 @@ pub fn to_mitsuba(scene: &Scene, global_mode: bool) -> Result<Exported, ExportEr
     // Mitsuba renders the physical reading (the classic model is refused, or
     // read physically under `global_mode`), so it gets the same scaled kd
     // and ks as illum (MODEL.md, "Physical reading of a classic material").
-    let warnings = materials
-        .iter()
-        .filter_map(|m| m.energy_warning(scene.keep_coefficients))
-        .collect();
-    w.materials = materials
-        .iter()
-        .map(|m| {
-            if scene.keep_coefficients {
-                m.clone()
-            } else {
-                m.physical_reading()
-            }
-        })
-        .collect();
+    let (read, warnings) = crate::scene::read_physically(&materials, scene.keep_coefficients);
+    w.materials = read;
 
     for p in &pending {
         let name = comment_safe(&scene.objects[p.object].name);

@@ -11,7 +11,7 @@ use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
 use crate::intersect::{Hit, Primitive, Ray};
 use crate::lights::DeltaLight;
 use crate::mesh;
-use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape};
+use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape, read_physically};
 use crate::shapes;
 use glam::Vec3;
 use std::path::PathBuf;
@@ -304,21 +304,10 @@ impl World {
         // reading scales a material whose kd + ks exceeds 1 (one line each,
         // the default grey and MTL materials included); the classic reading
         // keeps the file's numbers and says nothing.
-        let physical = scene.model == Model::Physical;
-        let scale = physical && !scene.keep_coefficients;
-        let reading = |m: &Material| {
-            if scale {
-                m.physical_reading()
-            } else {
-                m.clone()
-            }
-        };
-        if physical {
-            warnings.extend(
-                materials
-                    .iter()
-                    .filter_map(|m| m.energy_warning(scene.keep_coefficients)),
-            );
+        if scene.model == Model::Physical {
+            let (read, energy_warnings) = read_physically(&materials, scene.keep_coefficients);
+            materials = read;
+            warnings.extend(energy_warnings);
         }
 
         Ok(World {
@@ -326,10 +315,7 @@ impl World {
             model: scene.model,
             settings: scene.render.clone(),
             camera: Camera::new(&scene.camera, scene.render.width, scene.render.height),
-            materials: materials
-                .iter()
-                .map(|m| SurfaceMaterial::new(&reading(m)))
-                .collect(),
+            materials: materials.iter().map(SurfaceMaterial::new).collect(),
             meshes,
             spheres,
             disks,

@@ -187,6 +187,33 @@ impl Material {
     }
 }
 
+/// A material table as the physical reading uses it (MODEL.md, "Physical
+/// reading of a classic material"): each material's
+/// [`Material::physical_reading`], or the file's numbers with
+/// `keep_coefficients`; and one [`Material::energy_warning`] line per
+/// material whose kd + ks exceeds 1. The one place `World::build` and the
+/// Mitsuba export apply the rule.
+pub fn read_physically(
+    materials: &[Material],
+    keep_coefficients: bool,
+) -> (Vec<Material>, Vec<String>) {
+    let read = materials
+        .iter()
+        .map(|m| {
+            if keep_coefficients {
+                m.clone()
+            } else {
+                m.physical_reading()
+            }
+        })
+        .collect();
+    let warnings = materials
+        .iter()
+        .filter_map(|m| m.energy_warning(keep_coefficients))
+        .collect();
+    (read, warnings)
+}
+
 /// Four decimals for the usual magnitudes, four significant digits in
 /// scientific notation beyond them (a factor of 5e-21 is not "0.0000").
 fn readable(x: f64) -> String {
