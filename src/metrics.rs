@@ -29,7 +29,7 @@ pub fn error_figures(a: &Image, b: &Image) -> ErrorFigures {
         for c in 0..3 {
             let (x, y) = (pa[c] as f64, pb[c] as f64);
             se += (x - y) * (x - y);
-            rel += (x - y) * (x - y) / (y * y + RELMSE_EPSILON);
+            rel += relative_squared_error(x, y);
         }
     }
     let n = (a.pixels.len() * 3).max(1) as f64;
@@ -43,9 +43,11 @@ pub fn error_figures(a: &Image, b: &Image) -> ErrorFigures {
 /// reference do not dominate.
 pub const RELMSE_EPSILON: f64 = 0.01;
 
-/// The share of pixels, the largest per-pixel errors, that the robust relMSE
-/// leaves out: 0.01 % (at least one pixel).
-pub const ROBUST_DROPPED_FRACTION: f64 = 1e-4;
+/// One channel's term of the relMSE: (x − ref)² / (ref² + ε).
+#[inline]
+fn relative_squared_error(x: f64, reference: f64) -> f64 {
+    (x - reference) * (x - reference) / (reference * reference + RELMSE_EPSILON)
+}
 
 /// How many of `pixels` pixels the robust relMSE leaves out:
 /// ceil(0.0001 · N), but never all of them (N − 1 at most, 0 for N = 0).
@@ -72,10 +74,7 @@ pub fn robust_relmse(a: &Image, reference: &Image) -> f64 {
         .zip(&reference.pixels)
         .map(|(pa, pb)| {
             (0..3)
-                .map(|c| {
-                    let (x, y) = (pa[c] as f64, pb[c] as f64);
-                    (x - y) * (x - y) / (y * y + RELMSE_EPSILON)
-                })
+                .map(|c| relative_squared_error(pa[c] as f64, pb[c] as f64))
                 .sum::<f64>()
                 / 3.0
         })
