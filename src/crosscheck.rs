@@ -226,10 +226,10 @@ pub fn compare(a: &Estimate, b: &Estimate) -> Verdict {
     let mut noise = Vec::new();
     for by in 0..bh {
         for bx in 0..bw {
-            let (mut m, mut v) = (0.0f64, 0.0f64);
+            let m = block_grey_sum(&b.image, bx, by);
+            let mut v = 0.0f64;
             for y in by * BLOCK..(by + 1) * BLOCK {
                 for x in bx * BLOCK..(bx + 1) * BLOCK {
-                    m += b.image.get(x, y).element_sum() as f64;
                     v += (a.variance.get(x, y).element_sum() as f64) / a.spp as f64
                         + (b.variance.get(x, y).element_sum() as f64) / b.spp as f64;
                 }
@@ -344,6 +344,17 @@ pub fn moved_and_scaled(scene: &Scene, centre: DVec3, k: f64) -> Scene {
     out
 }
 
+/// Σ (R + G + B) over the pixels of block (bx, by), row by row.
+fn block_grey_sum(img: &Image, bx: u32, by: u32) -> f64 {
+    let mut m = 0.0f64;
+    for y in by * BLOCK..(by + 1) * BLOCK {
+        for x in bx * BLOCK..(bx + 1) * BLOCK {
+            m += img.get(x, y).element_sum() as f64;
+        }
+    }
+    m
+}
+
 /// The largest relative change of an 8×8 block's grey (R + G + B) mean
 /// from `b` to `a`, |ā − b̄| / b̄, over the blocks whose b̄ is at least 1 % of
 /// the brightest block's (darker blocks are noise over almost nothing): how
@@ -355,15 +366,8 @@ pub fn worst_block_change(a: &Image, b: &Image) -> f64 {
         (b.width, b.height),
         "images of different sizes"
     );
-    let block_mean = |img: &Image, bx: u32, by: u32| {
-        let mut m = 0.0f64;
-        for y in by * BLOCK..(by + 1) * BLOCK {
-            for x in bx * BLOCK..(bx + 1) * BLOCK {
-                m += img.get(x, y).element_sum() as f64;
-            }
-        }
-        m / (BLOCK * BLOCK) as f64
-    };
+    let block_mean =
+        |img: &Image, bx: u32, by: u32| block_grey_sum(img, bx, by) / (BLOCK * BLOCK) as f64;
     let blocks: Vec<(f64, f64)> = (0..b.height / BLOCK)
         .flat_map(|by| (0..b.width / BLOCK).map(move |bx| (bx, by)))
         .map(|(bx, by)| (block_mean(a, bx, by), block_mean(b, bx, by)))
