@@ -149,14 +149,24 @@ pub fn requested_samples(
     }
 }
 
-fn parse_samples(text: &str, spp: u32) -> Result<Range<u32>, String> {
-    let malformed =
-        || format!("--samples expects A..B (sample indices A to B−1, e.g. 0..256), got {text:?}");
-    let (a, b) = text.split_once("..").ok_or_else(malformed)?;
-    let (a, b): (u32, u32) = (
+/// The two numbers of `text` on either side of its first `separator`
+/// (spaces around each allowed), or `malformed()`.
+fn parse_pair(
+    text: &str,
+    separator: &str,
+    malformed: impl Fn() -> String,
+) -> Result<(u32, u32), String> {
+    let (a, b) = text.split_once(separator).ok_or_else(&malformed)?;
+    Ok((
         a.trim().parse().map_err(|_| malformed())?,
         b.trim().parse().map_err(|_| malformed())?,
-    );
+    ))
+}
+
+fn parse_samples(text: &str, spp: u32) -> Result<Range<u32>, String> {
+    let (a, b) = parse_pair(text, "..", || {
+        format!("--samples expects A..B (sample indices A to B−1, e.g. 0..256), got {text:?}")
+    })?;
     if a >= b {
         return Err(format!(
             "--samples {text}: the range is empty (A must be below B)"
@@ -171,13 +181,9 @@ fn parse_samples(text: &str, spp: u32) -> Result<Range<u32>, String> {
 }
 
 fn parse_part(text: &str, spp: u32) -> Result<Range<u32>, String> {
-    let malformed =
-        || format!("--part expects K/N (the K-th of N parts, from 1, e.g. 1/4), got {text:?}");
-    let (k, n) = text.split_once('/').ok_or_else(malformed)?;
-    let (k, n): (u32, u32) = (
-        k.trim().parse().map_err(|_| malformed())?,
-        n.trim().parse().map_err(|_| malformed())?,
-    );
+    let (k, n) = parse_pair(text, "/", || {
+        format!("--part expects K/N (the K-th of N parts, from 1, e.g. 1/4), got {text:?}")
+    })?;
     if n == 0 {
         return Err(format!("--part {text}: N must be at least 1"));
     }
