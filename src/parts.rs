@@ -263,15 +263,11 @@ pub const PART_PEAK_BYTES_PER_PIXEL: u64 = 512;
 /// need more memory than `available` bytes (the machine's:
 /// `render::machine_memory`).
 pub fn check_part_memory(width: u32, height: u32, available: Option<u64>) -> Result<(), String> {
-    let need = u64::from(width) * u64::from(height) * PART_PEAK_BYTES_PER_PIXEL;
-    match available {
-        Some(have) if need > have => Err(format!(
-            "parts too large for this machine: {width} × {height} pixels of sums need about {:.1} GiB, it has {:.1} GiB",
-            need as f64 / (1u64 << 30) as f64,
-            have as f64 / (1u64 << 30) as f64
-        )),
-        _ => Ok(()),
-    }
+    crate::render::refuse_beyond_memory(
+        u64::from(width) * u64::from(height) * PART_PEAK_BYTES_PER_PIXEL,
+        available,
+        || format!("parts too large for this machine: {width} × {height} pixels of sums"),
+    )
 }
 
 /// Renders samples `samples` of `world` (built from `scene`) in `mode`.

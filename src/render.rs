@@ -320,10 +320,24 @@ pub fn machine_memory() -> Option<u64> {
 /// Refuses, before anything is allocated, an image that would need more
 /// memory than `available` bytes (the machine's, from [`machine_memory`]).
 pub fn check_memory(width: u32, height: u32, available: Option<u64>) -> Result<(), String> {
-    let need = u64::from(width) * u64::from(height) * PEAK_BYTES_PER_PIXEL;
+    refuse_beyond_memory(
+        u64::from(width) * u64::from(height) * PEAK_BYTES_PER_PIXEL,
+        available,
+        || format!("image too large for this machine: {width} × {height} pixels"),
+    )
+}
+
+/// Refuses a job that needs `need` bytes where the machine has `available`:
+/// "WHAT need about X GiB, it has Y GiB", WHAT from `what`.
+pub(crate) fn refuse_beyond_memory(
+    need: u64,
+    available: Option<u64>,
+    what: impl FnOnce() -> String,
+) -> Result<(), String> {
     match available {
         Some(have) if need > have => Err(format!(
-            "image too large for this machine: {width} × {height} pixels need about {:.1} GiB, it has {:.1} GiB",
+            "{} need about {:.1} GiB, it has {:.1} GiB",
+            what(),
             need as f64 / (1u64 << 30) as f64,
             have as f64 / (1u64 << 30) as f64
         )),
