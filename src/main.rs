@@ -650,17 +650,23 @@ fn print_compare_table(r: &CompareReport) {
     }
 }
 
+/// Makes the folder `output` goes in if it is absent (README: `-o
+/// out/cornell.png` on a fresh clone).
+fn create_output_folder(output: &std::path::Path) -> Result<(), String> {
+    if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
+    }
+    Ok(())
+}
+
 fn run_render(args: &RenderArgs) -> Result<(), String> {
     let mut scene = load_scene(&args.scene).map_err(|e| e.to_string())?;
     args.overrides.apply(&mut scene)?;
     let part = part_samples(args, &scene.render)?;
     let mode = args.mode.mode();
     let pool = thread_pool(args.overrides.threads)?;
-    // The output's folder is made if absent (README: `-o out/cornell.png` on a fresh clone).
-    if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
-    }
+    create_output_folder(&args.output)?;
     if mode == Mode::Global {
         // MODEL.md: the global mode always uses the physical reading (so a
         // classic scene's materials are scaled as a physical one's).
@@ -750,10 +756,7 @@ fn run_render_part(
 
 fn run_merge(args: &MergeArgs) -> Result<(), String> {
     let merged = illum::parts::merge(&args.parts)?;
-    if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
-    }
+    create_output_folder(&args.output)?;
     let variance_path = illum::parts::variance_path(&args.output);
     if variance_path == args.output {
         return Err(format!(
