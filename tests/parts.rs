@@ -35,7 +35,12 @@ fn render_ok(scene: &Path, out: &Path, extra: &[&str]) {
 }
 
 fn render_cli(scene: &Path, out: &Path, extra: &[&str]) -> Output {
-    let spp = SPP.to_string();
+    render_cli_spp(scene, out, SPP, extra)
+}
+
+/// `illum render SCENE -o OUT` at 8×8, `spp` spp, with `extra` flags.
+fn render_cli_spp(scene: &Path, out: &Path, spp: u32, extra: &[&str]) -> Output {
+    let spp = spp.to_string();
     let mut args = vec![
         "render",
         s(scene),
@@ -312,18 +317,7 @@ fn merge_refuses_parts_of_different_settings() {
     }
     // The whole render's spp is a setting: 0..512 of 1024 is not 0..512 of 512.
     let out = dir.join("spp.npz");
-    let o = illum(&[
-        "render",
-        s(&c),
-        "-o",
-        s(&out),
-        "--width",
-        SIZE,
-        "--height",
-        SIZE,
-        "--spp",
-        "512",
-    ]);
+    let o = render_cli_spp(&c, &out, 512, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_merge_refused(
         &dir,
