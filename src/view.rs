@@ -176,7 +176,7 @@ struct AppState {
 type PngKey = (u64, u32, Tonemap);
 
 /// The last PNGs encoded, oldest first.
-type PngCache = Vec<(PngKey, Arc<Vec<u8>>)>;
+type PngCache = Vec<(PngKey, Bytes)>;
 
 /// How many encoded PNGs are kept (a few exposures of the two current frames).
 const PNG_CACHE_LEN: usize = 6;
@@ -372,7 +372,7 @@ async fn png(
             let image = frame.image.clone();
             match tokio::task::spawn_blocking(move || encode_png(&image, exposure, tonemap)).await {
                 Ok(Ok(b)) => {
-                    let b = Arc::new(b);
+                    let b = Bytes::from(b);
                     let mut cache = lock(&s.png_cache);
                     if cache.len() >= PNG_CACHE_LEN {
                         cache.remove(0);
@@ -394,7 +394,7 @@ async fn png(
                 format!("{} {} {}", frame.id, frame.generation, frame.spp),
             ),
         ],
-        bytes.as_ref().clone(),
+        bytes,
     )
         .into_response()
 }
