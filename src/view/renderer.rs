@@ -221,14 +221,7 @@ impl Job {
         let mut global_scene = p.scene.clone();
         global_scene.model = Model::Physical;
         let (direct_scene, _) = comparable(&p.scene, "the view");
-        let local_world = match World::build(&p.scene) {
-            Ok(w) => w,
-            Err(e) => {
-                lock(&shared.published).error = Some(e.to_string());
-                return None;
-            }
-        };
-        let mut local_world = local_world;
+        let mut local_world = build(shared, &p.scene)?;
         let spp = local_world.settings.spp;
         if spp > 1 {
             local_world.settings.spp = 1;
@@ -243,13 +236,7 @@ impl Job {
         let global_world = if global_scene == p.scene {
             local_world
         } else {
-            match World::build(&global_scene) {
-                Ok(w) => w,
-                Err(e) => {
-                    lock(&shared.published).error = Some(e.to_string());
-                    return None;
-                }
-            }
+            build(shared, &global_scene)?
         };
         let pixels = global_world.settings.width as usize * global_world.settings.height as usize;
         Some(Job {
@@ -270,16 +257,10 @@ impl Job {
     fn render_direct(&mut self, shared: &Shared) -> Option<Image> {
         let mut own;
         let world = match &self.direct_scene {
-            Some(scene) => match World::build(scene) {
-                Ok(w) => {
-                    own = w;
-                    &mut own
-                }
-                Err(e) => {
-                    lock(&shared.published).error = Some(e.to_string());
-                    return None;
-                }
-            },
+            Some(scene) => {
+                own = build(shared, scene)?;
+                &mut own
+            }
             None => &mut self.global_world,
         };
         let (ambient, spp) = (world.ambient, world.settings.spp);
@@ -355,6 +336,13 @@ impl Job {
             published.figures = Some(figures);
         }
     }
+}
+
+/// `World::build(scene)`; `None` where it fails, the error published.
+fn build(shared: &Shared, scene: &Scene) -> Option<World> {
+    World::build(scene)
+        .map_err(|e| lock(&shared.published).error = Some(e.to_string()))
+        .ok()
 }
 
 fn figures(
