@@ -1,6 +1,8 @@
 //! `illum view`: the server in-process on an ephemeral port, spoken to with
 //! plain HTTP/1.1 over `TcpStream` (every wait bounded).
 
+mod common;
+
 use illum::view::{ViewOptions, ViewServer, serve};
 use serde_json::Value;
 use std::io::{Read, Write};
@@ -251,16 +253,14 @@ fn after_a_light_edit_the_local_png_is_what_illum_render_makes_of_the_saved_scen
     assert_eq!(path, dir.join("saved").join("scene-view.toml"));
 
     let out = dir.join("rendered.png");
-    let run = Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args([
-            "render",
-            path.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-        ])
-        .args(["--exposure", "0.5"])
-        .output()
-        .unwrap();
+    let run = common::illum(&[
+        "render",
+        path.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--exposure",
+        "0.5",
+    ]);
     assert!(
         run.status.success(),
         "{}",
@@ -274,11 +274,14 @@ fn after_a_light_edit_the_local_png_is_what_illum_render_makes_of_the_saved_scen
     // And the unedited scene renders to the first image: the edit, not the
     // saving, made the difference.
     let out0 = dir.join("original.png");
-    let run = Command::new(env!("CARGO_BIN_EXE_illum"))
-        .args(["render", dir.join("scene.toml").to_str().unwrap()])
-        .args(["-o", out0.to_str().unwrap(), "--exposure", "0.5"])
-        .output()
-        .unwrap();
+    let run = common::illum(&[
+        "render",
+        dir.join("scene.toml").to_str().unwrap(),
+        "-o",
+        out0.to_str().unwrap(),
+        "--exposure",
+        "0.5",
+    ]);
     assert!(run.status.success());
     assert!(std::fs::read(&out0).unwrap() == before.body);
 }
