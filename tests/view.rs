@@ -58,9 +58,7 @@ intensity = 0.05
 
 /// A fresh folder for one test, with the scene file in it.
 fn setup(name: &str) -> (PathBuf, PathBuf) {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("view-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("view", name);
     let scene = dir.join("scene.toml");
     std::fs::write(&scene, SCENE).unwrap();
     (dir, scene)
