@@ -118,19 +118,22 @@ impl SceneDocument {
     /// document, so that a saved scene keeps them; checked as an edit is.
     pub fn override_render(&mut self, fields: &[(&str, u32)]) -> Result<Scene, EditError> {
         let mut doc = self.clone();
-        let render = doc
-            .table
-            .entry("render")
-            .or_insert_with(|| Toml::Table(Table::new()));
-        let Some(render) = render.as_table_mut() else {
-            return Err(EditError::new("render", "must be a table"));
-        };
+        let render = doc.render_table()?;
         for &(key, value) in fields {
             render.insert(key.to_string(), Toml::Integer(i64::from(value)));
         }
         let scene = doc.parse()?;
         *self = doc;
         Ok(scene)
+    }
+
+    /// The document's `[render]` table, added where it has none.
+    fn render_table(&mut self) -> Result<&mut Table, EditError> {
+        self.table
+            .entry("render")
+            .or_insert_with(|| Toml::Table(Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| EditError::new("render", "must be a table"))
     }
 
     /// The document as TOML text.
@@ -197,13 +200,7 @@ impl SceneDocument {
             set(material, &field, "emission", &m.emission)?;
         }
         if edit.shading.is_some() || edit.shadows.is_some() || edit.max_depth.is_some() {
-            let render = self
-                .table
-                .entry("render")
-                .or_insert_with(|| Toml::Table(Table::new()));
-            let Some(render) = render.as_table_mut() else {
-                return Err(EditError::new("render", "must be a table"));
-            };
+            let render = self.render_table()?;
             set(render, "render", "shading", &edit.shading)?;
             set(render, "render", "shadows", &edit.shadows)?;
             set(render, "render", "max_depth", &edit.max_depth)?;
