@@ -682,23 +682,10 @@ struct Group {
     bits: u32,
 }
 
-/// Whether the AVX2 traversal can run on this CPU (AVX2, FMA, and the bit
-/// instructions it is compiled for, which all AVX2 CPUs have).
+/// Whether the AVX2 traversal may run: the CPU has what it is compiled for
+/// and the process's chosen width (`cpu::Width::chosen`) is at least AVX2.
 fn avx2_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::is_x86_feature_detected as has;
-        has!("avx2")
-            && has!("fma")
-            && has!("popcnt")
-            && has!("lzcnt")
-            && has!("bmi1")
-            && has!("bmi2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    crate::cpu::Avx2::chosen().is_some()
 }
 
 /// The node test of the traversal (`AVX2` only ever true on x86_64 CPUs that

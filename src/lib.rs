@@ -6,6 +6,7 @@
 //! Layout, one concept per file:
 //! - `scene/`: the scene file parsed into plain data (`file.rs`), built-in materials (`presets.rs`);
 //! - `geometry.rs`, `shapes.rs`, `mesh.rs`: world-space geometry, Mitsuba's canonical shapes, OBJ files;
+//! - `cpu.rs`: which SIMD width runs (AVX-512, AVX2, scalar), chosen at run time;
 //! - `bvh.rs`, `intersect.rs`: the ray-casting core (one BVH over every primitive);
 //!   `ray_sets.rs`: the benchmarks' rays and obvhs's traversal as their baseline;
 //! - `world.rs`: a scene built for rendering; shadow rays;
@@ -31,6 +32,7 @@ pub mod bvh;
 pub mod camera;
 pub mod canvas;
 pub mod compare;
+pub mod cpu;
 pub mod crosscheck;
 pub mod export_mitsuba;
 pub mod font;
