@@ -7,7 +7,7 @@
 //! scenes/kitchen.toml -o out/kitchen.png` prints them.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use illum::render::{Mode, render};
+use illum::render::{Mode, Settings, render};
 use illum::scene::{load_scene, parse_scene};
 use illum::world::World;
 use std::path::Path;
@@ -20,12 +20,13 @@ fn root() -> &'static Path {
 fn local_frame_kitchen(c: &mut Criterion) {
     let scene = load_scene(&root().join("scenes/kitchen.toml")).expect("kitchen.toml");
     let world = World::build(&scene).expect("kitchen builds");
+    let settings = Settings::of(&scene.render);
     let mut group = c.benchmark_group("local");
     group
         .sample_size(10)
         .measurement_time(Duration::from_secs(20));
     group.bench_function("kitchen_1920x1080_1spp", |b| {
-        b.iter(|| render(&world, Mode::Local, &|| {}))
+        b.iter(|| render(&world, &settings, Mode::Local, &|| {}))
     });
     group.finish();
 }
@@ -37,6 +38,7 @@ fn global_cornell(c: &mut Criterion) {
     scene.render.spp = 16;
     scene.render.max_depth = 8;
     let world = World::build(&scene).expect("cornell builds");
+    let settings = Settings::of(&scene.render);
     let mut group = c.benchmark_group("global");
     group
         .sample_size(10)
@@ -44,7 +46,7 @@ fn global_cornell(c: &mut Criterion) {
     // Throughput: camera samples (pixels × spp) per second.
     group.throughput(criterion::Throughput::Elements(256 * 256 * 16));
     group.bench_function("cornell_256x256_16spp_depth8", |b| {
-        b.iter(|| render(&world, Mode::Global, &|| {}))
+        b.iter(|| render(&world, &settings, Mode::Global, &|| {}))
     });
     group.finish();
 }

@@ -51,7 +51,7 @@ fn main() {
             Ray::infinite(origin, Vec3::new(r * phi.cos(), r * phi.sin(), z))
         })
         .collect();
-    let bvh = &world.bvh;
+    let bvh = &world.bvh();
     let run = |f: &(dyn Fn(&Ray) -> usize + Sync)| {
         let mut times = Vec::new();
         let mut count = 0;

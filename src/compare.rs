@@ -25,7 +25,7 @@ use crate::image::{
 };
 use crate::intersect::Ray;
 pub use crate::metrics::{ErrorFigures, error_figures};
-use crate::render::{Mode, Rendered, render_with};
+use crate::render::{Mode, Rendered, Settings, render_with};
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Scene, Shading};
 use crate::world::{BuildError, World};
@@ -152,10 +152,16 @@ pub fn best_fit_ambient_standard_error(
 }
 
 /// The mean ka of the first hit over each pixel (what multiplies Ia there).
-fn ambient_coefficient(world: &World, ray: &Ray, _sampler: &mut Sampler, rays: &mut u64) -> Rgb {
+fn ambient_coefficient(
+    world: &World,
+    _settings: &Settings,
+    ray: &Ray,
+    _sampler: &mut Sampler,
+    rays: &mut u64,
+) -> Rgb {
     *rays += 1;
-    match world.bvh.closest_hit(ray) {
-        Some(hit) => world.materials[world.surface_point(ray, &hit).material as usize].ka,
+    match world.bvh().closest_hit(ray) {
+        Some(hit) => world.materials()[world.surface_point(ray, &hit).material as usize].ka,
         None => Rgb::ZERO,
     }
 }
@@ -244,26 +250,31 @@ pub fn comparable(scene: &Scene, who: &str) -> (Scene, Vec<String>) {
 
 /// Renders the comparison of `scene` (its `[render]` already carries the
 /// command line's overrides) and writes every file into `dir`. `renderer`
-/// renders one image (the command line wraps it in a progress bar).
+/// renders one image of a world at some settings (the command line wraps it
+/// in a progress bar).
 pub fn compare(
     scene: &Scene,
     options: &CompareOptions,
     dir: &Path,
-    renderer: &mut dyn FnMut(&World, Mode, &str) -> Rendered,
+    renderer: &mut dyn FnMut(&World, &Settings, Mode, &str) -> Rendered,
 ) -> Result<CompareReport, CompareError> {
     std::fs::create_dir_all(dir).map_err(|e| CompareError::Io {
         path: dir.display().to_string(),
         message: e.to_string(),
     })?;
     let (scene, notes) = comparable(scene, "the comparison");
-    let mut world = World::build(&scene)?;
-    let ambient = world.ambient;
+    let world = World::build(&scene)?;
+    let ambient = world.ambient();
+    let settings = Settings::of(&scene.render);
+    let without_ambient = Settings {
+        ambient: false,
+        ..settings
+    };
 
-    let local = renderer(&world, Mode::Local, "local");
-    world.ambient = Rgb::ZERO;
-    let direct = renderer(&world, Mode::Local, "direct");
-    let ka = render_with(&world, ambient_coefficient, &|| {});
-    let global = renderer(&world, Mode::Global, "global");
+    let local = renderer(&world, &settings, Mode::Local, "local");
+    let direct = renderer(&world, &without_ambient, Mode::Local, "direct");
+    let ka = render_with(&world, &settings, ambient_coefficient, &|| {});
+    let global = renderer(&world, &settings, Mode::Global, "global");
     let indirect = global.image.sub(&direct.image);
 
     let mut renders = vec![
@@ -348,8 +359,16 @@ pub fn compare(
     let mut ladder_panels = Vec::new();
     let mut previous = [0.0f64; 3];
     for &d in &options.ladder {
-        world.settings.max_depth = d;
-        let r = renderer(&world, Mode::Global, &format!("depth {}", depth_label(d)));
+        let at_depth = Settings {
+            max_depth: d,
+            ..settings
+        };
+        let r = renderer(
+            &world,
+            &at_depth,
+            Mode::Global,
+            &format!("depth {}", depth_label(d)),
+        );
         write_image(
             &r.image,
             &dir.join(format!("ladder_depth_{}.exr", file_depth(d))),

@@ -275,7 +275,8 @@ fn zero_takes_other(own: glam::Vec3, other: glam::Vec3) -> glam::Vec3 {
 /// matches) at its `[render]` settings.
 pub fn render_global(scene: &Scene) -> Result<Rendered, BuildError> {
     let world = World::build(scene)?;
-    Ok(render(&world, Mode::Global, &|| {}))
+    let settings = crate::render::Settings::of(&scene.render);
+    Ok(render(&world, &settings, Mode::Global, &|| {}))
 }
 
 /// The same scene moved so that `centre` is at the origin, then scaled by
@@ -511,14 +512,15 @@ irradiance = [0.5, 0.5, 0.5]
     fn a_moved_and_scaled_scene_has_the_same_image() {
         let scene = scaling_scene();
         let world = World::build(&scene).unwrap();
-        let original = render(&world, Mode::Local, &|| {}).image;
+        let settings = crate::render::Settings::of(&scene.render);
+        let original = render(&world, &settings, Mode::Local, &|| {}).image;
         for (centre, k) in [
             (DVec3::new(0.3, -0.2, 0.1), 100.0),
             (DVec3::new(-2.0, 1.0, 5.0), 0.01),
         ] {
             let moved = moved_and_scaled(&scene, centre, k);
             let world = World::build(&moved).unwrap();
-            let image = render(&world, Mode::Local, &|| {}).image;
+            let image = render(&world, &settings, Mode::Local, &|| {}).image;
             let change = worst_block_change(&image, &original);
             // Rounding only: the same samples see the same scene.
             assert!(
@@ -533,7 +535,7 @@ irradiance = [0.5, 0.5, 0.5]
             s
         };
         let world = World::build(&unscaled_light).unwrap();
-        let image = render(&world, Mode::Local, &|| {}).image;
+        let image = render(&world, &settings, Mode::Local, &|| {}).image;
         assert!(worst_block_change(&image, &original) > 0.5);
     }
 

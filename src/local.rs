@@ -25,6 +25,7 @@ use crate::bvh::PACKET_SIZE;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
 use crate::lights::{DeltaLight, LightSample, sample_light};
+use crate::render::Settings;
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Shading};
 use crate::world::{PrimRef, SpawnSide, World, barycentric_error, mutual_ray, shadow_ray};
@@ -35,28 +36,34 @@ mod packet;
 #[cfg(target_arch = "x86_64")]
 mod surface;
 
-/// The radiance the local model sends back along `ray`; `rays` counts the
-/// rays cast (this camera ray included).
-pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mut u64) -> Rgb {
+/// The radiance the local model sends back along `ray` at `settings`; `rays`
+/// counts the rays cast (this camera ray included).
+pub fn local_radiance(
+    world: &World,
+    settings: &Settings,
+    ray: &Ray,
+    sampler: &mut Sampler,
+    rays: &mut u64,
+) -> Rgb {
     *rays += 1;
-    let Some(hit) = world.bvh.closest_hit(ray) else {
+    let Some(hit) = world.bvh().closest_hit(ray) else {
         return Rgb::ZERO; // no environment: black, as Mitsuba without an envmap
     };
     let sp = world.surface_point(ray, &hit);
-    let m = &world.materials[sp.material as usize];
+    let m = &world.materials()[sp.material as usize];
     // Le leaves the front side only (Mitsuba's `area`).
     let emitted = if sp.ng.dot(ray.dir) < 0.0 {
         m.emission
     } else {
         Rgb::ZERO
     };
-    let eye = world.camera.eye;
+    let eye = world.camera().eye;
 
     let triangle = match sp.prim {
-        PrimRef::Triangle { mesh, tri } => Some((&world.meshes[mesh as usize], tri as usize)),
+        PrimRef::Triangle { mesh, tri } => Some((&world.meshes()[mesh as usize], tri as usize)),
         _ => None,
     };
-    let reflected = match (world.settings.shading, triangle) {
+    let reflected = match (settings.shading, triangle) {
         (Shading::None, _) => m.kd,
         (Shading::Flat, Some((mesh, tri))) => {
             let [a, b, c] = mesh.corners(tri);
@@ -66,6 +73,7 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
             let v = (eye - centroid).normalize();
             shade_point(
                 world,
+                settings,
                 m,
                 centroid,
                 error,
@@ -89,6 +97,7 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
                 let viewer_side = facing(sp.ng, v);
                 sum += w * shade_point(
                     world,
+                    settings,
                     m,
                     corner,
                     Vec3::ZERO,
@@ -104,6 +113,7 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
         }
         _ => shade_point(
             world,
+            settings,
             m,
             sp.p,
             sp.p_error,
@@ -131,7 +141,8 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
 /// (`shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere`) checks this
 /// sample by sample.
 ///
-/// The local model at one point: ka·Ia plus every light's shadow-tested term.
+/// The local model at one point at `settings`: ka·Ia plus every light's
+/// shadow-tested term.
 /// `p_error` bounds the rounding error of `p`'s coordinates, `ng` is the
 /// geometric normal and `side` the side shadow rays start on (`SpawnSide`;
 /// all three for shadow-ray origins), `ns` the shading
@@ -140,6 +151,7 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
 #[allow(clippy::too_many_arguments)]
 pub fn shade_point(
     world: &World,
+    settings: &Settings,
     m: &SurfaceMaterial,
     p: Vec3,
     p_error: Vec3,
@@ -151,13 +163,13 @@ pub fn shade_point(
     rays: &mut u64,
 ) -> Rgb {
     let n = facing(ns, v);
-    let classic = world.model == Model::Classic;
-    let mut radiance = m.ka * world.ambient;
-    for light in &world.lights {
+    let classic = world.model() == Model::Classic;
+    let mut radiance = m.ka * settings.ambient_of(world);
+    for light in world.lights() {
         let Some((term, ls)) = delta_light_term(classic, m, light, p, n, v) else {
             continue;
         };
-        if !world.settings.shadows
+        if !settings.shadows
             || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays)
         {
             radiance += term;
@@ -165,14 +177,14 @@ pub fn shade_point(
     }
     // The area lights, one at a time in order: Le·cos θ_light/d² per unit
     // area, estimated with `light_samples` uniformly placed points.
-    let samples = world.settings.light_samples.max(1);
-    for light in &world.area_lights {
+    let samples = settings.light_samples.max(1);
+    for light in world.area_lights() {
         for _ in 0..samples {
             let Some((term, s)) = area_light_term(classic, samples, light, m, p, n, v, sampler)
             else {
                 continue;
             };
-            if !world.settings.shadows
+            if !settings.shadows
                 || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
             {
                 radiance += term;
@@ -237,29 +249,30 @@ fn area_light_term(
 /// at a time.
 pub fn local_radiance_packet(
     world: &World,
+    settings: &Settings,
     rays: &[Ray],
     samplers: &mut [Sampler],
     count: &mut u64,
     out: &mut [Rgb],
 ) {
-    let shading = world.settings.shading;
+    let shading = settings.shading;
     if matches!(shading, Shading::Flat | Shading::Gouraud) {
         for ((ray, sampler), out) in rays.iter().zip(samplers.iter_mut()).zip(out.iter_mut()) {
-            *out = local_radiance(world, ray, sampler, count);
+            *out = local_radiance(world, settings, ray, sampler, count);
         }
         return;
     }
     let n = rays.len();
     *count += n as u64;
     let mut hits = [None; PACKET_SIZE];
-    world.bvh.closest_hits(rays, &mut hits[..n]);
+    world.bvh().closest_hits(rays, &mut hits[..n]);
     #[cfg(target_arch = "x86_64")]
-    if shading == Shading::Phong && world.bvh.uses_avx2() {
+    if shading == Shading::Phong && world.bvh().uses_avx2() {
         // SAFETY: the BVH uses AVX2 only where the CPU has it.
-        unsafe { packet::phong_radiance(world, rays, &hits[..n], samplers, count, out) };
+        unsafe { packet::phong_radiance(world, settings, rays, &hits[..n], samplers, count, out) };
         return;
     }
-    shade_hits(world, rays, &hits[..n], samplers, count, out);
+    shade_hits(world, settings, rays, &hits[..n], samplers, count, out);
 }
 
 /// What the lights' terms at a shading point need: the point `p`, the bound
@@ -281,13 +294,15 @@ struct ShadingPoint<'a> {
 /// the radiance of `rays[i]`, whose hit is `hits[i]`, into `out[i]`.
 fn shade_hits(
     world: &World,
+    settings: &Settings,
     rays: &[Ray],
     hits: &[Option<Hit>],
     samplers: &mut [Sampler],
     count: &mut u64,
     out: &mut [Rgb],
 ) {
-    let shading = world.settings.shading;
+    let shading = settings.shading;
+    let ambient = settings.ambient_of(world);
     // `out` holds Le until the end.
     let mut points: [Option<ShadingPoint>; PACKET_SIZE] = [None; PACKET_SIZE];
     let mut radiance = [Rgb::ZERO; PACKET_SIZE];
@@ -297,7 +312,7 @@ fn shade_hits(
             continue; // no environment: black, as Mitsuba without an envmap
         };
         let sp = world.surface_point(ray, hit);
-        let m = &world.materials[sp.material as usize];
+        let m = &world.materials()[sp.material as usize];
         // Le leaves the front side only (Mitsuba's `area`).
         if sp.ng.dot(ray.dir) < 0.0 {
             out[i] = m.emission;
@@ -314,16 +329,16 @@ fn shade_hits(
                 v,
                 m,
             });
-            radiance[i] = m.ka * world.ambient;
+            radiance[i] = m.ka * ambient;
         }
     }
     if shading == Shading::None {
         return; // the unlit colour: no lights, no shadow rays
     }
 
-    let classic = world.model == Model::Classic;
-    let shadows = world.settings.shadows;
-    for light in &world.lights {
+    let classic = world.model() == Model::Classic;
+    let shadows = settings.shadows;
+    for light in world.lights() {
         // This light's terms, and the shadow rays that decide them.
         let mut batch = ShadowBatch::new();
         for (i, point) in points.iter().enumerate() {
@@ -345,7 +360,7 @@ fn shade_hits(
         }
         batch.add_unblocked(world, &mut radiance);
     }
-    add_area_light_samples(world, &points, samplers, count, &mut radiance);
+    add_area_light_samples(world, settings, &points, samplers, count, &mut radiance);
     for (i, point) in points.iter().enumerate() {
         if point.is_some() {
             out[i] += radiance[i];
@@ -359,15 +374,16 @@ fn shade_hits(
 /// shadow rays as a packet.
 fn add_area_light_samples(
     world: &World,
+    settings: &Settings,
     points: &[Option<ShadingPoint>; PACKET_SIZE],
     samplers: &mut [Sampler],
     count: &mut u64,
     radiance: &mut [Rgb; PACKET_SIZE],
 ) {
-    let shadows = world.settings.shadows;
-    let classic = world.model == Model::Classic;
-    let samples = world.settings.light_samples.max(1);
-    for light in &world.area_lights {
+    let shadows = settings.shadows;
+    let classic = world.model() == Model::Classic;
+    let samples = settings.light_samples.max(1);
+    for light in world.area_lights() {
         for _ in 0..samples {
             let mut batch = ShadowBatch::new();
             for (i, point) in points.iter().enumerate() {
@@ -442,7 +458,7 @@ fn unblocked_rays(world: &World, rays: &[Ray]) -> u32 {
         return 0;
     }
     let mut blocked = [false; PACKET_SIZE];
-    world.bvh.occluded_each(rays, &mut blocked[..rays.len()]);
+    world.bvh().occluded_each(rays, &mut blocked[..rays.len()]);
     unblocked_bits(blocked, rays.len())
 }
 

@@ -3,7 +3,7 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use illum::compare::{CompareOptions, CompareReport, compare};
 use illum::image::{Tonemap, write_image};
-use illum::render::{Mode, Rendered, render};
+use illum::render::{Mode, Rendered, Settings, render};
 use illum::sampler::SamplerKind;
 use illum::scene::file::check_render;
 use illum::scene::{Scene, Shading, load_scene};
@@ -350,16 +350,16 @@ fn progress_bar(rows: u32, label: &str) -> ProgressBar {
 
 fn build(scene: &Scene) -> Result<World, String> {
     let world = World::build(scene).map_err(|e| format!("{}: {e}", scene.path.display()))?;
-    for w in &world.warnings {
+    for w in world.warnings() {
         eprintln!("warning: {w}");
     }
     Ok(world)
 }
 
 /// Renders with a progress bar on stderr.
-fn render_with_progress(world: &World, mode: Mode, label: &str) -> Rendered {
-    let bar = progress_bar(world.settings.height, label);
-    let rendered = render(world, mode, &|| bar.inc(1));
+fn render_with_progress(world: &World, settings: &Settings, mode: Mode, label: &str) -> Rendered {
+    let bar = progress_bar(world.height(), label);
+    let rendered = render(world, settings, mode, &|| bar.inc(1));
     bar.finish_and_clear();
     rendered
 }
@@ -380,16 +380,16 @@ fn report_dropped(label: &str, count: u64, first: Option<(u32, u32)>) {
 /// The renderer of the commands that render several images: a progress bar
 /// per render, the scene's warnings once (with the first render), and a
 /// warning for a render that dropped NaN or infinite samples.
-fn console_renderer() -> impl FnMut(&World, Mode, &str) -> Rendered {
+fn console_renderer() -> impl FnMut(&World, &Settings, Mode, &str) -> Rendered {
     let mut warned = false;
-    move |world, mode, label| {
+    move |world, settings, mode, label| {
         if !warned {
-            for w in &world.warnings {
+            for w in world.warnings() {
                 eprintln!("warning: {w}");
             }
             warned = true;
         }
-        let r = render_with_progress(world, mode, label);
+        let r = render_with_progress(world, settings, mode, label);
         report_non_finite(label, &r);
         r
     }
@@ -677,7 +677,8 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         return pool.install(|| run_render_part(&scene, &world, mode, samples, &args.output));
     }
     let label = mode.name();
-    let rendered = pool.install(|| render_with_progress(&world, mode, label));
+    let settings = Settings::of(&scene.render);
+    let rendered = pool.install(|| render_with_progress(&world, &settings, mode, label));
     write_image(
         &rendered.image,
         &args.output,
@@ -736,7 +737,7 @@ fn run_render_part(
     output: &std::path::Path,
 ) -> Result<(), String> {
     let label = format!("{} {}..{}", mode.name(), samples.start, samples.end);
-    let bar = progress_bar(world.settings.height, &label);
+    let bar = progress_bar(world.height(), &label);
     let (part, stats) = illum::parts::render_part(scene, world, mode, samples, &|| bar.inc(1))?;
     bar.finish_and_clear();
     part.write(output).map_err(|e| e.to_string())?;
@@ -813,17 +814,17 @@ fn run_info(path: &std::path::Path) -> Result<(), String> {
     println!(
         "primitives  {} triangles in {} meshes, {} spheres, {} disks",
         world.triangle_count(),
-        world.meshes.len(),
-        world.spheres.len(),
-        world.disks.len()
+        world.meshes().len(),
+        world.spheres().len(),
+        world.disks().len()
     );
     println!(
         "lights      {} (+ {} area lights), ambient {:?}",
-        world.lights.len(),
-        world.area_lights.len(),
-        world.ambient.to_array()
+        world.lights().len(),
+        world.area_lights().len(),
+        world.ambient().to_array()
     );
-    for l in &world.area_lights {
+    for l in world.area_lights() {
         println!(
             "  area {:<15} Le {:?}, area {:.4}",
             l.name,
@@ -832,8 +833,8 @@ fn run_info(path: &std::path::Path) -> Result<(), String> {
         );
     }
     // The default grey is only listed when something uses it.
-    println!("materials   {}", world.materials.len());
-    for m in &world.materials {
+    println!("materials   {}", world.materials().len());
+    for m in world.materials() {
         println!(
             "  {:<24} kd {:?} ks {:?} α {} Le {:?}",
             m.name,
@@ -845,10 +846,10 @@ fn run_info(path: &std::path::Path) -> Result<(), String> {
     }
     println!(
         "bvh         {} nodes, depth {}, built in {:.1} ms (geometry {:.1} ms)",
-        world.bvh.node_count(),
-        world.bvh.depth(),
-        world.times.bvh.as_secs_f64() * 1e3,
-        world.times.geometry.as_secs_f64() * 1e3
+        world.bvh().node_count(),
+        world.bvh().depth(),
+        world.times().bvh.as_secs_f64() * 1e3,
+        world.times().geometry.as_secs_f64() * 1e3
     );
     Ok(())
 }

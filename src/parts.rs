@@ -270,7 +270,8 @@ pub fn check_part_memory(width: u32, height: u32, available: Option<u64>) -> Res
     )
 }
 
-/// Renders samples `samples` of `world` (built from `scene`) in `mode`.
+/// Renders samples `samples` of `world` (built from `scene`) in `mode`, at
+/// the scene's `[render]` settings.
 pub fn render_part(
     scene: &Scene,
     world: &World,
@@ -279,7 +280,8 @@ pub fn render_part(
     on_row: &(dyn Fn() + Sync),
 ) -> Result<(Part, RenderStats), String> {
     let (scene_hash, files) = scene_content_hash(scene)?;
-    let (sums, stats) = render_sums(world, mode, samples.clone(), on_row);
+    let settings = crate::render::Settings::of(&scene.render);
+    let (sums, stats) = render_sums(world, &settings, mode, samples.clone(), on_row);
     let header = PartHeader {
         format: FORMAT.into(),
         version: VERSION,

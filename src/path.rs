@@ -30,6 +30,7 @@ use crate::bvh::PACKET_SIZE;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
 use crate::lights::sample_light;
+use crate::render::Settings;
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
 use crate::world::{NO_LIGHT, SpawnSide, SurfacePoint, World, spawn_origin};
@@ -74,7 +75,7 @@ fn delta_lights(
     radiance: &mut Rgb,
     rays: &mut u64,
 ) {
-    for light in &world.lights {
+    for light in world.lights() {
         let Some(ls) = sample_light(light, sp.p) else {
             continue;
         };
@@ -100,13 +101,14 @@ fn delta_lights(
 /// segments; `rays` counts every ray cast.
 pub fn path_radiance(
     world: &World,
+    settings: &Settings,
     camera_ray: &Ray,
     sampler: &mut Sampler,
     rays: &mut u64,
 ) -> Rgb {
     *rays += 1;
-    let hit = world.bvh.closest_hit(camera_ray);
-    path_from_camera_hit(world, camera_ray, hit, sampler, rays)
+    let hit = world.bvh().closest_hit(camera_ray);
+    path_from_camera_hit(world, settings, camera_ray, hit, sampler, rays)
 }
 
 /// [`path_radiance`] for the camera rays of up to [`PACKET_SIZE`] pixels
@@ -118,6 +120,7 @@ pub fn path_radiance(
 /// shadow rays are incoherent: packets would lose on them.
 pub fn path_radiance_packet(
     world: &World,
+    settings: &Settings,
     rays: &[Ray],
     samplers: &mut [Sampler],
     count: &mut u64,
@@ -125,10 +128,10 @@ pub fn path_radiance_packet(
 ) {
     let n = rays.len();
     let mut hits = [None; PACKET_SIZE];
-    world.bvh.closest_hits(rays, &mut hits[..n]);
+    world.bvh().closest_hits(rays, &mut hits[..n]);
     *count += n as u64;
     for i in 0..n {
-        out[i] = path_from_camera_hit(world, &rays[i], hits[i], &mut samplers[i], count);
+        out[i] = path_from_camera_hit(world, settings, &rays[i], hits[i], &mut samplers[i], count);
     }
 }
 
@@ -136,13 +139,14 @@ pub fn path_radiance_packet(
 /// hit `first_hit`.
 fn path_from_camera_hit(
     world: &World,
+    settings: &Settings,
     camera_ray: &Ray,
     first_hit: Option<Hit>,
     sampler: &mut Sampler,
     rays: &mut u64,
 ) -> Rgb {
-    let max_depth = world.settings.max_depth;
-    let rr_depth = world.settings.rr_depth;
+    let max_depth = settings.max_depth;
+    let rr_depth = settings.rr_depth;
     let within_depth = |segments: u32| max_depth < 0 || (segments as i64) < max_depth as i64;
 
     let mut radiance = Rgb::ZERO;
@@ -155,7 +159,7 @@ fn path_from_camera_hit(
 
     while let Some(hit) = next_hit {
         let sp = world.surface_point(&ray, &hit);
-        let m = &world.materials[sp.material as usize];
+        let m = &world.materials()[sp.material as usize];
 
         // Emission seen by this ray (front side only), weighted against the
         // light sampling that could have found the same point.
@@ -163,13 +167,13 @@ fn path_from_camera_hit(
             let weight = match prev_brdf_pdf {
                 None => 1.0,
                 Some(brdf_pdf) => {
-                    let light = world.light_of_prim[hit.prim as usize];
+                    let light = world.light_of_prim()[hit.prim as usize];
                     if light == NO_LIGHT {
                         1.0
                     } else {
                         let cos_light = -sp.ng.dot(ray.dir);
                         let light_pdf =
-                            hit.t * hit.t / (cos_light * world.area_lights[light as usize].area);
+                            hit.t * hit.t / (cos_light * world.area_lights()[light as usize].area);
                         power_heuristic(brdf_pdf, light_pdf)
                     }
                 }
@@ -189,11 +193,11 @@ fn path_from_camera_hit(
             break;
         }
 
-        if !world.lights.is_empty() {
+        if !world.lights().is_empty() {
             delta_lights(world, &sp, m, n, v, throughput, &mut radiance, rays);
         }
         // Next-event estimation: one point on each area light, MIS-weighted.
-        for light in &world.area_lights {
+        for light in world.area_lights() {
             let u0 = sampler.next_1d();
             let (u1, u2) = sampler.next_2d();
             let Some(lp) = light.sample_from(sp.p, u0, u1, u2) else {
@@ -250,7 +254,7 @@ fn path_from_camera_hit(
             throughput /= q;
         }
         *rays += 1;
-        next_hit = world.bvh.closest_hit(&ray);
+        next_hit = world.bvh().closest_hit(&ray);
     }
     radiance
 }

@@ -18,7 +18,8 @@ use crate::image::Image;
 use crate::intersect::Ray;
 use crate::sample_sum::{RUN_LENGTH, SampleRun, SampleSum};
 use crate::sampler::Sampler;
-use crate::scene::Rgb;
+use crate::sampler::SamplerKind;
+use crate::scene::{RenderSettings, Rgb, Shading};
 use crate::world::World;
 use glam::Vec3;
 use rayon::prelude::*;
@@ -40,6 +41,61 @@ impl Mode {
         match self {
             Mode::Local => "local",
             Mode::Global => "global",
+        }
+    }
+}
+
+/// What may differ between two renders of one built [`World`]: the samples
+/// (how many, which sequence, which seed), how deep paths go, and how the
+/// local model shades. Every render takes it as a value, so no render can
+/// leave a setting changed for the next; what changes the world itself
+/// (geometry, materials, lights, the image's size) needs a new `World::build`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings {
+    /// Samples per pixel (at least 1 is taken).
+    pub spp: u32,
+    /// Mitsuba's convention: 1 = emitters only, 2 = direct light, −1 = no limit.
+    pub max_depth: i32,
+    /// The depth from which Russian roulette may end a path.
+    pub rr_depth: u32,
+    /// The local model's shading across a triangle.
+    pub shading: Shading,
+    /// Whether the local model traces shadow rays (false: every light is seen).
+    pub shadows: bool,
+    /// Shadow rays per area light per sample (local mode).
+    pub light_samples: u32,
+    pub seed: u64,
+    /// Where the samples' random numbers come from.
+    pub sampler: SamplerKind,
+    /// Whether the local model adds the ambient term ka·Ia (`compare`'s
+    /// "direct" image leaves it out). The global mode never does.
+    pub ambient: bool,
+}
+
+impl Settings {
+    /// The settings of a scene's `[render]` table (with the ambient term).
+    pub fn of(render: &RenderSettings) -> Settings {
+        Settings {
+            spp: render.spp,
+            max_depth: render.max_depth,
+            rr_depth: render.rr_depth,
+            shading: render.shading,
+            shadows: render.shadows,
+            light_samples: render.light_samples,
+            seed: render.seed,
+            sampler: render.sampler,
+            ambient: true,
+        }
+    }
+
+    /// The ambient light the local model adds: the world's Ia, or black
+    /// where these settings leave the ambient term out.
+    #[inline]
+    pub fn ambient_of(&self, world: &World) -> Rgb {
+        if self.ambient {
+            world.ambient()
+        } else {
+            Rgb::ZERO
         }
     }
 }
@@ -72,35 +128,60 @@ impl RenderStats {
     }
 }
 
-/// Renders `world` with `radiance` as the integrator, one camera ray at a
-/// time; `on_row` is called after each finished row (for a progress bar),
-/// from any thread.
-pub fn render_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + Sync)) -> Rendered
+/// Renders `world` at `settings` with `radiance` as the integrator, one
+/// camera ray at a time; `on_row` is called after each finished row (for a
+/// progress bar), from any thread.
+pub fn render_with<F>(
+    world: &World,
+    settings: &Settings,
+    radiance: F,
+    on_row: &(dyn Fn() + Sync),
+) -> Rendered
 where
-    F: Fn(&World, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
+    F: Fn(&World, &Settings, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
 {
     render_packets_with(
         world,
-        |world, rays, samplers, count, out| {
+        settings,
+        |world, settings, rays, samplers, count, out| {
             for ((ray, sampler), out) in rays.iter().zip(samplers).zip(out) {
-                *out = radiance(world, ray, sampler, count);
+                *out = radiance(world, settings, ray, sampler, count);
             }
         },
         on_row,
     )
 }
 
-/// Renders `world` with an integrator that takes the camera rays of up to
-/// [`PACKET_SIZE`] neighbouring pixels of a row at once (same sample index),
-/// each with its pixel's sampler, and writes their radiance to `out`; `count`
-/// counts the rays cast. The pixels' sums are exact ([`SampleSum`]): the image
-/// does not depend on the packets, nor on the order of the samples.
-pub fn render_packets_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + Sync)) -> Rendered
+/// An integrator over the camera rays of up to [`PACKET_SIZE`] neighbouring
+/// pixels of a row (see [`render_packets_with`]).
+pub type PacketIntegrator = fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]);
+
+/// The integrator of `mode`, as a pointer (for callers that wrap it;
+/// [`render`] calls it directly).
+pub fn integrator(mode: Mode) -> PacketIntegrator {
+    match mode {
+        Mode::Local => crate::local::local_radiance_packet,
+        Mode::Global => crate::path::path_radiance_packet,
+    }
+}
+
+/// Renders `world` at `settings` with an integrator that takes the camera
+/// rays of up to [`PACKET_SIZE`] neighbouring pixels of a row at once (same
+/// sample index), each with its pixel's sampler, and writes their radiance
+/// to `out`; `count` counts the rays cast. The pixels' sums are exact
+/// ([`SampleSum`]): the image does not depend on the packets, nor on the
+/// order of the samples.
+pub fn render_packets_with<F>(
+    world: &World,
+    settings: &Settings,
+    radiance: F,
+    on_row: &(dyn Fn() + Sync),
+) -> Rendered
 where
-    F: Fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
+    F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
 {
     let start = Instant::now();
-    let (width, height, spp) = image_size(world);
+    let (width, height, spp) = image_size(world, settings);
 
     // Each row is written in place, by whichever thread renders it, into
     // buffers that are not zeroed first: every pixel of every row is written
@@ -113,6 +194,7 @@ where
         .zip(variances.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize));
     let mut stats = sum_packets_with(
         world,
+        settings,
         radiance,
         0..spp,
         rows,
@@ -137,25 +219,25 @@ where
     }
 }
 
-/// Width, height and spp (at least 1) of the render of `world`.
-fn image_size(world: &World) -> (u32, u32, u32) {
-    let settings = &world.settings;
-    (settings.width, settings.height, settings.spp.max(1))
+/// Width, height and spp (at least 1) of the render of `world` at `settings`.
+fn image_size(world: &World, settings: &Settings) -> (u32, u32, u32) {
+    (world.width(), world.height(), settings.spp.max(1))
 }
 
 /// The exact sums of sample indices `samples` of every pixel of `world` in
-/// `mode`, row-major: what a part of a render holds (`crate::parts`). Sample s
+/// `mode` at `settings`, row-major: what a part of a render holds (`crate::parts`). Sample s
 /// of a pixel is the very sample s of the whole render (the same sampler
 /// stream), so the sums of parts that cover 0..spp add up to the whole
 /// render's sums. `samples` must lie within 0..spp.
 pub fn render_sums(
     world: &World,
+    settings: &Settings,
     mode: Mode,
     samples: Range<u32>,
     on_row: &(dyn Fn() + Sync),
 ) -> (Vec<SampleSum>, RenderStats) {
     let start = Instant::now();
-    let (width, height, spp) = image_size(world);
+    let (width, height, spp) = image_size(world, settings);
     assert!(
         samples.start < samples.end && samples.end <= spp,
         "samples {samples:?} outside 0..{spp}"
@@ -166,9 +248,12 @@ pub fn render_sums(
     let write = |row: &mut &mut [MaybeUninit<SampleSum>], x: usize, sum: &SampleSum| {
         row[x].write(*sum);
     };
+    // Each integrator monomorphised into the loop (as `render` does), not
+    // called through a pointer.
     let mut stats = match mode {
         Mode::Local => sum_packets_with(
             world,
+            settings,
             crate::local::local_radiance_packet,
             samples,
             rows,
@@ -177,6 +262,7 @@ pub fn render_sums(
         ),
         Mode::Global => sum_packets_with(
             world,
+            settings,
             crate::path::path_radiance_packet,
             samples,
             rows,
@@ -196,6 +282,7 @@ pub fn render_sums(
 /// for the wall time, which the callers measure).
 fn sum_packets_with<F, Row, W>(
     world: &World,
+    settings: &Settings,
     radiance: F,
     samples: Range<u32>,
     rows: impl IndexedParallelIterator<Item = Row>,
@@ -203,18 +290,18 @@ fn sum_packets_with<F, Row, W>(
     on_row: &(dyn Fn() + Sync),
 ) -> RenderStats
 where
-    F: Fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
+    F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
     Row: Send,
     W: Fn(&mut Row, usize, &SampleSum) + Sync,
 {
-    let (width, _, _) = image_size(world);
+    let (width, _, _) = image_size(world, settings);
     let total_rays = AtomicU64::new(0);
     let first_bad = AtomicU64::new(u64::MAX);
     let bad_count = AtomicU64::new(0);
     rows.enumerate().for_each(|(y, mut row)| {
         let y = y as u32;
         let mut rays = 0u64;
-        let mut packet = CameraPacket::new(world);
+        let mut packet = CameraPacket::new(world, settings);
         let mut radiances = [Rgb::ZERO; PACKET_SIZE];
         for x0 in (0..width).step_by(PACKET_SIZE) {
             let n = (width - x0).min(PACKET_SIZE as u32) as usize;
@@ -222,9 +309,10 @@ where
             let mut sums = [SampleSum::default(); PACKET_SIZE];
             let mut runs = [SampleRun::default(); PACKET_SIZE];
             for s in samples.clone() {
-                packet.start_sample(world, pixel0, x0, y, n, s);
+                packet.start_sample(world, settings, pixel0, x0, y, n, s);
                 radiance(
                     world,
+                    settings,
                     &packet.rays[..n],
                     &mut packet.samplers[..n],
                     &mut rays,
@@ -271,10 +359,9 @@ struct CameraPacket {
 }
 
 impl CameraPacket {
-    fn new(world: &World) -> CameraPacket {
-        let settings = &world.settings;
+    fn new(world: &World, settings: &Settings) -> CameraPacket {
         CameraPacket {
-            rays: [Ray::infinite(world.camera.eye, Vec3::Z); PACKET_SIZE],
+            rays: [Ray::infinite(world.camera().eye, Vec3::Z); PACKET_SIZE],
             samplers: std::array::from_fn(|_| Sampler::new(settings.sampler, settings.seed, 0, 0)),
         }
     }
@@ -283,8 +370,17 @@ impl CameraPacket {
     /// pixel `pixel0` (row-major): each pixel's sampler, from which its
     /// jitter within the pixel is drawn first, and its camera ray.
     #[inline]
-    fn start_sample(&mut self, world: &World, pixel0: u64, x0: u32, y: u32, n: usize, s: u32) {
-        let settings = &world.settings;
+    #[allow(clippy::too_many_arguments)]
+    fn start_sample(
+        &mut self,
+        world: &World,
+        settings: &Settings,
+        pixel0: u64,
+        x0: u32,
+        y: u32,
+        n: usize,
+        s: u32,
+    ) {
         // Film positions, then the directions of all the lanes at once
         // (unused lanes aim at the packet's first pixel's corner).
         let (mut fx, mut fy) = ([x0 as f32; PACKET_SIZE], [y as f32; PACKET_SIZE]);
@@ -294,7 +390,7 @@ impl CameraPacket {
             fx[i] = (x0 + i as u32) as f32 + jx;
             fy[i] += jy;
         }
-        let [dx, dy, dz] = world.camera.directions(fx, fy);
+        let [dx, dy, dz] = world.camera().directions(fx, fy);
         for (i, ray) in self.rays[..n].iter_mut().enumerate() {
             ray.dir = Vec3::new(dx[i], dy[i], dz[i]);
         }
@@ -345,10 +441,19 @@ pub(crate) fn refuse_beyond_memory(
     }
 }
 
-/// Renders `world` in `mode`.
-pub fn render(world: &World, mode: Mode, on_row: &(dyn Fn() + Sync)) -> Rendered {
+/// Renders `world` at `settings` in `mode`.
+pub fn render(
+    world: &World,
+    settings: &Settings,
+    mode: Mode,
+    on_row: &(dyn Fn() + Sync),
+) -> Rendered {
     match mode {
-        Mode::Local => render_packets_with(world, crate::local::local_radiance_packet, on_row),
-        Mode::Global => render_packets_with(world, crate::path::path_radiance_packet, on_row),
+        Mode::Local => {
+            render_packets_with(world, settings, crate::local::local_radiance_packet, on_row)
+        }
+        Mode::Global => {
+            render_packets_with(world, settings, crate::path::path_radiance_packet, on_row)
+        }
     }
 }

@@ -37,7 +37,7 @@
 
 use crate::image::{ImageError, Tonemap, read_exr, write_bytes_atomically, write_image};
 use crate::metrics::{error_figures, flip_mean, robust_relmse};
-use crate::render::{Mode, Rendered};
+use crate::render::{Mode, Rendered, Settings};
 use crate::sampler::SamplerKind;
 use crate::scene::Scene;
 use crate::world::{BuildError, World};
@@ -447,7 +447,7 @@ pub fn sweep(
     scene: &Scene,
     options: &SweepOptions,
     dir: &Path,
-    renderer: &mut dyn FnMut(&World, Mode, &str) -> Rendered,
+    renderer: &mut dyn FnMut(&World, &Settings, Mode, &str) -> Rendered,
 ) -> Result<SweepReport, SweepError> {
     std::fs::create_dir_all(dir).map_err(|e| SweepError::Input {
         path: dir.display().to_string(),
@@ -458,26 +458,27 @@ pub fn sweep(
         Some(p) => read_mitsuba_csv(p)?,
         None => Vec::new(),
     };
-    let mut world = World::build(&scene)?;
-    let (width, height) = (world.settings.width, world.settings.height);
+    let world = World::build(&scene)?;
+    let settings = Settings::of(&scene.render);
+    let (width, height) = (world.width(), world.height());
 
     // The reference.
     let (reference, reference_info) = match &options.reference {
         Some(path) => given_reference(path, width, height)?,
         None => {
-            let (spp, seed) = (world.settings.spp, world.settings.seed);
             let depth = reference_depth(
                 options.reference_depth,
                 &options.max_depths,
                 scene.render.max_depth,
             );
-            world.settings.spp = options.reference_spp;
-            world.settings.max_depth = depth;
-            world.settings.seed = reference_seed(seed);
-            world.settings.sampler = SamplerKind::Independent;
-            let r = renderer(&world, Mode::Global, "reference");
-            world.settings.spp = spp;
-            world.settings.seed = seed;
+            let reference_settings = Settings {
+                spp: options.reference_spp,
+                max_depth: depth,
+                seed: reference_seed(settings.seed),
+                sampler: SamplerKind::Independent,
+                ..settings
+            };
+            let r = renderer(&world, &reference_settings, Mode::Global, "reference");
             let path = dir.join("reference.exr");
             write_image(&r.image, &path, 0.0, Tonemap::Clamp)?;
             let info = ReferenceInfo {
@@ -499,16 +500,19 @@ pub fn sweep(
     // One untimed 1-spp render per mode first: the first render of a process
     // also pays for the thread pool's start and cold caches, which would
     // bend the curves at their first point.
-    world.settings.spp = 1;
+    let warm_up = Settings { spp: 1, ..settings };
     for &mode in &options.modes {
-        renderer(&world, mode, &format!("{} warm-up", mode.name()));
+        renderer(&world, &warm_up, mode, &format!("{} warm-up", mode.name()));
     }
     let pixels = f64::from(width) * f64::from(height);
     let mut points = Vec::new();
     for curve in &curves {
         let (mode, max_depth, label) = (curve.mode, curve.max_depth, curve.label());
-        world.settings.max_depth = max_depth.unwrap_or(scene.render.max_depth);
-        world.settings.sampler = curve.sampler;
+        let curve_settings = Settings {
+            max_depth: max_depth.unwrap_or(scene.render.max_depth),
+            sampler: curve.sampler,
+            ..settings
+        };
         let mut spent = 0.0;
         for (k, &spp) in options.spp.iter().enumerate() {
             if let Some(budget) = options.time_budget
@@ -517,8 +521,15 @@ pub fn sweep(
                 notes.push(format!("{label}: the time budget ({budget} s) was spent after {spent:.2} s; skipped spp {:?}", &options.spp[k..]));
                 break;
             }
-            world.settings.spp = spp;
-            let r = renderer(&world, mode, &format!("{label}, {spp} spp"));
+            let r = renderer(
+                &world,
+                &Settings {
+                    spp,
+                    ..curve_settings
+                },
+                mode,
+                &format!("{label}, {spp} spp"),
+            );
             let seconds = r.stats.wall.as_secs_f64();
             spent += seconds;
             let e = error_figures(&r.image, &reference);

@@ -11,7 +11,7 @@ use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
 use crate::intersect::{Hit, Primitive, Ray};
 use crate::lights::DeltaLight;
 use crate::mesh;
-use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape, read_physically};
+use crate::scene::{Light, Material, Model, Rgb, Scene, Shape, read_physically};
 use crate::shapes;
 use glam::Vec3;
 use std::path::PathBuf;
@@ -72,40 +72,48 @@ pub struct BuildTimes {
     pub bvh: Duration,
 }
 
+/// A scene built for rendering, read-only once built: its fields are
+/// private and read through the methods of the same names. What may change
+/// from one render to the next (samples, depth, shading, seed, ...) is not
+/// here but in the [`render::Settings`](crate::render::Settings) each render
+/// takes; what changes the world itself (geometry, materials, lights,
+/// resolution) needs a new [`World::build`].
 pub struct World {
-    pub scene_path: PathBuf,
-    pub model: Model,
-    pub settings: RenderSettings,
-    pub camera: Camera,
+    scene_path: PathBuf,
+    model: Model,
+    /// The image's size in pixels, the one the camera was built for.
+    width: u32,
+    height: u32,
+    camera: Camera,
     /// The scene's materials, then the default grey, then those read from
     /// MTL files, prepared for shading.
-    pub materials: Vec<SurfaceMaterial>,
-    pub meshes: Vec<TriangleMesh>,
-    pub spheres: Vec<Sphere>,
-    pub disks: Vec<Disk>,
+    materials: Vec<SurfaceMaterial>,
+    meshes: Vec<TriangleMesh>,
+    spheres: Vec<Sphere>,
+    disks: Vec<Disk>,
     /// The BVH's primitives, in the order given to its builder.
-    pub prims: Vec<PrimRef>,
-    pub bvh: Bvh,
+    prims: Vec<PrimRef>,
+    bvh: Bvh,
     /// Point, spot and directional lights, prepared for shading.
-    pub lights: Vec<DeltaLight>,
+    lights: Vec<DeltaLight>,
     /// The sum of the ambient lights' intensities, Ia.
-    pub ambient: Rgb,
-    pub area_lights: Vec<AreaLight>,
+    ambient: Rgb,
+    area_lights: Vec<AreaLight>,
     /// For each primitive, the index of its area light, or `NO_LIGHT`.
-    pub light_of_prim: Vec<u32>,
+    light_of_prim: Vec<u32>,
     /// For each primitive that is a triangle, its unit geometric normal
     /// ([`face_normal`]), computed once here rather than at every hit.
     face_normals: Vec<Vec3>,
     /// Messages from loading (degenerate triangles dropped, ...), one per mesh.
-    pub warnings: Vec<String>,
-    pub times: BuildTimes,
+    warnings: Vec<String>,
+    times: BuildTimes,
 }
 
 pub const NO_LIGHT: u32 = u32::MAX;
 
 impl World {
-    /// Builds `scene` at its `[render]` settings (the command line overrides
-    /// them in the `Scene` before this).
+    /// Builds `scene` for an image of its `[render]` width and height (the
+    /// command line overrides them in the `Scene` before this).
     pub fn build(scene: &Scene) -> Result<World, BuildError> {
         let start = Instant::now();
         let mut materials = scene.materials.clone();
@@ -313,7 +321,8 @@ impl World {
         Ok(World {
             scene_path: scene.path.clone(),
             model: scene.model,
-            settings: scene.render.clone(),
+            width: scene.render.width,
+            height: scene.render.height,
             camera: Camera::new(&scene.camera, scene.render.width, scene.render.height),
             materials: materials.iter().map(SurfaceMaterial::new).collect(),
             meshes,
@@ -336,6 +345,105 @@ impl World {
 
     pub fn triangle_count(&self) -> usize {
         self.meshes.iter().map(|m| m.indices.len()).sum()
+    }
+
+    /// The scene file this world was built from.
+    pub fn scene_path(&self) -> &std::path::Path {
+        &self.scene_path
+    }
+
+    /// Which reading of the materials the scene asks for.
+    pub fn model(&self) -> Model {
+        self.model
+    }
+
+    /// The image's width in pixels (the camera's).
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// The image's height in pixels (the camera's).
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The scene's materials, then the default grey, then those read from
+    /// MTL files, prepared for shading; a [`SurfacePoint`]'s `material`
+    /// indexes them.
+    #[inline]
+    pub fn materials(&self) -> &[SurfaceMaterial] {
+        &self.materials
+    }
+
+    pub fn meshes(&self) -> &[TriangleMesh] {
+        &self.meshes
+    }
+
+    pub fn spheres(&self) -> &[Sphere] {
+        &self.spheres
+    }
+
+    pub fn disks(&self) -> &[Disk] {
+        &self.disks
+    }
+
+    /// The BVH's primitives, in the order given to its builder: a hit's
+    /// `prim` indexes them.
+    #[inline]
+    pub fn prims(&self) -> &[PrimRef] {
+        &self.prims
+    }
+
+    /// The one BVH over every primitive.
+    #[inline]
+    pub fn bvh(&self) -> &Bvh {
+        &self.bvh
+    }
+
+    /// Point, spot and directional lights, prepared for shading.
+    #[inline]
+    pub fn lights(&self) -> &[DeltaLight] {
+        &self.lights
+    }
+
+    /// The sum of the ambient lights' intensities, Ia.
+    #[inline]
+    pub fn ambient(&self) -> Rgb {
+        self.ambient
+    }
+
+    /// One per emissive mesh, sphere or disk.
+    #[inline]
+    pub fn area_lights(&self) -> &[AreaLight] {
+        &self.area_lights
+    }
+
+    /// For each primitive, the index of its area light in
+    /// [`area_lights`](World::area_lights), or [`NO_LIGHT`].
+    #[inline]
+    pub fn light_of_prim(&self) -> &[u32] {
+        &self.light_of_prim
+    }
+
+    /// Messages from loading (degenerate triangles dropped, ...), one per mesh.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// Where the build spent its time.
+    pub fn times(&self) -> BuildTimes {
+        self.times
+    }
+
+    /// Turns the BVH's AVX2 code on or off ([`Bvh::set_avx2`]); returns
+    /// whether it runs. The image does not change (the two are bit-identical);
+    /// for tests and benchmarks that compare them.
+    pub fn set_avx2(&mut self, enabled: bool) -> bool {
+        self.bvh.set_avx2(enabled)
     }
 
     /// The unit geometric normal of primitive `prim`, a triangle

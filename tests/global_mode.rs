@@ -5,7 +5,7 @@ mod common;
 
 use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays};
 
-use illum::render::{Mode, Rendered, render};
+use illum::render::{Mode, Rendered, Settings, render};
 use illum::sampler::SamplerKind;
 use illum::scene::{Scene, load_scene, parse_scene};
 use illum::stats::block_z_test;
@@ -17,7 +17,8 @@ fn scene(toml: &str) -> Scene {
 }
 
 fn rendered(scene: &Scene, mode: Mode) -> Rendered {
-    render(&World::build(scene).expect("scene builds"), mode, &|| {})
+    let world = World::build(scene).expect("scene builds");
+    render(&world, &Settings::of(&scene.render), mode, &|| {})
 }
 
 /// The camera inside a unit sphere (kd, ks = 0) with a point light of
@@ -297,6 +298,7 @@ fn camera_ray_packets_and_single_paths_give_the_same_image() {
         let mut w = World::build(&s).expect("scene builds");
         let packets = assert_packets_match_single_rays(
             &mut w,
+            &Settings::of(&s.render),
             Mode::Global,
             illum::path::path_radiance,
             &format!("{sampler:?}"),

@@ -8,7 +8,7 @@
 
 use glam::{DVec3, Vec3};
 use illum::intersect::{Primitive, Ray, closest_hit_brute_force, occluded_brute_force};
-use illum::render::{Mode, Rendered, render};
+use illum::render::{Mode, Rendered, Settings, render};
 use illum::rng::Rng;
 use illum::scene::{Scene, parse_scene};
 use illum::world::World;
@@ -24,8 +24,23 @@ fn world(toml: &str) -> World {
     World::build(&scene(toml)).expect("scene builds")
 }
 
-fn rendered(w: &World, mode: Mode) -> Rendered {
-    render(w, mode, &|| {})
+/// The world of `toml` and the settings of its `[render]` table.
+fn build(toml: &str) -> (World, Settings) {
+    let s = scene(toml);
+    (
+        World::build(&s).expect("scene builds"),
+        Settings::of(&s.render),
+    )
+}
+
+fn rendered(w: &World, settings: &Settings, mode: Mode) -> Rendered {
+    render(w, settings, mode, &|| {})
+}
+
+/// The render of `toml` at its `[render]` settings.
+fn rendered_toml(toml: &str, mode: Mode) -> Rendered {
+    let (w, settings) = build(toml);
+    rendered(&w, &settings, mode)
 }
 
 /// Every pixel finite and no sample dropped as NaN/∞ by the image loop.
@@ -237,8 +252,8 @@ mod grazing_ref {
 /// 4·ulp(M)/(edge length) (40·s on the floor, s on the box), plus 1e-5 for the
 /// f32 evaluation; per light the tolerance is kd/π·E·that.
 fn check_grazing(g: &Grazing) -> (usize, usize) {
-    let w = world(&g.toml());
-    let r = rendered(&w, Mode::Local);
+    let (w, settings) = build(&g.toml());
+    let r = rendered(&w, &settings, Mode::Local);
     assert_all_finite(&r, "grazing");
     let biggest = [
         g.w(Grazing::eye()),
@@ -457,12 +472,12 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
         transform = { scale = [0.3, 2, 0.7], rotate = { axis = [0, 1, 1], angle = 29 }, translate = [5, 5, -400] }
         "#,
     );
-    assert_eq!(w.meshes.len(), 3);
+    assert_eq!(w.meshes().len(), 3);
     let key = |p: Vec3| p.to_array().map(f32::to_bits);
     let mut rng = Rng::new(6, 0, 0);
     let mut failures = Vec::new();
     let mut tested = 0usize;
-    for (mesh, count) in w.meshes.iter().zip([300_000usize, 400_000, 300_000]) {
+    for (mesh, count) in w.meshes().iter().zip([300_000usize, 400_000, 300_000]) {
         // Outward face normals of the triangles at each vertex position (the
         // cube's faces do not share vertex indices, only positions).
         let n = mesh.positions.len() as f64;
@@ -538,9 +553,9 @@ fn closed_meshes_are_watertight_at_edges_and_vertices() {
             let ulp_x = ulp32(x.abs().max_element());
             let tol = 2.0 * 0.87 * ulp_x / (cos_min * dd.length()) + 4.0 * f32::EPSILON as f64;
             let ray = Ray::infinite(o, d);
-            let hit = w.bvh.closest_hit(&ray);
+            let hit = w.bvh().closest_hit(&ray);
             let ok = hit.is_some_and(|h| (h.t as f64 - 1.0).abs() <= tol);
-            if !ok || !w.bvh.occluded(&ray) {
+            if !ok || !w.bvh().occluded(&ray) {
                 failures.push(format!(
                     "{} ray {ray:?}: {hit:?}, tol {tol:e}",
                     if from_outside { "outside" } else { "inside" }
@@ -623,36 +638,42 @@ fn degenerate_triangles_warn_and_change_nothing() {
         World::build(&s).unwrap()
     };
     let (a, b) = (build("clean.obj"), build("junk.obj"));
-    assert!(a.warnings.is_empty(), "{:?}", a.warnings);
+    assert!(a.warnings().is_empty(), "{:?}", a.warnings());
     assert_eq!(
-        b.warnings.len(),
+        b.warnings().len(),
         2,
         "one warning per mesh: {:?}",
-        b.warnings
+        b.warnings()
     );
     assert!(
-        b.warnings[0].contains("dropped 4 triangles"),
+        b.warnings()[0].contains("dropped 4 triangles"),
         "{}",
-        b.warnings[0]
+        b.warnings()[0]
     );
     assert!(
-        b.warnings[0].contains("non-finite") && b.warnings[0].contains("zero-area"),
+        b.warnings()[0].contains("non-finite") && b.warnings()[0].contains("zero-area"),
         "{}",
-        b.warnings[0]
+        b.warnings()[0]
     );
     assert!(
-        b.warnings[0].contains("replaced 1 zero-length"),
+        b.warnings()[0].contains("replaced 1 zero-length"),
         "{}",
-        b.warnings[0]
+        b.warnings()[0]
     );
     assert!(
-        b.warnings[1].contains("dropped 2 triangles"),
+        b.warnings()[1].contains("dropped 2 triangles"),
         "{}",
-        b.warnings[1]
+        b.warnings()[1]
     );
     assert_eq!(a.triangle_count(), b.triangle_count());
     for mode in [Mode::Local, Mode::Global] {
-        let (ra, rb) = (rendered(&a, mode), rendered(&b, mode));
+        // Both files' scenes have the same [render] table.
+        let settings = Settings::of(
+            &parse_scene(&toml("clean.obj"), &dir.join("scene.toml"))
+                .unwrap()
+                .render,
+        );
+        let (ra, rb) = (rendered(&a, &settings, mode), rendered(&b, &settings, mode));
         assert_all_finite(&rb, "junk");
         assert!(ra.image.mean().x > 0.01, "the quad is lit");
         assert_eq!(
@@ -754,14 +775,14 @@ fn scale_invariance_to_the_ends_of_f32() {
     };
     for (triangles, small) in [(false, -66), (true, -40)] {
         for mode in [Mode::Local, Mode::Global] {
-            let reference = rendered(&world(&toml(0, triangles)), mode);
+            let reference = rendered_toml(&toml(0, triangles), mode);
             assert!(
                 reference.image.mean().x > 0.02,
                 "{}",
                 reference.image.mean()
             );
             for k in [small, 40] {
-                let r = rendered(&world(&toml(k, triangles)), mode);
+                let r = rendered_toml(&toml(k, triangles), mode);
                 assert_all_finite(&r, "scaled");
                 let differ = r
                     .image
@@ -879,21 +900,24 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
     let l = -DVec3::new(-0.98, -0.1, 0.17).normalize();
     let scale = 0.8 / PI * 2.0;
     for shadows in [true, false] {
-        let w = world(&toml(shadows));
-        let r = rendered(&w, Mode::Local);
+        let (w, settings) = build(&toml(shadows));
+        let r = rendered(&w, &settings, Mode::Local);
         assert_all_finite(&r, "low-poly sphere");
-        let mesh = &w.meshes[0];
+        let mesh = &w.meshes()[0];
         let normals = mesh
             .normals
             .as_ref()
             .expect("a tessellated sphere has vertex normals");
-        let eye = w.camera.eye.as_dvec3();
+        let eye = w.camera().eye.as_dvec3();
         let (mut checked, mut band, mut flipped) = (0, 0, 0);
         for y in 0..96u32 {
             for x in 0..96u32 {
                 let mut rng = Rng::new(0, (y * 96 + x) as u64, 0);
                 let (jx, jy) = rng.next_2d();
-                let d = w.camera.direction(x as f32 + jx, y as f32 + jy).as_dvec3();
+                let d = w
+                    .camera()
+                    .direction(x as f32 + jx, y as f32 + jy)
+                    .as_dvec3();
                 let mut best: Option<(f64, usize, f64, f64)> = None;
                 for t in 0..mesh.indices.len() {
                     let corners = mesh.corners(t).map(|p| p.as_dvec3());
@@ -1046,7 +1070,7 @@ fn check_floor_lights(
     expect: impl Fn(DVec3) -> Option<(f64, f64)>,
     what: &str,
 ) -> usize {
-    let w = world(&format!(
+    let (w, settings) = build(&format!(
         r#"
         [render]
         width = 48
@@ -1066,9 +1090,9 @@ fn check_floor_lights(
         {lights}
         "#
     ));
-    let r = rendered(&w, Mode::Local);
+    let r = rendered(&w, &settings, Mode::Local);
     assert_all_finite(&r, what);
-    let eye = w.camera.eye.as_dvec3();
+    let eye = w.camera().eye.as_dvec3();
     let mut checked = 0;
     for y in 0..48u32 {
         for x in 0..48u32 {
@@ -1077,7 +1101,10 @@ fn check_floor_lights(
             for s in 0..2 {
                 let mut rng = Rng::new(0, (y * 48 + x) as u64, s);
                 let (jx, jy) = rng.next_2d();
-                let d = w.camera.direction(x as f32 + jx, y as f32 + jy).as_dvec3();
+                let d = w
+                    .camera()
+                    .direction(x as f32 + jx, y as f32 + jy)
+                    .as_dvec3();
                 let p = eye + d * (-eye.z / d.z);
                 match expect(p) {
                     Some((v, t)) => {
@@ -1238,19 +1265,19 @@ fn furnace(kd: f64, ks: f64, alpha: f64, max_depth: i32, spp: u32) -> String {
 /// (the file's numbers would give 0.9 + 0.3·6 = 2.7).
 #[test]
 fn energy_creating_materials_are_scaled_in_the_physical_reading() {
-    let w = world(&furnace(0.9, 0.3, 10.0, 2, 4));
-    assert_eq!(w.warnings.len(), 1, "{:?}", w.warnings);
+    let (w, settings) = build(&furnace(0.9, 0.3, 10.0, 2, 4));
+    assert_eq!(w.warnings().len(), 1, "{:?}", w.warnings());
     assert!(
-        w.warnings[0].contains("`wall` has kd + ks = 1.2000 > 1 in a channel: the physical reading scales its kd and ks by 0.8333"),
+        w.warnings()[0].contains("`wall` has kd + ks = 1.2000 > 1 in a channel: the physical reading scales its kd and ks by 0.8333"),
         "{}",
-        w.warnings[0]
+        w.warnings()[0]
     );
-    let r = rendered(&w, Mode::Global);
+    let r = rendered(&w, &settings, Mode::Global);
     for p in &r.image.pixels {
         assert!((p.x - 2.25).abs() < 1e-5 * 2.25, "scaled: {} vs 2.25", p.x);
     }
     // The local mode reads the same scaled coefficients (identity 1).
-    let r = rendered(&w, Mode::Local);
+    let r = rendered(&w, &settings, Mode::Local);
     for p in &r.image.pixels {
         assert!((p.x - 2.25).abs() < 1e-5 * 2.25, "local: {} vs 2.25", p.x);
     }
@@ -1259,14 +1286,15 @@ fn energy_creating_materials_are_scaled_in_the_physical_reading() {
     let mut s = scene(&furnace(0.9, 0.3, 10.0, 2, 4));
     s.keep_coefficients = true;
     let w = World::build(&s).expect("scene builds");
-    assert_eq!(w.warnings.len(), 1, "{:?}", w.warnings);
+    let settings = Settings::of(&s.render);
+    assert_eq!(w.warnings().len(), 1, "{:?}", w.warnings());
     assert!(
-        w.warnings[0].contains("kept as the file gives it (--keep-coefficients)")
-            && w.warnings[0].contains("the global image may diverge"),
+        w.warnings()[0].contains("kept as the file gives it (--keep-coefficients)")
+            && w.warnings()[0].contains("the global image may diverge"),
         "{}",
-        w.warnings[0]
+        w.warnings()[0]
     );
-    let r = rendered(&w, Mode::Global);
+    let r = rendered(&w, &settings, Mode::Global);
     for p in &r.image.pixels {
         assert!((p.x - 2.7).abs() < 1e-5 * 2.7, "kept: {} vs 2.7", p.x);
     }
@@ -1274,9 +1302,9 @@ fn energy_creating_materials_are_scaled_in_the_physical_reading() {
     // The classic reading keeps the file's numbers and does not warn:
     // kd·I·cos 0/1² + ks·I·1 = (0.9 + 0.3)·π.
     let classic = format!("model = \"classic\"\n{}", furnace(0.9, 0.3, 10.0, 2, 4));
-    let w = world(&classic);
-    assert!(w.warnings.is_empty(), "{:?}", w.warnings);
-    let r = rendered(&w, Mode::Local);
+    let (w, settings) = build(&classic);
+    assert!(w.warnings().is_empty(), "{:?}", w.warnings());
+    let r = rendered(&w, &settings, Mode::Local);
     let expected = 1.2 * std::f32::consts::PI;
     for p in &r.image.pixels {
         assert!(
@@ -1288,9 +1316,9 @@ fn energy_creating_materials_are_scaled_in_the_physical_reading() {
 
     let w = world(&furnace(0.6, 0.4, 10.0, -1, 1));
     assert!(
-        w.warnings.is_empty(),
+        w.warnings().is_empty(),
         "kd + ks = 1 is allowed: {:?}",
-        w.warnings
+        w.warnings()
     );
 }
 
@@ -1306,12 +1334,13 @@ fn kept_energy_creating_materials_stay_finite() {
         let mut s = scene(&furnace(kd, ks, 10.0, -1, 16));
         s.keep_coefficients = true;
         let w = World::build(&s).expect("scene builds");
-        assert_eq!(w.warnings.len(), 1, "{:?}", w.warnings);
+        assert_eq!(w.warnings().len(), 1, "{:?}", w.warnings());
         let beyond = AtomicU64::new(0);
         let r = illum::render::render_packets_with(
             &w,
-            |w, rays, samplers, count, out| {
-                illum::path::path_radiance_packet(w, rays, samplers, count, out);
+            &Settings::of(&s.render),
+            |w, settings, rays, samplers, count, out| {
+                illum::path::path_radiance_packet(w, settings, rays, samplers, count, out);
                 for l in out.iter() {
                     assert!(l.is_finite(), "kd {kd} ks {ks}: a sample {l}");
                     if l.abs().max_element() >= illum::sample_sum::CHANNEL_LIMIT {
@@ -1328,13 +1357,16 @@ fn kept_energy_creating_materials_stay_finite() {
         );
     }
     // Scaled (the default), kd = ks = 1e20 becomes kd = ks = 0.5: finite too.
-    let w = world(&furnace(1e20, 1e20, 10.0, -1, 16));
+    let (w, settings) = build(&furnace(1e20, 1e20, 10.0, -1, 16));
     assert!(
-        w.warnings[0].contains("kd + ks = 2.000e20 > 1 in a channel: the physical reading scales its kd and ks by 5.000e-21"),
+        w.warnings()[0].contains("kd + ks = 2.000e20 > 1 in a channel: the physical reading scales its kd and ks by 5.000e-21"),
         "{}",
-        w.warnings[0]
+        w.warnings()[0]
     );
-    assert_all_finite(&rendered(&w, Mode::Global), "kd = ks = 1e20 scaled");
+    assert_all_finite(
+        &rendered(&w, &settings, Mode::Global),
+        "kd = ks = 1e20 scaled",
+    );
 }
 
 /// A furnace with kd + ks = 1 (kd 0.6, ks 0.4, α = 3) and the analytic value
@@ -1357,7 +1389,7 @@ fn furnace_with_kd_plus_ks_one_converges_to_its_analytic_value() {
     let a = ks * (alpha + 2.0) / 2.0;
     let direct = kd + a;
     let bounce = kd * kd + 2.0 * kd * ks + ks * ks * (alpha + 2.0).powi(2) / (4.0 * (alpha + 1.0));
-    let r = rendered(&world(&furnace(kd, ks, alpha, 2, 4)), Mode::Global);
+    let r = rendered_toml(&furnace(kd, ks, alpha, 2, 4), Mode::Global);
     assert_all_finite(&r, "furnace depth 2");
     for p in &r.image.pixels {
         assert!(
@@ -1367,7 +1399,7 @@ fn furnace_with_kd_plus_ks_one_converges_to_its_analytic_value() {
         );
     }
     let spp = 256;
-    let r = rendered(&world(&furnace(kd, ks, alpha, 3, spp)), Mode::Global);
+    let r = rendered_toml(&furnace(kd, ks, alpha, 3, spp), Mode::Global);
     assert_all_finite(&r, "furnace depth 3");
     let n = r.image.pixels.len() as f64;
     let mean = r.image.pixels.iter().map(|p| p.x as f64).sum::<f64>() / n;
@@ -1423,8 +1455,8 @@ fn degenerate_cameras() {
         )
     };
     let expect = 0.5 / PI;
-    let r = rendered(
-        &world(&inside("eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]")),
+    let r = rendered_toml(
+        &inside("eye = [0.1, 0.2, 0.3]\ntarget = [1, 1, 1]"),
         Mode::Local,
     );
     assert_all_finite(&r, "inside");
@@ -1436,8 +1468,8 @@ fn degenerate_cameras() {
         );
     }
     // Off centre inside, the image is no longer uniform, but nothing is black.
-    let r = rendered(
-        &world(&inside("eye = [1.2, -0.5, 0.3]\ntarget = [0, 1, 0]")),
+    let r = rendered_toml(
+        &inside("eye = [1.2, -0.5, 0.3]\ntarget = [0, 1, 0]"),
         Mode::Local,
     );
     assert!(
@@ -1526,7 +1558,7 @@ fn degenerate_cameras() {
             tilted.tan()
         ),
     ] {
-        let r = rendered(&world(&inside(&camera)), Mode::Local);
+        let r = rendered_toml(&inside(&camera), Mode::Local);
         assert_all_finite(&r, &camera);
         assert!(
             r.image.pixels.iter().all(|p| p.x > 0.0),
@@ -1542,18 +1574,18 @@ fn degenerate_cameras() {
 /// The world's BVH primitives as `Primitive`s, in the world's order.
 fn world_primitives(w: &World) -> Vec<Primitive> {
     use illum::world::PrimRef;
-    w.prims
+    w.prims()
         .iter()
         .map(|p| match *p {
             PrimRef::Triangle { mesh, tri } => {
-                Primitive::Triangle(w.meshes[mesh as usize].corners(tri as usize))
+                Primitive::Triangle(w.meshes()[mesh as usize].corners(tri as usize))
             }
             PrimRef::Sphere(i) => Primitive::Sphere {
-                center: w.spheres[i as usize].center,
-                radius: w.spheres[i as usize].radius,
+                center: w.spheres()[i as usize].center,
+                radius: w.spheres()[i as usize].radius,
             },
             PrimRef::Disk(i) => Primitive::Disk {
-                to_local: w.disks[i as usize].to_local,
+                to_local: w.disks()[i as usize].to_local,
             },
         })
         .collect()
@@ -1646,7 +1678,7 @@ mod world_vs_brute_force {
                 };
                 let tmax = if k % 3 == 0 { scale * 2.0 * rng.next_f32() / dir.length().max(1e-30) } else { f32::INFINITY };
                 let ray = Ray::new(o, dir, tmax);
-                let (got, want) = (w.bvh.closest_hit(&ray), closest_hit_brute_force(&prims, &ray));
+                let (got, want) = (w.bvh().closest_hit(&ray), closest_hit_brute_force(&prims, &ray));
                 match (got, want) {
                     (None, None) => {}
                     (Some(g), Some(b)) => {
@@ -1655,7 +1687,7 @@ mod world_vs_brute_force {
                     }
                     _ => prop_assert!(false, "bvh {got:?} brute force {want:?} for {ray:?}"),
                 }
-                prop_assert_eq!(w.bvh.occluded(&ray), occluded_brute_force(&prims, &ray), "occluded for {:?}", ray);
+                prop_assert_eq!(w.bvh().occluded(&ray), occluded_brute_force(&prims, &ray), "occluded for {:?}", ray);
             }
         }
     }
@@ -1825,12 +1857,12 @@ fn spawned_rays_never_hit_their_own_surface() {
             "[camera]\neye = [0, 0, 1]\ntarget = [0, 0, 0]\n[[objects]]\nshape = \"sphere\"\ncenter = [{:e}, {:e}, {:e}]\nradius = {radius:e}\n",
             centre.x, centre.y, centre.z
         ));
-        let s = w.spheres[0];
+        let s = w.spheres()[0];
         // A camera ray from outside to a random point of the sphere.
         let target = s.center.as_dvec3() + random_unit(&mut r2) * s.radius as f64;
         let from = target + random_unit(&mut r2) * s.radius as f64 * 3.0;
         let ray = Ray::infinite(from.as_vec3(), (target - from).as_vec3());
-        let Some(hit) = w.bvh.closest_hit(&ray) else {
+        let Some(hit) = w.bvh().closest_hit(&ray) else {
             continue;
         };
         let sp = w.surface_point(&ray, &hit);
@@ -1841,7 +1873,7 @@ fn spawned_rays_never_hit_their_own_surface() {
             dir = -dir;
         }
         let o = spawn_origin(sp.p, sp.p_error, side);
-        let h = w.bvh.closest_hit(&Ray::infinite(o, dir));
+        let h = w.bvh().closest_hit(&Ray::infinite(o, dir));
         let ok = match h {
             None => outwards,
             // Inwards, the far side: at least a chord of length 2r·cos θ away.
@@ -1881,7 +1913,7 @@ fn path_length_and_shadow_ray_count_are_bounded() {
     let text = text
         .replacen("width = 16\n", "", 1)
         .replacen("height = 16\n", "", 1);
-    let r = rendered(&world(&text), Mode::Global);
+    let r = rendered_toml(&text, Mode::Global);
     assert_all_finite(&r, "albedo-1 furnace, rr_depth 1000");
     assert!(
         r.image.pixels.iter().all(|p| p.x >= 999.0),

@@ -4,15 +4,17 @@ mod common;
 
 use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays, image_bits};
 use glam::{DVec3, Vec3};
-use illum::render::{Mode, render};
+use illum::render::{Mode, Settings, render};
 use illum::rng::Rng;
 use illum::scene::parse_scene;
 use illum::world::World;
 use std::path::Path;
 
-fn world(toml: &str) -> World {
+/// The world of `toml` and the settings of its `[render]` table.
+fn world(toml: &str) -> (World, Settings) {
     let scene = parse_scene(toml, Path::new("test.toml")).expect("scene parses");
-    World::build(&scene).expect("scene builds")
+    let settings = Settings::of(&scene.render);
+    (World::build(&scene).expect("scene builds"), settings)
 }
 
 /// A unit sphere under one directional light, 256×256: every pixel whose
@@ -21,7 +23,7 @@ fn world(toml: &str) -> World {
 /// renderer traced (its jitter is a pure function of seed, pixel and sample).
 #[test]
 fn lambert_sphere_matches_the_closed_form_pixel_by_pixel() {
-    let w = world(
+    let (w, settings) = world(
         r#"
         [render]
         width = 256
@@ -43,7 +45,7 @@ fn lambert_sphere_matches_the_closed_form_pixel_by_pixel() {
         irradiance = [2, 2, 2]
         "#,
     );
-    let image = render(&w, Mode::Local, &|| {}).image;
+    let image = render(&w, &settings, Mode::Local, &|| {}).image;
     let kd = DVec3::new(0.8, 0.6, 0.4);
     let l = DVec3::new(1.0, 1.0, 1.0).normalize();
     let eye = DVec3::new(0.0, 0.0, 4.0);
@@ -52,7 +54,10 @@ fn lambert_sphere_matches_the_closed_form_pixel_by_pixel() {
         for x in 0..256u32 {
             let mut rng = Rng::new(0, (y * 256 + x) as u64, 0);
             let (jx, jy) = rng.next_2d();
-            let d = w.camera.direction(x as f32 + jx, y as f32 + jy).as_dvec3();
+            let d = w
+                .camera()
+                .direction(x as f32 + jx, y as f32 + jy)
+                .as_dvec3();
             // Ray/unit-sphere in f64: |eye + t d|² = 1, with a = d·d: the f32
             // direction is unit only to ~1e-7, which near the silhouette moves
             // the hit by ~1e-7/√disc.
@@ -90,7 +95,7 @@ fn lambert_sphere_matches_the_closed_form_pixel_by_pixel() {
 /// one pixel at a time against MODEL.md's formulas (classic reading).
 #[test]
 fn classic_model_on_a_floor_matches_the_formula() {
-    let w = world(
+    let (w, settings) = world(
         r#"
         model = "classic"
         [render]
@@ -132,7 +137,7 @@ fn classic_model_on_a_floor_matches_the_formula() {
         intensity = [0.1, 0.1, 0.1]
         "#,
     );
-    let image = render(&w, Mode::Local, &|| {}).image;
+    let image = render(&w, &settings, Mode::Local, &|| {}).image;
     let eye = Vec3::new(0.0, 5.0, 0.0);
     let n = Vec3::Y;
     let (kd, ks, ka, alpha) = (0.5f32, 0.25f32, 0.2f32, 8.0f32);
@@ -148,7 +153,7 @@ fn classic_model_on_a_floor_matches_the_formula() {
     for (x, y) in [(32u32, 32u32), (10, 50), (50, 12), (40, 33), (3, 3)] {
         let mut rng = Rng::new(0, (y * 64 + x) as u64, 0);
         let (jx, jy) = rng.next_2d();
-        let d = w.camera.direction(x as f32 + jx, y as f32 + jy);
+        let d = w.camera().direction(x as f32 + jx, y as f32 + jy);
         let p = eye + d * (5.0 / -d.y);
         let mut expect = ka * 0.1;
         // point: A = 1/(1 + 0.5 d + 0.25 d²)
@@ -179,7 +184,7 @@ fn classic_model_on_a_floor_matches_the_formula() {
 /// The same scene and seed give the same image, bit for bit, whatever the thread count.
 #[test]
 fn image_is_bit_identical_for_any_thread_count() {
-    let w = world(
+    let (w, settings) = world(
         r#"
         [render]
         width = 48
@@ -216,7 +221,7 @@ fn image_is_bit_identical_for_any_thread_count() {
             .num_threads(threads)
             .build()
             .unwrap();
-        pool.install(|| render(&w, mode, &|| {}).image)
+        pool.install(|| render(&w, &settings, mode, &|| {}).image)
     };
     for mode in [Mode::Local, Mode::Global] {
         let one = run(1, mode);
@@ -236,7 +241,7 @@ fn image_is_bit_identical_for_any_thread_count() {
 #[test]
 fn packets_and_single_rays_give_the_same_image() {
     for model in ["physical", "classic"] {
-        let mut w = world(&format!(
+        let (mut w, settings) = world(&format!(
             r#"
             model = "{model}"
             [render]
@@ -269,6 +274,7 @@ fn packets_and_single_rays_give_the_same_image() {
         ));
         let packets = assert_packets_match_single_rays(
             &mut w,
+            &settings,
             Mode::Local,
             illum::local::local_radiance,
             model,
@@ -324,10 +330,15 @@ fn convex_mesh_does_not_shadow_itself_in_gouraud_and_flat_shading() {
                 intensity = [2, 2, 2]
                 "#
             );
-            let mut scene = parse_scene(&toml, Path::new("convex.toml")).unwrap();
-            let with_shadows = render(&World::build(&scene).unwrap(), Mode::Local, &|| {}).image;
-            scene.render.shadows = false;
-            let without = render(&World::build(&scene).unwrap(), Mode::Local, &|| {}).image;
+            let scene = parse_scene(&toml, Path::new("convex.toml")).unwrap();
+            let w = World::build(&scene).unwrap();
+            let settings = Settings::of(&scene.render);
+            let with_shadows = render(&w, &settings, Mode::Local, &|| {}).image;
+            let no_shadows = Settings {
+                shadows: false,
+                ..settings
+            };
+            let without = render(&w, &no_shadows, Mode::Local, &|| {}).image;
             let differ = with_shadows
                 .pixels
                 .iter()

@@ -6,7 +6,7 @@ mod common;
 
 use common::{illum, image_bits, temp_dir};
 use illum::image::read_exr;
-use illum::render::{Mode, render};
+use illum::render::{Mode, Settings, render};
 use illum::sampler::SamplerKind;
 use illum::scene::load_scene;
 use illum::world::World;
@@ -83,7 +83,8 @@ fn library_render(mode: Mode, sampler: SamplerKind) -> illum::render::Rendered {
     let mut scene = load_scene(&cornell()).unwrap();
     let r = &mut scene.render;
     (r.width, r.height, r.spp, r.sampler) = (8, 8, SPP, sampler);
-    render(&World::build(&scene).unwrap(), mode, &|| {})
+    let world = World::build(&scene).unwrap();
+    render(&world, &Settings::of(&scene.render), mode, &|| {})
 }
 
 /// The splits: 1, 2, 7 and 64 equal parts, and four unequal ones.

@@ -2,7 +2,7 @@
 //! modes. Every input must give an image or a clear error; a panic, a hang or
 //! an allocation beyond libFuzzer's RSS limit is a finding.
 
-use illum::render::{Mode, render};
+use illum::render::{Mode, Settings, render};
 use illum::scene::Scene;
 use illum::world::World;
 
@@ -31,7 +31,7 @@ pub fn build_and_render(mut scene: Scene) {
     }
     let Ok(world) = World::build(&scene) else { return };
     for mode in [Mode::Local, Mode::Global] {
-        let out = render(&world, mode, &|| {});
+        let out = render(&world, &Settings::of(&scene.render), mode, &|| {});
         assert!(out.image.is_finite(), "non-finite pixel");
     }
 }

@@ -23,6 +23,7 @@ use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
 use crate::intersect::{Hit, Ray};
 use crate::lights::{DeltaLight, Emitter, Falloff};
+use crate::render::Settings;
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb};
 use crate::world::World;
@@ -40,6 +41,7 @@ use glam::Vec3;
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn phong_radiance(
     world: &World,
+    settings: &Settings,
     rays: &[Ray],
     hits: &[Option<Hit>],
     samplers: &mut [Sampler],
@@ -53,18 +55,18 @@ pub(super) unsafe fn phong_radiance(
         (d[0][i], d[1][i], d[2][i]) = (ray.dir.x, ray.dir.y, ray.dir.z);
     }
     let dir = [load(&d[0]), load(&d[1]), load(&d[2])];
-    let points = unsafe { Points::new(&surface, dir, &world.materials) };
+    let points = unsafe { Points::new(&surface, dir, world.materials()) };
     // Le leaves the front side only (Mitsuba's `area`): ng·dir < 0.
     let front = _mm256_cmp_ps::<_CMP_LT_OQ>(dot(surface.ng, dir), _mm256_setzero_ps());
     let front = _mm256_movemask_ps(front) as u32;
 
     // ka·Ia, then each light's term where its shadow ray is not blocked.
-    let ambient = world.ambient.to_array();
+    let ambient = settings.ambient_of(world).to_array();
     let mut radiance = axes(|k| _mm256_mul_ps(points.ka[k], _mm256_set1_ps(ambient[k])));
-    let classic = world.model == Model::Classic;
-    for light in &world.lights {
+    let classic = world.model() == Model::Classic;
+    for light in world.lights() {
         let terms = unsafe { points.delta_terms(classic, light) };
-        let seen = if world.settings.shadows {
+        let seen = if settings.shadows {
             *count += u64::from(terms.lanes.count_ones());
             terms.unblocked(world)
         } else {
@@ -79,9 +81,10 @@ pub(super) unsafe fn phong_radiance(
     let radiance = radiance.map(lanes);
     let mut radiance: [Rgb; PACKET_SIZE] =
         std::array::from_fn(|i| Vec3::new(radiance[0][i], radiance[1][i], radiance[2][i]));
-    if !world.area_lights.is_empty() {
+    if !world.area_lights().is_empty() {
         add_area_light_samples(
             world,
+            settings,
             &points.shading_points(),
             samplers,
             count,

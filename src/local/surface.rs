@@ -94,7 +94,7 @@ impl Gathered {
         for (i, hit) in hits.iter().enumerate() {
             let Some(hit) = hit else { continue };
             g.lanes |= 1 << i;
-            if let PrimRef::Triangle { mesh, tri } = world.prims[hit.prim as usize] {
+            if let PrimRef::Triangle { mesh, tri } = world.prims()[hit.prim as usize] {
                 g.triangles |= 1 << i;
                 (mesh_of[i], tri_of[i]) = (mesh, tri);
                 (g.b1[i], g.b2[i]) = (hit.b1, hit.b2);
@@ -109,7 +109,7 @@ impl Gathered {
             let same = _mm256_cmpeq_epi32(mesh_ids, _mm256_set1_epi32(mesh as i32));
             let lanes = todo & _mm256_movemask_ps(_mm256_castsi256_ps(same)) as u32;
             todo &= !lanes;
-            let mesh = &world.meshes[mesh as usize];
+            let mesh = &world.meshes()[mesh as usize];
             g.material = blend_u32(g.material, mesh.material, lanes);
             if !g.gather_triangles(mesh, lanes, tris) {
                 // Indices out of range: the scalar function (which panics).
@@ -349,7 +349,7 @@ mod tests {
                 .collect();
             let n = 1 + (rng.u64() % PACKET_SIZE as u64) as usize;
             let mut hits = [None; PACKET_SIZE];
-            world.bvh.closest_hits(&rays[..n], &mut hits[..n]);
+            world.bvh().closest_hits(&rays[..n], &mut hits[..n]);
             // SAFETY: the CPU has AVX2 (checked above).
             let points = unsafe { SurfacePoints::new(&world, &rays[..n], &hits[..n]) };
             let lanes = |x: [__m256; 3]| x.map(super::super::packet::lanes);

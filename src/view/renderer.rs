@@ -31,7 +31,7 @@ use crate::compare::comparable;
 use crate::image::Image;
 use crate::intersect::Ray;
 use crate::metrics::{ErrorFigures, error_figures};
-use crate::render::{Mode, Rendered, render_packets_with};
+use crate::render::{Mode, Rendered, Settings, render_packets_with};
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Scene};
 use crate::world::World;
@@ -221,15 +221,18 @@ impl Job {
         let mut global_scene = p.scene.clone();
         global_scene.model = Model::Physical;
         let (direct_scene, _) = comparable(&p.scene, "the view");
-        let mut local_world = build(shared, &p.scene)?;
-        let spp = local_world.settings.spp;
+        let local_world = build(shared, &p.scene)?;
+        let local_settings = Settings::of(&p.scene.render);
+        let spp = local_settings.spp;
         if spp > 1 {
-            local_world.settings.spp = 1;
-            let preview = cancellable(shared, g, &local_world, Mode::Local)?;
-            local_world.settings.spp = spp;
+            let preview = Settings {
+                spp: 1,
+                ..local_settings
+            };
+            let preview = cancellable(shared, g, &local_world, &preview, Mode::Local)?;
             shared.publish_local(shared.frame(g, 1, false, preview.image));
         }
-        let local = cancellable(shared, g, &local_world, Mode::Local)?;
+        let local = cancellable(shared, g, &local_world, &local_settings, Mode::Local)?;
         let local = shared.frame(g, spp, true, local.image);
         shared.publish_local(local.clone());
         // The scene of a physical model is the global mode's: one build for both.
@@ -238,7 +241,7 @@ impl Job {
         } else {
             build(shared, &global_scene)?
         };
-        let pixels = global_world.settings.width as usize * global_world.settings.height as usize;
+        let pixels = global_world.width() as usize * global_world.height() as usize;
         Some(Job {
             generation: g,
             direct_scene: (direct_scene != global_scene).then_some(direct_scene),
@@ -254,21 +257,21 @@ impl Job {
 
     /// The local model without ambient on the direct scene; `None` if
     /// superseded or it failed to build (the error is published).
-    fn render_direct(&mut self, shared: &Shared) -> Option<Image> {
-        let mut own;
-        let world = match &self.direct_scene {
+    fn render_direct(&self, shared: &Shared) -> Option<Image> {
+        let own;
+        let (world, scene) = match &self.direct_scene {
             Some(scene) => {
                 own = build(shared, scene)?;
-                &mut own
+                (&own, scene)
             }
-            None => &mut self.global_world,
+            None => (&self.global_world, &self.global_scene),
         };
-        let (ambient, spp) = (world.ambient, world.settings.spp);
-        world.ambient = Rgb::ZERO;
-        world.settings.spp = self.global_scene.render.spp;
-        let direct = cancellable(shared, self.generation, world, Mode::Local);
-        world.ambient = ambient;
-        world.settings.spp = spp;
+        let settings = Settings {
+            spp: self.global_scene.render.spp,
+            ambient: false,
+            ..Settings::of(&scene.render)
+        };
+        let direct = cancellable(shared, self.generation, world, &settings, Mode::Local);
         direct.map(|d| d.image)
     }
 
@@ -292,12 +295,19 @@ impl Job {
         } else {
             self.spp.min(MAX_ROUND_SPP)
         };
-        let base_seed = self.global_world.settings.seed;
-        self.global_world.settings.spp = round_spp;
-        self.global_world.settings.seed =
-            base_seed ^ self.round.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let rendered = cancellable(shared, self.generation, &self.global_world, Mode::Global);
-        self.global_world.settings.seed = base_seed;
+        let base = Settings::of(&self.global_scene.render);
+        let settings = Settings {
+            spp: round_spp,
+            seed: base.seed ^ self.round.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            ..base
+        };
+        let rendered = cancellable(
+            shared,
+            self.generation,
+            &self.global_world,
+            &settings,
+            Mode::Global,
+        );
         let Some(rendered) = rendered else {
             // Superseded: the next pending edit replaces this job.
             self.spp = MAX_GLOBAL_SPP;
@@ -370,19 +380,27 @@ fn figures(
     }
 }
 
-/// `render::render(world, mode)`, abandoned (`None`) once the edit
-/// `generation` is no longer the latest.
-fn cancellable(shared: &Shared, generation: u64, world: &World, mode: Mode) -> Option<Rendered> {
-    type Integrator = fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]);
-    let integrator: Integrator = match mode {
-        Mode::Local => crate::local::local_radiance_packet,
-        Mode::Global => crate::path::path_radiance_packet,
-    };
+/// `render::render(world, settings, mode)`, abandoned (`None`) once the
+/// edit `generation` is no longer the latest.
+fn cancellable(
+    shared: &Shared,
+    generation: u64,
+    world: &World,
+    settings: &Settings,
+    mode: Mode,
+) -> Option<Rendered> {
+    let integrator = crate::render::integrator(mode);
     let rendered = render_packets_with(
         world,
-        |w: &World, rays: &[Ray], samplers: &mut [Sampler], count: &mut u64, out: &mut [Rgb]| {
+        settings,
+        |w: &World,
+         s: &Settings,
+         rays: &[Ray],
+         samplers: &mut [Sampler],
+         count: &mut u64,
+         out: &mut [Rgb]| {
             if shared.current(generation) {
-                integrator(w, rays, samplers, count, out);
+                integrator(w, s, rays, samplers, count, out);
             } else {
                 out.fill(Rgb::ZERO);
             }
@@ -450,13 +468,23 @@ intensity = 5
     #[test]
     fn the_rounds_start_from_illum_renders_images_and_repeat_exactly() {
         let (shared, mut job, scene) = started();
-        let local = render(&World::build(&scene).unwrap(), Mode::Local, &|| {});
+        let local = render(
+            &World::build(&scene).unwrap(),
+            &Settings::of(&scene.render),
+            Mode::Local,
+            &|| {},
+        );
         assert_eq!(bits(&job.local.image), bits(&local.image));
         assert!(job.local.complete && job.local.spp == 3);
 
         let mut one_spp = scene.clone();
         one_spp.render.spp = 1;
-        let global = render(&World::build(&one_spp).unwrap(), Mode::Global, &|| {});
+        let global = render(
+            &World::build(&one_spp).unwrap(),
+            &Settings::of(&one_spp.render),
+            Mode::Global,
+            &|| {},
+        );
         job.refine(&shared);
         let first = lock(&shared.published).global.clone().unwrap();
         assert_eq!((first.spp, first.generation), (1, 0));

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use illum::intersect::Ray;
-use illum::render::{Mode, Rendered, render, render_with};
+use illum::render::{Mode, Rendered, Settings, render, render_with};
 use illum::sampler::Sampler;
 use illum::scene::Rgb;
 use illum::world::World;
@@ -50,7 +50,7 @@ material = "lamp"
 transform = { scale = 0.4, rotate = { axis = [1, 0, 0], angle = 90 }, translate = [-1, 2, 0] }
 "#;
 
-/// Renders `w` in `mode` three ways: with packets (`render`, AVX2 where
+/// Renders `w` at `settings` in `mode` three ways: with packets (`render`, AVX2 where
 /// the CPU has it), one camera ray at a time through `single` (the mode's
 /// one-ray integrator, via `render_with`), and with AVX2 turned off; asserts
 /// the three images are the same bit for bit and the first two count the
@@ -58,19 +58,20 @@ transform = { scale = 0.4, rotate = { axis = [1, 0, 0], angle = 90 }, translate 
 /// render, for the caller's own checks.
 pub fn assert_packets_match_single_rays(
     w: &mut World,
+    settings: &Settings,
     mode: Mode,
-    single: impl Fn(&World, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
+    single: impl Fn(&World, &Settings, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
     label: &str,
 ) -> Rendered {
     // The packets (AVX2) run wherever the CPU has AVX2: else this would
     // compare the single-ray path with itself.
     #[cfg(target_arch = "x86_64")]
     assert_eq!(
-        w.bvh.uses_avx2(),
+        w.bvh().uses_avx2(),
         std::arch::is_x86_feature_detected!("avx2")
     );
-    let packets = render(w, mode, &|| {});
-    let one_at_a_time = render_with(w, single, &|| {});
+    let packets = render(w, settings, mode, &|| {});
+    let one_at_a_time = render_with(w, settings, single, &|| {});
     assert_eq!(
         image_bits(&packets.image),
         image_bits(&one_at_a_time.image),
@@ -80,8 +81,8 @@ pub fn assert_packets_match_single_rays(
         packets.stats.rays, one_at_a_time.stats.rays,
         "{label}: rays counted"
     );
-    w.bvh.set_avx2(false);
-    let scalar = render(w, mode, &|| {});
+    w.set_avx2(false);
+    let scalar = render(w, settings, mode, &|| {});
     assert_eq!(
         image_bits(&packets.image),
         image_bits(&scalar.image),
