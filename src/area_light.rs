@@ -144,6 +144,16 @@ impl AreaLight {
         AreaLight::new(name, emission, disk.area, EmitterShape::Disk(disk))
     }
 
+    /// The light's power Φ = π·Le·area, the channel mean of pbrt-v4's
+    /// `DiffuseAreaLight::Phi` for a one-sided emitter: radiance Le leaves
+    /// the front side of every point into the hemisphere, whose projected
+    /// solid angle is π (MODEL.md, "Lights": area). For choosing lights in
+    /// proportion to their power (`light_sampler.rs`).
+    pub fn power(&self) -> f32 {
+        let mean = (self.emission.x + self.emission.y + self.emission.z) / 3.0;
+        PI * mean * self.area
+    }
+
     fn new(name: String, emission: Rgb, area: f32, shape: EmitterShape) -> AreaLight {
         AreaLight {
             name,

@@ -13,6 +13,7 @@
 //! - `camera.rs`, `rng.rs`, `sampler.rs`: the pinhole camera, the counter-based random
 //!   numbers, the independent and Owen-scrambled Sobol samplers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
+//!   `light_sampler.rs`: the global mode's choice of one light per path vertex;
 //! - `local.rs`, `path.rs`: the local model and the path tracer;
 //! - `render.rs`, `image.rs`: the image loop and image files;
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
@@ -39,6 +40,7 @@ pub mod font;
 pub mod geometry;
 pub mod image;
 pub mod intersect;
+pub mod light_sampler;
 pub mod lights;
 pub mod local;
 pub mod mesh;

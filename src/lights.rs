@@ -86,6 +86,48 @@ impl SpotCone {
         };
         falloff * ramp
     }
+
+    /// ∫ S dω over the sphere of directions: the solid angle the spot lights,
+    /// weighted by its factor, so that a spot of intensity I emits the power
+    /// Φ = I·∫ S dω (pbrt-v4's `SpotLight::Phi`, for MODEL.md's spot). With
+    /// S = cos^e φ inside θb (θc without a ramp), that part is closed form:
+    /// 2π ∫₀^θb cos^e φ sin φ dφ = 2π (1 − cos^{e+1} θb)/(e + 1) (for e > 0
+    /// only up to 90°: cos^e φ is 0 beyond, as `factor` takes it). The ramp
+    /// from θb to θc is integrated by Simpson's rule over 256 intervals, ample
+    /// for a smooth integrand that only weighs light selection. With e = 0 it
+    /// has the closed form 2π [1 − (sin θc − sin θb)/(θc − θb)], which the
+    /// tests check it against.
+    pub fn solid_angle_weight(&self) -> f32 {
+        use std::f64::consts::{FRAC_PI_2, TAU};
+        let (cutoff, exponent) = (self.cutoff as f64, self.exponent as f64);
+        let limit = |theta: f64| {
+            if exponent > 0.0 {
+                theta.min(FRAC_PI_2)
+            } else {
+                theta
+            }
+        };
+        let inner = limit(self.beam.map_or(cutoff, |(beam, _)| beam as f64));
+        let core = if exponent > 0.0 {
+            TAU * (1.0 - inner.cos().max(0.0).powf(exponent + 1.0)) / (exponent + 1.0)
+        } else {
+            TAU * (1.0 - inner.cos())
+        };
+        let ramp = match self.beam {
+            Some((beam, _)) if limit(cutoff) > beam as f64 => {
+                let (a, b) = (beam as f64, limit(cutoff));
+                const N: usize = 256;
+                let h = (b - a) / N as f64;
+                let f = |phi: f64| self.factor(phi.cos() as f32) as f64 * phi.sin();
+                let inner_sum: f64 = (1..N)
+                    .map(|i| f(a + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 })
+                    .sum();
+                TAU * h / 3.0 * (f(a) + inner_sum + f(b))
+            }
+            _ => 0.0,
+        };
+        (core + ramp) as f32
+    }
 }
 
 /// How a light's intensity falls off with distance.
@@ -204,6 +246,33 @@ impl DeltaLight {
                 specular,
             ),
         })
+    }
+}
+
+impl DeltaLight {
+    /// The light's power Φ, the channel mean of pbrt-v4's `Light::Phi`, for
+    /// choosing lights in proportion to it (`light_sampler.rs`):
+    /// - point: Φ = 4π·I (I radiant intensity, MODEL.md's point light);
+    /// - spot: Φ = I·∫ S dω ([`SpotCone::solid_angle_weight`]);
+    /// - directional: Φ = π r²·E, the irradiance E through the disk of radius
+    ///   `scene_radius` that bounds the scene seen from the light's direction
+    ///   (pbrt-v4's `DistantLight::Phi`).
+    ///
+    /// The attenuation [a, b, c] is left out: it is MODEL.md's (and the
+    /// lecture's) softened fall-off, not part of what the light emits; with
+    /// the default [0, 0, 1] this is the physical power exactly.
+    pub fn power(&self, scene_radius: f32) -> f32 {
+        let mean = (self.intensity.x + self.intensity.y + self.intensity.z) / 3.0;
+        match self.emitter {
+            Emitter::Positional { spot: None, .. } => 4.0 * std::f32::consts::PI * mean,
+            Emitter::Positional {
+                spot: Some((_, cone)),
+                ..
+            } => cone.solid_angle_weight() * mean,
+            Emitter::Directional { .. } => {
+                std::f32::consts::PI * scene_radius * scene_radius * mean
+            }
+        }
     }
 }
 

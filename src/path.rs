@@ -4,17 +4,22 @@
 //!
 //! - `max_depth` counts path segments: 1 = emitters seen directly, 2 = direct
 //!   light, 3 = one indirect bounce, −1 = no limit;
-//! - next-event estimation at every vertex: every point, spot and directional
-//!   light (delta lights, no MIS), and one point on every area light,
-//!   combined with BRDF sampling by multiple importance sampling (power
-//!   heuristic), the BRDF-sampled ray that hits a light getting the other weight;
+//! - next-event estimation at every vertex from ONE light, delta (point,
+//!   spot, directional: no MIS) or area, chosen by `world.light_sampler`
+//!   (`light_sampler.rs`; by default in proportion to its power, as
+//!   pbrt-v4's power light sampler) with probability p and divided by p; an
+//!   area light's point is combined with BRDF sampling by multiple importance
+//!   sampling (power heuristic), its density p·pdf_area·d²/cos θ_light, and the
+//!   BRDF-sampled ray that hits a light gets the other weight;
 //! - Russian roulette from `rr_depth` by Mitsuba's rule: at depth ≥ rr_depth
 //!   the path continues with probability q = min(max channel of the
 //!   throughput, 0.95), and the throughput is divided by q.
 //!
-//! Mitsuba samples one emitter per vertex, chosen uniformly; illum samples
-//! every light at every vertex. Both estimate the same integral; illum's has
-//! less variance per sample and costs a shadow ray per light.
+//! Mitsuba samples one emitter per vertex, chosen uniformly; illum chooses
+//! one too, by power unless `ILLUM_LIGHT_SAMPLER` says otherwise. Both
+//! estimate the same integral, and a vertex costs one shadow ray however
+//! many lights the scene has. (`ILLUM_LIGHT_SAMPLER=all`, a benchmark
+//! switch, restores the estimator that sampled every light at every vertex.)
 //!
 //! The ambient light is dropped: it stands in for the indirect light that
 //! this mode computes.
@@ -24,12 +29,14 @@
 //! shading normal flipped to the side of v; the geometric normal only picks
 //! the side a spawned ray leaves from (`world::spawn_origin`).
 
+use crate::area_light::AreaLight;
 use crate::brdf;
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
-use crate::lights::sample_light;
+use crate::light_sampler::{LightRef, ShadingPoint};
+use crate::lights::{DeltaLight, sample_light};
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
 use crate::world::{NO_LIGHT, SpawnSide, SurfacePoint, World, spawn_origin};
@@ -58,31 +65,27 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
     if a2 + b2 > 0.0 { a2 / (a2 + b2) } else { 0.0 }
 }
 
-/// Next-event estimation from the delta lights (point, spot, directional) at
-/// the path vertex `sp`, adding throughput·L to `radiance`; the loop calls
-/// it only where the scene has such lights. (Kept inline: out of line, the
-/// call costs the scenes that have them more than it saves those without.)
+/// What the delta light `light` sends through the BRDF toward `v` at the
+/// vertex `sp`, f·I·A·S·cos θ (MODEL.md, physical reading), if it reaches
+/// `sp` (one shadow ray); `None` where it sends nothing or is blocked.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn delta_lights(
+fn delta_light_term(
     world: &World,
+    light: &DeltaLight,
     sp: &SurfacePoint,
     m: &SurfaceMaterial,
     n: Vec3,
     v: Vec3,
-    throughput: Rgb,
-    radiance: &mut Rgb,
     rays: &mut u64,
-) {
-    for light in &world.lights {
-        let Some(ls) = sample_light(light, sp.p) else {
-            continue;
-        };
-        let term = brdf::reflected(false, m, n, ls.dir, v, ls.intensity, ls.intensity);
-        if term == Rgb::ZERO || !term.is_finite() {
-            continue;
-        }
-        if world.shadow_ray_visibility(
+) -> Option<Rgb> {
+    let ls = sample_light(light, sp.p)?;
+    let term = brdf::reflected(false, m, n, ls.dir, v, ls.intensity, ls.intensity);
+    if term == Rgb::ZERO || !term.is_finite() {
+        return None;
+    }
+    world
+        .shadow_ray_visibility(
             sp.p,
             sp.p_error,
             sp.ng,
@@ -90,7 +93,125 @@ fn delta_lights(
             ls.dir,
             ls.distance,
             rays,
-        ) {
+        )
+        .then_some(term)
+}
+
+/// One point on the area light `light`, chosen with probability `pmf`, from
+/// the uniforms (u0, u1, u2), MIS-weighted against BRDF sampling (power
+/// heuristic): f·Le·cos θ·w / p_light, where p_light = pmf · pdf_area·d²/cos θ_light
+/// is the density in solid angle of the whole light-sampling technique,
+/// selection included (MODEL.md, "Local and global modes"); `None` where the
+/// point sends nothing to `sp` or is blocked (one shadow ray).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn area_light_term(
+    world: &World,
+    light: &AreaLight,
+    pmf: f32,
+    sp: &SurfacePoint,
+    m: &SurfaceMaterial,
+    n: Vec3,
+    v: Vec3,
+    (u0, u1, u2): (f32, f32, f32),
+    rays: &mut u64,
+) -> Option<Rgb> {
+    let lp = light.sample_from(sp.p, u0, u1, u2)?;
+    let (f, cos_theta, brdf_pdf) = brdf::eval_toward(m, n, v, lp.dir)?;
+    let s = lp.sample;
+    let light_pdf = pmf * (s.pdf_area * lp.distance_squared / lp.cos_light);
+    let weight = power_heuristic(light_pdf, brdf_pdf);
+    let contribution = f * light.emission * (cos_theta * weight / light_pdf);
+    (contribution.is_finite()
+        && world.mutual_visibility(
+            sp.p,
+            sp.p_error,
+            sp.ng,
+            SpawnSide::TowardRay,
+            s.p,
+            s.p_error,
+            s.n,
+            rays,
+        ))
+    .then_some(contribution)
+}
+
+/// Next-event estimation at the vertex `sp`: ONE light chosen by
+/// `world.light_sampler` (delta and area lights together) with probability
+/// p, its contribution divided by p, adding throughput·L/p to `radiance`.
+/// A vertex of a scene with lights draws four numbers (the choice, then the
+/// point on an area light) whichever light is chosen, so the draws of later
+/// vertices do not depend on the choice; a scene without lights draws none.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn sample_one_light(
+    world: &World,
+    sp: &SurfacePoint,
+    m: &SurfaceMaterial,
+    n: Vec3,
+    v: Vec3,
+    throughput: Rgb,
+    sampler: &mut Sampler,
+    radiance: &mut Rgb,
+    rays: &mut u64,
+) {
+    if world.light_sampler.is_empty() {
+        return;
+    }
+    let u_choice = sampler.next_1d();
+    let u0 = sampler.next_1d();
+    let (u1, u2) = sampler.next_2d();
+    let at = ShadingPoint { p: sp.p, n };
+    let Some((light, pmf)) = world.light_sampler.sample(&at, u_choice) else {
+        return;
+    };
+    let term = match light {
+        LightRef::Delta(i) => {
+            delta_light_term(world, &world.lights[i as usize], sp, m, n, v, rays).map(|t| t / pmf)
+        }
+        LightRef::Area(i) => area_light_term(
+            world,
+            &world.area_lights[i as usize],
+            pmf,
+            sp,
+            m,
+            n,
+            v,
+            (u0, u1, u2),
+            rays,
+        ),
+    };
+    if let Some(term) = term {
+        add(radiance, throughput * term);
+    }
+}
+
+/// The estimator illum had before light selection: every delta light, then
+/// one point on every area light, each with p = 1 (three numbers drawn per
+/// area light). Reached only through the benchmark switch
+/// `ILLUM_LIGHT_SAMPLER=all` (`light_sampler.rs`), for `benches/many_lights.sh`.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn sample_every_light(
+    world: &World,
+    sp: &SurfacePoint,
+    m: &SurfaceMaterial,
+    n: Vec3,
+    v: Vec3,
+    throughput: Rgb,
+    sampler: &mut Sampler,
+    radiance: &mut Rgb,
+    rays: &mut u64,
+) {
+    for light in &world.lights {
+        if let Some(term) = delta_light_term(world, light, sp, m, n, v, rays) {
+            add(radiance, throughput * term);
+        }
+    }
+    for light in &world.area_lights {
+        let u0 = sampler.next_1d();
+        let (u1, u2) = sampler.next_2d();
+        if let Some(term) = area_light_term(world, light, 1.0, sp, m, n, v, (u0, u1, u2), rays) {
             add(radiance, throughput * term);
         }
     }
@@ -150,6 +271,11 @@ fn path_from_camera_hit(
     let mut ray = *camera_ray;
     // Density (solid angle) of the BRDF sample that made `ray`; None for the camera ray.
     let mut prev_brdf_pdf: Option<f32> = None;
+    // The vertex that ray left from (for the light sampler's pmf there).
+    let mut prev_vertex = ShadingPoint {
+        p: ray.origin,
+        n: Vec3::ZERO,
+    };
     let mut depth = 0u32;
     let mut next_hit = first_hit;
 
@@ -167,9 +293,14 @@ fn path_from_camera_hit(
                     if light == NO_LIGHT {
                         1.0
                     } else {
+                        // The light-sampling density of this point: the
+                        // choice of its light times its own density in
+                        // solid angle (as `area_light_term`).
                         let cos_light = -sp.ng.dot(ray.dir);
-                        let light_pdf =
-                            hit.t * hit.t / (cos_light * world.area_lights[light as usize].area);
+                        let pmf = world.light_sampler.pmf(&prev_vertex, LightRef::Area(light));
+                        let light_pdf = pmf
+                            * (hit.t * hit.t
+                                / (cos_light * world.area_lights[light as usize].area));
                         power_heuristic(brdf_pdf, light_pdf)
                     }
                 }
@@ -189,37 +320,32 @@ fn path_from_camera_hit(
             break;
         }
 
-        if !world.lights.is_empty() {
-            delta_lights(world, &sp, m, n, v, throughput, &mut radiance, rays);
-        }
-        // Next-event estimation: one point on each area light, MIS-weighted.
-        for light in &world.area_lights {
-            let u0 = sampler.next_1d();
-            let (u1, u2) = sampler.next_2d();
-            let Some(lp) = light.sample_from(sp.p, u0, u1, u2) else {
-                continue;
-            };
-            let Some((f, cos_theta, brdf_pdf)) = brdf::eval_toward(m, n, v, lp.dir) else {
-                continue;
-            };
-            let s = lp.sample;
-            let light_pdf = s.pdf_area * lp.distance_squared / lp.cos_light;
-            let weight = power_heuristic(light_pdf, brdf_pdf);
-            let contribution = f * light.emission * (cos_theta * weight / light_pdf);
-            if contribution.is_finite()
-                && world.mutual_visibility(
-                    sp.p,
-                    sp.p_error,
-                    sp.ng,
-                    SpawnSide::TowardRay,
-                    s.p,
-                    s.p_error,
-                    s.n,
-                    rays,
-                )
-            {
-                add(&mut radiance, throughput * contribution);
-            }
+        // Next-event estimation: one light (`light_sampler.rs`), MIS-weighted
+        // for area lights.
+        if world.light_sampler.samples_every_light() {
+            sample_every_light(
+                world,
+                &sp,
+                m,
+                n,
+                v,
+                throughput,
+                sampler,
+                &mut radiance,
+                rays,
+            );
+        } else {
+            sample_one_light(
+                world,
+                &sp,
+                m,
+                n,
+                v,
+                throughput,
+                sampler,
+                &mut radiance,
+                rays,
+            );
         }
 
         // BRDF sampling: the next segment of the path.
@@ -230,6 +356,7 @@ fn path_from_camera_hit(
         };
         throughput *= bs.weight;
         prev_brdf_pdf = Some(bs.pdf);
+        prev_vertex = ShadingPoint { p: sp.p, n };
         ray = Ray {
             origin: spawn_origin(sp.p, sp.p_error, facing(sp.ng, bs.l)),
             dir: bs.l,

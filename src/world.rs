@@ -9,6 +9,7 @@ use crate::bvh::Bvh;
 use crate::camera::Camera;
 use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
 use crate::intersect::{Hit, Primitive, Ray};
+use crate::light_sampler::LightSampler;
 use crate::lights::DeltaLight;
 use crate::mesh;
 use crate::scene::{Light, Material, Model, RenderSettings, Rgb, Scene, Shape, read_physically};
@@ -93,6 +94,8 @@ pub struct World {
     pub area_lights: Vec<AreaLight>,
     /// For each primitive, the index of its area light, or `NO_LIGHT`.
     pub light_of_prim: Vec<u32>,
+    /// The global mode's choice of one light per path vertex (`light_sampler.rs`).
+    pub light_sampler: LightSampler,
     /// For each primitive that is a triangle, its unit geometric normal
     /// ([`face_normal`]), computed once here rather than at every hit.
     face_normals: Vec<Vec3>,
@@ -299,7 +302,7 @@ impl World {
                 }
             })
             .sum();
-        let lights = scene.lights.iter().filter_map(DeltaLight::new).collect();
+        let lights: Vec<DeltaLight> = scene.lights.iter().filter_map(DeltaLight::new).collect();
         // MODEL.md, "Physical reading of a classic material": the physical
         // reading scales a material whose kd + ks exceeds 1 (one line each,
         // the default grey and MTL materials included); the classic reading
@@ -320,6 +323,11 @@ impl World {
             spheres,
             disks,
             prims,
+            light_sampler: LightSampler::new(
+                &lights,
+                &area_lights,
+                0.5 * bvh.cwbvh().total_aabb.diagonal().length(),
+            ),
             bvh,
             lights,
             ambient,

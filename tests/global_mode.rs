@@ -256,7 +256,12 @@ fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
         intensity = [0.2, 0.2, 0.2]
         "#,
     );
-    assert_identity_1(s, 64, 64, 16, 64);
+    // 512 global spp: the global mode samples one of the four lights per
+    // vertex (`light_sampler.rs`), and at 64 spp the noise of its image mean
+    // was 0.4–0.7 % (uniform, power), too close to the 1 % bound on the
+    // relative bias for the check to mean anything; at 512 spp it is
+    // 0.15–0.25 %, the bound 4σ or more away.
+    assert_identity_1(s, 64, 64, 16, 512);
 }
 
 /// The global mode traces each packet of 8 pixels' camera rays together
