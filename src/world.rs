@@ -9,6 +9,7 @@ use crate::bvh::Bvh;
 use crate::camera::Camera;
 use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
 use crate::intersect::{Hit, Primitive, Ray};
+use crate::light_sampler::LightSampler;
 use crate::lights::DeltaLight;
 use crate::mesh;
 use crate::scene::{Light, Material, Model, Rgb, Scene, Shape, read_physically};
@@ -101,6 +102,8 @@ pub struct World {
     area_lights: Vec<AreaLight>,
     /// For each primitive, the index of its area light, or `NO_LIGHT`.
     light_of_prim: Vec<u32>,
+    /// The global mode's choice of one light per path vertex (`light_sampler.rs`).
+    light_sampler: LightSampler,
     /// For each primitive that is a triangle, its unit geometric normal
     /// ([`face_normal`]), computed once here rather than at every hit.
     face_normals: Vec<Vec3>,
@@ -307,7 +310,7 @@ impl World {
                 }
             })
             .sum();
-        let lights = scene.lights.iter().filter_map(DeltaLight::new).collect();
+        let lights: Vec<DeltaLight> = scene.lights.iter().filter_map(DeltaLight::new).collect();
         // MODEL.md, "Physical reading of a classic material": the physical
         // reading scales a material whose kd + ks exceeds 1 (one line each,
         // the default grey and MTL materials included); the classic reading
@@ -329,6 +332,11 @@ impl World {
             spheres,
             disks,
             prims,
+            light_sampler: LightSampler::new(
+                &lights,
+                &area_lights,
+                0.5 * bvh.cwbvh().total_aabb.diagonal().length(),
+            ),
             bvh,
             lights,
             ambient,
@@ -427,6 +435,12 @@ impl World {
     #[inline]
     pub fn light_of_prim(&self) -> &[u32] {
         &self.light_of_prim
+    }
+
+    /// The global mode's choice of one light per path vertex (`light_sampler.rs`).
+    #[inline]
+    pub fn light_sampler(&self) -> &LightSampler {
+        &self.light_sampler
     }
 
     /// Messages from loading (degenerate triangles dropped, ...), one per mesh.
