@@ -154,6 +154,24 @@ impl AreaLight {
         }
     }
 
+    /// pbrt-v4's `PDF_Li`: the density per unit solid angle with which
+    /// [`sample_from`](AreaLight::sample_from) picks the direction toward a
+    /// point of the light at squared distance `distance_squared` from the
+    /// shading point, where the cosine between the light's normal and the
+    /// direction back is `cos_light` (> 0). Points are placed uniformly by
+    /// area, density 1/area, and a patch dA seen at distance d under cosine
+    /// cos θ_light spans dω = cos θ_light·dA/d², so
+    /// p_ω = p_A·d²/cos θ_light (MODEL.md, "Lights"; Veach 1997, §4.2.3).
+    ///
+    /// The one place that density is written: the path tracer weighs its
+    /// light samples with it and the emission its BRDF samples find, so a
+    /// better sampler (solid angle or cone sampling of a sphere, say) changes
+    /// this function and `sample`, and the MIS weights follow.
+    #[inline(always)]
+    pub fn pdf_li(&self, distance_squared: f32, cos_light: f32) -> f32 {
+        self.pdf_area * distance_squared / cos_light
+    }
+
     /// A uniformly distributed point on the light, from three uniforms in [0, 1).
     /// (Always inlined, with the triangles' case: the path tracer's lights
     /// are mostly meshes; the sphere's and the disk's are calls.)
@@ -266,5 +284,72 @@ mod tests {
         let s = light.sample(0.0, 0.3, 0.8);
         assert!(((s.p - sphere.center).length() - 0.5).abs() < 1e-6);
         assert!((s.n - (s.p - sphere.center) / 0.5).length() < 1e-5);
+    }
+
+    /// Σ 1/pdf_li over the light's samples seen from `p` (a midpoint rule
+    /// on an n × n grid of (u1, u2) for each u0 in `u0s`, in f64): with
+    /// pdf_li the density of the directions `sample_from` picks, this is
+    /// the solid angle the light's front side subtends at `p`.
+    fn solid_angle_by_pdf_li(light: &AreaLight, p: Vec3, u0s: &[f32], n: u32) -> f64 {
+        let mut sum = 0.0f64;
+        for &u0 in u0s {
+            for i in 0..n {
+                for j in 0..n {
+                    let (u1, u2) = ((i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32);
+                    if let Some(lp) = light.sample_from(p, u0, u1, u2) {
+                        let pdf = light.pdf_li(lp.distance_squared, lp.cos_light);
+                        sum += 1.0 / pdf as f64;
+                    }
+                }
+            }
+        }
+        sum / (u0s.len() as f64 * n as f64 * n as f64)
+    }
+
+    /// The square [−1, 1]² (two triangles, front +z) seen from h = 0.7 on
+    /// its axis subtends Ω = 4·asin(a²/(a² + h²)) with a = 1 (the solid
+    /// angle of a 2a × 2a rectangle from a point above its centre), 2.94299;
+    /// the integrand area·cos/d² is smooth and the grid's relative error
+    /// (with the f32 sample points') measured 4.5e-6: the bound is 2e-5.
+    /// (With the density per unit area instead, Σ 1/pdf would be the area, 4.)
+    /// From below (the back side) the light sends nothing: Ω = 0.
+    #[test]
+    fn pdf_li_integrates_to_a_rectangles_solid_angle() {
+        let (a, b, c, d) = (
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(-1.0, 1.0, 0.0),
+        );
+        let light =
+            AreaLight::from_triangles("square".into(), Vec3::ONE, vec![[a, b, c], [a, c, d]])
+                .unwrap();
+        let h = 0.7f64;
+        let want = 4.0 * (1.0 / (1.0 + h * h)).asin();
+        let got = solid_angle_by_pdf_li(&light, Vec3::new(0.0, 0.0, h as f32), &[0.25, 0.75], 512);
+        assert!((got - want).abs() < 2e-5 * want, "{got} vs {want}");
+        let below = solid_angle_by_pdf_li(&light, Vec3::new(0.0, 0.0, -0.7), &[0.25, 0.75], 64);
+        assert_eq!(below, 0.0);
+    }
+
+    /// A sphere of radius r seen from distance D subtends the cone
+    /// Ω = 2π(1 − sqrt(1 − r²/D²)); the points facing the viewer are the
+    /// visible cap, each direction of the cone meeting it once. r = 0.5,
+    /// D = 2: Ω = 0.199517. The integrand falls to 0 at the cap's rim, so the
+    /// grid's error stays small: measured 1e-7 relative, the bound is 1e-5.
+    #[test]
+    fn pdf_li_integrates_to_a_spheres_solid_angle() {
+        let sphere = Sphere {
+            center: Vec3::new(0.3, -0.2, 0.1),
+            radius: 0.5,
+            material: 0,
+        };
+        let light = AreaLight::from_sphere("s".into(), Vec3::ONE, sphere);
+        let p = sphere.center + Vec3::new(2.0, 0.0, 0.0);
+        let (r, distance) = (0.5f64, 2.0f64);
+        let want =
+            2.0 * std::f64::consts::PI * (1.0 - (1.0 - r * r / (distance * distance)).sqrt());
+        let got = solid_angle_by_pdf_li(&light, p, &[0.5], 1024);
+        assert!((got - want).abs() < 1e-5 * want, "{got} vs {want}");
     }
 }

@@ -173,7 +173,7 @@ fn path_from_camera_hit(
                     } else {
                         let cos_light = -sp.ng.dot(ray.dir);
                         let light_pdf =
-                            hit.t * hit.t / (cos_light * world.area_lights()[light as usize].area);
+                            world.area_lights()[light as usize].pdf_li(hit.t * hit.t, cos_light);
                         power_heuristic(brdf_pdf, light_pdf)
                     }
                 }
@@ -207,7 +207,7 @@ fn path_from_camera_hit(
                 continue;
             };
             let s = lp.sample;
-            let light_pdf = s.pdf_area * lp.distance_squared / lp.cos_light;
+            let light_pdf = light.pdf_li(lp.distance_squared, lp.cos_light);
             let weight = power_heuristic(light_pdf, brdf_pdf);
             let contribution = f * light.emission * (cos_theta * weight / light_pdf);
             if contribution.is_finite()

@@ -217,12 +217,18 @@ impl World {
             }
         }
 
-        // One primitive list for the BVH: every triangle, sphere and disk.
+        // One primitive list for the BVH: every triangle, sphere and disk;
+        // and, as each emissive mesh, sphere or disk is pushed, its area
+        // light, with `light_of_prim` filled for its primitives.
         let mut prims = Vec::new();
         let mut geometry = Vec::new();
         let mut face_normals = Vec::new();
+        let mut area_lights = Vec::new();
+        let mut light_of_prim = Vec::new();
+        let object_name = |i: usize| scene.objects[i].name.clone();
         for (m, mesh) in meshes.iter().enumerate() {
-            for tri in 0..mesh.indices.len() {
+            let count = mesh.indices.len();
+            for tri in 0..count {
                 prims.push(PrimRef::Triangle {
                     mesh: m as u32,
                     tri: tri as u32,
@@ -231,6 +237,19 @@ impl World {
                 face_normals.push(face_normal(corners));
                 geometry.push(Primitive::Triangle(corners));
             }
+            let material = &materials[mesh.material as usize];
+            let light = material
+                .is_emissive()
+                .then(|| {
+                    let corners = (0..count).map(|t| mesh.corners(t)).collect();
+                    AreaLight::from_triangles(
+                        object_name(mesh_owner[m]),
+                        material.emission,
+                        corners,
+                    )
+                })
+                .flatten();
+            light_of_prim.resize(prims.len(), push_light(&mut area_lights, light));
         }
         for (i, s) in spheres.iter().enumerate() {
             prims.push(PrimRef::Sphere(i as u32));
@@ -238,63 +257,27 @@ impl World {
                 center: s.center,
                 radius: s.radius,
             });
+            let material = &materials[s.material as usize];
+            let light = material.is_emissive().then(|| {
+                AreaLight::from_sphere(object_name(sphere_owner[i]), material.emission, *s)
+            });
+            light_of_prim.push(push_light(&mut area_lights, light));
         }
         for (i, d) in disks.iter().enumerate() {
             prims.push(PrimRef::Disk(i as u32));
             geometry.push(Primitive::Disk {
                 to_local: d.to_local,
             });
+            let material = &materials[d.material as usize];
+            let light = material
+                .is_emissive()
+                .then(|| AreaLight::from_disk(object_name(disk_owner[i]), material.emission, *d));
+            light_of_prim.push(push_light(&mut area_lights, light));
         }
         let bvh_start = Instant::now();
         let bvh = Bvh::build(&geometry);
         let bvh_time = bvh_start.elapsed();
         drop(geometry);
-
-        // Area lights: one per emissive mesh, sphere or disk.
-        let mut area_lights = Vec::new();
-        let mut light_of_prim = vec![NO_LIGHT; prims.len()];
-        let object_name = |i: usize| scene.objects[i].name.clone();
-        let mut first_prim = 0usize;
-        for (m, mesh) in meshes.iter().enumerate() {
-            let count = mesh.indices.len();
-            let material = &materials[mesh.material as usize];
-            let emission = material.emission;
-            if material.is_emissive() {
-                let corners = (0..count).map(|t| mesh.corners(t)).collect();
-                if let Some(light) =
-                    AreaLight::from_triangles(object_name(mesh_owner[m]), emission, corners)
-                {
-                    light_of_prim[first_prim..first_prim + count].fill(area_lights.len() as u32);
-                    area_lights.push(light);
-                }
-            }
-            first_prim += count;
-        }
-        for (i, s) in spheres.iter().enumerate() {
-            let material = &materials[s.material as usize];
-            let emission = material.emission;
-            if material.is_emissive() {
-                light_of_prim[first_prim + i] = area_lights.len() as u32;
-                area_lights.push(AreaLight::from_sphere(
-                    object_name(sphere_owner[i]),
-                    emission,
-                    *s,
-                ));
-            }
-        }
-        first_prim += spheres.len();
-        for (i, d) in disks.iter().enumerate() {
-            let material = &materials[d.material as usize];
-            let emission = material.emission;
-            if material.is_emissive() {
-                light_of_prim[first_prim + i] = area_lights.len() as u32;
-                area_lights.push(AreaLight::from_disk(
-                    object_name(disk_owner[i]),
-                    emission,
-                    *d,
-                ));
-            }
-        }
 
         let ambient = scene
             .lights
@@ -542,6 +525,18 @@ impl World {
                 }
             }
         }
+    }
+}
+
+/// Appends `light`, if any, to `lights`: the index it gets there, or
+/// [`NO_LIGHT`] (what `light_of_prim` holds for its primitives).
+fn push_light(lights: &mut Vec<AreaLight>, light: Option<AreaLight>) -> u32 {
+    match light {
+        Some(light) => {
+            lights.push(light);
+            (lights.len() - 1) as u32
+        }
+        None => NO_LIGHT,
     }
 }
 
