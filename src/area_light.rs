@@ -4,6 +4,7 @@
 //! uniformly by area, so the density per unit area is 1/area everywhere on
 //! the light; a triangle mesh picks its triangle in proportion to its area.
 
+use crate::float_error::{barycentric_error, gamma, sphere_point_error};
 use crate::geometry::{Disk, Sphere};
 use crate::scene::Rgb;
 use glam::{Vec2, Vec3};
@@ -43,7 +44,7 @@ pub struct AreaSample {
     /// Density per unit area: 1/area.
     pub pdf_area: f32,
     /// A bound on the rounding error of each coordinate of `p` (for
-    /// [`crate::world::spawn_origin`]).
+    /// [`crate::float_error::spawn_origin`]).
     pub p_error: Vec3,
 }
 
@@ -55,7 +56,7 @@ fn sample_triangle([a, b, c]: [Vec3; 3], u1: f32, u2: f32) -> (Vec3, Vec3) {
     let b0 = 1.0 - b1 - b2;
     (
         a * b0 + b * b1 + c * b2,
-        crate::world::barycentric_error(a, b, c, b0, b1, b2),
+        barycentric_error(a, b, c, b0, b1, b2),
     )
 }
 
@@ -208,7 +209,7 @@ fn sample_sphere(s: &Sphere, pdf_area: f32, u1: f32, u2: f32) -> AreaSample {
     let r = (1.0 - z * z).max(0.0).sqrt();
     let (sin, cos) = (2.0 * PI * u2).sin_cos();
     let n = Vec3::new(r * cos, r * sin, z);
-    let p_error = crate::world::gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
+    let p_error = sphere_point_error(s.center, s.radius);
     AreaSample {
         p: s.center + s.radius * n,
         n,
@@ -223,7 +224,7 @@ fn sample_disk(d: &Disk, pdf_area: f32, u1: f32, u2: f32) -> AreaSample {
     let q = sample_unit_disk(u1, u2);
     // M·q + t, two products and two sums per coordinate.
     let m = d.to_world;
-    let p_error = crate::world::gamma(4)
+    let p_error = gamma(4)
         * (m.x_axis.truncate().abs() * q.x.abs()
             + m.y_axis.truncate().abs() * q.y.abs()
             + m.w_axis.truncate().abs());

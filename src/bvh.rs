@@ -1207,8 +1207,9 @@ mod triangles;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::float_error::{barycentric_error, spawn_origin};
     use crate::intersect::tests::Rng;
-    use crate::intersect::{closest_hit_brute_force, occluded_brute_force, offset_ray_origin};
+    use crate::intersect::{closest_hit_brute_force, occluded_brute_force};
     use glam::{DMat4, DVec3, Quat};
     use proptest::prelude::*;
 
@@ -1487,9 +1488,10 @@ mod tests {
         assert!(bvh.occluded(&Ray::new(o, Vec3::Z, 1.0f32.next_up())));
         assert!(bvh.closest_hit(&Ray::new(o, Vec3::Z, 1.0)).is_none());
         assert!(bvh.occluded(&Ray::new(o, Vec3::Z * 0.5, 3.0)));
-        // From a point on the lower quad, offset, towards the upper: blocked only by it.
+        // From a point on the lower quad (exactly: no error to step over),
+        // spawned, towards the upper: blocked only by it.
         let p = Vec3::new(0.3, 0.2, 0.0);
-        let o = offset_ray_origin(p, Vec3::Z);
+        let o = spawn_origin(p, Vec3::ZERO, Vec3::Z);
         assert!(!bvh.occluded(&Ray::new(o, Vec3::new(0.0, 0.0, 2.0) - o, 1.0)));
         let h = bvh.closest_hit(&Ray::infinite(o, Vec3::Z)).unwrap();
         assert!(h.prim >= 2 && (h.t - 2.0).abs() < 1e-4, "{h:?}");
@@ -1851,7 +1853,8 @@ mod tests {
                 if ng.dot(ray.dir) > 0.0 {
                     ng = -ng;
                 }
-                let o = offset_ray_origin(p, ng);
+                let p_error = barycentric_error(a, b, c, 1.0 - h.b1 - h.b2, h.b1, h.b2);
+                let o = spawn_origin(p, p_error, ng);
                 let light = Vec3::new(3.0, 20.0, 5.0);
                 let shadow = Ray::new(o, light - o, 1.0);
                 assert_eq!(bvh.occluded(&shadow), occluded_brute_force(&prims, &shadow));

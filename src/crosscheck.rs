@@ -33,7 +33,7 @@
 //! shadows) and 1.7·10⁻⁴ at the bunny's ear tip at scale 0.1, enough to move
 //! the grazing shadow boundaries on the thin ear by up to a pixel in a
 //! close-up (`tests/scenes/ear.toml`). illum's offset is the hit point's own
-//! rounding-error bound (`world::spawn_origin`), so its image does not depend
+//! rounding-error bound (`float_error::spawn_origin`), so its image does not depend
 //! on where the scene is or how large. So both scripts render Mitsuba's side
 //! of the scene [`moved_and_scaled`]: the centre (the camera's target by
 //! default, `mitsuba_common.CENTRES` per case) moved to the origin, then

@@ -27,6 +27,7 @@
 // The tests are written `!(a < b)` on purpose: they must also fail for NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+use crate::float_error::gamma;
 use glam::{DMat4, DVec3, Mat4, Vec3};
 
 /// A ray `origin + t·dir` for `0 < t < tmax`. `dir` need not be normalised
@@ -89,40 +90,6 @@ pub struct Hit {
     /// Barycentric coordinate of `v2` (triangles; 0 for spheres and disks).
     /// The hit point is `(1 − b1 − b2)·v0 + b1·v1 + b2·v2`.
     pub b2: f32,
-}
-
-const ORIGIN: f32 = 1.0 / 32.0;
-const FLOAT_SCALE: f32 = 1.0 / 65536.0;
-const INT_SCALE: f32 = 256.0;
-
-/// The origin for a ray leaving the surface point `p`: `p` pushed off the
-/// surface along the geometric normal `ng`, which must be unit length and point
-/// to the side the new ray leaves into (flip it for transmission).
-///
-/// This is the method of Wächter and Binder, *"A Fast and Robust Method for
-/// Avoiding Self-Intersection"*, Ray Tracing Gems ch. 6 (2019): each coordinate
-/// is moved by `int_scale·n_i` (256·n_i) units in the last place — an offset
-/// that scales with the magnitude of the coordinate, so it stays larger than the
-/// rounding error of the hit point and of the intersection test at any distance
-/// from the world origin — and, because ULPs vanish near 0, coordinates with
-/// `|p_i| < 1/32` are instead moved by the fixed `float_scale·n_i` (1/65536·n_i).
-/// It is not a fixed epsilon: no `tmin` is needed, and geometry of any scale
-/// works. (Near the world origin the 1/65536 fallback is the floor: surfaces
-/// closer together than ~1.5e-5 there may be stepped over.)
-#[inline]
-pub fn offset_ray_origin(p: Vec3, ng: Vec3) -> Vec3 {
-    #[inline(always)]
-    fn one(p: f32, n: f32) -> f32 {
-        if p.abs() < ORIGIN {
-            p + FLOAT_SCALE * n
-        } else {
-            // Truncation towards zero, as the C++ `int(float)` of the paper.
-            let of_i = (INT_SCALE * n) as i32;
-            let of_i = if p < 0.0 { -of_i } else { of_i };
-            f32::from_bits((p.to_bits() as i32).wrapping_add(of_i) as u32)
-        }
-    }
-    Vec3::new(one(p.x, ng.x), one(p.y, ng.y), one(p.z, ng.z))
 }
 
 /// A ray with its per-ray constants computed once: the inverse direction and
@@ -223,12 +190,6 @@ impl PreparedRay {
             sz: inv_kz,
         })
     }
-}
-
-/// `γ(n) = n·u / (1 − n·u)`, the rounding error bound of `n` operations (PBRT).
-pub(crate) const fn gamma(n: i32) -> f32 {
-    let u = f32::EPSILON * 0.5;
-    (n as f32 * u) / (1.0 - n as f32 * u)
 }
 
 /// Whether a triangle owns its edge `P → Q` (2-D sheared coordinates,
@@ -557,6 +518,9 @@ pub fn occluded_brute_force(prims: &[Primitive], ray: &Ray) -> bool {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::float_error::{
+        barycentric_error, disk_point_error, spawn_origin, sphere_point_error,
+    };
     use glam::{DQuat, DVec2, Quat};
 
     /// A small deterministic generator (SplitMix64) for the many-sample tests.
@@ -936,7 +900,9 @@ pub(crate) mod tests {
                 1e-3
             };
             let d = rng.hemisphere(ng, min_cos).as_vec3();
-            let o = offset_ray_origin(p, ng.as_vec3());
+            let (u32_, w32) = (u as f32, w as f32);
+            let p_error = barycentric_error(v[0], v[1], v[2], 1.0 - u32_ - w32, u32_, w32);
+            let o = spawn_origin(p, p_error, ng.as_vec3());
             let ray = Ray::infinite(o, d);
             let r = PreparedRay::new(&ray).unwrap();
             let h = intersect_primitive(&tri(v[0], v[1], v[2]), &r, f32::INFINITY);
@@ -974,7 +940,8 @@ pub(crate) mod tests {
             };
             if i % 2 == 0 {
                 let d = rng.hemisphere(n_out, 0.0).as_vec3();
-                let ray = Ray::infinite(offset_ray_origin(p, n_out.as_vec3()), d);
+                let o = spawn_origin(p, sphere_point_error(c32, r32), n_out.as_vec3());
+                let ray = Ray::infinite(o, d);
                 let h =
                     intersect_primitive(&sphere, &PreparedRay::new(&ray).unwrap(), f32::INFINITY);
                 assert!(
@@ -983,7 +950,8 @@ pub(crate) mod tests {
                 );
             } else {
                 let d = rng.hemisphere(-n_out, 1e-2).as_vec3();
-                let ray = Ray::infinite(offset_ray_origin(p, (-n_out).as_vec3()), d);
+                let o = spawn_origin(p, sphere_point_error(c32, r32), (-n_out).as_vec3());
+                let ray = Ray::infinite(o, d);
                 let h =
                     intersect_primitive(&sphere, &PreparedRay::new(&ray).unwrap(), f32::INFINITY);
                 let t = h.map(|h| h.0 as f64).unwrap_or(0.0);
@@ -1019,7 +987,9 @@ pub(crate) mod tests {
                 1e-3
             };
             let d = rng.hemisphere(ng, min_cos).as_vec3();
-            let ray = Ray::infinite(offset_ray_origin(p, ng.as_vec3()), d);
+            let centre = inv.transform_point3(DVec3::ZERO).as_vec3();
+            let o = spawn_origin(p, disk_point_error(p, centre), ng.as_vec3());
+            let ray = Ray::infinite(o, d);
             let disk = Primitive::Disk { to_local };
             let h = intersect_primitive(&disk, &PreparedRay::new(&ray).unwrap(), f32::INFINITY);
             assert!(h.is_none(), "disk self hit {h:?}: p {p} ng {ng} d {d}");
@@ -1234,26 +1204,6 @@ pub(crate) mod tests {
             if let (Some(a), Some(b)) = (a, b) {
                 assert_eq!(prepared_bits(&a), prepared_bits(&b), "{ray:?}");
             }
-        }
-    }
-
-    #[test]
-    fn offset_ray_origin_follows_the_paper() {
-        // Near 0: the float fallback (1/65536 · n).
-        assert_eq!(
-            offset_ray_origin(Vec3::ZERO, Vec3::Z),
-            Vec3::new(0.0, 0.0, 1.0 / 65536.0)
-        );
-        // Elsewhere: 256·n ULPs, away from or towards 0 per the sign of p and n.
-        let p = Vec3::new(1.0, -1.0, 1000.0);
-        let o = offset_ray_origin(p, Vec3::new(0.0, 0.6, -0.8));
-        assert_eq!(o.x, 1.0);
-        assert_eq!(o.y.to_bits(), (-1.0f32).to_bits() - 153); // towards 0: smaller magnitude
-        assert_eq!(o.z.to_bits(), 1000.0f32.to_bits() - 204);
-        // Scale-independent: the offset is a fixed number of ULPs.
-        for s in [1e-1f32, 1.0, 1e3, 1e5] {
-            let o = offset_ray_origin(Vec3::splat(s), Vec3::X);
-            assert_eq!(o.x.to_bits() - s.to_bits(), 256);
         }
     }
 

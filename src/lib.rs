@@ -7,6 +7,8 @@
 //! - `scene/`: the scene file parsed into plain data (`file.rs`), built-in materials (`presets.rs`);
 //! - `geometry.rs`, `shapes.rs`, `mesh.rs`: world-space geometry, Mitsuba's canonical shapes, OBJ files;
 //! - `cpu.rs`: which SIMD width runs (AVX-512, AVX2, scalar), chosen at run time;
+//! - `float_error.rs`: floating-point error bounds (γ(n), points' error
+//!   boxes) and the spawned rays' origins, a leaf module;
 //! - `bvh.rs`, `intersect.rs`: the ray-casting core (one BVH over every primitive);
 //!   `ray_sets.rs`: the benchmarks' rays and obvhs's traversal as their baseline;
 //! - `world.rs`: a scene built for rendering; shadow rays;
@@ -35,6 +37,7 @@ pub mod compare;
 pub mod cpu;
 pub mod crosscheck;
 pub mod export_mitsuba;
+pub mod float_error;
 pub mod font;
 pub mod geometry;
 pub mod image;

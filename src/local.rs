@@ -22,13 +22,14 @@ use crate::area_light::{AreaLight, AreaSample};
 use crate::brdf;
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
+use crate::float_error::barycentric_error;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
 use crate::lights::{DeltaLight, LightSample, sample_light};
 use crate::render::Settings;
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Shading};
-use crate::world::{PrimRef, SpawnSide, World, barycentric_error, mutual_ray, shadow_ray};
+use crate::world::{PrimRef, SpawnSide, World, mutual_ray, shadow_ray};
 use glam::Vec3;
 
 #[cfg(target_arch = "x86_64")]

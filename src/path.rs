@@ -22,18 +22,19 @@
 //! Shading normals follow Mitsuba 3's rule, as in the local mode (see
 //! `local::shade_point`): the BRDF, its sampling and its pdf see only the
 //! shading normal flipped to the side of v; the geometric normal only picks
-//! the side a spawned ray leaves from (`world::spawn_origin`).
+//! the side a spawned ray leaves from (`float_error::spawn_origin`).
 
 use crate::brdf;
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
+use crate::float_error::spawn_origin;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
 use crate::lights::sample_light;
 use crate::render::Settings;
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
-use crate::world::{NO_LIGHT, SpawnSide, SurfacePoint, World, spawn_origin};
+use crate::world::{NO_LIGHT, SpawnSide, SurfacePoint, World};
 use glam::Vec3;
 
 /// Adds a path's contribution unless it overflowed f32 (NaN or ∞). Only a

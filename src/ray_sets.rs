@@ -11,12 +11,13 @@
 //! - shadow: from every camera hit that faces it, towards a point light
 //!   above the model, bounded by the light.
 //!
-//! Secondary origins are moved off the surface by `offset_ray_origin`
-//! (scale-independent), so that obvhs's traversal, which misses hits closer
-//! than 1e-4, sees the same rays as ours.
+//! Secondary origins are spawned as the renderer spawns its rays
+//! (`float_error::spawn_origin`: off the surface by the hit point's
+//! rounding-error bound, scale-independent).
 
 use crate::bvh::Bvh;
-use crate::intersect::{PreparedRay, Primitive, Ray, intersect_triangle, offset_ray_origin};
+use crate::float_error::{barycentric_error, spawn_origin};
+use crate::intersect::{PreparedRay, Primitive, Ray, intersect_triangle};
 use crate::rng::Rng;
 use glam::{Vec3, Vec3A};
 use std::path::Path;
@@ -171,7 +172,10 @@ pub fn ray_sets(prims: &[Primitive], bvh: &Bvh, n: usize) -> RaySets {
         if ng.dot(r.dir) > 0.0 {
             ng = -ng;
         }
-        let o = offset_ray_origin(p, ng);
+        // Spawned as the renderer spawns its rays: off the surface by the
+        // point's rounding-error bound (`float_error::spawn_origin`).
+        let p_error = barycentric_error(a, b, c, 1.0 - h.b1 - h.b2, h.b1, h.b2);
+        let o = spawn_origin(p, p_error, ng);
         // Cosine-distributed about ng, as the BRDF's diffuse lobe samples it.
         let mut rng = Rng::new(5, i as u64, 0);
         let (u0, u1) = rng.next_2d();

@@ -7,6 +7,7 @@ use crate::area_light::AreaLight;
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::Bvh;
 use crate::camera::Camera;
+use crate::float_error::{barycentric_error, disk_point_error, spawn_origin, sphere_point_error};
 use crate::geometry::{Disk, Sphere, TriangleMesh, facing};
 use crate::intersect::{Hit, Primitive, Ray};
 use crate::lights::DeltaLight;
@@ -487,9 +488,8 @@ impl World {
                 // under- or overflows f32 on spheres of radius below ~1e-19 or
                 // above ~1e19, and normalize() then gives 0 or NaN.
                 let n = ((on_ray - s.center) / s.radius).normalize();
-                // Re-project onto the sphere to remove the error of t: c + r·n is
-                // within γ₆(|c| + r) of the sphere per coordinate (n is unit to 3u).
-                let p_error = gamma(6) * (s.center.abs() + Vec3::splat(s.radius));
+                // Re-project onto the sphere to remove the error of t.
+                let p_error = sphere_point_error(s.center, s.radius);
                 SurfacePoint {
                     p: s.center + s.radius * n,
                     ng: n,
@@ -512,7 +512,7 @@ impl World {
                 let n = d.normal.as_dvec3();
                 let q = (ray.origin + ray.dir * hit.t).as_dvec3();
                 let p = (q - n * (q - c.as_dvec3()).dot(n)).as_vec3();
-                let p_error = gamma(8) * (p.abs() + c.abs() + Vec3::splat((p - c).length()));
+                let p_error = disk_point_error(p, c);
                 SurfacePoint {
                     p,
                     ng: d.normal,
@@ -545,83 +545,6 @@ fn push_light(lights: &mut Vec<AreaLight>, light: Option<AreaLight>) -> u32 {
 /// edges below ~1e-10 (2⁻³⁵).
 pub(crate) fn face_normal([a, b, c]: [Vec3; 3]) -> Vec3 {
     (b - a).cross(c - a).as_dvec3().normalize().as_vec3()
-}
-
-/// γ(n) = n·u/(1 − n·u), u = 2⁻²⁴: the bound on the relative error of n
-/// rounded f32 operations (Higham; PBRT 3rd ed. §3.9.1).
-pub const fn gamma(n: i32) -> f32 {
-    let u = f32::EPSILON * 0.5;
-    (n as f32 * u) / (1.0 - n as f32 * u)
-}
-
-/// The rounding-error bound of `b0·a + b1·b + b2·c` computed in f32 (PBRT
-/// 3rd ed. §3.9.3: γ₇ covers the products, the sums and the error of b0 =
-/// 1 − b1 − b2), per coordinate.
-#[inline]
-pub fn barycentric_error(a: Vec3, b: Vec3, c: Vec3, b0: f32, b1: f32, b2: f32) -> Vec3 {
-    gamma(7) * (a.abs() * b0.abs() + b.abs() * b1.abs() + c.abs() * b2.abs())
-}
-
-/// The origin of a ray leaving the surface point `p`, whose coordinates are
-/// each within `p_error` of the surface, into the side of the unit geometric
-/// normal `n` (flip it for the other side): PBRT's `OffsetRayOrigin` (3rd ed.
-/// §3.9.5). `p` is moved along `n` by d = |n|·p_error, the largest distance
-/// from the surface that the error box around `p` reaches, so the origin is on
-/// the right side of the surface in exact arithmetic; each coordinate is then
-/// rounded one more ulp away from `p` so the addition's own rounding cannot
-/// undo it. The ray/triangle test refuses hits within its own error bound on
-/// t (`intersect.rs`), so a ray from there never hits its own surface.
-///
-/// This replaces the Wächter–Binder offset (`intersect::offset_ray_origin`),
-/// which moves every coordinate by a fixed 256 ulps of itself, or by 1/65536
-/// near 0: 2 units at 10⁵ from the origin, which lifts the shadow rays of a
-/// floor there over a box 1 unit tall (`tests/hard_cases.rs`, translated by
-/// 10⁵), and 1.5·10⁻⁵ absolute near 0 whatever the scene's size. The bound
-/// here scales with the primitive's own coordinates: a few ulps of them.
-#[inline(always)]
-pub fn spawn_origin(p: Vec3, p_error: Vec3, n: Vec3) -> Vec3 {
-    let d = n.abs().dot(p_error);
-    let mut o = p + n * d;
-    for i in 0..3 {
-        if n[i] > 0.0 {
-            o[i] = next_up(o[i]);
-        } else if n[i] < 0.0 {
-            o[i] = next_down(o[i]);
-        }
-    }
-    o
-}
-
-/// `f32::next_up`, bit for bit, with its common case first: a finite,
-/// non-zero `x` is one step of its bit pattern away, up in magnitude where
-/// `x` is positive and down where it is negative (a negative number's bit
-/// pattern grows with its magnitude); 0, ±∞ and NaN take the library's rules.
-#[inline(always)]
-fn next_up(x: f32) -> f32 {
-    let bits = x.to_bits();
-    if is_finite_non_zero(bits) {
-        f32::from_bits(if x > 0.0 { bits + 1 } else { bits - 1 })
-    } else {
-        x.next_up()
-    }
-}
-
-/// `f32::next_down`, bit for bit (see [`next_up`]).
-#[inline(always)]
-fn next_down(x: f32) -> f32 {
-    let bits = x.to_bits();
-    if is_finite_non_zero(bits) {
-        f32::from_bits(if x > 0.0 { bits - 1 } else { bits + 1 })
-    } else {
-        x.next_down()
-    }
-}
-
-/// The f32 of bit pattern `bits` is finite and not ±0: its magnitude's bit
-/// pattern lies in 1..=0x7f7f_ffff (`f32::MAX`).
-#[inline(always)]
-fn is_finite_non_zero(bits: u32) -> bool {
-    (bits & 0x7fff_ffff).wrapping_sub(1) < 0x7f7f_ffff
 }
 
 /// Which side of a surface a shadow ray starts on.
@@ -742,41 +665,5 @@ impl World {
     ) -> bool {
         *rays += 1;
         mutual_ray(p, p_error, ng, side, q, q_error, nq).is_some_and(|ray| !self.bvh.occluded(&ray))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// `next_up`/`next_down` are the library's, bit for bit: at the special
-    /// values, around them, and over a spread of bit patterns.
-    #[test]
-    fn ulp_steps_are_the_librarys() {
-        let mut values = vec![
-            0.0f32,
-            -0.0,
-            f32::from_bits(1),
-            -f32::from_bits(1),
-            f32::MIN_POSITIVE,
-            -f32::MIN_POSITIVE,
-            1.0,
-            -1.0,
-            f32::MAX,
-            f32::MIN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::NAN,
-            -f32::NAN,
-        ];
-        let mut bits = 0x9e37_79b9u32;
-        for _ in 0..100_000 {
-            bits = bits.wrapping_mul(0x0019_660d).wrapping_add(0x3c6e_f35f);
-            values.push(f32::from_bits(bits));
-        }
-        for x in values {
-            assert_eq!(next_up(x).to_bits(), x.next_up().to_bits(), "{x:e}");
-            assert_eq!(next_down(x).to_bits(), x.next_down().to_bits(), "{x:e}");
-        }
     }
 }

@@ -1774,7 +1774,7 @@ fn oversized_images_are_refused_before_allocating() {
     assert!(e.contains("s.toml:1: render: image too large"), "{e}");
 }
 
-/// The spawn offset on its own (`world::spawn_origin`, which replaced the
+/// The spawn offset on its own (`float_error::spawn_origin`, which replaced the
 /// Wächter–Binder offset): rays leaving a triangle from a hit point computed
 /// as the renderer computes it (f32 barycentrics, `barycentric_error`) never
 /// hit that triangle or its coplanar neighbour across a shared edge, for
@@ -1784,7 +1784,7 @@ fn oversized_images_are_refused_before_allocating() {
 /// side) through `World::surface_point`. 4·10⁵ rays.
 #[test]
 fn spawned_rays_never_hit_their_own_surface() {
-    use illum::world::{barycentric_error, spawn_origin};
+    use illum::float_error::{barycentric_error, spawn_origin};
     let mut rng = Rng::new(11, 0, 0);
     let mut uniform = |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f32() as f64;
     let mut tested = 0;

@@ -184,7 +184,7 @@ fn bunny_smooth_normals_depth_5() {
 /// box sides of far.toml that lifts shadow and bounce rays past what they
 /// should hit (|z| up to 13 around the objects). Branch `hard-cases`
 /// (commit eac9fe3, "Spawn secondary rays from the hit point's error bound
-/// (PBRT's offset)", merged) fixed it in illum (`world::spawn_origin`).
+/// (PBRT's offset)", merged) fixed it in illum (`float_error::spawn_origin`).
 #[test]
 fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
     matches("far_d3");

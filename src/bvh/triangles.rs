@@ -78,7 +78,7 @@ pub(super) use simd::{Lanes, watertight};
 mod simd {
     use std::arch::x86_64::*;
 
-    use crate::intersect::gamma;
+    use crate::float_error::gamma;
 
     /// The lane operations the test needs. Every method is an intrinsic;
     /// the `__m256` ones need AVX (their callers are inlined into AVX2

@@ -4,7 +4,7 @@
 //! rounding error (MODEL.md, "Shading across a triangle").
 //!
 //! Each lane must be `World::surface_point` bit for bit, so every formula
-//! here is that function's (and `world::barycentric_error`'s), the same
+//! here is that function's (and `float_error::barycentric_error`'s), the same
 //! `f32` operations in the same order, no fused multiply-adds; `tests`
 //! checks it on every hit of a real scene. What the packet saves is the
 //! per-hit arithmetic: one instruction stream for 8 hits. The corners and
@@ -16,9 +16,10 @@ use std::arch::x86_64::*;
 
 use super::packet::{abs, axes, dot, lane_mask, load, load_u32};
 use crate::bvh::PACKET_SIZE;
+use crate::float_error::gamma;
 use crate::geometry::TriangleMesh;
 use crate::intersect::{Hit, Ray};
-use crate::world::{PrimRef, World, gamma};
+use crate::world::{PrimRef, World};
 use glam::Vec3;
 
 /// One coordinate of a vector, lane by lane.
@@ -239,7 +240,7 @@ impl SurfacePoints {
         let p = weigh(a, b, c);
         let ng = three(&g.ng);
         let ns = shading_normal(weigh, g.normals, ng, g.interpolated);
-        // world::barycentric_error: γ₇·(|a|·|b0| + |b|·|b1| + |c|·|b2|).
+        // float_error::barycentric_error: γ₇·(|a|·|b0| + |b|·|b1| + |c|·|b2|).
         let gamma7 = _mm256_set1_ps(gamma(7));
         let (b0, b1, b2) = (abs(b0), abs(b1), abs(b2));
         let p_error = axes(|k| {
