@@ -2,7 +2,8 @@
 //!
 //! Everything here works on world-space geometry with `tmin` implicitly 0:
 //! secondary rays do not use an epsilon `tmin` but start at an origin pushed off
-//! the surface by [`offset_ray_origin`]. The tests are:
+//! the surface by its rounding-error bound
+//! ([`spawn_origin`](crate::float_error::spawn_origin)). The tests are:
 //!
 //! * **Triangles** — the watertight test of Woop, Benthin and Wald,
 //!   *"Watertight Ray/Triangle Intersection"*, JCGT 2(1), 2013, in `f32`, with
@@ -34,7 +35,8 @@ use glam::{DMat4, DVec3, Mat4, Vec3};
 /// (`t` is then in units of `dir`); `tmax` may be `f32::INFINITY`.
 ///
 /// There is no `tmin`: a ray leaving a surface must start at
-/// [`offset_ray_origin`]`(p, ng)` instead of at `p`.
+/// [`spawn_origin`](crate::float_error::spawn_origin)`(p, p_error, ng)`
+/// instead of at `p`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ray {
     /// Where the ray starts (`t = 0`, excluded).
@@ -864,7 +866,7 @@ pub(crate) mod tests {
         }
     }
 
-    /// Rays spawned at `offset_ray_origin(p, ng)` on the `ng` side never hit
+    /// Rays spawned at `spawn_origin(p, p_error, ng)` on the `ng` side never hit
     /// their own triangle, for triangles of size 1e-4 … 1e5 up to 1e5 from the
     /// origin, any orientation, and any direction including grazing ones.
     #[test]

@@ -178,7 +178,7 @@ fn bunny_smooth_normals_depth_5() {
 
 /// MODEL.md: far from the origin illum renders what Mitsuba renders at the origin.
 ///
-/// Found by this test: illum's Wächter–Binder offset (`intersect::offset_ray_origin`,
+/// Found by this test: illum's Wächter–Binder offset (`intersect::offset_ray_origin`, since removed,
 /// 256 ulps per coordinate) moves a spawned ray 256 ulps of 10^4 = 0.25 units,
 /// and not along the normal (x and z are 10^4, y is < 1): on the spheres and
 /// box sides of far.toml that lifts shadow and bounce rays past what they
