@@ -27,12 +27,13 @@
 //! Shading normals follow Mitsuba 3's rule, as in the local mode (see
 //! `local::shade_point`): the BRDF, its sampling and its pdf see only the
 //! shading normal flipped to the side of v; the geometric normal only picks
-//! the side a spawned ray leaves from (`world::spawn_origin`).
+//! the side a spawned ray leaves from (`float_error::spawn_origin`).
 
 use crate::area_light::AreaLight;
 use crate::brdf;
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
+use crate::float_error::spawn_origin;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
 use crate::light_sampler::{LightRef, ShadingPoint};
@@ -40,7 +41,7 @@ use crate::lights::{DeltaLight, sample_light};
 use crate::render::Settings;
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
-use crate::world::{NO_LIGHT, SpawnSide, SurfacePoint, World, spawn_origin};
+use crate::world::{NO_LIGHT, SpawnSide, SurfacePoint, World};
 use glam::Vec3;
 
 /// Adds a path's contribution unless it overflowed f32 (NaN or ∞). Only a
@@ -120,7 +121,7 @@ fn area_light_term(
     let lp = light.sample_from(sp.p, u0, u1, u2)?;
     let (f, cos_theta, brdf_pdf) = brdf::eval_toward(m, n, v, lp.dir)?;
     let s = lp.sample;
-    let light_pdf = pmf * (s.pdf_area * lp.distance_squared / lp.cos_light);
+    let light_pdf = pmf * light.pdf_li(lp.distance_squared, lp.cos_light);
     let weight = power_heuristic(light_pdf, brdf_pdf);
     let contribution = f * light.emission * (cos_theta * weight / light_pdf);
     (contribution.is_finite()
@@ -303,8 +304,7 @@ fn path_from_camera_hit(
                         let cos_light = -sp.ng.dot(ray.dir);
                         let pmf = world.light_sampler().pmf(&prev_vertex, LightRef::Area(light));
                         let light_pdf = pmf
-                            * (hit.t * hit.t
-                                / (cos_light * world.area_lights()[light as usize].area));
+                            * world.area_lights()[light as usize].pdf_li(hit.t * hit.t, cos_light);
                         power_heuristic(brdf_pdf, light_pdf)
                     }
                 }

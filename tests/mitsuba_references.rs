@@ -178,13 +178,13 @@ fn bunny_smooth_normals_depth_5() {
 
 /// MODEL.md: far from the origin illum renders what Mitsuba renders at the origin.
 ///
-/// Found by this test: illum's Wächter–Binder offset (`intersect::offset_ray_origin`,
+/// Found by this test: illum's Wächter–Binder offset (`intersect::offset_ray_origin`, since removed,
 /// 256 ulps per coordinate) moves a spawned ray 256 ulps of 10^4 = 0.25 units,
 /// and not along the normal (x and z are 10^4, y is < 1): on the spheres and
 /// box sides of far.toml that lifts shadow and bounce rays past what they
 /// should hit (|z| up to 13 around the objects). Branch `hard-cases`
 /// (commit eac9fe3, "Spawn secondary rays from the hit point's error bound
-/// (PBRT's offset)", merged) fixed it in illum (`world::spawn_origin`).
+/// (PBRT's offset)", merged) fixed it in illum (`float_error::spawn_origin`).
 #[test]
 fn grazing_light_far_from_origin_matches_mitsuba_at_the_origin() {
     matches("far_d3");
