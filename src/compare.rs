@@ -31,7 +31,7 @@ use crate::scene::{Model, Rgb, Scene, Shading};
 use crate::world::{BuildError, World};
 use base64::Engine;
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// What `illum compare` takes besides the scene.
 #[derive(Clone, Debug)]
@@ -42,6 +42,10 @@ pub struct CompareOptions {
     /// global image, one exposure for all of them.
     pub exposure: Option<f32>,
     pub tonemap: Tonemap,
+    /// A merged render (`illum merge`, with its NAME.json and NAME.var.exr)
+    /// to use as the global image instead of rendering it; refused unless of
+    /// this scene at the comparison's global settings.
+    pub reference: Option<PathBuf>,
 }
 
 /// One render's figures.
@@ -106,6 +110,9 @@ pub enum CompareError {
     Image(#[from] ImageError),
     #[error("{path}: {message}")]
     Io { path: String, message: String },
+    /// A `--reference` that cannot be read or is of another scene or settings.
+    #[error("{0}")]
+    Reference(String),
 }
 
 /// Ia* per channel: the least-squares fit of direct + K·Ia to global.
@@ -121,12 +128,15 @@ pub fn best_fit_ambient(direct: &Image, ka: &Image, global: &Image) -> [f64; 3] 
     [0, 1, 2].map(|c| if den[c] > 0.0 { num[c] / den[c] } else { 0.0 })
 }
 
-/// The standard error of `best_fit_ambient`: Var Ia* = Σ K²·(s²_G/n_G + s²_D/n_D) / (Σ K²)².
+/// The standard error of `best_fit_ambient`: Var Ia* = Σ K²·(s²_G/n_G + s²_D/n_D) / (Σ K²)²,
+/// with n_G and n_D the global and direct renders' spp (they differ when the
+/// global image is a merged reference).
 pub fn best_fit_ambient_standard_error(
     direct: &Rendered,
+    direct_spp: u32,
     ka: &Image,
     global: &Rendered,
-    spp: u32,
+    global_spp: u32,
 ) -> [f64; 3] {
     let mut num = [0.0f64; 3];
     let mut den = [0.0f64; 3];
@@ -138,7 +148,8 @@ pub fn best_fit_ambient_standard_error(
     {
         for c in 0..3 {
             let k2 = k[c] as f64 * k[c] as f64;
-            num[c] += k2 * (vg[c] as f64 + vd[c] as f64) / spp as f64;
+            num[c] +=
+                k2 * (vg[c] as f64 / f64::from(global_spp) + vd[c] as f64 / f64::from(direct_spp));
             den[c] += k2;
         }
     }
@@ -242,6 +253,36 @@ pub fn comparable(scene: &Scene, who: &str) -> (Scene, Vec<String>) {
     (scene, notes)
 }
 
+/// The global side read from the merged reference at `path` instead of
+/// rendered: its image and variance, its spp, and the report's note. Refused
+/// unless it is of `scene` at the comparison's global settings (mode global,
+/// the scene's size and max_depth, Phong shading, shadows, the physical
+/// reading; `parts::merged_reference::check_matches`).
+fn merged_global(path: &Path, scene: &Scene) -> Result<(Rendered, u32, String), CompareError> {
+    let wanted = crate::parts::PartSettings::of(scene, Mode::Global);
+    let r = crate::parts::merged_reference::read_reference(path, scene, &wanted, "the comparison")
+        .map_err(CompareError::Reference)?;
+    let s = &r.info.settings;
+    let note = format!(
+        "the global image is the merged reference {} ({} spp, seed {}, {} sampler), not rendered here",
+        path.display(),
+        s.spp,
+        s.seed,
+        s.sampler
+    );
+    let stats = crate::render::RenderStats {
+        rays: r.info.rays,
+        non_finite_samples: r.info.dropped_samples,
+        ..Default::default()
+    };
+    let global = Rendered {
+        image: r.image,
+        variance: r.variance,
+        stats,
+    };
+    Ok((global, s.spp, note))
+}
+
 /// Renders the comparison of `scene` (its `[render]` already carries the
 /// command line's overrides) and writes every file into `dir`. `renderer`
 /// renders one image (the command line wraps it in a progress bar).
@@ -255,7 +296,7 @@ pub fn compare(
         path: dir.display().to_string(),
         message: e.to_string(),
     })?;
-    let (scene, notes) = comparable(scene, "the comparison");
+    let (scene, mut notes) = comparable(scene, "the comparison");
     let mut world = World::build(&scene)?;
     let ambient = world.ambient;
 
@@ -263,7 +304,14 @@ pub fn compare(
     world.ambient = Rgb::ZERO;
     let direct = renderer(&world, Mode::Local, "direct");
     let ka = render_with(&world, ambient_coefficient, &|| {});
-    let global = renderer(&world, Mode::Global, "global");
+    let (global, global_spp) = match &options.reference {
+        None => (renderer(&world, Mode::Global, "global"), scene.render.spp),
+        Some(path) => {
+            let (global, spp, note) = merged_global(path, &scene)?;
+            notes.push(note);
+            (global, spp)
+        }
+    };
     let indirect = global.image.sub(&direct.image);
 
     let mut renders = vec![
@@ -413,9 +461,10 @@ pub fn compare(
         best_fit_ambient: best,
         best_fit_ambient_standard_error: best_fit_ambient_standard_error(
             &direct,
+            scene.render.spp,
             &ka.image,
             &global,
-            scene.render.spp,
+            global_spp,
         ),
         best_fit_vs_global: error_figures(&best_local, &global.image),
         ladder,

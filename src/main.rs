@@ -212,6 +212,11 @@ struct CompareArgs {
     /// Tone curve for the PNG images.
     #[arg(long, value_enum, default_value = "clamp")]
     tonemap: TonemapArg,
+    /// The global image from a merged render (`illum merge -o REF.exr`, with the REF.json
+    /// and REF.var.exr it writes) instead of rendering it: its spp and variance are read
+    /// from those; refused unless of this scene at these settings.
+    #[arg(long)]
+    reference: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -222,8 +227,9 @@ struct SweepArgs {
     #[arg(short, long)]
     output: PathBuf,
     /// The truth, as a linear EXR of the scene's size (its noise is read from REF.json
-    /// beside it, when an earlier sweep wrote one). Without it the sweep renders one
-    /// first: global mode, --reference-spp samples, at --reference-depth.
+    /// beside it, when an earlier sweep or `illum merge` wrote one; a merged one of another
+    /// scene or settings is refused). Without it the sweep renders one first: global
+    /// mode, --reference-spp samples, at --reference-depth.
     #[arg(long)]
     reference: Option<PathBuf>,
     /// Samples per pixel of the reference the sweep renders (at least 2: its noise is
@@ -409,6 +415,7 @@ fn run_compare(args: &CompareArgs) -> Result<(), String> {
         ladder: args.ladder.clone(),
         exposure: args.exposure,
         tonemap: args.tonemap.tonemap(),
+        reference: args.reference.clone(),
     };
     let report = pool
         .install(|| compare(&scene, &options, &args.output, &mut console_renderer()))
@@ -755,18 +762,21 @@ fn run_render_part(
 }
 
 fn run_merge(args: &MergeArgs) -> Result<(), String> {
+    use illum::parts::merged_reference;
     let merged = illum::parts::merge(&args.parts)?;
     create_output_folder(&args.output)?;
     let variance_path = illum::parts::variance_path(&args.output);
-    if variance_path == args.output {
+    if variance_path == args.output || merged_reference::info_path(&args.output) == args.output {
         return Err(format!(
-            "{}: the image and its variance would be one file; name the image otherwise",
+            "{}: the image and its variance or its sidecar (NAME.var.exr, NAME.json) would be one file; name the image otherwise",
             args.output.display()
         ));
     }
     let tonemap = args.tonemap.tonemap();
     write_image(&merged.image, &args.output, args.exposure, tonemap).map_err(|e| e.to_string())?;
     write_image(&merged.variance, &variance_path, 0.0, tonemap).map_err(|e| e.to_string())?;
+    let info = merged_reference::info_of(&merged, &args.output, &variance_path, args.parts.len());
+    merged_reference::write_info(&args.output, &info).map_err(|e| e.to_string())?;
     let label = format!("merge of {} parts", args.parts.len());
     report_dropped(
         &label,
@@ -775,7 +785,7 @@ fn run_merge(args: &MergeArgs) -> Result<(), String> {
     );
     let s = &merged.header.settings;
     println!(
-        "{} parts, {} × {}, {} spp, {} mode, {} rays -> {} (variance: {})",
+        "{} parts, {} × {}, {} spp, {} mode, {} rays -> {} (variance: {}; spp, noise and settings: {})",
         args.parts.len(),
         s.width,
         s.height,
@@ -783,7 +793,8 @@ fn run_merge(args: &MergeArgs) -> Result<(), String> {
         s.mode,
         merged.rays,
         args.output.display(),
-        variance_path.display()
+        variance_path.display(),
+        merged_reference::info_path(&args.output).display()
     );
     Ok(())
 }

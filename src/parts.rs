@@ -31,6 +31,8 @@
 //! still differ (the version is the crate's, not a commit's): render all
 //! parts with one build.
 
+pub mod merged_reference;
+
 use crate::image::{Image, ImageError, write_bytes_atomically};
 use crate::npz::{self, Array};
 use crate::render::{Mode, RenderStats, render_sums};

@@ -257,7 +257,8 @@ pub enum SweepError {
     Image(#[from] ImageError),
     #[error("{path}: {message}")]
     Input { path: String, message: String },
-    /// The reference is too noisy for the errors it is to measure.
+    /// The reference is too noisy for the errors it is to measure, or (a
+    /// merged one) of another scene or other settings.
     #[error("{0}")]
     Refused(String),
 }
@@ -287,13 +288,7 @@ impl Curve {
 
 /// sqrt(mean over pixels and channels of variance / spp); None at 1 spp.
 fn noise_rmse(r: &Rendered, spp: u32) -> Option<f64> {
-    let sum: f64 = r
-        .variance
-        .pixels
-        .iter()
-        .map(|v| v.element_sum() as f64)
-        .sum();
-    (spp > 1).then(|| (sum / (3 * r.variance.pixels.len().max(1)) as f64 / spp as f64).sqrt())
+    crate::parts::merged_reference::noise_rmse(&r.variance, spp)
 }
 
 /// Parses a spp list already split at commas: numbers, and `...` to go on
@@ -463,7 +458,14 @@ pub fn sweep(
 
     // The reference.
     let (reference, reference_info) = match &options.reference {
-        Some(path) => given_reference(path, width, height)?,
+        Some(path) => {
+            let depth = reference_depth(
+                options.reference_depth,
+                &options.max_depths,
+                scene.render.max_depth,
+            );
+            given_reference(path, &scene, depth)?
+        }
         None => {
             let (spp, seed) = (world.settings.spp, world.settings.seed);
             let depth = reference_depth(
@@ -640,12 +642,27 @@ pub fn sweep(
 }
 
 /// A reference the user gives: of the scene's size, finite, and with its
-/// noise from the REF.json beside it when an earlier sweep wrote one.
+/// noise from the REF.json beside it when an earlier sweep wrote one, or its
+/// spp, noise and settings from the one `illum merge` wrote; a merged one of
+/// another scene, or of other settings than a global render at `depth`, is
+/// refused (`parts::merged_reference::check_matches`).
 fn given_reference(
     path: &Path,
-    width: u32,
-    height: u32,
+    scene: &Scene,
+    depth: i32,
 ) -> Result<(crate::image::Image, ReferenceInfo), SweepError> {
+    let (width, height) = (scene.render.width, scene.render.height);
+    let input = |message: String| SweepError::Input {
+        path: path.display().to_string(),
+        message,
+    };
+    if let Some(merged) = crate::parts::merged_reference::read_info(path).map_err(input)? {
+        let mut at_depth = scene.clone();
+        at_depth.render.max_depth = depth;
+        let wanted = crate::parts::PartSettings::of(&at_depth, Mode::Global);
+        crate::parts::merged_reference::check_matches(path, &merged, scene, &wanted, "the sweep")
+            .map_err(SweepError::Refused)?;
+    }
     let img = read_exr(path)?;
     if (img.width, img.height) != (width, height) {
         return Err(SweepError::Input {

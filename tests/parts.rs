@@ -544,3 +544,252 @@ fn bad_sample_ranges_are_refused() {
     );
     assert!(stderr(&o).contains("cannot be used with"), "{}", stderr(&o));
 }
+
+/// Renders cornell (or `scene`) in the global mode at 8×8, `spp` spp, as two
+/// parts, and merges them into DIR/NAME.exr (with NAME.var.exr and NAME.json).
+fn merged_reference(dir: &Path, scene: &Path, name: &str, spp: u32) -> PathBuf {
+    let parts: Vec<PathBuf> = ["1/2", "2/2"]
+        .iter()
+        .enumerate()
+        .map(|(i, k)| {
+            let out = dir.join(format!("{name}{i}.npz"));
+            let o = render_cli_spp(scene, &out, spp, &["--mode", "global", "--part", k]);
+            assert!(o.status.success(), "{}", stderr(&o));
+            out
+        })
+        .collect();
+    let out = dir.join(format!("{name}.exr"));
+    let o = merge_cli(&parts, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// `illum merge` writes NAME.json with the spp and the noise √(mean(s²)/spp)
+/// of NAME.var.exr; `illum sweep --reference NAME.exr` reads both from it,
+/// and `illum compare --reference NAME.exr` uses the merged image and its
+/// variance as its global side: since a 64-spp merge is the 64-spp render bit
+/// for bit (same seed), every figure of the report is the one of the
+/// comparison that renders its global image itself, exactly.
+#[test]
+fn sweep_and_compare_read_a_merged_references_spp_and_noise() {
+    let dir = temp_dir("parts", "reference");
+    let scene = cornell();
+    let reference = merged_reference(&dir, &cornell(), "ref", 64);
+    let info = json(&dir.join("ref.json"));
+    assert_eq!(info["format"], "illum merged render");
+    assert_eq!(info["spp"], 64);
+    assert_eq!(info["max_depth"], 8);
+    assert_eq!(info["variance"], "ref.var.exr");
+    assert_eq!(info["samples"], serde_json::json!([0, 64]));
+    assert_eq!(info["parts"], 2);
+    // The noise by hand from the variance image: √(Σ s² / (3 · 64 pixels) / 64 spp).
+    let var = read_exr(&dir.join("ref.var.exr")).unwrap();
+    let sum: f64 = var
+        .pixels
+        .iter()
+        .flat_map(|p| p.to_array())
+        .map(f64::from)
+        .sum();
+    let noise = (sum / (3.0 * 64.0) / 64.0).sqrt();
+    let recorded = info["noise_rmse"].as_f64().unwrap();
+    // f32 channel sums in the library against f64 here: 1e-6 relative.
+    assert!(
+        (recorded - noise).abs() <= 1e-6 * noise,
+        "{recorded} against {noise}"
+    );
+
+    let sweep_dir = dir.join("sweep");
+    let o = illum(&[
+        "sweep",
+        s(&scene),
+        "-o",
+        s(&sweep_dir),
+        "--reference",
+        s(&reference),
+        "--width",
+        SIZE,
+        "--height",
+        SIZE,
+        "--spp",
+        "1,2",
+        "--modes",
+        "local",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = json(&sweep_dir.join("sweep.json"));
+    assert_eq!(report["reference"]["spp"], 64);
+    assert_eq!(report["reference"]["max_depth"], 8);
+    assert_eq!(report["reference"]["noise_rmse"].as_f64(), Some(recorded));
+    assert_eq!(report["reference_check"]["verified"], true);
+    assert_eq!(
+        report["reference_check"]["noise_rmse"].as_f64(),
+        Some(recorded)
+    );
+
+    let compare = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "compare",
+            s(&scene),
+            "-o",
+            s(out),
+            "--width",
+            SIZE,
+            "--height",
+            SIZE,
+            "--spp",
+            "64",
+        ];
+        args.extend_from_slice(extra);
+        let o = illum(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        json(&out.join("report.json"))
+    };
+    let rendered = compare(&dir.join("rendered"), &[]);
+    let merged = compare(&dir.join("merged"), &["--reference", s(&reference)]);
+    for figure in [
+        "indirect_fraction",
+        "local_vs_global",
+        "direct_vs_global",
+        "best_fit_ambient",
+        "best_fit_ambient_standard_error",
+        "best_fit_vs_global",
+        "exposure",
+    ] {
+        assert_eq!(merged[figure], rendered[figure], "{figure}");
+    }
+    let notes = merged["notes"].to_string();
+    assert!(
+        notes.contains(&format!(
+            "the global image is the merged reference {} (64 spp, seed 0, independent sampler), not rendered here",
+            reference.display()
+        )),
+        "{notes}"
+    );
+    assert_eq!(
+        std::fs::read(dir.join("merged/global.exr")).unwrap(),
+        std::fs::read(dir.join("rendered/global.exr")).unwrap()
+    );
+}
+
+/// A merged reference of another scene's content, or of settings that change
+/// its expected image, is refused by sweep and compare with the reason; an
+/// EXR without the merge's sidecar is refused by compare.
+#[test]
+fn a_merged_reference_of_another_scene_or_settings_is_refused() {
+    let dir = temp_dir("parts", "reference_refused");
+    let scene = cornell();
+    let other = dir.join("other.toml");
+    let toml = std::fs::read_to_string(cornell()).unwrap();
+    std::fs::write(&other, format!("{toml}\n# changed\n")).unwrap();
+    let reference = merged_reference(&dir, &other, "other", 16);
+    let fails = |args: &[&str]| {
+        let o = illum(args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        stderr(&o)
+    };
+    let sweep = |extra: &[&str]| {
+        let out = dir.join("sweep");
+        let mut args = vec![
+            "sweep",
+            s(&scene),
+            "-o",
+            s(&out),
+            "--reference",
+            s(&reference),
+            "--spp",
+            "1,2",
+            "--modes",
+            "local",
+        ];
+        args.extend_from_slice(extra);
+        fails(&args)
+    };
+    let e = sweep(&["--width", SIZE, "--height", SIZE]);
+    assert!(
+        e.contains(&format!(
+            "{}: a reference of another scene: it was merged from parts of {} (sha256:",
+            reference.display(),
+            other.display()
+        )) && e.contains(&format!(
+            "and the sweep renders {} (sha256:",
+            cornell().display()
+        )),
+        "{e}"
+    );
+    assert!(!dir.join("sweep/sweep.json").exists());
+
+    // The same scene, other settings.
+    let reference = merged_reference(&dir, &cornell(), "same", 16);
+    let sweep = |extra: &[&str]| {
+        let out = dir.join("sweep2");
+        let mut args = vec![
+            "sweep",
+            s(&scene),
+            "-o",
+            s(&out),
+            "--reference",
+            s(&reference),
+            "--spp",
+            "1,2",
+            "--modes",
+            "local",
+        ];
+        args.extend_from_slice(extra);
+        fails(&args)
+    };
+    let e = sweep(&["--width", "16", "--height", "16"]);
+    assert!(
+        e.contains(&format!(
+            "{}: a reference of other settings (width 8 against 16, height 8 against 16: the reference's against what the sweep measures)",
+            reference.display()
+        )),
+        "{e}"
+    );
+    let e = sweep(&["--width", SIZE, "--height", SIZE, "--reference-depth", "3"]);
+    assert!(e.contains("(max_depth 8 against 3: "), "{e}");
+    let e = fails(&[
+        "compare",
+        s(&scene),
+        "-o",
+        s(&dir.join("cmp")),
+        "--width",
+        SIZE,
+        "--height",
+        SIZE,
+        "--max-depth",
+        "-1",
+        "--reference",
+        s(&reference),
+    ]);
+    assert!(
+        e.contains("a reference of other settings (max_depth 8 against -1: the reference's against what the comparison measures)"),
+        "{e}"
+    );
+    // An EXR without the sidecar: compare needs its spp and variance.
+    let plain = dir.join("plain.exr");
+    render_ok(&cornell(), &plain, &["--mode", "global"]);
+    let e = fails(&[
+        "compare",
+        s(&scene),
+        "-o",
+        s(&dir.join("cmp")),
+        "--width",
+        SIZE,
+        "--height",
+        SIZE,
+        "--reference",
+        s(&plain),
+    ]);
+    assert!(
+        e.contains(&format!(
+            "{}: not a merged render: the comparison needs the {} that `illum merge` writes beside it",
+            plain.display(),
+            dir.join("plain.json").display()
+        )),
+        "{e}"
+    );
+}
