@@ -12,7 +12,10 @@ temporary folder, token authentication with a token made for the run), then:
    (--ship-illum), while the test SIGKILLs the Ray worker running one part:
    Ray retries that part and the image is still the one-process one;
 3. a scene error stops the job with illum's message and exit status 1, no
-   Python traceback.
+   Python traceback;
+4. `illum-ray sweep` renders the sweep's reference in 16 parts, byte for
+   byte the one `illum sweep` renders itself, and the sweep reads its spp
+   and noise from the merge's reference.json.
 
 The cluster is always stopped (finally): every process whose command line
 names this run's temporary folder, and their descendants, by pid (not `ray
@@ -24,6 +27,7 @@ failed` and exits non-zero on a failure.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import secrets
@@ -245,6 +249,31 @@ def test_a_scene_error_stops_the_job_with_illums_message(cluster: Cluster, tmp: 
     print("  a scene error: exit 1 with illum's message, no traceback")
 
 
+def test_a_sweeps_reference_in_parts_is_the_one_the_sweep_renders(cluster: Cluster, tmp: Path) -> None:
+    flags = ["--width", "32", "--height", "32", "--spp", "1,2", "--modes", "local,global",
+             "--reference-spp", "256"]
+    own = tmp / "sweep_own"
+    subprocess.run(
+        [str(ILLUM), "sweep", str(SCENE), "-o", str(own), *flags],
+        check=True, stdin=subprocess.DEVNULL, capture_output=True, timeout=300,
+    )
+    parted = tmp / "sweep_ray"
+    proc = subprocess.Popen(
+        [*illum_ray(), "sweep", str(SCENE), "-o", str(parted), "--parts", str(PARTS),
+         "--address", cluster.address, "--illum", str(ILLUM), "--no-progress", *flags],
+        env=cluster.env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )
+    code, out, err = finish(proc)
+    assert code == 0, f"exit {code}:\n{out}\n{err}"
+    ref = (parted / "reference.exr").read_bytes()
+    assert ref == (own / "reference.exr").read_bytes(), "the parts' reference is not the sweep's own"
+    report = json.loads((parted / "sweep.json").read_text())
+    assert report["reference"]["spp"] == 256 and report["reference"]["rendered"] is False, report["reference"]
+    assert report["reference_check"]["verified"] is True, report["reference_check"]
+    print("  illum-ray sweep: the 16-part reference is the sweep's own byte for byte; the sweep read its spp and noise")
+
+
 def main() -> int:
     if not ILLUM.is_file():
         print(f"ray: the illum binary {ILLUM} is missing (cargo build --release)", file=sys.stderr)
@@ -253,6 +282,7 @@ def main() -> int:
         test_sixteen_parts_on_two_nodes_are_the_one_process_render,
         test_a_killed_worker_is_retried_and_the_image_is_the_same,
         test_a_scene_error_stops_the_job_with_illums_message,
+        test_a_sweeps_reference_in_parts_is_the_one_the_sweep_renders,
     ]
     passed = failed = 0
     cluster = Cluster()
