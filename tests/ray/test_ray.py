@@ -102,17 +102,27 @@ class Cluster:
         if proc.returncode != 0:
             raise AssertionError(f"ray {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
 
-    def start(self) -> None:
-        common = ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--disable-usage-stats"]
+    COMMON = ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--disable-usage-stats"]
+
+    def start(self, nodes: int = 2) -> None:
+        """The head, then nodes − 1 more (`add_node`), one CPU each."""
+        self.nodes = 1
         self.ray(
             "start", "--head", "--port", str(self.port), "--include-dashboard=false",
-            "--temp-dir", os.path.join(self.root, "head"), *common,
+            "--temp-dir", os.path.join(self.root, "head"), *self.COMMON,
         )
+        self.wait_for_nodes(1, timeout=120)
+        for _ in range(nodes - 1):
+            self.add_node()
+
+    def add_node(self) -> None:
+        """One more raylet joining the head (a real second node on this machine)."""
+        self.nodes += 1
         self.ray(
             "start", "--address", self.address,
-            "--temp-dir", os.path.join(self.root, "node2"), *common,
+            "--temp-dir", os.path.join(self.root, f"node{self.nodes}"), *self.COMMON,
         )
-        self.wait_for_nodes(2, timeout=120)
+        self.wait_for_nodes(self.nodes, timeout=120)
 
     def wait_for_nodes(self, n: int, timeout: float) -> None:
         probe = (
