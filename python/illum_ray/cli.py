@@ -64,13 +64,21 @@ def _ray_options(p: argparse.ArgumentParser) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
+    # No abbreviations: every flag illum-ray does not know goes on to illum as it is.
     p = argparse.ArgumentParser(
         prog="illum-ray",
+        allow_abbrev=False,
         description="Render illum scenes as parts on a Ray cluster and merge them "
         "(bit for bit the one-process render).",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("render", help="render SCENE in parts and merge them into OUT.exr")
+    r = sub.add_parser(
+        "render",
+        help="render SCENE in parts and merge them into OUT.exr",
+        allow_abbrev=False,
+        epilog="Every other flag goes to `illum render` as it is: --mode, --width, --height, "
+        "--max-depth, --sampler, --seed, --shading, --threads...",
+    )
     r.add_argument("scene")
     r.add_argument("--spp", type=int, required=True, help="samples per pixel of the whole render")
     r.add_argument("-o", "--output", required=True, help="the merged image (.exr; NAME.var.exr and NAME.json beside it)")
@@ -79,6 +87,9 @@ def parser() -> argparse.ArgumentParser:
         "sweep",
         help="render the reference `illum sweep` would render, in parts, then run "
         "`illum sweep --reference` with it",
+        allow_abbrev=False,
+        epilog="Every other flag goes to `illum sweep` as it is: --spp, --modes, --sampler, "
+        "--time-budget, --mitsuba-csv, --target-error, --threads...",
     )
     s.add_argument("scene")
     s.add_argument("-o", "--output", required=True, help="the sweep's folder (reference.exr goes there)")
