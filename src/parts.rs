@@ -2,7 +2,10 @@
 //! PART.npz` (or `--part K/N`) renders sample indices A..B−1 of every pixel,
 //! the very samples a full render draws at those indices, and `illum merge
 //! PART... -o OUT.exr` adds the parts' exact sums (`sample_sum`) and writes the
-//! image and its variance, bit for bit those of the one-process render.
+//! image and its variance, bit for bit those of the one-process render, and
+//! the sidecar NAME.json that lets `illum sweep --reference` and `illum
+//! compare --reference` use the merged image as a reference
+//! ([`merged_reference`]).
 //!
 //! # The part file
 //! A NumPy `.npz` (`npz`: a zip of stored `.npy` arrays), chosen because
