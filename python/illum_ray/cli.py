@@ -111,9 +111,14 @@ def _has_flag(flags: List[str], name: str) -> bool:
 def _init_ray(args) -> None:
     import ray
 
-    kwargs = {"log_to_driver": False, "logging_level": "WARNING"}
+    import illum_ray
+
+    # The tasks' code (this package) travels with the job (runtime_env
+    # py_modules), so the workers need only Ray, not illum-ray installed.
+    runtime_env = {"py_modules": [os.path.dirname(illum_ray.__file__)]}
     if args.working_dir:
-        kwargs["runtime_env"] = {"working_dir": args.working_dir}
+        runtime_env["working_dir"] = args.working_dir
+    kwargs = {"log_to_driver": False, "logging_level": "WARNING", "runtime_env": runtime_env}
     if args.address is None and not os.environ.get("RAY_ADDRESS"):
         kwargs["include_dashboard"] = False
     ray.init(address=args.address, **kwargs)
