@@ -604,6 +604,28 @@ mod tests {
         }
     }
 
+    /// Var Ia* = Σ K²·(s²_G/n_G + s²_D/n_D) / (Σ K²)² with each render's own
+    /// spp: 4 pixels of K = 1, s²_G = 2 at 16 spp, s²_D = 0.5 at 4 spp:
+    /// √(4 · (2/16 + 0.5/4)) / 4 = 0.25; the spp swapped, √(4 · (2/4 + 0.5/16)) / 4.
+    #[test]
+    fn ambient_standard_error_weighs_each_render_by_its_own_spp() {
+        let rendered = |variance: f32| Rendered {
+            image: Image::new(2, 2),
+            variance: Image::filled(2, 2, Vec3::splat(variance)),
+            stats: Default::default(),
+        };
+        let (direct, global) = (rendered(0.5), rendered(2.0));
+        let ka = Image::filled(2, 2, Vec3::ONE);
+        let se = best_fit_ambient_standard_error(&direct, 4, &ka, &global, 16);
+        assert_eq!(se, [0.25; 3]);
+        let swapped = best_fit_ambient_standard_error(&direct, 16, &ka, &global, 4);
+        let want = (4.0f64 * (2.0 / 4.0 + 0.5 / 16.0)).sqrt() / 4.0;
+        assert!(
+            swapped.iter().all(|s| (s - want).abs() < 1e-15),
+            "{swapped:?}"
+        );
+    }
+
     #[test]
     fn error_figures_by_hand() {
         let a = Image::filled(2, 1, Vec3::splat(1.1));
