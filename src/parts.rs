@@ -2,7 +2,10 @@
 //! PART.npz` (or `--part K/N`) renders sample indices A..B−1 of every pixel,
 //! the very samples a full render draws at those indices, and `illum merge
 //! PART... -o OUT.exr` adds the parts' exact sums (`sample_sum`) and writes the
-//! image and its variance, bit for bit those of the one-process render.
+//! image and its variance, bit for bit those of the one-process render, and
+//! the sidecar NAME.json that lets `illum sweep --reference` and `illum
+//! compare --reference` use the merged image as a reference
+//! ([`merged_reference`]).
 //!
 //! # The part file
 //! A NumPy `.npz` (`npz`: a zip of stored `.npy` arrays), chosen because
@@ -30,6 +33,8 @@
 //! Parts rendered by different builds of illum with the same version may
 //! still differ (the version is the crate's, not a commit's): render all
 //! parts with one build.
+
+pub mod merged_reference;
 
 use crate::image::{Image, ImageError, write_bytes_atomically};
 use crate::npz::{self, Array};
