@@ -1,0 +1,418 @@
+//! `illum view` in a real browser: headless Chromium driven over WebDriver
+//! (chromedriver, started here on a free port) with the `fantoccini` crate.
+//!
+//! These tests need Debian's `chromium` and `chromium-driver`; `.ci/run`
+//! installs them and runs `cargo test --release --test view_browser -- --ignored`.
+//! Without `--ignored` they show as ignored; with it, a missing chromedriver
+//! is a failure, not a skip.
+//!
+//! The server runs in-process on `scenes/cornell.toml` at a small size
+//! (every wait is bounded). With `ILLUM_VIEW_SCREENSHOTS=DIR` the page is
+//! rendered at the scene's size with `--width 512 --height 512` and the
+//! screenshots README shows are written into DIR (`view.png`, ...).
+
+mod common;
+
+use fantoccini::{Client, ClientBuilder, Locator};
+use illum::view::{ViewOptions, ViewServer, serve};
+use serde_json::{Value, json};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const NEEDS: &str = "needs chromium and chromium-driver: .ci/run installs them";
+
+/// How long any one wait may take (the machine may be loaded).
+const WAIT: Duration = Duration::from_secs(180);
+
+/// The flags headless Chromium needs as root on a closed network (without
+/// the background-networking ones its start-up connections are refused and
+/// it stalls).
+const CHROMIUM_ARGS: &[&str] = &[
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-dev-shm-usage",
+    "--window-size=1500,1000",
+];
+
+fn find_on_path(name: &str) -> Option<PathBuf> {
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|d| d.join(name))
+            .find(|p| p.is_file())
+    })
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// chromedriver, ended when dropped.
+struct Driver(Child);
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A chromedriver on a free port and a WebDriver session of a fresh headless
+/// Chromium (its own `--user-data-dir` inside `dir`).
+async fn browser(dir: &Path) -> (Driver, Client) {
+    let chromedriver = find_on_path("chromedriver").unwrap_or_else(|| {
+        panic!("chromedriver is not on PATH: these tests {NEEDS} (apt-get install chromium chromium-driver)")
+    });
+    let port = free_port();
+    let child = Command::new(&chromedriver)
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {}: {e}", chromedriver.display()));
+    let driver = Driver(child);
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "chromedriver did not listen on port {port} within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let profile = dir.join("chromium-profile");
+    std::fs::create_dir_all(&profile).unwrap();
+    let mut args: Vec<String> = CHROMIUM_ARGS.iter().map(|s| s.to_string()).collect();
+    args.push(format!("--user-data-dir={}", profile.display()));
+    let mut options = json!({ "args": args });
+    if let Some(chromium) = find_on_path("chromium") {
+        options["binary"] = json!(chromium);
+    }
+    let mut caps = serde_json::Map::new();
+    caps.insert("goog:chromeOptions".into(), options);
+    let connector = hyper_util::client::legacy::connect::HttpConnector::new();
+    let client = ClientBuilder::new(connector)
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{port}"))
+        .await
+        .unwrap_or_else(|e| panic!("cannot open a Chromium session through chromedriver: {e}"));
+    (driver, client)
+}
+
+/// Where screenshots for README go, if asked for.
+fn screenshot_dir() -> Option<PathBuf> {
+    std::env::var_os("ILLUM_VIEW_SCREENSHOTS").map(PathBuf::from)
+}
+
+/// `illum view scenes/cornell.toml --width N --height N [--spp S]` in-process:
+/// small for the tests, 512² at the file's spp for screenshots.
+fn start_view(dir: &Path) -> ViewServer {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell.toml");
+    let render = if screenshot_dir().is_some() {
+        vec![("width", 512), ("height", 512)]
+    } else {
+        vec![("width", 64), ("height", 64), ("spp", 4)]
+    };
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render,
+    };
+    serve(&scene, "127.0.0.1:0".parse().unwrap(), options).unwrap()
+}
+
+/// Runs `script` (a function body; `arguments` are `args`) until it returns
+/// something other than `null` or `false`, and returns that.
+async fn wait_for(c: &Client, what: &str, script: &str, args: Vec<Value>) -> Value {
+    let start = Instant::now();
+    loop {
+        let v = c
+            .execute(script, args.clone())
+            .await
+            .unwrap_or_else(|e| panic!("script for {what} failed: {e}"));
+        if !(v.is_null() || v == Value::Bool(false)) {
+            return v;
+        }
+        assert!(
+            start.elapsed() < WAIT,
+            "timed out after {WAIT:?} waiting for {what}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Waits until the `which` panel ("local" or "global") has loaded a frame
+/// newer than `after` (a frame id; -1 for any) that satisfies `cond` (a JS
+/// expression in `f`, the frame), and returns the frame.
+async fn wait_frame(c: &Client, which: &str, after: i64, cond: &str) -> Value {
+    let script = format!(
+        "const f = window.loadedFrames && window.loadedFrames[arguments[0]];
+         return f && f.id > arguments[1] && ({cond}) ? f : null;"
+    );
+    wait_for(
+        c,
+        &format!("the {which} image (newer than frame {after}, {cond})"),
+        &script,
+        vec![json!(which), json!(after)],
+    )
+    .await
+}
+
+/// The local panel's complete frame of the latest edit the server accepted.
+async fn wait_local_of_latest_edit(c: &Client, after: i64) -> Value {
+    let script = "return fetch('/api/state').then((r) => r.json()).then((s) => {
+        const f = window.loadedFrames.local;
+        return f && f.id > arguments[0] && f.complete && f.generation === s.generation
+            && document.getElementById('error').textContent === '' ? f : null; });";
+    wait_for(
+        c,
+        "the local image of the latest edit",
+        script,
+        vec![json!(after)],
+    )
+    .await
+}
+
+/// The PNG bytes the `which` panel shows: its `src` fetched again by the page,
+/// checked to be the frame `frame_id` (the server's `x-illum-frame` header).
+async fn shown_png(c: &Client, which: &str, frame_id: i64) -> Vec<u8> {
+    let script = "return fetch(document.getElementById(arguments[0]).src)
+        .then((r) => r.arrayBuffer().then((b) => {
+            const bytes = new Uint8Array(b); let s = '';
+            for (let i = 0; i < bytes.length; i++) s += String.fromCharCode(bytes[i]);
+            return [r.headers.get('x-illum-frame'), btoa(s)]; }));";
+    let v = c.execute(script, vec![json!(which)]).await.unwrap();
+    let header = v[0].as_str().unwrap();
+    let id: i64 = header.split(' ').next().unwrap().parse().unwrap();
+    assert_eq!(
+        id, frame_id,
+        "the server now serves another {which} frame than the panel shows"
+    );
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD
+        .decode(v[1].as_str().unwrap())
+        .unwrap()
+}
+
+fn rgb8(png: &[u8]) -> image::RgbImage {
+    image::load_from_memory(png).unwrap().to_rgb8()
+}
+
+/// `illum render SCENE -o DIR/NAME.png EXTRA...`, its pixels.
+fn illum_render(scene: &Path, dir: &Path, name: &str, extra: &[&str]) -> image::RgbImage {
+    let out = dir.join(format!("{name}.png"));
+    let mut args = vec![
+        "render",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let run = common::illum(&args);
+    assert!(
+        run.status.success(),
+        "illum {args:?} failed: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    image::open(&out).unwrap().to_rgb8()
+}
+
+fn assert_same_pixels(shown: &image::RgbImage, rendered: &image::RgbImage, what: &str) {
+    assert_eq!(shown.dimensions(), rendered.dimensions(), "{what}: size");
+    let differing = shown
+        .pixels()
+        .zip(rendered.pixels())
+        .filter(|(a, b)| a != b)
+        .count();
+    assert_eq!(differing, 0, "{what}: {differing} pixels differ");
+}
+
+async fn text_of(c: &Client, id: &str) -> String {
+    c.find(Locator::Id(id)).await.unwrap().text().await.unwrap()
+}
+
+async fn save_screenshot(c: &Client, dir: &Path, name: &str) {
+    let png = c.screenshot().await.unwrap();
+    let shot = rgb8(&png);
+    assert!(
+        shot.width() >= 800 && shot.height() >= 600,
+        "a page-sized screenshot"
+    );
+    std::fs::write(dir.join(name), &png).unwrap();
+    if let Some(out) = screenshot_dir() {
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::write(out.join(name), &png).unwrap();
+    }
+}
+
+/// The page for `scenes/cornell.toml`: both images arrive; moving the
+/// light's slider re-renders the local image, which then equals, pixel for
+/// pixel, `illum render` of the scene saved by the page's Save; flat and
+/// Gouraud shading chosen on the page equal `illum render --shading flat`
+/// and `--shading gouraud` of that scene; the global spp counter rises and
+/// the report's numbers appear.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn the_page_renders_what_illum_render_renders() {
+    let dir = common::temp_dir("view-browser", "renders");
+    let view = start_view(&dir);
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+
+    let first_local = wait_frame(&c, "local", -1, "f.complete").await;
+    let first_global = wait_frame(&c, "global", -1, "true").await;
+    let before = rgb8(&shown_png(&c, "local", first_local["id"].as_i64().unwrap()).await);
+
+    // The global side refines: its counter on the page rises.
+    let spp_shown = |text: String| -> u32 {
+        text.split(' ')
+            .next()
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("the global caption gives its spp first, got {text:?}"))
+    };
+    let spp0 = first_global["spp"].as_u64().unwrap() as u32;
+    wait_frame(
+        &c,
+        "global",
+        first_global["id"].as_i64().unwrap(),
+        "f.spp >= 4",
+    )
+    .await;
+    let spp1 = spp_shown(text_of(&c, "global-info").await);
+    assert!(spp1 > spp0, "the global spp rose: {spp0} then {spp1}");
+    // The report's numbers, with the indirect share once the direct image is in.
+    let figures = wait_for(
+        &c,
+        "the report's numbers",
+        "const t = document.getElementById('figures').textContent;
+         return t.includes('mean radiance, global') && /\\d+\\.\\d %/.test(t) ? t : null;",
+        vec![],
+    )
+    .await;
+    let figures = figures.as_str().unwrap();
+    for row in [
+        "mean radiance, local",
+        "mean radiance, global",
+        "indirect share of global energy",
+        "local vs global RMSE",
+        "local vs global relMSE",
+    ] {
+        assert!(figures.contains(row), "the report shows {row:?}: {figures}");
+    }
+
+    if screenshot_dir().is_some() {
+        wait_frame(&c, "global", -1, "f.spp >= 64").await;
+        save_screenshot(&c, &dir, "view.png").await;
+    }
+
+    // Move the light's slider (a click on the range input moves its thumb there).
+    let slider = c
+        .find(Locator::Css(
+            r#"input[data-field="materials.light.emission (scale)"]"#,
+        ))
+        .await
+        .unwrap();
+    slider.click().await.unwrap();
+    let scale: f64 = slider
+        .prop("value")
+        .await
+        .unwrap()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(scale != 1.0, "the click moved the slider from 1");
+    let moved = wait_local_of_latest_edit(&c, first_local["id"].as_i64().unwrap()).await;
+    assert!(moved["generation"].as_u64().unwrap() >= 1);
+    let shown = rgb8(&shown_png(&c, "local", moved["id"].as_i64().unwrap()).await);
+    assert!(shown != before, "the local image changed with the light");
+
+    // Save, and render the saved scene as a user would.
+    c.find(Locator::Id("save"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let saved = wait_for(
+        &c,
+        "the save's answer",
+        "const t = document.getElementById('saved').textContent; return t.startsWith('saved ') ? t : null;",
+        vec![],
+    )
+    .await;
+    let saved_scene = dir.join("saved").join("cornell-view.toml");
+    assert!(
+        saved.as_str().unwrap().contains("cornell-view.toml"),
+        "the page names the saved file: {saved}"
+    );
+    let rendered = illum_render(&saved_scene, &dir, "saved", &[]);
+    assert_same_pixels(&shown, &rendered, "the moved light's local image");
+
+    // The shading modes, chosen on the page, against `--shading` of the saved scene.
+    let mut last = moved["id"].as_i64().unwrap();
+    for shading in ["flat", "gouraud"] {
+        let select = c.find(Locator::Id("shading")).await.unwrap();
+        select.select_by_value(shading).await.unwrap();
+        let frame = wait_local_of_latest_edit(&c, last).await;
+        last = frame["id"].as_i64().unwrap();
+        let shown = rgb8(&shown_png(&c, "local", last).await);
+        let rendered = illum_render(&saved_scene, &dir, shading, &["--shading", shading]);
+        assert_same_pixels(&shown, &rendered, &format!("{shading} shading"));
+    }
+    c.close().await.unwrap();
+}
+
+/// A value the scene file refuses, typed on the page, gets the scene file's
+/// message on the page; the server keeps serving, and a good value clears it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn an_invalid_value_shows_the_scene_files_message() {
+    let dir = common::temp_dir("view-browser", "invalid");
+    let view = start_view(&dir);
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+    let first = wait_frame(&c, "local", -1, "f.complete").await;
+
+    let shininess = c
+        .find(Locator::Css(
+            r#"input[data-field="materials.white.shininess"]"#,
+        ))
+        .await
+        .unwrap();
+    shininess.clear().await.unwrap();
+    shininess.send_keys("-1").await.unwrap();
+    let message = "materials.white.shininess: must be ≥ 0, got -1";
+    wait_for(
+        &c,
+        "the error message",
+        "return document.getElementById('error').textContent === arguments[0];",
+        vec![json!(message)],
+    )
+    .await;
+    // Refused: the scene is unchanged (no new edit), and the server still answers.
+    let state = c
+        .execute("return fetch('/api/state').then((r) => r.json());", vec![])
+        .await
+        .unwrap();
+    assert_eq!(
+        state["generation"],
+        json!(0),
+        "the refused edit is not applied"
+    );
+
+    shininess.clear().await.unwrap();
+    shininess.send_keys("12").await.unwrap();
+    let frame = wait_local_of_latest_edit(&c, first["id"].as_i64().unwrap()).await;
+    assert!(frame["generation"].as_u64().unwrap() >= 1);
+    assert_eq!(text_of(&c, "error").await, "");
+    c.close().await.unwrap();
+}
