@@ -14,13 +14,18 @@
 //! - The local image: the scene as edited, local mode, the scene's shading,
 //!   shadows, spp and seed (exactly `illum render SCENE`); where spp > 1 a
 //!   1-spp preview (same seed) is published first, marked not complete.
+//! - The order of an edit's renders: the local preview, the first global
+//!   round (1 spp), the complete local image, the direct image, the other
+//!   global rounds. So the first global frame follows the preview instead of
+//!   waiting for the complete local image, which comes one 1-spp global
+//!   round later than it would.
 //! - The global image: the scene in the physical reading (as `illum render
 //!   --mode global`), in rounds of 1, 1, 2, 4, … spp (at most
 //!   [`MAX_ROUND_SPP`] a round) until [`MAX_GLOBAL_SPP`] in all. Round k
 //!   (k ≥ 1) uses the seed `seed ^ k·0x9E3779B97F4A7C15` (round 0 the
 //!   scene's own), so the rounds are independent; the frame is their running
 //!   mean weighted by spp, accumulated in f64. Same scene, same frames.
-//! - The figures, after each global round: mean radiance of the local and
+//! - The figures, after each global round once the local image is complete: mean radiance of the local and
 //!   the global frame; the indirect share Σ(global − direct)/Σ global, with
 //!   direct the local model without ambient on `compare::comparable`'s scene
 //!   (as `illum compare` takes it); RMSE and relMSE of the local frame shown
@@ -201,6 +206,12 @@ struct Job {
     generation: u64,
     global_scene: Scene,
     global_world: World,
+    /// The local mode's world where it is not `global_world` (a classic
+    /// scene), until the complete local image is rendered.
+    local_world: Option<World>,
+    /// The scene's spp: the complete local image's.
+    local_spp: u32,
+    /// The local frame published last: the 1-spp preview, then the complete one.
     local: Frame,
     /// `compare::comparable`'s scene, the direct image's, where it is not
     /// `global_scene` (whose world then renders it).
@@ -210,33 +221,31 @@ struct Job {
     sum: Vec<[f64; 3]>,
     spp: u32,
     round: u64,
+    /// Superseded or failed: nothing more to render.
+    abandoned: bool,
 }
 
 impl Job {
-    /// Renders the local image of `p` (published at once); `None` if the
-    /// edit was superseded meanwhile or the scene failed to build (the error
-    /// is published).
+    /// Renders the first local image of `p` (published at once): the 1-spp
+    /// preview where the scene's spp > 1, else the complete image. `None` if
+    /// the edit was superseded meanwhile or the scene failed to build (the
+    /// error is published).
     fn start(shared: &Shared, p: Pending) -> Option<Job> {
         let g = p.generation;
         let mut global_scene = p.scene.clone();
         global_scene.model = Model::Physical;
         let (direct_scene, _) = comparable(&p.scene, "the view");
         let mut local_world = build(shared, &p.scene)?;
-        let spp = local_world.settings.spp;
-        if spp > 1 {
-            local_world.settings.spp = 1;
-            let preview = cancellable(shared, g, &local_world, Mode::Local)?;
-            local_world.settings.spp = spp;
-            shared.publish_local(shared.frame(g, 1, false, preview.image));
-        }
-        let local = cancellable(shared, g, &local_world, Mode::Local)?;
-        let local = shared.frame(g, spp, true, local.image);
+        let local_spp = local_world.settings.spp;
+        local_world.settings.spp = 1;
+        let first = cancellable(shared, g, &local_world, Mode::Local)?;
+        let local = shared.frame(g, 1, local_spp == 1, first.image);
         shared.publish_local(local.clone());
         // The scene of a physical model is the global mode's: one build for both.
-        let global_world = if global_scene == p.scene {
-            local_world
+        let (global_world, local_world) = if global_scene == p.scene {
+            (local_world, None)
         } else {
-            build(shared, &global_scene)?
+            (build(shared, &global_scene)?, Some(local_world))
         };
         let pixels = global_world.settings.width as usize * global_world.settings.height as usize;
         Some(Job {
@@ -244,12 +253,31 @@ impl Job {
             direct_scene: (direct_scene != global_scene).then_some(direct_scene),
             global_scene,
             global_world,
+            local_world,
+            local_spp,
             local,
             direct: None,
             sum: vec![[0.0; 3]; pixels],
             spp: 0,
             round: 0,
+            abandoned: false,
         })
+    }
+
+    /// The complete local image (the scene's spp), published; false if superseded.
+    fn render_local(&mut self, shared: &Shared) -> bool {
+        let world = self.local_world.as_mut().unwrap_or(&mut self.global_world);
+        let spp = world.settings.spp;
+        world.settings.spp = self.local_spp;
+        let rendered = cancellable(shared, self.generation, world, Mode::Local);
+        world.settings.spp = spp;
+        let Some(rendered) = rendered else {
+            return false;
+        };
+        self.local_world = None;
+        self.local = shared.frame(self.generation, self.local_spp, true, rendered.image);
+        shared.publish_local(self.local.clone());
+        true
     }
 
     /// The local model without ambient on the direct scene; `None` if
@@ -273,16 +301,22 @@ impl Job {
     }
 
     fn converged(&self) -> bool {
-        self.spp >= MAX_GLOBAL_SPP
+        self.abandoned || (self.local.complete && self.spp >= MAX_GLOBAL_SPP)
     }
 
-    /// Renders the next global round and publishes the running mean and the
-    /// figures; the direct image of the figures after the first round (so
-    /// that the first global frame comes as soon as it can).
+    /// The next render of the edit, in this order: the first global round
+    /// (1 spp, so that the first global frame comes right after the local
+    /// preview), the complete local image, the direct image of the figures,
+    /// then the global rounds, each published with the figures (once the
+    /// local image is complete).
     fn refine(&mut self, shared: &Shared) {
+        if self.spp > 0 && !self.local.complete {
+            self.abandoned = !self.render_local(shared);
+            return;
+        }
         if self.spp > 0 && self.direct.is_none() {
             let Some(direct) = self.render_direct(shared) else {
-                self.spp = MAX_GLOBAL_SPP;
+                self.abandoned = true;
                 return;
             };
             self.direct = Some(direct);
@@ -300,7 +334,7 @@ impl Job {
         self.global_world.settings.seed = base_seed;
         let Some(rendered) = rendered else {
             // Superseded: the next pending edit replaces this job.
-            self.spp = MAX_GLOBAL_SPP;
+            self.abandoned = true;
             return;
         };
         let weight = f64::from(round_spp);
@@ -321,19 +355,26 @@ impl Job {
                 .map(|s| Rgb::new((s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32))
                 .collect(),
         );
-        let figures = figures(
+        let figures = self.local.complete.then(|| {
+            figures(
+                self.generation,
+                self.spp,
+                &self.local.image,
+                self.direct.as_ref(),
+                &mean,
+            )
+        });
+        let frame = shared.frame(
             self.generation,
             self.spp,
-            &self.local.image,
-            self.direct.as_ref(),
-            &mean,
+            self.spp >= MAX_GLOBAL_SPP,
+            mean,
         );
-        let frame = shared.frame(self.generation, self.spp, self.converged(), mean);
         let mut published = lock(&shared.published);
         // Published only while current: a stale frame never replaces a newer one.
         if shared.current(self.generation) {
             published.global = Some(frame);
-            published.figures = Some(figures);
+            published.figures = figures;
         }
     }
 }
@@ -444,30 +485,38 @@ intensity = 5
         (shared, job, scene)
     }
 
-    /// The local frame is `illum render`'s image; the first global frame is
-    /// `illum render --mode global --spp 1`'s; then the spp double, and two
-    /// runs of the same scene give the same frames bit for bit.
+    /// The first local frame is `illum render --spp 1`'s image, the first
+    /// global frame `illum render --mode global --spp 1`'s, the next local
+    /// frame `illum render`'s (complete); then the global spp double, and
+    /// two runs of the same scene give the same frames bit for bit.
     #[test]
     fn the_rounds_start_from_illum_renders_images_and_repeat_exactly() {
         let (shared, mut job, scene) = started();
-        let local = render(&World::build(&scene).unwrap(), Mode::Local, &|| {});
-        assert_eq!(bits(&job.local.image), bits(&local.image));
-        assert!(job.local.complete && job.local.spp == 3);
-
         let mut one_spp = scene.clone();
         one_spp.render.spp = 1;
+        let preview = render(&World::build(&one_spp).unwrap(), Mode::Local, &|| {});
+        assert_eq!(bits(&job.local.image), bits(&preview.image));
+        assert!(!job.local.complete && job.local.spp == 1);
+
         let global = render(&World::build(&one_spp).unwrap(), Mode::Global, &|| {});
         job.refine(&shared);
         let first = lock(&shared.published).global.clone().unwrap();
         assert_eq!((first.spp, first.generation), (1, 0));
         assert_eq!(bits(&first.image), bits(&global.image));
         assert!(
-            lock(&shared.published)
-                .figures
-                .as_ref()
-                .unwrap()
-                .indirect_share
-                .is_none()
+            lock(&shared.published).figures.is_none(),
+            "no figures against the preview"
+        );
+
+        job.refine(&shared);
+        let local = render(&World::build(&scene).unwrap(), Mode::Local, &|| {});
+        let shown = lock(&shared.published).local.clone().unwrap();
+        assert!(shown.complete && shown.spp == 3);
+        assert_eq!(bits(&shown.image), bits(&local.image));
+        assert_eq!(
+            lock(&shared.published).global.as_ref().unwrap().id,
+            first.id,
+            "the global frame stays"
         );
 
         let mut spps = Vec::new();
@@ -482,7 +531,7 @@ intensity = 5
         assert!(!last.complete);
 
         let (again_shared, mut again, _) = started();
-        for _ in 0..5 {
+        for _ in 0..6 {
             again.refine(&again_shared);
         }
         let again = lock(&again_shared.published).global.clone().unwrap();
