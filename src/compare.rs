@@ -260,6 +260,9 @@ pub fn compare(
     let ambient = world.ambient;
 
     let local = renderer(&world, Mode::Local, "local");
+    // The local image's terms (aov.rs: emission, ambient, diffuse, specular, visibility).
+    let terms =
+        crate::aov::render_terms(&world, &|| true).expect("an uncancelled render gives its terms");
     world.ambient = Rgb::ZERO;
     let direct = renderer(&world, Mode::Local, "direct");
     let ka = render_with(&world, ambient_coefficient, &|| {});
@@ -308,6 +311,10 @@ pub fn compare(
     write_image(&global.image, &dir.join("global.png"), exposure, tonemap)?;
     write_image(&direct.image, &dir.join("direct.exr"), exposure, tonemap)?;
     write_image(&indirect, &dir.join("indirect.exr"), exposure, tonemap)?;
+    crate::aov::write_terms(dir, &terms).map_err(|message| CompareError::Io {
+        path: dir.display().to_string(),
+        message,
+    })?;
 
     // The error map with its colour bar, and the strip.
     let (w, h) = (global.image.width, global.image.height);

@@ -14,6 +14,7 @@
 //!   numbers, the independent and Owen-scrambled Sobol samplers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
 //! - `local.rs`, `path.rs`: the local model and the path tracer;
+//!   `aov.rs`: the local image's terms (ambient, diffuse, specular, visibility) as images;
 //! - `render.rs`, `image.rs`: the image loop and image files;
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
 //!   error, the error metrics, the sweep's chart;
@@ -26,6 +27,7 @@
 // true for NaN, which must never pass a test of validity.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod aov;
 pub mod area_light;
 pub mod brdf;
 pub mod bvh;

@@ -38,6 +38,186 @@ mod surface;
 /// The radiance the local model sends back along `ray`; `rays` counts the
 /// rays cast (this camera ray included).
 pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mut u64) -> Rgb {
+    local_radiance_split(world, ray, sampler, rays, &mut ())
+}
+
+/// The local model's terms along one camera ray: MODEL.md's local formula
+/// `L = Le + ka·Ia + Σ_lights A·S·V·[diffuse + specular]` taken apart, for
+/// `illum render --aov` and the view's terms (the lecture's terms shown one
+/// at a time).
+///
+/// - `emission` Le, `ambient` ka·Ia;
+/// - `diffuse` and `specular`: each light's term split into its two parts,
+///   summed over the lights whose shadow ray is unblocked. Physical reading:
+///   A·S·I·(kd/π)·cos θ and A·S·I·ks·(α+2)/(2π)·cos^α φ·cos θ; classic:
+///   kd·I_d·cos θ and ks·I_s·cos^α φ (`brdf::reflected`'s two parts).
+///   Shading `none` puts its unlit colour kd in `diffuse`. Flat and Gouraud
+///   shading split each evaluation (at the centroid, at the vertices, the
+///   vertices' terms weighed by the barycentrics as the radiance is);
+/// - `visibility`: V, the shadow rays' verdict: the mean over the lights that
+///   reach the point (a non-zero term before the shadow test: in front of
+///   the surface, inside a spot's cone) of the fraction of that light's
+///   shadow rays that are unblocked (1 ray for a point, spot or directional
+///   light, `light_samples` for an area light). 1 where no light reaches the
+///   point (V does not apply there: the dark comes from cos θ, not from a
+///   shadow), and with `shadows = false`; 0 where the ray hits nothing.
+///
+/// emission + ambient + diffuse + specular is [`local_radiance`] up to f32
+/// rounding (the terms are added in another order); the radiance itself is
+/// computed as `local_radiance` computes it, bit for bit, and returned.
+pub fn local_terms(
+    world: &World,
+    ray: &Ray,
+    sampler: &mut Sampler,
+    rays: &mut u64,
+) -> (Rgb, LocalTerms) {
+    let mut terms = LocalTerms::default();
+    let radiance = local_radiance_split(world, ray, sampler, rays, &mut terms);
+    (radiance, terms)
+}
+
+/// The local model's terms at one camera ray ([`local_terms`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LocalTerms {
+    pub emission: Rgb,
+    pub ambient: Rgb,
+    pub diffuse: Rgb,
+    pub specular: Rgb,
+    /// V in [0, 1].
+    pub visibility: f32,
+}
+
+impl LocalTerms {
+    /// emission + ambient + diffuse + specular, in that order.
+    pub fn sum(&self) -> Rgb {
+        self.emission + self.ambient + self.diffuse + self.specular
+    }
+}
+
+/// Where [`shade_point_split`] puts the terms it computes: nowhere for
+/// `()` (the renderer's path: the same code as before the split), a
+/// [`PointTerms`] for the terms.
+pub trait TermSink {
+    /// Records ka·Ia.
+    fn ambient(&mut self, ambient: Rgb);
+    /// Records a light's term at the point: its diffuse and specular parts
+    /// (computed only here, so `()` costs nothing) if `visible`.
+    fn light_term(&mut self, light: usize, visible: bool, parts: impl FnOnce() -> (Rgb, Rgb));
+    /// Light `light` reaches the point with `samples` shadow rays (called
+    /// before its terms).
+    fn light_reaches(&mut self, light: usize, samples: u32);
+}
+
+impl TermSink for () {
+    #[inline(always)]
+    fn ambient(&mut self, _: Rgb) {}
+    #[inline(always)]
+    fn light_term(&mut self, _: usize, _: bool, _: impl FnOnce() -> (Rgb, Rgb)) {}
+    #[inline(always)]
+    fn light_reaches(&mut self, _: usize, _: u32) {}
+}
+
+/// The terms at one shading point, and per light the shadow rays cast
+/// (`reached[j]`) and unblocked (`unblocked[j]`) for V.
+#[derive(Default)]
+pub struct PointTerms {
+    pub ambient: Rgb,
+    pub diffuse: Rgb,
+    pub specular: Rgb,
+    reached: Vec<u32>,
+    unblocked: Vec<u32>,
+}
+
+impl PointTerms {
+    fn slot(&mut self, light: usize) {
+        if self.reached.len() <= light {
+            self.reached.resize(light + 1, 0);
+            self.unblocked.resize(light + 1, 0);
+        }
+    }
+
+    /// V at the point ([`local_terms`]).
+    pub fn visibility(&self) -> f32 {
+        let (mut sum, mut lights) = (0.0f64, 0u32);
+        for (&r, &u) in self.reached.iter().zip(&self.unblocked) {
+            if r > 0 {
+                sum += f64::from(u) / f64::from(r);
+                lights += 1;
+            }
+        }
+        if lights == 0 {
+            1.0
+        } else {
+            (sum / f64::from(lights)) as f32
+        }
+    }
+}
+
+impl TermSink for PointTerms {
+    fn ambient(&mut self, ambient: Rgb) {
+        self.ambient += ambient;
+    }
+    fn light_term(&mut self, light: usize, visible: bool, parts: impl FnOnce() -> (Rgb, Rgb)) {
+        self.slot(light);
+        if visible {
+            self.unblocked[light] += 1;
+            let (d, s) = parts();
+            self.diffuse += d;
+            self.specular += s;
+        }
+    }
+    fn light_reaches(&mut self, light: usize, samples: u32) {
+        self.slot(light);
+        self.reached[light] += samples;
+    }
+}
+
+/// The sink of [`local_radiance_split`]: `()` or [`LocalTerms`].
+pub trait RayTermSink {
+    type Point: TermSink + Default;
+    /// Records Le.
+    fn emission(&mut self, emission: Rgb);
+    /// Records a shading point's terms weighed by `w` (1 but for Gouraud's vertices).
+    fn point(&mut self, w: f32, point: &Self::Point);
+    /// Records shading `none`'s unlit colour.
+    fn unlit(&mut self, kd: Rgb);
+}
+
+impl RayTermSink for () {
+    type Point = ();
+    #[inline(always)]
+    fn emission(&mut self, _: Rgb) {}
+    #[inline(always)]
+    fn point(&mut self, _: f32, _: &()) {}
+    #[inline(always)]
+    fn unlit(&mut self, _: Rgb) {}
+}
+
+impl RayTermSink for LocalTerms {
+    type Point = PointTerms;
+    fn emission(&mut self, emission: Rgb) {
+        self.emission = emission;
+    }
+    fn point(&mut self, w: f32, p: &PointTerms) {
+        self.ambient += w * p.ambient;
+        self.diffuse += w * p.diffuse;
+        self.specular += w * p.specular;
+        self.visibility += w * p.visibility();
+    }
+    fn unlit(&mut self, kd: Rgb) {
+        self.diffuse = kd;
+        self.visibility = 1.0;
+    }
+}
+
+/// [`local_radiance`], the terms put in `terms` ([`local_terms`]).
+fn local_radiance_split<T: RayTermSink>(
+    world: &World,
+    ray: &Ray,
+    sampler: &mut Sampler,
+    rays: &mut u64,
+    terms: &mut T,
+) -> Rgb {
     *rays += 1;
     let Some(hit) = world.bvh.closest_hit(ray) else {
         return Rgb::ZERO; // no environment: black, as Mitsuba without an envmap
@@ -50,6 +230,7 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
     } else {
         Rgb::ZERO
     };
+    terms.emission(emitted);
     let eye = world.camera.eye;
 
     let triangle = match sp.prim {
@@ -57,14 +238,18 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
         _ => None,
     };
     let reflected = match (world.settings.shading, triangle) {
-        (Shading::None, _) => m.kd,
+        (Shading::None, _) => {
+            terms.unlit(m.kd);
+            m.kd
+        }
         (Shading::Flat, Some((mesh, tri))) => {
             let [a, b, c] = mesh.corners(tri);
             let third = 1.0 / 3.0;
             let centroid = a * third + b * third + c * third;
             let error = barycentric_error(a, b, c, third, third, third);
             let v = (eye - centroid).normalize();
-            shade_point(
+            let mut point = T::Point::default();
+            let radiance = shade_point_split(
                 world,
                 m,
                 centroid,
@@ -75,7 +260,10 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
                 v,
                 sampler,
                 rays,
-            )
+                &mut point,
+            );
+            terms.point(1.0, &point);
+            radiance
         }
         (Shading::Gouraud, Some((mesh, tri))) => {
             let corners = mesh.corners(tri);
@@ -87,7 +275,8 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
                 let v = (eye - corner).normalize();
                 // A vertex is exact: no rounding error to step over.
                 let viewer_side = facing(sp.ng, v);
-                sum += w * shade_point(
+                let mut point = T::Point::default();
+                sum += w * shade_point_split(
                     world,
                     m,
                     corner,
@@ -98,22 +287,30 @@ pub fn local_radiance(world: &World, ray: &Ray, sampler: &mut Sampler, rays: &mu
                     v,
                     sampler,
                     rays,
+                    &mut point,
                 );
+                terms.point(w, &point);
             }
             sum
         }
-        _ => shade_point(
-            world,
-            m,
-            sp.p,
-            sp.p_error,
-            sp.ng,
-            SpawnSide::TowardRay,
-            sp.ns,
-            -ray.dir,
-            sampler,
-            rays,
-        ),
+        _ => {
+            let mut point = T::Point::default();
+            let radiance = shade_point_split(
+                world,
+                m,
+                sp.p,
+                sp.p_error,
+                sp.ng,
+                SpawnSide::TowardRay,
+                sp.ns,
+                -ray.dir,
+                sampler,
+                rays,
+                &mut point,
+            );
+            terms.point(1.0, &point);
+            radiance
+        }
     };
     emitted + reflected
 }
@@ -150,36 +347,115 @@ pub fn shade_point(
     sampler: &mut Sampler,
     rays: &mut u64,
 ) -> Rgb {
+    shade_point_split(
+        world,
+        m,
+        p,
+        p_error,
+        ng,
+        side,
+        ns,
+        v,
+        sampler,
+        rays,
+        &mut (),
+    )
+}
+
+/// [`shade_point`], its terms also put in `terms` (the radiance is the same
+/// bit for bit: the terms are recorded beside it, not summed into it).
+/// Lights are numbered delta lights first, then area lights.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn shade_point_split<T: TermSink>(
+    world: &World,
+    m: &SurfaceMaterial,
+    p: Vec3,
+    p_error: Vec3,
+    ng: Vec3,
+    side: SpawnSide,
+    ns: Vec3,
+    v: Vec3,
+    sampler: &mut Sampler,
+    rays: &mut u64,
+    terms: &mut T,
+) -> Rgb {
     let n = facing(ns, v);
     let classic = world.model == Model::Classic;
     let mut radiance = m.ka * world.ambient;
-    for light in &world.lights {
+    terms.ambient(radiance);
+    for (j, light) in world.lights.iter().enumerate() {
         let Some((term, ls)) = delta_light_term(classic, m, light, p, n, v) else {
             continue;
         };
-        if !world.settings.shadows
-            || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays)
-        {
+        terms.light_reaches(j, 1);
+        let visible = !world.settings.shadows
+            || world.shadow_ray_visibility(p, p_error, ng, side, ls.dir, ls.distance, rays);
+        if visible {
             radiance += term;
         }
+        terms.light_term(j, visible, || {
+            reflected_parts(classic, m, n, ls.dir, v, ls.diffuse, ls.specular)
+        });
     }
     // The area lights, one at a time in order: Le·cos θ_light/d² per unit
     // area, estimated with `light_samples` uniformly placed points.
     let samples = world.settings.light_samples.max(1);
-    for light in &world.area_lights {
+    for (k, light) in world.area_lights.iter().enumerate() {
+        let j = world.lights.len() + k;
         for _ in 0..samples {
-            let Some((term, s)) = area_light_term(classic, samples, light, m, p, n, v, sampler)
+            let Some(AreaTerm {
+                term,
+                sample: s,
+                dir,
+                e,
+            }) = area_light_sample(classic, samples, light, m, p, n, v, sampler)
             else {
                 continue;
             };
-            if !world.settings.shadows
-                || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays)
-            {
+            terms.light_reaches(j, 1);
+            let visible = !world.settings.shadows
+                || world.mutual_visibility(p, p_error, ng, side, s.p, s.p_error, s.n, rays);
+            if visible {
                 radiance += term;
             }
+            terms.light_term(j, visible, || reflected_parts(classic, m, n, dir, v, e, e));
         }
     }
     radiance
+}
+
+/// `brdf::reflected`'s two parts, diffuse and specular (MODEL.md,
+/// "Materials"): physical, I·(kd/π)·cos θ and I·ks·(α+2)/(2π)·cos^α φ·cos θ;
+/// classic, kd·I_d·cos θ and ks·I_s·cos^α φ; both zero where cos θ ≤ 0 (and,
+/// physical, where v·n ≤ 0). Their sum is `reflected` up to f32 rounding.
+fn reflected_parts(
+    classic: bool,
+    m: &SurfaceMaterial,
+    n: Vec3,
+    l: Vec3,
+    v: Vec3,
+    diffuse: Rgb,
+    specular: Rgb,
+) -> (Rgb, Rgb) {
+    let cos_theta = l.dot(n);
+    if cos_theta <= 0.0 || (!classic && v.dot(n) <= 0.0) {
+        return (Rgb::ZERO, Rgb::ZERO);
+    }
+    let lobe = if m.specular {
+        brdf::cos_pow(brdf::reflect(l, n).dot(v), m.shininess)
+    } else {
+        0.0
+    };
+    if classic {
+        (m.kd * diffuse * cos_theta, m.ks * specular * lobe)
+    } else {
+        // m.diffuse = kd/π, m.normalisation = (α+2)/(2π).
+        (
+            m.diffuse * diffuse * cos_theta,
+            m.ks * (m.normalisation * lobe) * diffuse * cos_theta,
+        )
+    }
 }
 
 /// A point, spot or directional light's term at `p` before its shadow ray
@@ -215,13 +491,42 @@ fn area_light_term(
     v: Vec3,
     sampler: &mut Sampler,
 ) -> Option<(Rgb, AreaSample)> {
+    area_light_sample(classic, samples, light, m, p, n, v, sampler).map(|a| (a.term, a.sample))
+}
+
+/// What [`area_light_term`] computes: the term, the point on the light, the
+/// direction l to it and E.
+struct AreaTerm {
+    term: Rgb,
+    sample: AreaSample,
+    dir: Vec3,
+    e: Rgb,
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn area_light_sample(
+    classic: bool,
+    samples: u32,
+    light: &AreaLight,
+    m: &SurfaceMaterial,
+    p: Vec3,
+    n: Vec3,
+    v: Vec3,
+    sampler: &mut Sampler,
+) -> Option<AreaTerm> {
     let u0 = sampler.next_1d();
     let (u1, u2) = sampler.next_2d();
     let lp = light.sample_from(p, u0, u1, u2)?;
     let s = lp.sample;
     let e = light.emission * (lp.cos_light / (lp.distance_squared * s.pdf_area * samples as f32));
     let term = brdf::reflected(classic, m, n, lp.dir, v, e, e);
-    (term != Rgb::ZERO && term.is_finite()).then_some((term, s))
+    (term != Rgb::ZERO && term.is_finite()).then_some(AreaTerm {
+        term,
+        sample: s,
+        dir: lp.dir,
+        e,
+    })
 }
 
 /// [`local_radiance`] for the camera rays of up to [`PACKET_SIZE`] pixels,

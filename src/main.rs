@@ -174,6 +174,10 @@ struct RenderArgs {
     /// quarter), to a part file (-o PART.npz) for `illum merge`.
     #[arg(long, value_name = "K/N")]
     part: Option<String>,
+    /// Also write the local image's terms into DIR: emission.exr, ambient.exr,
+    /// diffuse.exr, specular.exr and visibility.exr (local mode; all five or none).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["samples", "part"])]
+    aov: Option<PathBuf>,
 }
 
 /// `illum merge`'s arguments.
@@ -672,6 +676,9 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         // classic scene's materials are scaled as a physical one's).
         scene.model = illum::scene::Model::Physical;
     }
+    if args.aov.is_some() && mode != Mode::Local {
+        return Err("--aov: the terms are the local model's; use --mode local".into());
+    }
     let world = build(&scene)?;
     if let Some(samples) = part {
         return pool.install(|| run_render_part(&scene, &world, mode, samples, &args.output));
@@ -694,6 +701,17 @@ fn run_render(args: &RenderArgs) -> Result<(), String> {
         s.mrays_per_second(),
         args.output.display()
     );
+    if let Some(dir) = &args.aov {
+        let terms = pool
+            .install(|| illum::aov::render_terms(&world, &|| true))
+            .expect("an uncancelled render gives its terms");
+        illum::aov::write_terms(dir, &terms)?;
+        println!(
+            "terms ({}) -> {}",
+            illum::aov::TERM_NAMES.join(", "),
+            dir.display()
+        );
+    }
     Ok(())
 }
 
