@@ -16,6 +16,15 @@
 //! - `GET /local.png`, `GET /global.png` (`?exposure=STOPS&tonemap=clamp|reinhard|aces`,
 //!   default 0 and clamp, as `illum render`): the current frame as the PNG
 //!   `illum render` writes of that image; 503 before the first frame;
+//! - `GET /term.png?name=NAME` (and the same `exposure`, `tonemap`): the
+//!   local frame's term NAME (`emission`, `ambient`, `diffuse`, `specular`,
+//!   `visibility`; `aov.rs`) as a PNG; the first request asks the render
+//!   thread for the terms (503 until they are rendered);
+//! - `GET /api/pixel?x=X&y=Y`: the pixel inspector: at pixel (X, Y) of the
+//!   current frames, the local and the global radiance, each term (`null`
+//!   until rendered; the first request asks for them), and the relative
+//!   error ‖global − local‖₁/‖global‖₁ (`compare::relative_error_map`'s);
+//!   400 naming `x` or `y` outside the image;
 //! - `POST /api/edit` (JSON `edit::Edit`): checked by the scene file's rules;
 //!   200 `{"generation": N}`, or 400 naming the field (the scene is kept);
 //! - `POST /api/save`: writes the latest accepted edit as
@@ -190,6 +199,8 @@ fn router(state: AppState) -> Router {
         .route("/api/save", post(save))
         .route("/local.png", get(local_png))
         .route("/global.png", get(global_png))
+        .route("/term.png", get(term_png))
+        .route("/api/pixel", get(pixel))
         .fallback(|| async { error(StatusCode::NOT_FOUND, None, "no such page".into()) })
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .with_state(state)
@@ -239,6 +250,7 @@ async fn current_state(State(s): State<AppState>) -> Response {
         "local": frame_state(&p.local),
         "global": frame_state(&p.global),
         "figures": p.figures,
+        "terms": p.terms.as_ref().map(|t| json!({ "generation": t.generation, "local_id": t.local_id })),
         "error": p.error,
         "max_global_spp": renderer::MAX_GLOBAL_SPP,
     }))
@@ -320,11 +332,13 @@ async fn save(State(s): State<AppState>) -> Response {
     }
 }
 
-/// `?exposure=STOPS&tonemap=NAME` of the image routes (`frame` is the page's cache-buster).
+/// `?exposure=STOPS&tonemap=NAME` of the image routes (`frame` is the
+/// page's cache-buster; `name` the term of `/term.png`).
 #[derive(Deserialize)]
 struct PngQuery {
     exposure: Option<f32>,
     tonemap: Option<String>,
+    name: Option<String>,
     #[allow(dead_code)]
     frame: Option<u64>,
 }
@@ -335,6 +349,97 @@ async fn local_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
 
 async fn global_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
     png(s, q, |p| p.global.clone()).await
+}
+
+async fn term_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
+    let name = q.name.clone().unwrap_or_default();
+    if !crate::aov::TERM_NAMES.contains(&name.as_str()) {
+        return error(
+            StatusCode::BAD_REQUEST,
+            Some("name"),
+            format!(
+                "must be one of {}, got {name:?}",
+                crate::aov::TERM_NAMES.join(", ")
+            ),
+        );
+    }
+    s.shared.request_terms();
+    png(s, q, move |p| {
+        p.terms.as_ref().and_then(|t| t.get(&name)).cloned()
+    })
+    .await
+}
+
+/// `?x=X&y=Y` of `/api/pixel` (strings, so that a malformed number gets this
+/// route's message naming the field).
+#[derive(Deserialize)]
+struct PixelQuery {
+    x: Option<String>,
+    y: Option<String>,
+}
+
+async fn pixel(State(s): State<AppState>, Query(q): Query<PixelQuery>) -> Response {
+    s.shared.request_terms();
+    let p = lock(&s.shared.published);
+    let Some(local) = p.local.as_ref() else {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            None,
+            "not rendered yet".into(),
+        );
+    };
+    let (w, h) = (local.image.width, local.image.height);
+    let coordinate = |field: &str, v: &Option<String>, size: u32| -> Result<u32, Response> {
+        let bad = |m: String| error(StatusCode::BAD_REQUEST, Some(field), m);
+        let v = v.as_deref().ok_or_else(|| bad("missing".into()))?;
+        let n: u32 = v
+            .trim()
+            .parse()
+            .map_err(|_| bad(format!("must be a whole number, got {v:?}")))?;
+        if n >= size {
+            return Err(bad(format!("must be below the image's {size}, got {n}")));
+        }
+        Ok(n)
+    };
+    let (x, y) = match (coordinate("x", &q.x, w), coordinate("y", &q.y, h)) {
+        (Ok(x), Ok(y)) => (x, y),
+        (Err(e), _) | (_, Err(e)) => return e,
+    };
+    let rgb = |i: &Image| i.get(x, y).to_array();
+    let l = local.image.get(x, y);
+    let global = p
+        .global
+        .as_ref()
+        .filter(|g| g.generation == local.generation);
+    let relative_error = global.map(|g| {
+        let one = |c| Image::from_pixels(1, 1, vec![c]);
+        crate::compare::relative_error_map(&one(l), &one(g.image.get(x, y)))[0]
+    });
+    let terms = p
+        .terms
+        .as_ref()
+        .filter(|t| t.local_id == local.id)
+        .map(|t| {
+            let mut m = serde_json::Map::new();
+            for (name, f) in &t.frames {
+                let v = if *name == "visibility" {
+                    json!(f.image.get(x, y).x)
+                } else {
+                    json!(rgb(&f.image))
+                };
+                m.insert((*name).to_string(), v);
+            }
+            serde_json::Value::Object(m)
+        });
+    axum::Json(json!({
+        "x": x,
+        "y": y,
+        "local": { "radiance": rgb(&local.image), "spp": local.spp, "complete": local.complete, "generation": local.generation },
+        "global": global.map(|g| json!({ "radiance": rgb(&g.image), "spp": g.spp })),
+        "terms": terms,
+        "relative_error": relative_error,
+    }))
+    .into_response()
 }
 
 async fn png(

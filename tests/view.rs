@@ -175,6 +175,8 @@ fn the_page_is_served_and_unknown_routes_are_404() {
         "/api/state",
         "/api/edit",
         "/api/save",
+        "/api/pixel",
+        "/term.png",
         ".png?exposure=",
     ] {
         assert!(text.contains(route), "the page uses {route}");
@@ -481,4 +483,117 @@ fn illum_view_prints_its_url_and_warns_off_the_loopback() {
             "{stderr}"
         );
     }
+}
+
+/// Pixel (x, y) of an image written by `illum render`, its channels' bits.
+fn exr_pixel(path: &Path, x: u32, y: u32) -> Vec<u32> {
+    let img = illum::image::read_exr(path).unwrap();
+    img.get(x, y).to_array().map(f32::to_bits).to_vec()
+}
+
+/// The bits of the f32 values a JSON number or array of numbers gives (the
+/// f64 read back from the text rounds to the f32 written: f32 → shortest
+/// f64 text → f64 → f32 is exact).
+fn f32_bits(v: &Value) -> Vec<u32> {
+    let one = |n: &Value| (n.as_f64().unwrap() as f32).to_bits();
+    match v.as_array() {
+        Some(a) => a.iter().map(one).collect(),
+        None => vec![one(v)],
+    }
+}
+
+/// The pixel inspector gives, at (x, y), the local radiance `illum render`
+/// computes there, the global frame's, the relative error of the two, and
+/// (once asked for and rendered) the terms `illum render --aov` writes, bit
+/// for bit (f32 → JSON → f32 is exact); the terms' images are served, and
+/// a coordinate outside the image or a wrong term name gets 400 naming it.
+#[test]
+fn the_inspector_gives_the_radiances_the_terms_and_the_error_at_a_pixel() {
+    let (server, dir) = start("inspector");
+    let addr = server.addr();
+    wait_for(addr, "the local image", |s| local_generation(s).is_some());
+    let (x, y): (u32, u32) = (30, 25);
+    let at = format!("/api/pixel?x={x}&y={y}");
+    let first = get(addr, &at);
+    assert_eq!(first.status, 200);
+    let out = dir.join("render");
+    let local = out.join("local.exr");
+    let run = common::illum(&[
+        "render",
+        dir.join("scene.toml").to_str().unwrap(),
+        "-o",
+        local.to_str().unwrap(),
+        "--aov",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    // The terms were asked for by the first request: they come.
+    let start = Instant::now();
+    let p = loop {
+        let p = get(addr, &at).json();
+        if p["terms"].is_object() && p["global"].is_object() {
+            break p;
+        }
+        assert!(start.elapsed() < Duration::from_secs(120), "no terms: {p}");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(
+        (p["x"].as_u64(), p["y"].as_u64()),
+        (Some(x.into()), Some(y.into()))
+    );
+    assert_eq!(f32_bits(&p["local"]["radiance"]), exr_pixel(&local, x, y));
+    for term in ["emission", "ambient", "diffuse", "specular"] {
+        let file = out.join(format!("{term}.exr"));
+        assert_eq!(
+            f32_bits(&p["terms"][term]),
+            exr_pixel(&file, x, y),
+            "{term}"
+        );
+    }
+    assert_eq!(
+        f32_bits(&p["terms"]["visibility"]),
+        exr_pixel(&out.join("visibility.exr"), x, y)[..1]
+    );
+    // ‖g − l‖₁ / ‖g‖₁ from the two radiances given.
+    let v = |k: &str| -> Vec<f64> {
+        p[k]["radiance"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_f64().unwrap())
+            .collect()
+    };
+    let (l, g) = (v("local"), v("global"));
+    let diff: f64 = l.iter().zip(&g).map(|(a, b)| (a - b).abs()).sum();
+    let want = diff / g.iter().sum::<f64>();
+    let got = p["relative_error"].as_f64().unwrap();
+    assert!(
+        (got - want).abs() <= 1e-6 * want.max(1e-3),
+        "{got} vs {want}"
+    );
+
+    let term = get(addr, "/term.png?name=specular");
+    assert_eq!(term.status, 200);
+    assert!(term.body.starts_with(PNG_MAGIC));
+    let bad = get(addr, "/term.png?name=shadow");
+    assert_eq!(bad.status, 400);
+    assert_eq!(
+        bad.json()["error"],
+        "name: must be one of emission, ambient, diffuse, specular, visibility, got \"shadow\""
+    );
+    for (query, message) in [
+        ("x=48&y=0", "x: must be below the image's 48, got 48"),
+        ("x=0&y=36", "y: must be below the image's 36, got 36"),
+        ("x=-1&y=0", "x: must be a whole number, got \"-1\""),
+        ("y=0", "x: missing"),
+    ] {
+        let r = get(addr, &format!("/api/pixel?{query}"));
+        assert_eq!(r.status, 400, "{query}");
+        assert_eq!(r.json()["error"], message, "{query}");
+    }
+    assert_eq!(get(addr, &at).status, 200, "the server goes on");
 }

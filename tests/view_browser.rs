@@ -416,3 +416,133 @@ async fn an_invalid_value_shows_the_scene_files_message() {
     assert_eq!(text_of(&c, "error").await, "");
     c.close().await.unwrap();
 }
+
+/// The terms view shows the term chosen, which is the PNG of the term
+/// `illum render --aov` writes (pixel for pixel, at the page's exposure 0);
+/// the split view shows local | global; moving the cursor over the local
+/// image fills the inspector with `/api/pixel`'s values at the pixel under
+/// it. Screenshots of the three for README where asked for.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn the_terms_view_and_the_inspector() {
+    use fantoccini::actions::{InputSource, MouseActions, PointerAction};
+    let dir = common::temp_dir("view-browser", "terms");
+    let view = start_view(&dir);
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+    wait_frame(&c, "local", -1, "f.complete").await;
+    let shots = screenshot_dir().is_some();
+    if shots {
+        wait_frame(&c, "global", -1, "f.spp >= 64").await;
+        c.find(Locator::Id("split-toggle"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        save_screenshot(&c, &dir, "view_split.png").await;
+        c.find(Locator::Id("split-toggle"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+    }
+
+    // The terms, as `illum render --aov` writes them for the same scene and size.
+    let cornell = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell.toml");
+    let size: Vec<String> = if shots {
+        vec![
+            "--width".into(),
+            "512".into(),
+            "--height".into(),
+            "512".into(),
+        ]
+    } else {
+        ["--width", "64", "--height", "64", "--spp", "4"]
+            .map(String::from)
+            .to_vec()
+    };
+    let aov = dir.join("aov");
+    let mut args = vec!["--aov".to_string(), aov.to_str().unwrap().to_string()];
+    args.extend(size);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    illum_render(&cornell, &dir, "local", &args);
+
+    let select = c.find(Locator::Id("term-select")).await.unwrap();
+    for term in ["diffuse", "specular", "visibility"] {
+        select.select_by_value(term).await.unwrap();
+        wait_for(
+            &c,
+            &format!("the {term} term"),
+            "const f = window.loadedFrames.term; return f && f.name === arguments[0];",
+            vec![json!(term)],
+        )
+        .await;
+        let png = c
+            .execute(
+                "return fetch(document.getElementById('term').src).then((r) => r.arrayBuffer())
+                   .then((b) => { const u = new Uint8Array(b); let s = '';
+                     for (let i = 0; i < u.length; i++) s += String.fromCharCode(u[i]); return btoa(s); });",
+                vec![],
+            )
+            .await
+            .unwrap();
+        use base64::Engine;
+        let shown = base64::engine::general_purpose::STANDARD
+            .decode(png.as_str().unwrap())
+            .unwrap();
+        let exr = illum::image::read_exr(&aov.join(format!("{term}.exr"))).unwrap();
+        let want = illum::view::encode_png(&exr, 0.0, illum::image::Tonemap::Clamp).unwrap();
+        assert_same_pixels(&rgb8(&shown), &rgb8(&want), &format!("the {term} term"));
+    }
+    select.select_by_value("specular").await.unwrap();
+
+    // The cursor 10 px right of and 5 px below the local image's centre.
+    let local = c.find(Locator::Id("local")).await.unwrap();
+    let mouse = MouseActions::new("mouse".into()).then(PointerAction::MoveToElement {
+        element: local.clone(),
+        duration: None,
+        x: 10.0,
+        y: 5.0,
+    });
+    c.perform_actions(mouse).await.unwrap();
+    let inspected = wait_for(
+        &c,
+        "the inspector's values with the terms",
+        "const j = window.lastInspected;
+         return j && j.terms && j.global && document.getElementById('inspector').textContent.includes('visibility V') ? j : null;",
+        vec![],
+    )
+    .await;
+    let half = if shots { 256 } else { 32 };
+    let (x, y) = (
+        inspected["x"].as_i64().unwrap(),
+        inspected["y"].as_i64().unwrap(),
+    );
+    assert!(
+        (x - (half + 10)).abs() <= 1 && (y - (half + 5)).abs() <= 1,
+        "the pixel under the cursor: ({x}, {y})"
+    );
+    let again = c
+        .execute(
+            "return fetch('/api/pixel?x=' + arguments[0] + '&y=' + arguments[1]).then((r) => r.json());",
+            vec![json!(x), json!(y)],
+        )
+        .await
+        .unwrap();
+    assert_eq!(inspected["local"], again["local"]);
+    assert_eq!(inspected["terms"], again["terms"]);
+    let table = text_of(&c, "inspector").await;
+    for row in [
+        "local radiance",
+        "global radiance",
+        "relative error",
+        "specular",
+        "visibility V",
+    ] {
+        assert!(table.contains(row), "the inspector shows {row:?}: {table}");
+    }
+    save_screenshot(&c, &dir, "view_terms.png").await;
+    c.close().await.unwrap();
+}

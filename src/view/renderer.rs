@@ -25,6 +25,11 @@
 //!   (k ≥ 1) uses the seed `seed ^ k·0x9E3779B97F4A7C15` (round 0 the
 //!   scene's own), so the rounds are independent; the frame is their running
 //!   mean weighted by spp, accumulated in f64. Same scene, same frames.
+//! - The terms (`aov.rs`: emission, ambient, diffuse, specular, visibility
+//!   of the complete local image), only once a page has asked for them
+//!   ([`Shared::request_terms`]: the terms view, the pixel inspector), then
+//!   for every edit, next after the complete local image. Five scalar passes
+//!   of the local model: not rendered unless wanted.
 //! - The figures, after each global round once the local image is complete: mean radiance of the local and
 //!   the global frame; the indirect share Σ(global − direct)/Σ global, with
 //!   direct the local model without ambient on `compare::comparable`'s scene
@@ -32,6 +37,7 @@
 //!   against the global frame (`metrics::error_figures`).
 
 use super::edit::SceneDocument;
+use crate::aov::{TERM_NAMES, render_terms};
 use crate::compare::comparable;
 use crate::image::Image;
 use crate::intersect::Ray;
@@ -76,11 +82,30 @@ pub struct Figures {
     pub local_vs_global: ErrorFigures,
 }
 
+/// The terms of one complete local frame, each a frame of its own (for the
+/// image routes), in [`TERM_NAMES`]' order.
+#[derive(Clone)]
+pub struct TermFrames {
+    pub generation: u64,
+    /// The id of the local frame they split.
+    pub local_id: u64,
+    pub frames: Vec<(&'static str, Frame)>,
+}
+
+impl TermFrames {
+    /// The term called `name`.
+    pub fn get(&self, name: &str) -> Option<&Frame> {
+        self.frames.iter().find(|(n, _)| *n == name).map(|(_, f)| f)
+    }
+}
+
 /// What the render thread publishes and the server reads.
 #[derive(Default)]
 pub struct Published {
     pub local: Option<Frame>,
     pub global: Option<Frame>,
+    /// The terms of the local frame, where asked for and rendered.
+    pub terms: Option<TermFrames>,
     pub figures: Option<Figures>,
     /// Why the latest edit could not be rendered (the scene failed to build).
     pub error: Option<String>,
@@ -103,6 +128,8 @@ pub struct Shared {
     wake: Condvar,
     stop: AtomicBool,
     next_frame_id: AtomicU64,
+    /// A page asked for the terms: render them for every edit from now on.
+    want_terms: AtomicBool,
 }
 
 impl Shared {
@@ -118,6 +145,7 @@ impl Shared {
             wake: Condvar::new(),
             stop: AtomicBool::new(false),
             next_frame_id: AtomicU64::new(0),
+            want_terms: AtomicBool::new(false),
         })
     }
 
@@ -128,6 +156,19 @@ impl Shared {
         self.generation.store(generation, Ordering::SeqCst);
         *lock(&self.pending) = Some(Pending { generation, scene });
         self.wake.notify_all();
+    }
+
+    /// Asks for the terms of every complete local image from now on (the
+    /// first call wakes the render thread).
+    pub fn request_terms(&self) {
+        if !self.want_terms.swap(true, Ordering::SeqCst) {
+            let _guard = lock(&self.pending);
+            self.wake.notify_all();
+        }
+    }
+
+    fn wants_terms(&self) -> bool {
+        self.want_terms.load(Ordering::SeqCst)
     }
 
     /// Asks the render thread to end (it does after the packet in flight).
@@ -161,6 +202,7 @@ impl Shared {
                 published.global = None;
                 published.figures = None;
             }
+            published.terms = None;
             published.local = Some(frame);
             published.error = None;
         }
@@ -187,7 +229,7 @@ pub fn run(shared: &Shared) {
                 if shared.stop.load(Ordering::SeqCst) {
                     return;
                 }
-                if slot.is_some() || job.as_ref().is_some_and(|j| !j.converged()) {
+                if slot.is_some() || job.as_ref().is_some_and(|j| j.has_work(shared)) {
                     break slot.take();
                 }
                 slot = shared.wake.wait(slot).unwrap_or_else(|e| e.into_inner());
@@ -223,6 +265,8 @@ struct Job {
     round: u64,
     /// Superseded or failed: nothing more to render.
     abandoned: bool,
+    /// The terms of the complete local image are published.
+    terms_done: bool,
 }
 
 impl Job {
@@ -261,6 +305,7 @@ impl Job {
             spp: 0,
             round: 0,
             abandoned: false,
+            terms_done: false,
         })
     }
 
@@ -274,7 +319,6 @@ impl Job {
         let Some(rendered) = rendered else {
             return false;
         };
-        self.local_world = None;
         self.local = shared.frame(self.generation, self.local_spp, true, rendered.image);
         shared.publish_local(self.local.clone());
         true
@@ -300,19 +344,62 @@ impl Job {
         direct.map(|d| d.image)
     }
 
+    /// The terms of the complete local image, published; false if superseded.
+    fn render_terms(&mut self, shared: &Shared) -> bool {
+        let world = self.local_world.as_mut().unwrap_or(&mut self.global_world);
+        let spp = world.settings.spp;
+        world.settings.spp = self.local_spp;
+        let g = self.generation;
+        let terms = render_terms(world, &|| shared.current(g));
+        world.settings.spp = spp;
+        let Some(terms) = terms else {
+            return false;
+        };
+        let images = terms.named().map(|(_, image)| image.clone());
+        let frames = TERM_NAMES
+            .into_iter()
+            .zip(images)
+            .map(|(name, image)| (name, shared.frame(g, self.local_spp, true, image)))
+            .collect();
+        let mut published = lock(&shared.published);
+        if shared.current(g) {
+            published.terms = Some(TermFrames {
+                generation: g,
+                local_id: self.local.id,
+                frames,
+            });
+        }
+        self.terms_done = true;
+        true
+    }
+
     fn converged(&self) -> bool {
         self.abandoned || (self.local.complete && self.spp >= MAX_GLOBAL_SPP)
     }
 
+    /// Whether [`Job::refine`] has something to render: global rounds, or
+    /// terms a page asked for.
+    fn has_work(&self, shared: &Shared) -> bool {
+        !self.converged() || (!self.abandoned && !self.terms_done && shared.wants_terms())
+    }
+
     /// The next render of the edit, in this order: the first global round
     /// (1 spp, so that the first global frame comes right after the local
-    /// preview), the complete local image, the direct image of the figures,
+    /// preview), the complete local image, its terms where asked for, the
+    /// direct image of the figures,
     /// then the global rounds, each published with the figures (once the
     /// local image is complete).
     fn refine(&mut self, shared: &Shared) {
         if self.spp > 0 && !self.local.complete {
             self.abandoned = !self.render_local(shared);
             return;
+        }
+        if self.spp > 0 && self.local.complete && !self.terms_done && shared.wants_terms() {
+            self.abandoned = !self.render_terms(shared);
+            return;
+        }
+        if self.converged() {
+            return; // only the terms were left to render
         }
         if self.spp > 0 && self.direct.is_none() {
             let Some(direct) = self.render_direct(shared) else {
@@ -364,12 +451,7 @@ impl Job {
                 &mean,
             )
         });
-        let frame = shared.frame(
-            self.generation,
-            self.spp,
-            self.spp >= MAX_GLOBAL_SPP,
-            mean,
-        );
+        let frame = shared.frame(self.generation, self.spp, self.spp >= MAX_GLOBAL_SPP, mean);
         let mut published = lock(&shared.published);
         // Published only while current: a stale frame never replaces a newer one.
         if shared.current(self.generation) {
@@ -536,6 +618,34 @@ intensity = 5
         }
         let again = lock(&again_shared.published).global.clone().unwrap();
         assert_eq!(bits(&again.image), bits(&last.image));
+    }
+
+    /// Asked for, the terms come right after the complete local image (the
+    /// global frame stays meanwhile) and are `aov::render_terms`'s of the
+    /// scene bit for bit; unasked, none are rendered.
+    #[test]
+    fn the_terms_come_when_asked_for_after_the_local_image() {
+        let (shared, mut job, scene) = started();
+        job.refine(&shared); // the first global round
+        job.refine(&shared); // the complete local image
+        job.refine(&shared); // a global round: no terms unasked
+        assert!(lock(&shared.published).terms.is_none());
+        assert_eq!(lock(&shared.published).global.as_ref().unwrap().spp, 2);
+
+        shared.request_terms();
+        job.refine(&shared);
+        let published = lock(&shared.published);
+        let terms = published.terms.as_ref().expect("the terms, once asked for");
+        assert_eq!(
+            published.global.as_ref().unwrap().spp,
+            2,
+            "no round meanwhile"
+        );
+        assert_eq!(terms.local_id, published.local.as_ref().unwrap().id);
+        let want = crate::aov::render_terms(&World::build(&scene).unwrap(), &|| true).unwrap();
+        for (name, image) in want.named() {
+            assert_eq!(bits(&terms.get(name).unwrap().image), bits(image), "{name}");
+        }
     }
 
     /// A newer edit abandons the render in flight: nothing of the older
