@@ -39,7 +39,6 @@ const CHROMIUM_ARGS: &[&str] = &[
     "--disable-component-update",
     "--disable-sync",
     "--disable-dev-shm-usage",
-    "--window-size=1500,1000",
 ];
 
 fn find_on_path(name: &str) -> Option<PathBuf> {
@@ -94,6 +93,13 @@ async fn browser(dir: &Path) -> (Driver, Client) {
     std::fs::create_dir_all(&profile).unwrap();
     let mut args: Vec<String> = CHROMIUM_ARGS.iter().map(|s| s.to_string()).collect();
     args.push(format!("--user-data-dir={}", profile.display()));
+    // Room for three 512² panels and the controls in the screenshots.
+    let window = if screenshot_dir().is_some() {
+        "2000,1250"
+    } else {
+        "1500,1000"
+    };
+    args.push(format!("--window-size={window}"));
     let mut options = json!({ "args": args });
     if let Some(chromium) = find_on_path("chromium") {
         options["binary"] = json!(chromium);
@@ -496,7 +502,7 @@ async fn the_terms_view_and_the_inspector() {
         let want = illum::view::encode_png(&exr, 0.0, illum::image::Tonemap::Clamp).unwrap();
         assert_same_pixels(&rgb8(&shown), &rgb8(&want), &format!("the {term} term"));
     }
-    select.select_by_value("specular").await.unwrap();
+    select.select_by_value("visibility").await.unwrap();
 
     // The cursor 10 px right of and 5 px below the local image's centre.
     let local = c.find(Locator::Id("local")).await.unwrap();
@@ -538,6 +544,7 @@ async fn the_terms_view_and_the_inspector() {
         "local radiance",
         "global radiance",
         "relative error",
+        "diffuse",
         "specular",
         "visibility V",
     ] {
