@@ -313,6 +313,9 @@ pub fn compare(
     };
 
     let local = renderer(&world, &settings, Mode::Local, "local");
+    // The local image's terms (aov.rs: emission, ambient, diffuse, specular, visibility).
+    let terms = crate::aov::render_terms(&world, &settings, &|| true)
+        .expect("an uncancelled render gives its terms");
     let direct = renderer(&world, &without_ambient, Mode::Local, "direct");
     let ka = render_with(&world, &settings, ambient_coefficient, &|| {});
     let (global, global_spp) = match &options.reference {
@@ -370,6 +373,10 @@ pub fn compare(
     write_image(&global.image, &dir.join("global.png"), exposure, tonemap)?;
     write_image(&direct.image, &dir.join("direct.exr"), exposure, tonemap)?;
     write_image(&indirect, &dir.join("indirect.exr"), exposure, tonemap)?;
+    crate::aov::write_terms(dir, &terms).map_err(|message| CompareError::Io {
+        path: dir.display().to_string(),
+        message,
+    })?;
 
     // The error map with its colour bar, and the strip.
     let (w, h) = (global.image.width, global.image.height);

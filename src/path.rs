@@ -302,7 +302,9 @@ fn path_from_camera_hit(
                         // choice of its light times its own density in
                         // solid angle (as `area_light_term`).
                         let cos_light = -sp.ng.dot(ray.dir);
-                        let pmf = world.light_sampler().pmf(&prev_vertex, LightRef::Area(light));
+                        let pmf = world
+                            .light_sampler()
+                            .pmf(&prev_vertex, LightRef::Area(light));
                         let light_pdf = pmf
                             * world.area_lights()[light as usize].pdf_li(hit.t * hit.t, cos_light);
                         power_heuristic(brdf_pdf, light_pdf)

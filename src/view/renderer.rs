@@ -14,19 +14,30 @@
 //! - The local image: the scene as edited, local mode, the scene's shading,
 //!   shadows, spp and seed (exactly `illum render SCENE`); where spp > 1 a
 //!   1-spp preview (same seed) is published first, marked not complete.
+//! - The order of an edit's renders: the local preview, the first global
+//!   round (1 spp), the complete local image, the direct image, the other
+//!   global rounds. So the first global frame follows the preview instead of
+//!   waiting for the complete local image, which comes one 1-spp global
+//!   round later than it would.
 //! - The global image: the scene in the physical reading (as `illum render
 //!   --mode global`), in rounds of 1, 1, 2, 4, … spp (at most
 //!   [`MAX_ROUND_SPP`] a round) until [`MAX_GLOBAL_SPP`] in all. Round k
 //!   (k ≥ 1) uses the seed `seed ^ k·0x9E3779B97F4A7C15` (round 0 the
 //!   scene's own), so the rounds are independent; the frame is their running
 //!   mean weighted by spp, accumulated in f64. Same scene, same frames.
-//! - The figures, after each global round: mean radiance of the local and
+//! - The terms (`aov.rs`: emission, ambient, diffuse, specular, visibility
+//!   of the complete local image), only once a page has asked for them
+//!   ([`Shared::request_terms`]: the terms view, the pixel inspector), then
+//!   for every edit, next after the complete local image. Five scalar passes
+//!   of the local model: not rendered unless wanted.
+//! - The figures, after each global round once the local image is complete: mean radiance of the local and
 //!   the global frame; the indirect share Σ(global − direct)/Σ global, with
 //!   direct the local model without ambient on `compare::comparable`'s scene
 //!   (as `illum compare` takes it); RMSE and relMSE of the local frame shown
 //!   against the global frame (`metrics::error_figures`).
 
 use super::edit::SceneDocument;
+use crate::aov::{TERM_NAMES, render_terms};
 use crate::compare::comparable;
 use crate::image::Image;
 use crate::intersect::Ray;
@@ -71,11 +82,30 @@ pub struct Figures {
     pub local_vs_global: ErrorFigures,
 }
 
+/// The terms of one complete local frame, each a frame of its own (for the
+/// image routes), in [`TERM_NAMES`]' order.
+#[derive(Clone)]
+pub struct TermFrames {
+    pub generation: u64,
+    /// The id of the local frame they split.
+    pub local_id: u64,
+    pub frames: Vec<(&'static str, Frame)>,
+}
+
+impl TermFrames {
+    /// The term called `name`.
+    pub fn get(&self, name: &str) -> Option<&Frame> {
+        self.frames.iter().find(|(n, _)| *n == name).map(|(_, f)| f)
+    }
+}
+
 /// What the render thread publishes and the server reads.
 #[derive(Default)]
 pub struct Published {
     pub local: Option<Frame>,
     pub global: Option<Frame>,
+    /// The terms of the local frame, where asked for and rendered.
+    pub terms: Option<TermFrames>,
     pub figures: Option<Figures>,
     /// Why the latest edit could not be rendered (the scene failed to build).
     pub error: Option<String>,
@@ -98,6 +128,8 @@ pub struct Shared {
     wake: Condvar,
     stop: AtomicBool,
     next_frame_id: AtomicU64,
+    /// A page asked for the terms: render them for every edit from now on.
+    want_terms: AtomicBool,
 }
 
 impl Shared {
@@ -113,6 +145,7 @@ impl Shared {
             wake: Condvar::new(),
             stop: AtomicBool::new(false),
             next_frame_id: AtomicU64::new(0),
+            want_terms: AtomicBool::new(false),
         })
     }
 
@@ -123,6 +156,19 @@ impl Shared {
         self.generation.store(generation, Ordering::SeqCst);
         *lock(&self.pending) = Some(Pending { generation, scene });
         self.wake.notify_all();
+    }
+
+    /// Asks for the terms of every complete local image from now on (the
+    /// first call wakes the render thread).
+    pub fn request_terms(&self) {
+        if !self.want_terms.swap(true, Ordering::SeqCst) {
+            let _guard = lock(&self.pending);
+            self.wake.notify_all();
+        }
+    }
+
+    fn wants_terms(&self) -> bool {
+        self.want_terms.load(Ordering::SeqCst)
     }
 
     /// Asks the render thread to end (it does after the packet in flight).
@@ -156,6 +202,7 @@ impl Shared {
                 published.global = None;
                 published.figures = None;
             }
+            published.terms = None;
             published.local = Some(frame);
             published.error = None;
         }
@@ -182,7 +229,7 @@ pub fn run(shared: &Shared) {
                 if shared.stop.load(Ordering::SeqCst) {
                     return;
                 }
-                if slot.is_some() || job.as_ref().is_some_and(|j| !j.converged()) {
+                if slot.is_some() || job.as_ref().is_some_and(|j| j.has_work(shared)) {
                     break slot.take();
                 }
                 slot = shared.wake.wait(slot).unwrap_or_else(|e| e.into_inner());
@@ -201,6 +248,12 @@ struct Job {
     generation: u64,
     global_scene: Scene,
     global_world: World,
+    /// The local mode's world where it is not `global_world` (a classic
+    /// scene), until the complete local image is rendered.
+    local_world: Option<World>,
+    /// The scene's settings: the complete local image's.
+    local_settings: Settings,
+    /// The local frame published last: the 1-spp preview, then the complete one.
     local: Frame,
     /// `compare::comparable`'s scene, the direct image's, where it is not
     /// `global_scene` (whose world then renders it).
@@ -210,12 +263,17 @@ struct Job {
     sum: Vec<[f64; 3]>,
     spp: u32,
     round: u64,
+    /// Superseded or failed: nothing more to render.
+    abandoned: bool,
+    /// The terms of the complete local image are published.
+    terms_done: bool,
 }
 
 impl Job {
-    /// Renders the local image of `p` (published at once); `None` if the
-    /// edit was superseded meanwhile or the scene failed to build (the error
-    /// is published).
+    /// Renders the first local image of `p` (published at once): the 1-spp
+    /// preview where the scene's spp > 1, else the complete image. `None` if
+    /// the edit was superseded meanwhile or the scene failed to build (the
+    /// error is published).
     fn start(shared: &Shared, p: Pending) -> Option<Job> {
         let g = p.generation;
         let mut global_scene = p.scene.clone();
@@ -223,23 +281,18 @@ impl Job {
         let (direct_scene, _) = comparable(&p.scene, "the view");
         let local_world = build(shared, &p.scene)?;
         let local_settings = Settings::of(&p.scene.render);
-        let spp = local_settings.spp;
-        if spp > 1 {
-            let preview = Settings {
-                spp: 1,
-                ..local_settings
-            };
-            let preview = cancellable(shared, g, &local_world, &preview, Mode::Local)?;
-            shared.publish_local(shared.frame(g, 1, false, preview.image));
-        }
-        let local = cancellable(shared, g, &local_world, &local_settings, Mode::Local)?;
-        let local = shared.frame(g, spp, true, local.image);
+        let preview = Settings {
+            spp: 1,
+            ..local_settings
+        };
+        let first = cancellable(shared, g, &local_world, &preview, Mode::Local)?;
+        let local = shared.frame(g, 1, local_settings.spp == 1, first.image);
         shared.publish_local(local.clone());
         // The scene of a physical model is the global mode's: one build for both.
-        let global_world = if global_scene == p.scene {
-            local_world
+        let (global_world, local_world) = if global_scene == p.scene {
+            (local_world, None)
         } else {
-            build(shared, &global_scene)?
+            (build(shared, &global_scene)?, Some(local_world))
         };
         let pixels = global_world.width() as usize * global_world.height() as usize;
         Some(Job {
@@ -247,12 +300,39 @@ impl Job {
             direct_scene: (direct_scene != global_scene).then_some(direct_scene),
             global_scene,
             global_world,
+            local_world,
+            local_settings,
             local,
             direct: None,
             sum: vec![[0.0; 3]; pixels],
             spp: 0,
             round: 0,
+            abandoned: false,
+            terms_done: false,
         })
+    }
+
+    /// The complete local image (the scene's spp), published; false if superseded.
+    fn render_local(&mut self, shared: &Shared) -> bool {
+        let world = self.local_world.as_ref().unwrap_or(&self.global_world);
+        let rendered = cancellable(
+            shared,
+            self.generation,
+            world,
+            &self.local_settings,
+            Mode::Local,
+        );
+        let Some(rendered) = rendered else {
+            return false;
+        };
+        self.local = shared.frame(
+            self.generation,
+            self.local_settings.spp,
+            true,
+            rendered.image,
+        );
+        shared.publish_local(self.local.clone());
+        true
     }
 
     /// The local model without ambient on the direct scene; `None` if
@@ -275,17 +355,63 @@ impl Job {
         direct.map(|d| d.image)
     }
 
-    fn converged(&self) -> bool {
-        self.spp >= MAX_GLOBAL_SPP
+    /// The terms of the complete local image, published; false if superseded.
+    fn render_terms(&mut self, shared: &Shared) -> bool {
+        let world = self.local_world.as_ref().unwrap_or(&self.global_world);
+        let g = self.generation;
+        let terms = render_terms(world, &self.local_settings, &|| shared.current(g));
+        let Some(terms) = terms else {
+            return false;
+        };
+        let images = terms.named().map(|(_, image)| image.clone());
+        let frames = TERM_NAMES
+            .into_iter()
+            .zip(images)
+            .map(|(name, image)| (name, shared.frame(g, self.local_settings.spp, true, image)))
+            .collect();
+        let mut published = lock(&shared.published);
+        if shared.current(g) {
+            published.terms = Some(TermFrames {
+                generation: g,
+                local_id: self.local.id,
+                frames,
+            });
+        }
+        self.terms_done = true;
+        true
     }
 
-    /// Renders the next global round and publishes the running mean and the
-    /// figures; the direct image of the figures after the first round (so
-    /// that the first global frame comes as soon as it can).
+    fn converged(&self) -> bool {
+        self.abandoned || (self.local.complete && self.spp >= MAX_GLOBAL_SPP)
+    }
+
+    /// Whether [`Job::refine`] has something to render: global rounds, or
+    /// terms a page asked for.
+    fn has_work(&self, shared: &Shared) -> bool {
+        !self.converged() || (!self.abandoned && !self.terms_done && shared.wants_terms())
+    }
+
+    /// The next render of the edit, in this order: the first global round
+    /// (1 spp, so that the first global frame comes right after the local
+    /// preview), the complete local image, its terms where asked for, the
+    /// direct image of the figures,
+    /// then the global rounds, each published with the figures (once the
+    /// local image is complete).
     fn refine(&mut self, shared: &Shared) {
+        if self.spp > 0 && !self.local.complete {
+            self.abandoned = !self.render_local(shared);
+            return;
+        }
+        if self.spp > 0 && self.local.complete && !self.terms_done && shared.wants_terms() {
+            self.abandoned = !self.render_terms(shared);
+            return;
+        }
+        if self.converged() {
+            return; // only the terms were left to render
+        }
         if self.spp > 0 && self.direct.is_none() {
             let Some(direct) = self.render_direct(shared) else {
-                self.spp = MAX_GLOBAL_SPP;
+                self.abandoned = true;
                 return;
             };
             self.direct = Some(direct);
@@ -310,7 +436,7 @@ impl Job {
         );
         let Some(rendered) = rendered else {
             // Superseded: the next pending edit replaces this job.
-            self.spp = MAX_GLOBAL_SPP;
+            self.abandoned = true;
             return;
         };
         let weight = f64::from(round_spp);
@@ -331,19 +457,21 @@ impl Job {
                 .map(|s| Rgb::new((s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32))
                 .collect(),
         );
-        let figures = figures(
-            self.generation,
-            self.spp,
-            &self.local.image,
-            self.direct.as_ref(),
-            &mean,
-        );
-        let frame = shared.frame(self.generation, self.spp, self.converged(), mean);
+        let figures = self.local.complete.then(|| {
+            figures(
+                self.generation,
+                self.spp,
+                &self.local.image,
+                self.direct.as_ref(),
+                &mean,
+            )
+        });
+        let frame = shared.frame(self.generation, self.spp, self.spp >= MAX_GLOBAL_SPP, mean);
         let mut published = lock(&shared.published);
         // Published only while current: a stale frame never replaces a newer one.
         if shared.current(self.generation) {
             published.global = Some(frame);
-            published.figures = Some(figures);
+            published.figures = figures;
         }
     }
 }
@@ -462,23 +590,24 @@ intensity = 5
         (shared, job, scene)
     }
 
-    /// The local frame is `illum render`'s image; the first global frame is
-    /// `illum render --mode global --spp 1`'s; then the spp double, and two
-    /// runs of the same scene give the same frames bit for bit.
+    /// The first local frame is `illum render --spp 1`'s image, the first
+    /// global frame `illum render --mode global --spp 1`'s, the next local
+    /// frame `illum render`'s (complete); then the global spp double, and
+    /// two runs of the same scene give the same frames bit for bit.
     #[test]
     fn the_rounds_start_from_illum_renders_images_and_repeat_exactly() {
         let (shared, mut job, scene) = started();
-        let local = render(
-            &World::build(&scene).unwrap(),
-            &Settings::of(&scene.render),
+        let mut one_spp = scene.clone();
+        one_spp.render.spp = 1;
+        let preview = render(
+            &World::build(&one_spp).unwrap(),
+            &Settings::of(&one_spp.render),
             Mode::Local,
             &|| {},
         );
-        assert_eq!(bits(&job.local.image), bits(&local.image));
-        assert!(job.local.complete && job.local.spp == 3);
+        assert_eq!(bits(&job.local.image), bits(&preview.image));
+        assert!(!job.local.complete && job.local.spp == 1);
 
-        let mut one_spp = scene.clone();
-        one_spp.render.spp = 1;
         let global = render(
             &World::build(&one_spp).unwrap(),
             &Settings::of(&one_spp.render),
@@ -490,12 +619,24 @@ intensity = 5
         assert_eq!((first.spp, first.generation), (1, 0));
         assert_eq!(bits(&first.image), bits(&global.image));
         assert!(
-            lock(&shared.published)
-                .figures
-                .as_ref()
-                .unwrap()
-                .indirect_share
-                .is_none()
+            lock(&shared.published).figures.is_none(),
+            "no figures against the preview"
+        );
+
+        job.refine(&shared);
+        let local = render(
+            &World::build(&scene).unwrap(),
+            &Settings::of(&scene.render),
+            Mode::Local,
+            &|| {},
+        );
+        let shown = lock(&shared.published).local.clone().unwrap();
+        assert!(shown.complete && shown.spp == 3);
+        assert_eq!(bits(&shown.image), bits(&local.image));
+        assert_eq!(
+            lock(&shared.published).global.as_ref().unwrap().id,
+            first.id,
+            "the global frame stays"
         );
 
         let mut spps = Vec::new();
@@ -510,11 +651,44 @@ intensity = 5
         assert!(!last.complete);
 
         let (again_shared, mut again, _) = started();
-        for _ in 0..5 {
+        for _ in 0..6 {
             again.refine(&again_shared);
         }
         let again = lock(&again_shared.published).global.clone().unwrap();
         assert_eq!(bits(&again.image), bits(&last.image));
+    }
+
+    /// Asked for, the terms come right after the complete local image (the
+    /// global frame stays meanwhile) and are `aov::render_terms`'s of the
+    /// scene bit for bit; unasked, none are rendered.
+    #[test]
+    fn the_terms_come_when_asked_for_after_the_local_image() {
+        let (shared, mut job, scene) = started();
+        job.refine(&shared); // the first global round
+        job.refine(&shared); // the complete local image
+        job.refine(&shared); // a global round: no terms unasked
+        assert!(lock(&shared.published).terms.is_none());
+        assert_eq!(lock(&shared.published).global.as_ref().unwrap().spp, 2);
+
+        shared.request_terms();
+        job.refine(&shared);
+        let published = lock(&shared.published);
+        let terms = published.terms.as_ref().expect("the terms, once asked for");
+        assert_eq!(
+            published.global.as_ref().unwrap().spp,
+            2,
+            "no round meanwhile"
+        );
+        assert_eq!(terms.local_id, published.local.as_ref().unwrap().id);
+        let want = crate::aov::render_terms(
+            &World::build(&scene).unwrap(),
+            &Settings::of(&scene.render),
+            &|| true,
+        )
+        .unwrap();
+        for (name, image) in want.named() {
+            assert_eq!(bits(&terms.get(name).unwrap().image), bits(image), "{name}");
+        }
     }
 
     /// A newer edit abandons the render in flight: nothing of the older
