@@ -3,14 +3,14 @@
 # each light-selection strategy reaches in equal time (issue #13).
 #
 #   bash benches/many_lights.sh [OUT]                      (default out/many_lights)
-#   COUNTS="1 4 16 64 256" SPP=16 WIDTH=160 HEIGHT=120 STRATEGIES="all uniform power" \
-#     SWEEP_SPP=1,2,4,...,64 REFERENCE_SPP=2048 SWEEP_LIGHTS=64 bash benches/many_lights.sh
+#   COUNTS="1 4 16 64 256" SPP=16 WIDTH=160 HEIGHT=120 STRATEGIES="all uniform power bvh" \
+#     SWEEP_SPP=1,2,4,...,16 REFERENCE_SPP=2048 SWEEP_LIGHTS=64 bash benches/many_lights.sh
 #
 # The strategies are ILLUM_LIGHT_SAMPLER's (src/light_sampler.rs): `all` is
 # the estimator illum had before light selection (a shadow ray to every light
 # at every vertex, a benchmark switch only), `uniform` Mitsuba 3's one light
-# chosen uniformly, `power` (the default) pbrt-v4's choice in proportion to
-# power.
+# chosen uniformly, `power` pbrt-v4's choice in proportion to
+# power, `bvh` (the default) pbrt-v4's BVH light sampler.
 #
 # 1. Scaling: the scene of benches/many_lights_scene.sh with each of COUNTS
 #    lights (written to a temporary folder; the lights' total intensity is
@@ -24,7 +24,8 @@
 #    efficiency MSE × seconds (a Monte Carlo estimator's MSE falls as
 #    1/time, so MSE × seconds is the time it needs to reach MSE 1: lower is
 #    better; the ratio to the default's is the time it needs to reach the
-#    default's error).
+#    default's error), and MSE × rays, the same with the rays cast as the
+#    cost (what a loaded machine can still measure).
 # Timings need a quiet machine: run nothing else meanwhile.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,15 +34,17 @@ counts=${COUNTS:-1 4 16 64 256}
 spp=${SPP:-16}
 width=${WIDTH:-160}
 height=${HEIGHT:-120}
-strategies=${STRATEGIES:-all uniform power}
-sweep_spp=${SWEEP_SPP:-1,2,4,...,64}
+strategies=${STRATEGIES:-all uniform power bvh}
+sweep_spp=${SWEEP_SPP:-1,2,4,...,16}
 reference_spp=${REFERENCE_SPP:-2048}
 sweep_lights=${SWEEP_LIGHTS:-64}
 mkdir -p "$out"
 cargo build --release --quiet --bin illum
-illum=$PWD/target/release/illum
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+# A copy, so that a rebuild meanwhile does not change the binary under the run.
+cp target/release/illum "$tmp/illum"
+illum=$tmp/illum
 
 echo "== 1. time against the number of lights ($width×$height, $spp spp, max_depth 8, global mode)"
 printf '%-7s %-8s %9s %12s %15s\n' lights strategy seconds rays rays/sample
@@ -65,28 +68,36 @@ scenes=${SCENES:-$tmp/many_lights.toml scenes/cornell.toml scenes/kitchen.toml}
 for scene in $scenes; do
     name=$(basename "$scene" .toml)
     size=(--width "$width" --height "$height")
-    [ "$name" = kitchen ] && size=(--width 160 --height 90)
+    # The kitchen at 16:9.
+    [ "$name" = kitchen ] && size=(--width "$width" --height $((width * 9 / 16)))
     "$illum" sweep "$scene" -o "$out/$name/reference" --modes global --max-depth 1 --spp 1 \
         --reference-spp "$reference_spp" --reference-depth 8 "${size[@]}" > /dev/null
+    # (The sweep refuses a reference whose noise is over a third of the
+    # smallest error: `all` at 16 spp is the smallest; raise REFERENCE_SPP
+    # or lower SWEEP_SPP if it says so.)
+    refused=
     for s in $strategies; do
         ILLUM_LIGHT_SAMPLER=$s "$illum" sweep "$scene" -o "$out/$name/$s" --modes global --max-depth 8 \
             --sampler independent --spp "$sweep_spp" --reference "$out/$name/reference/reference.exr" \
-            "${size[@]}" > /dev/null
+            "${size[@]}" > /dev/null || refused=yes
     done
+    if [ -n "$refused" ]; then
+        echo "-- $name: a sweep was refused (see its message above); skipped"
+        continue
+    fi
     python3 - "$out/$name" "$name" $strategies <<'PY'
 import csv, sys
 root, name, strategies = sys.argv[1], sys.argv[2], sys.argv[3:]
 rows = {s: list(csv.DictReader(open(f"{root}/{s}/sweep.csv"))) for s in strategies}
-default = "power" if "power" in rows else strategies[-1]
-print(f"-- {name}: MSE × seconds (lower is better), and its ratio to {default}'s")
-print(f"{'spp':>5} " + " ".join(f"{s + ' s':>10} {s + ' RMSE':>13} {s + ' MSE·s':>13} {'ratio':>6}" for s in strategies))
-for i, base in enumerate(rows[default]):
-    cells = []
-    eff0 = float(base["rmse"]) ** 2 * float(base["seconds"])
-    for s in strategies:
-        r = rows[s][i]
-        t, e = float(r["seconds"]), float(r["rmse"])
-        cells.append(f"{t:>10.3f} {e:>13.4e} {e * e * t:>13.4e} {e * e * t / eff0:>6.2f}")
-    print(f"{base['spp']:>5} " + " ".join(cells))
+default = "bvh" if "bvh" in rows else strategies[-1]
+print(f"-- {name}: per strategy seconds, RMSE, MSE × seconds and MSE × rays, each efficiency")
+print(f"   also as a ratio to {default}'s (lower is better)")
+print(f"{'strategy':>8} {'spp':>5} {'seconds':>9} {'RMSE':>11} {'MSE·s':>11} {'ratio':>6} {'MSE·rays':>11} {'ratio':>6}")
+for s in strategies:
+    for r, base in zip(rows[s], rows[default]):
+        t, e, n = float(r["seconds"]), float(r["rmse"]), float(r["rays"])
+        t0, e0, n0 = float(base["seconds"]), float(base["rmse"]), float(base["rays"])
+        print(f"{s:>8} {r['spp']:>5} {t:>9.3f} {e:>11.4e} {e * e * t:>11.4e} {e * e * t / (e0 * e0 * t0):>6.2f}"
+              f" {e * e * n:>11.4e} {e * e * n / (e0 * e0 * n0):>6.2f}")
 PY
 done | tee "$out/equal_error.txt"

@@ -154,6 +154,59 @@ impl AreaLight {
         PI * mean * self.area
     }
 
+    /// The light's axis-aligned bounding box (lo, hi), for the BVH light
+    /// sampler (`light_sampler/bvh.rs`); a disk's is the box of its
+    /// transformed square [−1, 1]².
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        let corners: Vec<Vec3> = match &self.shape {
+            EmitterShape::Triangles { corners, .. } => corners.iter().flatten().copied().collect(),
+            EmitterShape::Sphere(s) => vec![
+                s.center - Vec3::splat(s.radius),
+                s.center + Vec3::splat(s.radius),
+            ],
+            EmitterShape::Disk(d) => [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)]
+                .map(|(x, y)| d.to_world.transform_point3(Vec3::new(x, y, 0.0)))
+                .to_vec(),
+        };
+        corners.iter().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(lo, hi), c| (lo.min(*c), hi.max(*c)),
+        )
+    }
+
+    /// A cone that holds the normals of the emitting side, (unit axis, cos
+    /// of its half-angle; −1 for every direction), for the BVH light
+    /// sampler: a disk's normal; a sphere's every direction; a mesh's
+    /// area-weighted mean normal and the widest angle from it to a
+    /// triangle's normal (widened by 10⁻⁴ in the cosine against rounding),
+    /// or every direction where the mean vanishes (a closed mesh).
+    pub fn normal_cone(&self) -> (Vec3, f32) {
+        match &self.shape {
+            EmitterShape::Disk(d) => (d.normal, 1.0),
+            EmitterShape::Sphere(_) => (Vec3::Z, -1.0),
+            EmitterShape::Triangles { normals, cdf, .. } => {
+                let mut previous = 0.0;
+                let mut sum = Vec3::ZERO;
+                for (n, c) in normals.iter().zip(cdf) {
+                    if n.is_finite() {
+                        sum += *n * (c - previous);
+                    }
+                    previous = *c;
+                }
+                let axis = sum.normalize_or_zero();
+                if axis == Vec3::ZERO {
+                    return (Vec3::Z, -1.0);
+                }
+                let cos = normals
+                    .iter()
+                    .filter(|n| n.is_finite())
+                    .map(|n| n.dot(axis))
+                    .fold(1.0f32, f32::min);
+                (axis, (cos - 1e-4).max(-1.0))
+            }
+        }
+    }
+
     fn new(name: String, emission: Rgb, area: f32, shape: EmitterShape) -> AreaLight {
         AreaLight {
             name,

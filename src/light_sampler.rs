@@ -8,7 +8,13 @@
 //! one shadow ray whatever the number of lights.
 //!
 //! Strategies ([`Strategy`]):
-//! - `Power` (the default): p ∝ the light's power Φ, as pbrt-v4's
+//! - `Bvh` (the default): pbrt-v4's `BVHLightSampler` (`light_sampler/bvh.rs`):
+//!   a hierarchy over the lights, walked from the root choosing each child
+//!   in proportion to a bound on what its lights send to the shading point
+//!   (power over squared distance, emission cones, the receiver's cosine);
+//!   directional lights beside it. Spatial: near lights that face the point
+//!   are chosen more often, lights that cannot reach it never. O(log n).
+//! - `Power`: p ∝ the light's power Φ, as pbrt-v4's
 //!   `PowerLightSampler` (point 4π·I, spot I·∫S dω, directional π r²·E over
 //!   the disk bounding the scene, area π·Le·area; `DeltaLight::power`,
 //!   `AreaLight::power`). Where every power is 0 or one is not finite, it
@@ -18,16 +24,26 @@
 //!   vertex, p = 1 for each. A benchmark switch only (`ILLUM_LIGHT_SAMPLER=all`),
 //!   kept so that `benches/many_lights.sh` can compare against it in one binary.
 //!
-//! `ILLUM_LIGHT_SAMPLER=power|uniform|all` picks the strategy for a whole
+//! The default was chosen by measurement (README, "Many lights"): on the
+//! 64-light scene the BVH sampler's per-sample variance is 1/6 of the power
+//! sampler's and 1/12 of the uniform choice's, for about 1.5× their time a
+//! sample; on the spot-lit scene of `tests/global_mode.rs` the power sampler
+//! is the worst of the three (a spot's power is small, its intensity not).
+//!
+//! `ILLUM_LIGHT_SAMPLER=bvh|power|uniform|all` picks the strategy for a whole
 //! process (read once; an unknown value is ignored with one warning).
 //!
-//! Selection is O(log n): a binary search over the cumulative distribution.
+//! `Power` and `Uniform` select in O(log n): a binary search over the
+//! cumulative distribution; `Bvh` in O(log n) too, a walk down its tree.
 //! [`LightSampler::pmf`] is O(1), for the MIS weight of a BRDF-sampled ray
 //! that hits an area light: its light-sampling density is p(light) times the
 //! light's own density in solid angle.
 
+mod bvh;
+
 use crate::area_light::AreaLight;
 use crate::lights::DeltaLight;
+pub use bvh::BvhLightSampler;
 use glam::Vec3;
 use std::sync::OnceLock;
 
@@ -52,6 +68,7 @@ pub struct ShadingPoint {
 /// How the light of a vertex is chosen (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Strategy {
+    Bvh,
     Power,
     Uniform,
     /// Every light at every vertex (benchmark switch; see the module doc).
@@ -62,6 +79,7 @@ impl Strategy {
     /// The name `ILLUM_LIGHT_SAMPLER` takes.
     pub fn name(self) -> &'static str {
         match self {
+            Strategy::Bvh => "bvh",
             Strategy::Power => "power",
             Strategy::Uniform => "uniform",
             Strategy::EveryLight => "all",
@@ -70,6 +88,7 @@ impl Strategy {
 
     fn parse(name: &str) -> Option<Strategy> {
         match name.trim().to_ascii_lowercase().as_str() {
+            "bvh" => Some(Strategy::Bvh),
             "power" => Some(Strategy::Power),
             "uniform" => Some(Strategy::Uniform),
             "all" | "every" => Some(Strategy::EveryLight),
@@ -77,16 +96,21 @@ impl Strategy {
         }
     }
 
-    /// `Power` unless `ILLUM_LIGHT_SAMPLER` names another; read once per process.
+    /// The default strategy (chosen by `benches/many_lights.sh`; README, "Many lights").
+    pub const DEFAULT: Strategy = Strategy::Bvh;
+
+    /// [`Strategy::DEFAULT`] unless `ILLUM_LIGHT_SAMPLER` names another;
+    /// read once per process.
     pub fn chosen() -> Strategy {
         static CHOSEN: OnceLock<Strategy> = OnceLock::new();
         *CHOSEN.get_or_init(|| match std::env::var("ILLUM_LIGHT_SAMPLER") {
-            Err(_) => Strategy::Power,
+            Err(_) => Strategy::DEFAULT,
             Ok(value) => Strategy::parse(&value).unwrap_or_else(|| {
                 eprintln!(
-                    "warning: ILLUM_LIGHT_SAMPLER={value:?} is not power, uniform or all; using power"
+                    "warning: ILLUM_LIGHT_SAMPLER={value:?} is not bvh, power, uniform or all; using {}",
+                    Strategy::DEFAULT.name()
                 );
-                Strategy::Power
+                Strategy::DEFAULT
             }),
         })
     }
@@ -102,6 +126,8 @@ pub struct LightSampler {
     pmf: Vec<f32>,
     /// cdf[i] = p(0) + … + p(i), the last entry exactly 1.
     cdf: Vec<f32>,
+    /// The spatial sampler, under `Bvh` (then `pmf` and `cdf` are unused).
+    bvh: Option<BvhLightSampler>,
 }
 
 impl LightSampler {
@@ -138,7 +164,7 @@ impl LightSampler {
                     vec![1.0; n]
                 }
             }
-            Strategy::Uniform | Strategy::EveryLight => vec![1.0; n],
+            Strategy::Uniform | Strategy::EveryLight | Strategy::Bvh => vec![1.0; n],
         };
         let total: f64 = weights.iter().sum();
         let pmf: Vec<f32> = weights.iter().map(|w| (w / total) as f32).collect();
@@ -158,6 +184,7 @@ impl LightSampler {
             delta_count: delta.len() as u32,
             pmf,
             cdf,
+            bvh: (strategy == Strategy::Bvh).then(|| BvhLightSampler::new(delta, area)),
         }
     }
 
@@ -193,10 +220,12 @@ impl LightSampler {
     /// with its probability p > 0; `None` where the world has no light. The
     /// light is the first i with cdf[i] > u, which has p(i) > 0 (a
     /// zero-power light is never chosen). (`Power` and `Uniform` do not
-    /// depend on `at`; the signature leaves room for a spatial sampler.)
+    /// depend on `at`; `Bvh` does.)
     #[inline]
     pub fn sample(&self, at: &ShadingPoint, u: f32) -> Option<(LightRef, f32)> {
-        let _ = at;
+        if let Some(bvh) = &self.bvh {
+            return bvh.sample(at.p, at.n, u);
+        }
         let last = self.cdf.len().checked_sub(1)?;
         let i = self.cdf.partition_point(|&c| c <= u).min(last);
         let p = self.pmf[i];
@@ -207,7 +236,9 @@ impl LightSampler {
     /// at `at` (1 under `EveryLight`, where every light is sampled).
     #[inline]
     pub fn pmf(&self, at: &ShadingPoint, light: LightRef) -> f32 {
-        let _ = at;
+        if let Some(bvh) = &self.bvh {
+            return bvh.pmf(at.p, at.n, light);
+        }
         if self.strategy == Strategy::EveryLight {
             return 1.0;
         }
@@ -445,10 +476,15 @@ mod tests {
 
     #[test]
     fn strategy_names_round_trip() {
-        for s in [Strategy::Power, Strategy::Uniform, Strategy::EveryLight] {
+        for s in [
+            Strategy::Bvh,
+            Strategy::Power,
+            Strategy::Uniform,
+            Strategy::EveryLight,
+        ] {
             assert_eq!(Strategy::parse(s.name()), Some(s));
         }
         assert_eq!(Strategy::parse(" Uniform "), Some(Strategy::Uniform));
-        assert_eq!(Strategy::parse("bvh"), None);
+        assert_eq!(Strategy::parse("tree"), None);
     }
 }

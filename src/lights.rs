@@ -66,6 +66,11 @@ impl SpotCone {
         }
     }
 
+    /// cos θc: the spot lights nothing at cos φs below it.
+    pub(crate) fn cos_cutoff(&self) -> f32 {
+        self.cos_cutoff
+    }
+
     /// S at cos φs (see [`spot_factor`]).
     #[inline]
     pub fn factor(&self, cos_phi: f32) -> f32 {

@@ -6,8 +6,9 @@
 //!   light, 3 = one indirect bounce, −1 = no limit;
 //! - next-event estimation at every vertex from ONE light, delta (point,
 //!   spot, directional: no MIS) or area, chosen by `world.light_sampler`
-//!   (`light_sampler.rs`; by default in proportion to its power, as
-//!   pbrt-v4's power light sampler) with probability p and divided by p; an
+//!   (`light_sampler.rs`; by default pbrt-v4's BVH light sampler, which
+//!   favours near lights that face the vertex) with probability p and
+//!   divided by p; an
 //!   area light's point is combined with BRDF sampling by multiple importance
 //!   sampling (power heuristic), its density p·pdf_area·d²/cos θ_light, and the
 //!   BRDF-sampled ray that hits a light gets the other weight;
@@ -16,7 +17,7 @@
 //!   throughput, 0.95), and the throughput is divided by q.
 //!
 //! Mitsuba samples one emitter per vertex, chosen uniformly; illum chooses
-//! one too, by power unless `ILLUM_LIGHT_SAMPLER` says otherwise. Both
+//! one too, spatially (BVH) unless `ILLUM_LIGHT_SAMPLER` says otherwise. Both
 //! estimate the same integral, and a vertex costs one shadow ray however
 //! many lights the scene has. (`ILLUM_LIGHT_SAMPLER=all`, a benchmark
 //! switch, restores the estimator that sampled every light at every vertex.)

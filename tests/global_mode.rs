@@ -258,9 +258,9 @@ fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
     );
     // 512 global spp: the global mode samples one of the four lights per
     // vertex (`light_sampler.rs`), and at 64 spp the noise of its image mean
-    // was 0.4–0.7 % (uniform, power), too close to the 1 % bound on the
-    // relative bias for the check to mean anything; at 512 spp it is
-    // 0.15–0.25 %, the bound 4σ or more away.
+    // was 0.40 % (bvh, the default; 0.44 % uniform, 0.71 % power), too close
+    // to the 1 % bound on the relative bias for the check to mean anything;
+    // at 512 spp it is 0.14–0.25 %, the bound 4σ or more away.
     assert_identity_1(s, 64, 64, 16, 512);
 }
 
