@@ -85,8 +85,8 @@ fn main() {
         let bvh = bvh.unwrap();
         let build = median(builds);
         let mut bvh_sse = bvh.clone();
-        bvh_sse.set_avx2(false);
-        let has_avx2 = bvh.clone().set_avx2(true);
+        bvh_sse.set_width(illum::cpu::Width::Scalar);
+        let has_avx2 = bvh.clone().set_width(illum::cpu::Width::Avx2) == illum::cpu::Width::Avx2;
         let obvhs = ObvhsBaseline::new(&bvh, &prims);
         let sets = ray_sets(&prims, &bvh, size);
 

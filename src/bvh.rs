@@ -74,8 +74,8 @@
 //! # Node test
 //!
 //! The 8 child boxes are tested at once: with SSE2 on x86_64 (4 children a
-//! vector), or, where the CPU has AVX2 and FMA (detected at build, see
-//! [`Bvh::set_avx2`]), with AVX2 (8 a vector, fused multiply-adds), or with
+//! vector), or, where the CPU has AVX2 and FMA and the process's width
+//! (`cpu::Width::chosen`) allows it (see [`Bvh::set_width`]), with AVX2 (8 a vector, fused multiply-adds), or with
 //! scalar code on other targets; all three are the same test. The quantised
 //! planes are widened from bytes to floats, reading each axis's near planes
 //! (the max planes for a negative direction component) and far planes at
@@ -98,6 +98,8 @@
 //! which makes a box closed for a ray that lies in its face.
 
 use std::mem::MaybeUninit;
+
+use crate::cpu::{Avx2, Width};
 
 use glam::{Mat4, Vec3};
 use obvhs::{
@@ -161,8 +163,9 @@ pub struct Bvh {
     disks: Vec<Mat4>,
     /// Node levels on the longest root-to-leaf path (root only = 1; empty = 0).
     depth: usize,
-    /// Run the AVX2 + FMA node test (only set where the CPU has both).
-    avx2: bool,
+    /// Run the AVX2 + FMA traversal: the token that proves the CPU has
+    /// what it is compiled for, or `None` for the SSE2 (or scalar) one.
+    avx2: Option<Avx2>,
 }
 
 impl std::fmt::Debug for Bvh {
@@ -204,7 +207,7 @@ impl Bvh {
                 has_others: false,
                 disks: Vec::new(),
                 depth: 0,
-                avx2: false,
+                avx2: None,
             };
         }
         // = obvhs::cwbvh::builder::build_cwbvh, without its debug-build
@@ -265,23 +268,38 @@ impl Bvh {
             has_others,
             disks,
             depth,
-            avx2: avx2_available(),
+            avx2: Avx2::chosen(),
         }
     }
 
-    /// Select the node test: the AVX2 + FMA one (`true`, the default where the
-    /// CPU has both) or the SSE2 one (`false`; the scalar one off x86_64).
-    /// Returns whether AVX2 is now used (never where the CPU lacks it). Both
-    /// give the same hits; this exists for comparing them.
-    pub fn set_avx2(&mut self, enabled: bool) -> bool {
-        self.avx2 = enabled && avx2_available();
-        self.avx2
+    /// Runs the traversal at `width`, as far as the CPU allows: AVX2 (with
+    /// FMA) for `Width::Avx2` and `Width::Avx512` (the BVH has no 16-lane
+    /// kernel), the SSE2 one (the scalar one off x86_64) for
+    /// `Width::Scalar`. Returns the width that now runs. Every width gives
+    /// the same hits, bit for bit; this exists for comparing them. A BVH is
+    /// built at [`Width::chosen`].
+    pub fn set_width(&mut self, width: Width) -> Width {
+        self.avx2 = if width >= Width::Avx2 {
+            Avx2::detect()
+        } else {
+            None
+        };
+        self.width()
     }
 
-    /// Whether the AVX2 code runs (see [`Bvh::set_avx2`]); the local mode's
+    /// The width the traversal runs at (see [`Bvh::set_width`]).
+    pub fn width(&self) -> Width {
+        if self.avx2.is_some() {
+            Width::Avx2
+        } else {
+            Width::Scalar
+        }
+    }
+
+    /// The AVX2 token where the AVX2 traversal runs: the local mode's
     /// 8-point shading follows it, so that one switch selects all the SIMD
     /// paths.
-    pub fn uses_avx2(&self) -> bool {
+    pub fn avx2(&self) -> Option<Avx2> {
         self.avx2
     }
 
@@ -468,9 +486,9 @@ impl Bvh {
             return None;
         }
         #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is only set when the CPU has all the features
-            // `traverse_avx2` is compiled for (`avx2_available`).
+        if self.avx2.is_some() {
+            // SAFETY: the `Avx2` token proves the CPU has all the features
+            // `traverse_avx2` is compiled for.
             return unsafe { self.traverse_avx2::<ANY>(ray) };
         }
         self.traverse_baseline::<ANY>(ray)
@@ -682,14 +700,8 @@ struct Group {
     bits: u32,
 }
 
-/// Whether the AVX2 traversal may run: the CPU has what it is compiled for
-/// and the process's chosen width (`cpu::Width::chosen`) is at least AVX2.
-fn avx2_available() -> bool {
-    crate::cpu::Avx2::chosen().is_some()
-}
-
 /// The node test of the traversal (`AVX2` only ever true on x86_64 CPUs that
-/// have AVX2 and FMA, see [`Bvh::set_avx2`]).
+/// have AVX2 and FMA, see [`Bvh::set_width`]).
 #[inline(always)]
 fn node_hits<const AVX2: bool>(
     node: &CwBvhNode,
@@ -1626,7 +1638,7 @@ mod tests {
                     "{ray:?}"
                 );
                 #[cfg(target_arch = "x86_64")]
-                if avx2_available() {
+                if Avx2::detect().is_some() {
                     // SAFETY: checked just above.
                     let h = unsafe { avx2::hitmask(node, &v, r.oct_inv4, tmax) };
                     assert_eq!(
@@ -1691,7 +1703,10 @@ mod tests {
     /// vertices and edges (the exact-zero edge fallback) and random rays,
     /// and on a soup of triangles, spheres and disks.
     #[test]
+    #[cfg_attr(not(host_avx2), ignore = "needs a CPU with AVX2")]
     fn avx2_and_sse2_hits_are_bit_identical() {
+        // Else this would compare the SSE2 traversal with itself.
+        Avx2::detect().expect("the build machine has AVX2, this one must too (build.rs)");
         let bits =
             |h: Option<Hit>| h.map(|h| (h.prim, h.t.to_bits(), h.b1.to_bits(), h.b2.to_bits()));
         let mut rng = Rng(23);
@@ -1714,7 +1729,9 @@ mod tests {
         }
         let soup = random_scene(&mut rng, 3000, 10.0, DVec3::ZERO);
         for prims in [&mesh, &soup] {
-            let bvh = Bvh::build(prims);
+            let mut bvh = Bvh::build(prims);
+            // Whatever ILLUM_SIMD says: this test compares the two.
+            assert_eq!(bvh.set_width(Width::Avx2), Width::Avx2);
             for k in 0..30000 {
                 let ray = if std::ptr::eq(prims, &mesh) && k % 2 == 0 {
                     let (i, j) = (

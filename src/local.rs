@@ -268,9 +268,19 @@ pub fn local_radiance_packet(
     let mut hits = [None; PACKET_SIZE];
     world.bvh().closest_hits(rays, &mut hits[..n]);
     #[cfg(target_arch = "x86_64")]
-    if shading == Shading::Phong && world.bvh().uses_avx2() {
-        // SAFETY: the BVH uses AVX2 only where the CPU has it.
-        unsafe { packet::phong_radiance(world, settings, rays, &hits[..n], samplers, count, out) };
+    if shading == Shading::Phong
+        && let Some(avx2) = world.bvh().avx2()
+    {
+        packet::phong_radiance(
+            avx2,
+            world,
+            settings,
+            rays,
+            &hits[..n],
+            samplers,
+            count,
+            out,
+        );
         return;
     }
     shade_hits(world, settings, rays, &hits[..n], samplers, count, out);

@@ -423,11 +423,14 @@ impl World {
         self.times
     }
 
-    /// Turns the BVH's AVX2 code on or off ([`Bvh::set_avx2`]); returns
-    /// whether it runs. The image does not change (the two are bit-identical);
-    /// for tests and benchmarks that compare them.
-    pub fn set_avx2(&mut self, enabled: bool) -> bool {
-        self.bvh.set_avx2(enabled)
+    /// Runs the SIMD code at `width` as far as the CPU allows
+    /// ([`Bvh::set_width`]: the BVH's traversal, and the local mode's
+    /// 8-point shading, which follows it); returns the width that now runs.
+    /// The image does not change (every width is bit-identical); for tests
+    /// and benchmarks that compare them. A world is built at
+    /// [`Width::chosen`](crate::cpu::Width::chosen).
+    pub fn set_width(&mut self, width: crate::cpu::Width) -> crate::cpu::Width {
+        self.bvh.set_width(width)
     }
 
     /// The unit geometric normal of primitive `prim`, a triangle

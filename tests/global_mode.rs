@@ -263,7 +263,7 @@ fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
 /// The global mode traces each packet of 8 pixels' camera rays together
 /// (`path::path_radiance_packet`) and every later ray one at a time; one
 /// path at a time (`render_with` over `path_radiance`), and without AVX2
-/// (`Bvh::set_avx2(false)`: single rays throughout), the image and the rays
+/// (`World::set_width(Width::Scalar)`: single rays throughout), the image and the rays
 /// counted are the same, bit for bit: every kind of light, an area light, a
 /// specular sphere, a mesh, pixels that miss, the Sobol sampler.
 #[test]

@@ -235,7 +235,7 @@ fn image_is_bit_identical_for_any_thread_count() {
 
 /// The local mode traces 8 pixels' rays as packets and shades them 8 at a
 /// time (AVX2); one ray at a time (`render_with` over `local_radiance`), and
-/// without AVX2 (`Bvh::set_avx2(false)`: single rays, scalar shading), the
+/// without AVX2 (`World::set_width(Width::Scalar)`: single rays, scalar shading), the
 /// image is the same, bit for bit: every kind of light, both readings, a
 /// specular sphere, a mesh, an area light, pixels that miss.
 #[test]

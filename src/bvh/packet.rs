@@ -81,8 +81,8 @@ impl Bvh {
             return out;
         }
         #[cfg(target_arch = "x86_64")]
-        if self.avx2 && self.depth <= FIXED_STACK_DEPTH {
-            // SAFETY: `avx2` is only set where the CPU has every feature
+        if self.avx2.is_some() && self.depth <= FIXED_STACK_DEPTH {
+            // SAFETY: the `Avx2` token proves the CPU has every feature
             // `chunk_avx2` is compiled for.
             unsafe { self.chunk_avx2::<ANY>(rays, &mut out) };
             return out;
@@ -729,7 +729,7 @@ mod tests {
         let mut rng = Rng(5);
         let prims: Vec<Primitive> = random_scene(&mut rng, 200, 1.0, DVec3::ZERO);
         let mut bvh = Bvh::build(&prims);
-        bvh.set_avx2(false);
+        bvh.set_width(crate::cpu::Width::Scalar);
         let rays = coherent_rays(&mut rng, DVec3::new(3.0, 0.5, 0.2), DVec3::ZERO, 0.3, 37);
         check_packets(&bvh, &rays).unwrap();
         for ray in &rays {

@@ -21,6 +21,7 @@ use super::surface::SurfacePoints;
 use super::{ShadingPoint, add_area_light_samples, unblocked_rays};
 use crate::brdf::SurfaceMaterial;
 use crate::bvh::PACKET_SIZE;
+use crate::cpu::Avx2;
 use crate::intersect::{Hit, Ray};
 use crate::lights::{DeltaLight, Emitter, Falloff};
 use crate::render::Settings;
@@ -34,12 +35,30 @@ use glam::Vec3;
 /// point, spot and directional light's terms at the 8 points at once, whose
 /// shadow rays are traced as a packet, summed in the lanes in the lights'
 /// order; then the area lights one lane at a time, as the scalar packet path
-/// does. Each pixel's radiance is `local_radiance`'s bit for bit.
+/// does. Each pixel's radiance is `local_radiance`'s bit for bit. The
+/// `Avx2` token is the proof that the CPU has the instructions: this safe
+/// entry point is the way into the module's AVX2 code.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn phong_radiance(
+    _avx2: Avx2,
+    world: &World,
+    settings: &Settings,
+    rays: &[Ray],
+    hits: &[Option<Hit>],
+    samplers: &mut [Sampler],
+    count: &mut u64,
+    out: &mut [Rgb],
+) {
+    // SAFETY: the token proves the CPU has AVX2.
+    unsafe { phong_radiance_avx2(world, settings, rays, hits, samplers, count, out) }
+}
+
+/// [`phong_radiance`]'s body, compiled for AVX2.
 ///
 /// # Safety
 /// The CPU must have AVX2.
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn phong_radiance(
+unsafe fn phong_radiance_avx2(
     world: &World,
     settings: &Settings,
     rays: &[Ray],
@@ -574,11 +593,18 @@ mod tests {
     use crate::scene::{Light, Material};
     use crate::world::SurfacePoint;
 
+    /// The token of the tests that need AVX2: each is ignored where the
+    /// build machine lacks it (`build.rs`), and fails, never passes, where
+    /// a test binary built on one that has it runs on one that does not.
+    fn avx2() -> crate::cpu::Avx2 {
+        crate::cpu::Avx2::detect()
+            .expect("the build machine has AVX2, this one must too (build.rs)")
+    }
+
     #[test]
+    #[cfg_attr(not(host_avx2), ignore = "needs a CPU with AVX2")]
     fn transpose_moves_lane_j_of_row_i_to_lane_i_of_row_j() {
-        if !is_x86_feature_detected!("avx2") {
-            return;
-        }
+        avx2();
         let rows: [[f32; PACKET_SIZE]; 8] =
             std::array::from_fn(|i| std::array::from_fn(|j| (10 * i + j) as f32));
         // SAFETY: AVX2 was detected.
@@ -706,11 +732,9 @@ mod tests {
     /// the scalar one gives `Some`: random points, normals, eyes, materials
     /// and lights of every kind, both readings, lanes left empty.
     #[test]
+    #[cfg_attr(not(host_avx2), ignore = "needs a CPU with AVX2")]
     fn the_packet_terms_are_the_scalar_terms_bit_for_bit() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            eprintln!("no AVX2 here: the packet terms are not used");
-            return;
-        }
+        avx2();
         let mut rng = Rng(99);
         let (mut with_term, mut without) = (0, 0);
         for round in 0..4000 {

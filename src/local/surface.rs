@@ -303,11 +303,10 @@ mod tests {
     /// analytic sphere and a disk is `World::surface_point` bit for bit,
     /// with lanes missed or left out now and then.
     #[test]
+    #[cfg_attr(not(host_avx2), ignore = "needs a CPU with AVX2")]
     fn the_packet_surface_points_are_the_scalar_ones_bit_for_bit() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            eprintln!("no AVX2 here: the packet surface points are not used");
-            return;
-        }
+        crate::cpu::Avx2::detect()
+            .expect("the build machine has AVX2, this one must too (build.rs)");
         let scene = parse_scene(
             r#"
             [camera]

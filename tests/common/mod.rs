@@ -51,8 +51,8 @@ transform = { scale = 0.4, rotate = { axis = [1, 0, 0], angle = 90 }, translate 
 "#;
 
 /// Renders `w` at `settings` in `mode` three ways: with packets (`render`, AVX2 where
-/// the CPU has it), one camera ray at a time through `single` (the mode's
-/// one-ray integrator, via `render_with`), and with AVX2 turned off; asserts
+/// the process's width allows it), one camera ray at a time through `single` (the mode's
+/// one-ray integrator, via `render_with`), and at `Width::Scalar`; asserts
 /// the three images are the same bit for bit and the first two count the
 /// same rays. `label` names the case in the messages. Returns the packet
 /// render, for the caller's own checks.
@@ -63,12 +63,11 @@ pub fn assert_packets_match_single_rays(
     single: impl Fn(&World, &Settings, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
     label: &str,
 ) -> Rendered {
-    // The packets (AVX2) run wherever the CPU has AVX2: else this would
-    // compare the single-ray path with itself.
-    #[cfg(target_arch = "x86_64")]
+    // The packets (AVX2) run wherever the process's width allows it: else
+    // this would compare the single-ray path with itself.
     assert_eq!(
-        w.bvh().uses_avx2(),
-        std::arch::is_x86_feature_detected!("avx2")
+        w.bvh().width(),
+        illum::cpu::Width::chosen().min(illum::cpu::Width::Avx2)
     );
     let packets = render(w, settings, mode, &|| {});
     let one_at_a_time = render_with(w, settings, single, &|| {});
@@ -81,7 +80,7 @@ pub fn assert_packets_match_single_rays(
         packets.stats.rays, one_at_a_time.stats.rays,
         "{label}: rays counted"
     );
-    w.set_avx2(false);
+    w.set_width(illum::cpu::Width::Scalar);
     let scalar = render(w, settings, mode, &|| {});
     assert_eq!(
         image_bits(&packets.image),
