@@ -13,7 +13,8 @@
 //! - `camera.rs`, `rng.rs`, `sampler.rs`: the pinhole camera, the counter-based random
 //!   numbers, the independent and Owen-scrambled Sobol samplers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
-//! - `local.rs`, `path.rs`: the local model and the path tracer;
+//! - `local.rs`, `path.rs`, `wavefront.rs`: the local model, the path tracer, and the
+//!   same path tracer run a stage at a time over batches of paths;
 //! - `render.rs`, `image.rs`: the image loop and image files;
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
 //!   error, the error metrics, the sweep's chart;
@@ -57,4 +58,5 @@ pub mod shapes;
 pub mod stats;
 pub mod sweep;
 pub mod view;
+pub mod wavefront;
 pub mod world;

@@ -44,7 +44,7 @@ use glam::Vec3;
 /// kd + ks ≤ 1 (`Material::physical_reading`) unless `--keep-coefficients`
 /// asks for the file's numbers, and warns about each.
 #[inline]
-fn add(radiance: &mut Rgb, contribution: Rgb) {
+pub(crate) fn add(radiance: &mut Rgb, contribution: Rgb) {
     let sum = *radiance + contribution;
     if sum.is_finite() {
         *radiance = sum;
@@ -53,7 +53,7 @@ fn add(radiance: &mut Rgb, contribution: Rgb) {
 
 /// Power heuristic with β = 2 (Veach 1997), for two one-sample techniques.
 #[inline]
-fn power_heuristic(a: f32, b: f32) -> f32 {
+pub(crate) fn power_heuristic(a: f32, b: f32) -> f32 {
     let (a2, b2) = (a * a, b * b);
     if a2 + b2 > 0.0 { a2 / (a2 + b2) } else { 0.0 }
 }

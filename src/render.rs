@@ -19,6 +19,7 @@ use crate::intersect::Ray;
 use crate::sample_sum::{RUN_LENGTH, SampleRun, SampleSum};
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
+use crate::wavefront::Integrator;
 use crate::world::World;
 use glam::Vec3;
 use rayon::prelude::*;
@@ -99,6 +100,18 @@ pub fn render_packets_with<F>(world: &World, radiance: F, on_row: &(dyn Fn() + S
 where
     F: Fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
 {
+    render_rows_with(
+        world,
+        |world, y, samples, sums, stats| packet_row(world, &radiance, y, samples, sums, stats),
+        on_row,
+    )
+}
+
+/// Renders `world` with a row integrator (see [`sum_rows_with`]).
+fn render_rows_with<R>(world: &World, row_sums: R, on_row: &(dyn Fn() + Sync)) -> Rendered
+where
+    R: Fn(&World, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync,
+{
     let start = Instant::now();
     let (width, height, spp) = image_size(world);
 
@@ -111,9 +124,9 @@ where
     let rows = means.spare_capacity_mut()[..pixel_count]
         .par_chunks_mut(width as usize)
         .zip(variances.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize));
-    let mut stats = sum_packets_with(
+    let mut stats = sum_rows_with(
         world,
-        radiance,
+        row_sums,
         0..spp,
         rows,
         |(mean_row, var_row), x, sum| {
@@ -175,14 +188,26 @@ pub fn render_sums(
             write,
             on_row,
         ),
-        Mode::Global => sum_packets_with(
-            world,
-            crate::path::path_radiance_packet,
-            samples,
-            rows,
-            write,
-            on_row,
-        ),
+        Mode::Global => match Integrator::chosen() {
+            Integrator::Path => sum_packets_with(
+                world,
+                crate::path::path_radiance_packet,
+                samples,
+                rows,
+                write,
+                on_row,
+            ),
+            Integrator::Wavefront { batch_paths } => sum_rows_with(
+                world,
+                |world, y, samples, sums, stats| {
+                    crate::wavefront::sum_row(world, y, samples, batch_paths, sums, stats)
+                },
+                samples,
+                rows,
+                write,
+                on_row,
+            ),
+        },
     };
     // SAFETY: as in `render_packets_with`, every pixel was written.
     unsafe { sums.set_len(pixel_count) };
@@ -190,10 +215,38 @@ pub fn render_sums(
     (sums, stats)
 }
 
-/// The image loop: for each row of `rows` (in parallel, one row per task),
-/// the packets of the row, each summing sample indices `samples` in order;
-/// `write(row, x, sum)` stores pixel x's sums. Returns the statistics (but
-/// for the wall time, which the callers measure).
+/// What a row's integrator counts: the rays cast, and the samples dropped
+/// (NaN, infinite or beyond the sums' range) with the first pixel (row-major
+/// index) that had one.
+#[derive(Clone, Copy, Debug)]
+pub struct RowStats {
+    pub rays: u64,
+    pub dropped: u64,
+    /// `u64::MAX` while none was dropped.
+    pub first_dropped: u64,
+}
+
+impl Default for RowStats {
+    fn default() -> RowStats {
+        RowStats {
+            rays: 0,
+            dropped: 0,
+            first_dropped: u64::MAX,
+        }
+    }
+}
+
+impl RowStats {
+    /// Counts a dropped sample of pixel `pixel` (row-major index).
+    #[inline]
+    pub fn add_dropped(&mut self, pixel: u64) {
+        self.dropped += 1;
+        self.first_dropped = self.first_dropped.min(pixel);
+    }
+}
+
+/// The image loop over packet integrators ([`render_packets_with`]): each row
+/// by [`packet_row`].
 fn sum_packets_with<F, Row, W>(
     world: &World,
     radiance: F,
@@ -207,48 +260,48 @@ where
     Row: Send,
     W: Fn(&mut Row, usize, &SampleSum) + Sync,
 {
+    sum_rows_with(
+        world,
+        |world, y, samples, sums, stats| packet_row(world, &radiance, y, samples, sums, stats),
+        samples,
+        rows,
+        write,
+        on_row,
+    )
+}
+
+/// The image loop: for each row of `rows` (in parallel, one row per task),
+/// `row_sums(world, y, samples, sums, stats)` adds sample indices `samples`
+/// of each pixel x of row y to `sums[x]` (zero at first); `write(row, x,
+/// sum)` then stores pixel x's sums. Returns the statistics (but for the
+/// wall time, which the callers measure).
+fn sum_rows_with<R, Row, W>(
+    world: &World,
+    row_sums: R,
+    samples: Range<u32>,
+    rows: impl IndexedParallelIterator<Item = Row>,
+    write: W,
+    on_row: &(dyn Fn() + Sync),
+) -> RenderStats
+where
+    R: Fn(&World, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync,
+    Row: Send,
+    W: Fn(&mut Row, usize, &SampleSum) + Sync,
+{
     let (width, _, _) = image_size(world);
     let total_rays = AtomicU64::new(0);
     let first_bad = AtomicU64::new(u64::MAX);
     let bad_count = AtomicU64::new(0);
     rows.enumerate().for_each(|(y, mut row)| {
-        let y = y as u32;
-        let mut rays = 0u64;
-        let mut packet = CameraPacket::new(world);
-        let mut radiances = [Rgb::ZERO; PACKET_SIZE];
-        for x0 in (0..width).step_by(PACKET_SIZE) {
-            let n = (width - x0).min(PACKET_SIZE as u32) as usize;
-            let pixel0 = y as u64 * width as u64 + x0 as u64;
-            let mut sums = [SampleSum::default(); PACKET_SIZE];
-            let mut runs = [SampleRun::default(); PACKET_SIZE];
-            for s in samples.clone() {
-                packet.start_sample(world, pixel0, x0, y, n, s);
-                radiance(
-                    world,
-                    &packet.rays[..n],
-                    &mut packet.samplers[..n],
-                    &mut rays,
-                    &mut radiances[..n],
-                );
-                for i in 0..n {
-                    if !runs[i].add_sample(radiances[i]) {
-                        bad_count.fetch_add(1, Ordering::Relaxed);
-                        first_bad.fetch_min(pixel0 + i as u64, Ordering::Relaxed);
-                    }
-                }
-                // A run holds at most RUN_LENGTH samples.
-                if (s - samples.start) % RUN_LENGTH == RUN_LENGTH - 1 {
-                    for i in 0..n {
-                        runs[i].fold_into(&mut sums[i]);
-                    }
-                }
-            }
-            for i in 0..n {
-                runs[i].fold_into(&mut sums[i]);
-                write(&mut row, x0 as usize + i, &sums[i]);
-            }
+        let mut stats = RowStats::default();
+        let mut sums = vec![SampleSum::default(); width as usize];
+        row_sums(world, y as u32, samples.clone(), &mut sums, &mut stats);
+        for (x, sum) in sums.iter().enumerate() {
+            write(&mut row, x, sum);
         }
-        total_rays.fetch_add(rays, Ordering::Relaxed);
+        total_rays.fetch_add(stats.rays, Ordering::Relaxed);
+        bad_count.fetch_add(stats.dropped, Ordering::Relaxed);
+        first_bad.fetch_min(stats.first_dropped, Ordering::Relaxed);
         on_row();
     });
     let first = first_bad.load(Ordering::Relaxed);
@@ -258,6 +311,52 @@ where
         non_finite_samples: bad_count.load(Ordering::Relaxed),
         first_non_finite: (first != u64::MAX)
             .then(|| ((first % width as u64) as u32, (first / width as u64) as u32)),
+    }
+}
+
+/// Row `y` by a packet integrator: the packets of the row, each summing
+/// sample indices `samples` in order into `sums`.
+fn packet_row<F>(
+    world: &World,
+    radiance: &F,
+    y: u32,
+    samples: Range<u32>,
+    sums: &mut [SampleSum],
+    stats: &mut RowStats,
+) where
+    F: Fn(&World, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]),
+{
+    let (width, _, _) = image_size(world);
+    let mut packet = CameraPacket::new(world);
+    let mut radiances = [Rgb::ZERO; PACKET_SIZE];
+    for x0 in (0..width).step_by(PACKET_SIZE) {
+        let n = (width - x0).min(PACKET_SIZE as u32) as usize;
+        let pixel0 = y as u64 * width as u64 + x0 as u64;
+        let mut runs = [SampleRun::default(); PACKET_SIZE];
+        for s in samples.clone() {
+            packet.start_sample(world, pixel0, x0, y, n, s);
+            radiance(
+                world,
+                &packet.rays[..n],
+                &mut packet.samplers[..n],
+                &mut stats.rays,
+                &mut radiances[..n],
+            );
+            for i in 0..n {
+                if !runs[i].add_sample(radiances[i]) {
+                    stats.add_dropped(pixel0 + i as u64);
+                }
+            }
+            // A run holds at most RUN_LENGTH samples.
+            if (s - samples.start) % RUN_LENGTH == RUN_LENGTH - 1 {
+                for i in 0..n {
+                    runs[i].fold_into(&mut sums[x0 as usize + i]);
+                }
+            }
+        }
+        for i in 0..n {
+            runs[i].fold_into(&mut sums[x0 as usize + i]);
+        }
     }
 }
 
@@ -345,10 +444,28 @@ pub(crate) fn refuse_beyond_memory(
     }
 }
 
-/// Renders `world` in `mode`.
+/// Renders `world` in `mode` (the global mode by [`Integrator::chosen`]).
 pub fn render(world: &World, mode: Mode, on_row: &(dyn Fn() + Sync)) -> Rendered {
     match mode {
         Mode::Local => render_packets_with(world, crate::local::local_radiance_packet, on_row),
-        Mode::Global => render_packets_with(world, crate::path::path_radiance_packet, on_row),
+        Mode::Global => render_global(world, Integrator::chosen(), on_row),
+    }
+}
+
+/// Renders `world` in the global mode with `integrator`.
+pub fn render_global(
+    world: &World,
+    integrator: Integrator,
+    on_row: &(dyn Fn() + Sync),
+) -> Rendered {
+    match integrator {
+        Integrator::Path => render_packets_with(world, crate::path::path_radiance_packet, on_row),
+        Integrator::Wavefront { batch_paths } => render_rows_with(
+            world,
+            |world, y, samples, sums, stats| {
+                crate::wavefront::sum_row(world, y, samples, batch_paths, sums, stats)
+            },
+            on_row,
+        ),
     }
 }

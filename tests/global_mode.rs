@@ -3,12 +3,13 @@
 
 mod common;
 
-use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays};
+use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays, image_bits};
 
-use illum::render::{Mode, Rendered, render};
+use illum::render::{Mode, Rendered, render, render_global};
 use illum::sampler::SamplerKind;
 use illum::scene::{Scene, load_scene, parse_scene};
 use illum::stats::block_z_test;
+use illum::wavefront::Integrator;
 use illum::world::World;
 use std::path::Path;
 
@@ -304,5 +305,96 @@ fn camera_ray_packets_and_single_paths_give_the_same_image() {
         // Not trivial: lit pixels, and pixels that miss everything.
         let lit = packets.image.pixels.iter().filter(|p| p.x > 0.0).count();
         assert!(lit > 500 && lit < 45 * 29, "{sampler:?}: {lit} lit pixels");
+    }
+}
+
+/// Renders `scene` in the global mode by `integrator` on a pool of
+/// `threads` threads.
+fn rendered_by(scene: &Scene, integrator: Integrator, threads: usize) -> Rendered {
+    let world = World::build(scene).expect("scene builds");
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("thread pool")
+        .install(|| render_global(&world, integrator, &|| {}))
+}
+
+/// The wavefront (`wavefront.rs`) against `path.rs`, one path at a time:
+/// the same image and sample variances bit for bit, the same rays counted
+/// and samples dropped, for batches of 1, 13 and 2048 paths (a batch
+/// narrower than a row, one that splits rows and samples unevenly, several
+/// samples a batch) and 1 or 3 threads, with both samplers, on: the Cornell
+/// box (one area light, max_depth 8); the packet test's scene with point,
+/// spot and directional lights, a rectangle and a sphere area light and a
+/// specular material, no depth limit (Russian roulette from depth 5); the
+/// bunny (an OBJ mesh with vertex normals, a disk area light and a point
+/// light, max_depth 5).
+#[test]
+fn wavefront_matches_the_path_tracer_bit_for_bit() {
+    let mut cornell = load_scene(Path::new("scenes/cornell.toml")).expect("cornell loads");
+    (
+        cornell.render.width,
+        cornell.render.height,
+        cornell.render.spp,
+    ) = (24, 20, 5);
+    let mut lights = scene(&format!(
+        r#"
+        [render]
+        width = 23
+        height = 17
+        spp = 4
+        max_depth = -1
+        {PACKET_TEST_OBJECTS}
+        [materials.bulb]
+        kd = [0, 0, 0]
+        emission = [2, 1.5, 1]
+        [[objects]]
+        shape = "sphere"
+        center = [0.8, 1.2, -0.5]
+        radius = 0.2
+        material = "bulb"
+        [[lights]]
+        type = "point"
+        position = [2, 2, 2]
+        intensity = [4, 4, 4]
+        [[lights]]
+        type = "spot"
+        position = [-2, 3, 1]
+        target = [0, 0, 0]
+        intensity = [6, 5, 4]
+        cutoff = 30
+        exponent = 5
+        [[lights]]
+        type = "directional"
+        direction = [0.3, -1, -0.2]
+        irradiance = [0.6, 0.6, 0.7]
+        "#
+    ));
+    lights.render.rr_depth = 5;
+    let mut bunny = load_scene(Path::new("tests/scenes/bunny.toml")).expect("bunny loads");
+    (bunny.render.width, bunny.render.height, bunny.render.spp) = (20, 20, 3);
+    for (name, mut s) in [("cornell", cornell), ("lights", lights), ("bunny", bunny)] {
+        for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
+            s.render.sampler = sampler;
+            let path = rendered_by(&s, Integrator::Path, 2);
+            let lit = path.image.pixels.iter().filter(|p| p.x > 0.0).count();
+            assert!(lit > 100, "{name}: {lit} lit pixels");
+            for (batch_paths, threads) in [(1, 1), (13, 3), (2048, 2)] {
+                let label = format!("{name}, {sampler:?}, batch {batch_paths}, {threads} threads");
+                let wave = rendered_by(&s, Integrator::Wavefront { batch_paths }, threads);
+                assert_eq!(image_bits(&wave.image), image_bits(&path.image), "{label}");
+                assert_eq!(
+                    image_bits(&wave.variance),
+                    image_bits(&path.variance),
+                    "{label}: variance"
+                );
+                assert_eq!(wave.stats.rays, path.stats.rays, "{label}: rays");
+                assert_eq!(
+                    (wave.stats.non_finite_samples, wave.stats.first_non_finite),
+                    (path.stats.non_finite_samples, path.stats.first_non_finite),
+                    "{label}: dropped samples"
+                );
+            }
+        }
     }
 }
