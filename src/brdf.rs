@@ -6,9 +6,10 @@
 //! side of v, l the unit direction to the light, v the unit direction to the
 //! eye, r = 2(l·n)n − l, cos θ = l·n, cos φ = r·v.
 
+use crate::lanes::{self, F32s, V3s};
 use crate::scene::{Material, Rgb};
 use glam::Vec3;
-use std::f32::consts::{FRAC_1_PI, PI};
+use std::f32::consts::FRAC_1_PI;
 
 /// r = 2(l·n)n − l, the mirror of `l` about `n` (MODEL.md, Notation; the lecture's r).
 #[inline]
@@ -93,6 +94,20 @@ impl SurfaceMaterial {
             inverse_exponent: 1.0 / (alpha + 1.0),
             emissive: material.is_emissive(),
         }
+    }
+
+    /// No specular term and no specular sampling (ks = 0): the BRDF is
+    /// kd/π and its sampling cosine-weighted, which the wavefront's lanes
+    /// run for a batch made only of such materials.
+    #[inline]
+    pub fn is_diffuse_only(&self) -> bool {
+        !self.specular && !self.samples_specular
+    }
+
+    /// The share of the diffuse lobe in BRDF sampling, 1 − p_s.
+    #[inline]
+    pub(crate) fn diffuse_pdf_scale(&self) -> f32 {
+        self.diffuse_pdf_scale
     }
 
     /// Le > 0: the object is an area light.
@@ -209,25 +224,21 @@ pub fn specular_lobe_probability(m: &Material) -> Option<f32> {
     }
 }
 
-/// An orthonormal basis (t, b, n) around the unit vector n (Duff et al. 2017).
+/// An orthonormal basis (t, b, n) around the unit vector n (Duff et al.
+/// 2017): one lane of `lanes::basis`, the one formula.
 #[inline]
 pub fn basis(n: Vec3) -> (Vec3, Vec3) {
-    let sign = 1.0f32.copysign(n.z);
-    let a = -1.0 / (sign + n.z);
-    let b = n.x * n.y * a;
-    (
-        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
-        Vec3::new(b, sign + n.y * n.y * a, -n.y),
-    )
+    let (t, b) = lanes::basis(V3s::from_vec3s(&[n]));
+    (t.lane(0), b.lane(0))
 }
 
-/// The direction at polar angle acos(`cos`) and azimuth 2π·`u` about `axis`.
+/// The direction at polar angle acos(`cos`) and azimuth 2π·`u` about `axis`:
+/// one lane of `lanes::direction_about` (its sine and cosine are
+/// `lanes::sin_cos_turns`, a polynomial, so that the wavefront's lanes of
+/// every width give this bit for bit).
 #[inline]
 pub(crate) fn direction_about(axis: Vec3, cos: f32, u: f32) -> Vec3 {
-    let sin = (1.0 - cos * cos).max(0.0).sqrt();
-    let (t, b) = basis(axis);
-    let (s, c) = (2.0 * PI * u).sin_cos();
-    (t * (c * sin) + b * (s * sin) + axis * cos).normalize()
+    lanes::direction_about(V3s::from_vec3s(&[axis]), F32s([cos]), F32s([u])).lane(0)
 }
 
 /// Density (per solid angle) of `sample_phong` choosing `l`:
@@ -349,6 +360,7 @@ pub fn sample_toward(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f32::consts::PI;
 
     fn material(kd: f32, ks: f32, alpha: f32) -> SurfaceMaterial {
         SurfaceMaterial::new(&Material {

@@ -7,6 +7,7 @@
 //! - `scene/`: the scene file parsed into plain data (`file.rs`), built-in materials (`presets.rs`);
 //! - `geometry.rs`, `shapes.rs`, `mesh.rs`: world-space geometry, Mitsuba's canonical shapes, OBJ files;
 //! - `cpu.rs`: which SIMD width runs (AVX-512, AVX2, scalar), chosen at run time;
+//!   `lanes.rs`: the lane type the kernels are written over, generic in its width;
 //! - `bvh.rs`, `intersect.rs`: the ray-casting core (one BVH over every primitive);
 //!   `ray_sets.rs`: the benchmarks' rays and obvhs's traversal as their baseline;
 //! - `world.rs`: a scene built for rendering; shadow rays;
@@ -40,6 +41,7 @@ pub mod font;
 pub mod geometry;
 pub mod image;
 pub mod intersect;
+pub mod lanes;
 pub mod lights;
 pub mod local;
 pub mod mesh;

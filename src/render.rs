@@ -197,10 +197,10 @@ pub fn render_sums(
                 write,
                 on_row,
             ),
-            Integrator::Wavefront { batch_paths } => sum_rows_with(
+            Integrator::Wavefront { batch_paths, width } => sum_rows_with(
                 world,
                 |world, y, samples, sums, stats| {
-                    crate::wavefront::sum_row(world, y, samples, batch_paths, sums, stats)
+                    crate::wavefront::sum_row(world, y, samples, batch_paths, width, sums, stats)
                 },
                 samples,
                 rows,
@@ -460,10 +460,10 @@ pub fn render_global(
 ) -> Rendered {
     match integrator {
         Integrator::Path => render_packets_with(world, crate::path::path_radiance_packet, on_row),
-        Integrator::Wavefront { batch_paths } => render_rows_with(
+        Integrator::Wavefront { batch_paths, width } => render_rows_with(
             world,
             |world, y, samples, sums, stats| {
-                crate::wavefront::sum_row(world, y, samples, batch_paths, sums, stats)
+                crate::wavefront::sum_row(world, y, samples, batch_paths, width, sums, stats)
             },
             on_row,
         ),

@@ -32,8 +32,10 @@
 //! the thread count (`tests/global_mode.rs` checks both, and checks it
 //! against `path.rs`).
 
+mod diffuse;
 mod stages;
 
+use crate::cpu::Width;
 use crate::render::RowStats;
 use crate::sample_sum::{RUN_LENGTH, SampleRun, SampleSum};
 use crate::sampler::SamplerKind;
@@ -54,8 +56,9 @@ pub const DEFAULT_BATCH_PATHS: usize = 2048;
 pub enum Integrator {
     /// `path.rs`: one path at a time.
     Path,
-    /// This module, with the given batch size (paths).
-    Wavefront { batch_paths: usize },
+    /// This module, with the given batch size (paths) and SIMD width (one
+    /// the CPU lacks runs as the widest it has below it).
+    Wavefront { batch_paths: usize, width: Width },
 }
 
 impl Integrator {
@@ -68,6 +71,7 @@ impl Integrator {
             Ok(v) => match v.trim().to_ascii_lowercase().as_str() {
                 "wavefront" => Integrator::Wavefront {
                     batch_paths: DEFAULT_BATCH_PATHS,
+                    width: Width::chosen(),
                 },
                 "path" => Integrator::Path,
                 _ => {
@@ -90,10 +94,12 @@ pub(crate) struct Settings {
     pub rr_depth: u32,
     pub sampler: SamplerKind,
     pub seed: u64,
+    /// The SIMD width the lanes run at.
+    pub simd: Width,
 }
 
 impl Settings {
-    pub(crate) fn of(world: &World) -> Settings {
+    pub(crate) fn of(world: &World, width: Width) -> Settings {
         let s = &world.settings;
         Settings {
             width: s.width,
@@ -101,6 +107,7 @@ impl Settings {
             rr_depth: s.rr_depth,
             sampler: s.sampler,
             seed: s.seed,
+            simd: width,
         }
     }
 
@@ -129,10 +136,11 @@ pub fn sum_row(
     y: u32,
     samples: Range<u32>,
     batch_paths: usize,
+    width: Width,
     sums: &mut [SampleSum],
     stats: &mut RowStats,
 ) {
-    let settings = Settings::of(world);
+    let settings = Settings::of(world, width);
     let width = settings.width;
     debug_assert_eq!(sums.len(), width as usize);
     let (span, chunk) = batch_shape(width, samples.len() as u32, batch_paths);

@@ -5,6 +5,7 @@ mod common;
 
 use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays, image_bits};
 
+use illum::cpu::Width;
 use illum::render::{Mode, Rendered, render, render_global};
 use illum::sampler::SamplerKind;
 use illum::scene::{Scene, load_scene, parse_scene};
@@ -379,9 +380,18 @@ fn wavefront_matches_the_path_tracer_bit_for_bit() {
             let path = rendered_by(&s, Integrator::Path, 2);
             let lit = path.image.pixels.iter().filter(|p| p.x > 0.0).count();
             assert!(lit > 100, "{name}: {lit} lit pixels");
-            for (batch_paths, threads) in [(1, 1), (13, 3), (2048, 2)] {
-                let label = format!("{name}, {sampler:?}, batch {batch_paths}, {threads} threads");
-                let wave = rendered_by(&s, Integrator::Wavefront { batch_paths }, threads);
+            let widths = Width::supported();
+            let cases = [
+                (1, 1, widths[0]),
+                (13, 3, *widths.last().unwrap()),
+                (2048, 2, widths[widths.len() / 2]),
+            ];
+            for (batch_paths, threads, width) in cases {
+                let label = format!(
+                    "{name}, {sampler:?}, batch {batch_paths}, {threads} threads, {}",
+                    width.name()
+                );
+                let wave = rendered_by(&s, Integrator::Wavefront { batch_paths, width }, threads);
                 assert_eq!(image_bits(&wave.image), image_bits(&path.image), "{label}");
                 assert_eq!(
                     image_bits(&wave.variance),

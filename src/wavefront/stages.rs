@@ -5,6 +5,7 @@
 //! `path.rs`'s bit for bit (see `wavefront.rs`).
 
 use super::Settings;
+use super::diffuse::Scratch;
 use crate::brdf;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
@@ -18,7 +19,9 @@ use std::ops::Range;
 
 /// The paths of a batch, one entry per path in every vector (the vertex
 /// fields are those of the path's current vertex, written by
-/// [`surface_stage`] and read until [`brdf_stage`]).
+/// [`surface_stage`] and read until [`brdf_stage`]). A path that ends is
+/// marked `ended`, skipped by the later stages of its bounce, and removed
+/// at the bounce's end ([`Paths::compact`]).
 #[derive(Default)]
 pub struct Paths {
     /// The path's pixel, as an offset in the batch's span of the row.
@@ -89,6 +92,7 @@ impl Paths {
     /// (`render.rs`'s `CameraPacket::start_sample`, lane for lane), and the
     /// camera rays traced as packets. Counts the camera rays in `rays`.
     #[allow(clippy::too_many_arguments)]
+    #[inline(never)] // a stage: one call a bounce, and its own line in a profile
     pub fn start(
         &mut self,
         world: &World,
@@ -156,52 +160,53 @@ impl Paths {
     }
 
     /// Removes the ended paths, keeping the others in order, and hands each
-    /// ended path's pixel and radiance to `emit`. `vertex`: the vertex
-    /// fields are live (between the surface and the BRDF stages) and move
-    /// with their paths.
-    fn compact(&mut self, vertex: bool, emit: &mut impl FnMut(u32, Rgb)) {
+    /// ended path's pixel and radiance to `emit`. Runs once a bounce, after
+    /// the BRDF stage: the vertex fields are dead then, and are not moved.
+    #[inline(never)] // a stage: one call a bounce, and its own line in a profile
+    fn compact(&mut self, emit: &mut impl FnMut(u32, Rgb)) {
+        let count = self.len();
+        let Paths {
+            pixel,
+            sampler,
+            ray,
+            throughput,
+            radiance,
+            prev_brdf_pdf,
+            ended,
+            ..
+        } = self;
+        let (pixel, sampler, ray) = (
+            &mut pixel[..count],
+            &mut sampler[..count],
+            &mut ray[..count],
+        );
+        let (throughput, radiance) = (&mut throughput[..count], &mut radiance[..count]);
+        let prev_brdf_pdf = &mut prev_brdf_pdf[..count];
         let mut kept = 0;
-        for i in 0..self.len() {
-            if self.ended[i] {
-                emit(self.pixel[i], self.radiance[i]);
+        for i in 0..count {
+            if ended[i] {
+                emit(pixel[i], radiance[i]);
                 continue;
             }
             if kept != i {
-                self.pixel[kept] = self.pixel[i];
-                self.sampler.swap(kept, i);
-                self.ray[kept] = self.ray[i];
-                self.hit[kept] = self.hit[i];
-                self.throughput[kept] = self.throughput[i];
-                self.radiance[kept] = self.radiance[i];
-                self.prev_brdf_pdf[kept] = self.prev_brdf_pdf[i];
-                if vertex {
-                    self.p[kept] = self.p[i];
-                    self.p_error[kept] = self.p_error[i];
-                    self.ng[kept] = self.ng[i];
-                    self.n[kept] = self.n[i];
-                    self.v[kept] = self.v[i];
-                    self.material[kept] = self.material[i];
-                }
+                pixel[kept] = pixel[i];
+                sampler.swap(kept, i);
+                ray[kept] = ray[i];
+                throughput[kept] = throughput[i];
+                radiance[kept] = radiance[i];
+                prev_brdf_pdf[kept] = prev_brdf_pdf[i];
             }
             kept += 1;
         }
         self.pixel.truncate(kept);
         self.sampler.truncate(kept);
         self.ray.truncate(kept);
-        self.hit.truncate(kept);
         self.throughput.truncate(kept);
         self.radiance.truncate(kept);
         self.prev_brdf_pdf.truncate(kept);
-        self.ended.truncate(kept);
-        self.ended.fill(false);
-        if vertex {
-            self.p.truncate(kept);
-            self.p_error.truncate(kept);
-            self.ng.truncate(kept);
-            self.n.truncate(kept);
-            self.v.truncate(kept);
-            self.material.truncate(kept);
-        }
+        self.hit.truncate(kept);
+        self.ended.clear();
+        self.ended.resize(kept, false);
     }
 }
 
@@ -216,12 +221,9 @@ pub fn trace(
     rays: &mut u64,
 ) {
     let mut queue = Vec::new();
+    let mut scratch = Scratch::default();
     loop {
         surface_stage(world, settings, paths);
-        paths.compact(true, emit);
-        if paths.is_empty() {
-            break;
-        }
         queue.clear();
         if !world.lights.is_empty() {
             delta_light_stage(world, paths, &mut queue, rays);
@@ -230,8 +232,15 @@ pub fn trace(
             area_light_stage(world, paths, &mut queue, rays);
         }
         shadow_stage(world, paths, &queue);
-        brdf_stage(world, settings, paths);
-        paths.compact(false, emit);
+        let diffuse_only = (0..paths.len()).all(|i| {
+            paths.ended[i] || world.materials[paths.material[i] as usize].is_diffuse_only()
+        });
+        if diffuse_only {
+            diffuse_brdf_stage(world, settings, paths, &mut scratch);
+        } else {
+            brdf_stage(world, settings, paths);
+        }
+        paths.compact(emit);
         if paths.is_empty() {
             break;
         }
@@ -252,18 +261,47 @@ fn area_light_pdf(t: f32, cos_light: f32, area: f32) -> f32 {
 /// have found the same point), and the vertex's frame; ends the paths that
 /// missed, reached max_depth, or can reflect nothing (a black material, or v
 /// in the shading plane).
+#[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn surface_stage(world: &World, settings: &Settings, paths: &mut Paths) {
     let within = settings.within_depth(paths.depth + 1);
-    for i in 0..paths.len() {
-        let Some(hit) = paths.hit[i] else {
-            paths.ended[i] = true;
+    let count = paths.len();
+    let Paths {
+        ended,
+        radiance,
+        p,
+        p_error,
+        ng,
+        n,
+        v,
+        material,
+        hit,
+        ray,
+        prev_brdf_pdf,
+        throughput,
+        ..
+    } = paths;
+    let ended = &mut ended[..count];
+    let radiance = &mut radiance[..count];
+    let p = &mut p[..count];
+    let p_error = &mut p_error[..count];
+    let ng = &mut ng[..count];
+    let n = &mut n[..count];
+    let v = &mut v[..count];
+    let material = &mut material[..count];
+    let hit = &hit[..count];
+    let ray = &ray[..count];
+    let prev_brdf_pdf = &prev_brdf_pdf[..count];
+    let throughput = &throughput[..count];
+    for i in 0..count {
+        let Some(hit) = hit[i] else {
+            ended[i] = true;
             continue;
         };
-        let ray = &paths.ray[i];
+        let ray = &ray[i];
         let sp = world.surface_point(ray, &hit);
         let m = &world.materials[sp.material as usize];
         if m.is_emissive() && sp.ng.dot(ray.dir) < 0.0 {
-            let brdf_pdf = paths.prev_brdf_pdf[i];
+            let brdf_pdf = prev_brdf_pdf[i];
             let light = world.light_of_prim[hit.prim as usize];
             let weight = if brdf_pdf == 0.0 || light == NO_LIGHT {
                 1.0
@@ -273,49 +311,71 @@ fn surface_stage(world: &World, settings: &Settings, paths: &mut Paths) {
                     area_light_pdf(hit.t, cos_light, world.area_lights[light as usize].area);
                 power_heuristic(brdf_pdf, light_pdf)
             };
-            add(
-                &mut paths.radiance[i],
-                paths.throughput[i] * m.emission * weight,
-            );
+            add(&mut radiance[i], throughput[i] * m.emission * weight);
         }
         if !within {
-            paths.ended[i] = true;
+            ended[i] = true;
             continue;
         }
-        let v = -ray.dir;
-        let n = facing(sp.ns, v);
-        if m.is_black() || !(v.dot(n) > 0.0) {
-            paths.ended[i] = true;
+        let to_eye = -ray.dir;
+        let normal = facing(sp.ns, to_eye);
+        if m.is_black() || !(to_eye.dot(normal) > 0.0) {
+            ended[i] = true;
             continue;
         }
-        paths.p[i] = sp.p;
-        paths.p_error[i] = sp.p_error;
-        paths.ng[i] = sp.ng;
-        paths.n[i] = n;
-        paths.v[i] = v;
-        paths.material[i] = sp.material;
+        p[i] = sp.p;
+        p_error[i] = sp.p_error;
+        ng[i] = sp.ng;
+        n[i] = normal;
+        v[i] = to_eye;
+        material[i] = sp.material;
     }
 }
 
 /// Next-event estimation from every delta light (point, spot, directional;
 /// no MIS): each light that reflects something toward v queues its shadow
 /// ray (counted in `rays`). Draws nothing from the samplers.
+#[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn delta_light_stage(world: &World, paths: &Paths, queue: &mut Vec<ShadowRay>, rays: &mut u64) {
-    for i in 0..paths.len() {
-        let m = &world.materials[paths.material[i] as usize];
-        let (p, n, v) = (paths.p[i], paths.n[i], paths.v[i]);
+    let count = paths.len();
+    let Paths {
+        ended,
+        material,
+        p,
+        n,
+        v,
+        p_error,
+        ng,
+        throughput,
+        ..
+    } = paths;
+    let ended = &ended[..count];
+    let material = &material[..count];
+    let p = &p[..count];
+    let n = &n[..count];
+    let v = &v[..count];
+    let p_error = &p_error[..count];
+    let ng = &ng[..count];
+    let throughput = &throughput[..count];
+    for i in 0..count {
+        if ended[i] {
+            continue;
+        }
+        let m = &world.materials[material[i] as usize];
+        let (point, normal, to_eye) = (p[i], n[i], v[i]);
         for light in &world.lights {
-            let Some(ls) = sample_light(light, p) else {
+            let Some(ls) = sample_light(light, point) else {
                 continue;
             };
-            let term = brdf::reflected(false, m, n, ls.dir, v, ls.intensity, ls.intensity);
+            let term =
+                brdf::reflected(false, m, normal, ls.dir, to_eye, ls.intensity, ls.intensity);
             if term == Rgb::ZERO || !term.is_finite() {
                 continue;
             }
             let ray = shadow_ray(
-                p,
-                paths.p_error[i],
-                paths.ng[i],
+                point,
+                p_error[i],
+                ng[i],
                 SpawnSide::TowardRay,
                 ls.dir,
                 ls.distance,
@@ -324,7 +384,7 @@ fn delta_light_stage(world: &World, paths: &Paths, queue: &mut Vec<ShadowRay>, r
             queue.push(ShadowRay {
                 path: i as u32,
                 ray,
-                contribution: paths.throughput[i] * term,
+                contribution: throughput[i] * term,
             });
         }
     }
@@ -335,18 +395,45 @@ fn delta_light_stage(world: &World, paths: &Paths, queue: &mut Vec<ShadowRay>, r
 /// against BRDF sampling; a finite contribution queues its shadow ray (and
 /// counts it in `rays`, also where the two ends coincide and no ray is cast,
 /// as `World::mutual_visibility` does).
+#[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn area_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>, rays: &mut u64) {
-    for i in 0..paths.len() {
-        let m = &world.materials[paths.material[i] as usize];
-        let (p, n, v) = (paths.p[i], paths.n[i], paths.v[i]);
-        let sampler = &mut paths.sampler[i];
+    let count = paths.len();
+    let Paths {
+        ended,
+        sampler,
+        material,
+        p,
+        n,
+        v,
+        p_error,
+        ng,
+        throughput,
+        ..
+    } = paths;
+    let ended = &ended[..count];
+    let sampler = &mut sampler[..count];
+    let material = &material[..count];
+    let p = &p[..count];
+    let n = &n[..count];
+    let v = &v[..count];
+    let p_error = &p_error[..count];
+    let ng = &ng[..count];
+    let throughput = &throughput[..count];
+    for i in 0..count {
+        if ended[i] {
+            continue;
+        }
+        let m = &world.materials[material[i] as usize];
+        let (point, normal, to_eye) = (p[i], n[i], v[i]);
+        let sampler = &mut sampler[i];
         for light in &world.area_lights {
             let u0 = sampler.next_1d();
             let (u1, u2) = sampler.next_2d();
-            let Some(lp) = light.sample_from(p, u0, u1, u2) else {
+            let Some(lp) = light.sample_from(point, u0, u1, u2) else {
                 continue;
             };
-            let Some((f, cos_theta, brdf_pdf)) = brdf::eval_toward(m, n, v, lp.dir) else {
+            let Some((f, cos_theta, brdf_pdf)) = brdf::eval_toward(m, normal, to_eye, lp.dir)
+            else {
                 continue;
             };
             let s = lp.sample;
@@ -358,9 +445,9 @@ fn area_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>
             }
             *rays += 1;
             let Some(ray) = mutual_ray(
-                p,
-                paths.p_error[i],
-                paths.ng[i],
+                point,
+                p_error[i],
+                ng[i],
                 SpawnSide::TowardRay,
                 s.p,
                 s.p_error,
@@ -371,7 +458,7 @@ fn area_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>
             queue.push(ShadowRay {
                 path: i as u32,
                 ray,
-                contribution: paths.throughput[i] * contribution,
+                contribution: throughput[i] * contribution,
             });
         }
     }
@@ -381,6 +468,7 @@ fn area_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>
 /// one's contribution to its path (per path, the queue holds the delta
 /// lights' rays in light order, then the area lights': `path.rs`'s order of
 /// additions). The stages that queued them counted them.
+#[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn shadow_stage(world: &World, paths: &mut Paths, queue: &[ShadowRay]) {
     for shadow in queue {
         if !world.bvh.occluded(&shadow.ray) {
@@ -397,47 +485,177 @@ fn shadow_stage(world: &World, paths: &mut Paths, queue: &[ShadowRay]) {
 /// rule from rr_depth (one more number); ends the paths whose sample is
 /// rejected, whose throughput is zero or overflowed, or that the roulette
 /// stops.
+#[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn brdf_stage(world: &World, settings: &Settings, paths: &mut Paths) {
     paths.depth += 1;
     let roulette = paths.depth >= settings.rr_depth;
-    for i in 0..paths.len() {
-        let m = &world.materials[paths.material[i] as usize];
-        let sampler = &mut paths.sampler[i];
+    let count = paths.len();
+    let Paths {
+        ended,
+        sampler,
+        throughput,
+        prev_brdf_pdf,
+        ray,
+        material,
+        n,
+        v,
+        p,
+        p_error,
+        ng,
+        ..
+    } = paths;
+    let ended = &mut ended[..count];
+    let sampler = &mut sampler[..count];
+    let throughput = &mut throughput[..count];
+    let prev_brdf_pdf = &mut prev_brdf_pdf[..count];
+    let ray = &mut ray[..count];
+    let material = &material[..count];
+    let n = &n[..count];
+    let v = &v[..count];
+    let p = &p[..count];
+    let p_error = &p_error[..count];
+    let ng = &ng[..count];
+    for i in 0..count {
+        if ended[i] {
+            continue;
+        }
+        let m = &world.materials[material[i] as usize];
+        let sampler = &mut sampler[i];
         let u0 = sampler.next_1d();
         let (u1, u2) = sampler.next_2d();
-        let Some(bs) = brdf::sample_toward(m, paths.n[i], paths.v[i], u0, u1, u2) else {
-            paths.ended[i] = true;
+        let Some(bs) = brdf::sample_toward(m, n[i], v[i], u0, u1, u2) else {
+            ended[i] = true;
             continue;
         };
-        let mut throughput = paths.throughput[i] * bs.weight;
-        paths.prev_brdf_pdf[i] = bs.pdf;
-        paths.ray[i] = Ray {
-            origin: spawn_origin(paths.p[i], paths.p_error[i], facing(paths.ng[i], bs.l)),
+        let mut beta = throughput[i] * bs.weight;
+        prev_brdf_pdf[i] = bs.pdf;
+        ray[i] = Ray {
+            origin: spawn_origin(p[i], p_error[i], facing(ng[i], bs.l)),
             dir: bs.l,
             tmax: f32::INFINITY,
         };
-        let throughput_max = throughput.max_element();
-        if !(throughput_max > 0.0) || !throughput.is_finite() {
-            paths.ended[i] = true;
+        let throughput_max = beta.max_element();
+        if !(throughput_max > 0.0) || !beta.is_finite() {
+            ended[i] = true;
             continue;
         }
         if roulette {
             let q = throughput_max.min(0.95);
             if sampler.next_1d() >= q {
-                paths.ended[i] = true;
+                ended[i] = true;
                 continue;
             }
-            throughput /= q;
+            beta /= q;
         }
-        paths.throughput[i] = throughput;
+        throughput[i] = beta;
     }
 }
 
 /// The closest hit of each path's new segment, one ray at a time from the
 /// stream; counts them in `rays`.
+#[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn closest_hit_stage(world: &World, paths: &mut Paths, rays: &mut u64) {
     *rays += paths.len() as u64;
     for (ray, hit) in paths.ray.iter().zip(&mut paths.hit) {
         *hit = world.bvh.closest_hit(ray);
+    }
+}
+
+/// [`brdf_stage`] for a batch whose live paths' materials are all diffuse
+/// (`SurfaceMaterial::is_diffuse_only`): the numbers drawn in the same
+/// order, the sampling itself in lanes of the chosen width
+/// (`diffuse::Scratch::run`), then the segment and Russian roulette per path.
+#[inline(never)] // a stage: one call a bounce, and its own line in a profile
+fn diffuse_brdf_stage(
+    world: &World,
+    settings: &Settings,
+    paths: &mut Paths,
+    scratch: &mut Scratch,
+) {
+    paths.depth += 1;
+    let roulette = paths.depth >= settings.rr_depth;
+    let count = paths.len();
+    scratch.resize(count);
+    {
+        let Paths {
+            ended,
+            sampler,
+            material,
+            n,
+            throughput,
+            ..
+        } = &mut *paths;
+        let (ended, sampler, material) =
+            (&ended[..count], &mut sampler[..count], &material[..count]);
+        let (n, throughput) = (&n[..count], &throughput[..count]);
+        let Scratch {
+            n: sn,
+            u1: su1,
+            u2: su2,
+            pdf_scale,
+            diffuse,
+            throughput: st,
+            ..
+        } = &mut *scratch;
+        let [nx, ny, nz] = sn;
+        let (nx, ny, nz) = (&mut nx[..count], &mut ny[..count], &mut nz[..count]);
+        let [dr, dg, db] = diffuse;
+        let (dr, dg, db) = (&mut dr[..count], &mut dg[..count], &mut db[..count]);
+        let [tr, tg, tb] = st;
+        let (tr, tg, tb) = (&mut tr[..count], &mut tg[..count], &mut tb[..count]);
+        let (su1, su2, pdf_scale) = (
+            &mut su1[..count],
+            &mut su2[..count],
+            &mut pdf_scale[..count],
+        );
+        for i in 0..count {
+            if ended[i] {
+                continue;
+            }
+            let m = &world.materials[material[i] as usize];
+            let sampler = &mut sampler[i];
+            // u0 picks the lobe: always the diffuse one here, but drawn all the same.
+            let _u0 = sampler.next_1d();
+            let (u1, u2) = sampler.next_2d();
+            (nx[i], ny[i], nz[i]) = (n[i].x, n[i].y, n[i].z);
+            (dr[i], dg[i], db[i]) = (m.diffuse.x, m.diffuse.y, m.diffuse.z);
+            let t = throughput[i];
+            (tr[i], tg[i], tb[i]) = (t.x, t.y, t.z);
+            su1[i] = u1;
+            su2[i] = u2;
+            pdf_scale[i] = m.diffuse_pdf_scale();
+        }
+    }
+    scratch.run(settings.simd);
+    for i in 0..count {
+        if paths.ended[i] {
+            continue;
+        }
+        if !scratch.valid[i] {
+            paths.ended[i] = true;
+            continue;
+        }
+        let l = Vec3::new(scratch.l[0][i], scratch.l[1][i], scratch.l[2][i]);
+        let mut beta = Vec3::new(scratch.beta[0][i], scratch.beta[1][i], scratch.beta[2][i]);
+        paths.prev_brdf_pdf[i] = scratch.pdf[i];
+        paths.ray[i] = Ray {
+            origin: spawn_origin(paths.p[i], paths.p_error[i], facing(paths.ng[i], l)),
+            dir: l,
+            tmax: f32::INFINITY,
+        };
+        let throughput_max = beta.max_element();
+        if !(throughput_max > 0.0) || !beta.is_finite() {
+            paths.ended[i] = true;
+            continue;
+        }
+        if roulette {
+            let q = throughput_max.min(0.95);
+            if paths.sampler[i].next_1d() >= q {
+                paths.ended[i] = true;
+                continue;
+            }
+            beta /= q;
+        }
+        paths.throughput[i] = beta;
     }
 }
