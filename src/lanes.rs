@@ -109,10 +109,12 @@ impl<const N: usize> F32s<N> {
     /// `if mask { a } else { b }` per lane.
     #[inline(always)]
     pub fn select(mask: Mask<N>, a: F32s<N>, b: F32s<N>) -> F32s<N> {
+        // Indexed, not zipped: LLVM turns this form into blends.
         let mut out = b.0;
-        for ((o, &a), &m) in out.iter_mut().zip(&a.0).zip(&mask.0) {
-            if m {
-                *o = a;
+        #[allow(clippy::needless_range_loop)]
+        for i in 0..N {
+            if mask.0[i] {
+                out[i] = a.0[i];
             }
         }
         F32s(out)
@@ -123,8 +125,9 @@ impl<const N: usize> Mask<N> {
     #[inline(always)]
     pub fn or(self, o: Mask<N>) -> Mask<N> {
         let mut out = self.0;
-        for (x, &y) in out.iter_mut().zip(&o.0) {
-            *x |= y;
+        #[allow(clippy::needless_range_loop)]
+        for i in 0..N {
+            out[i] |= o.0[i];
         }
         Mask(out)
     }
@@ -297,11 +300,8 @@ mod tests {
             let u = F32s(std::array::from_fn(|_| next()));
             let wide = direction_about(V3s::from_vec3s(&axes), cos, u);
             for (i, &axis) in axes.iter().enumerate() {
-                let one = direction_about(
-                    V3s::from_vec3s(&[axis]),
-                    F32s([cos.0[i]]),
-                    F32s([u.0[i]]),
-                );
+                let one =
+                    direction_about(V3s::from_vec3s(&[axis]), F32s([cos.0[i]]), F32s([u.0[i]]));
                 assert_eq!(
                     wide.lane(i).to_array().map(f32::to_bits),
                     one.lane(0).to_array().map(f32::to_bits)

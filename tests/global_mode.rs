@@ -408,3 +408,42 @@ fn wavefront_matches_the_path_tracer_bit_for_bit() {
         }
     }
 }
+
+/// `ILLUM_INTEGRATOR` picks the global mode's integrator for `illum render`:
+/// `wavefront` and `path` (the default) write the same EXR byte for byte,
+/// and an unknown name is refused with a warning naming the choices (and
+/// renders with `path`).
+#[test]
+fn illum_integrator_selects_the_integrator_and_warns_on_an_unknown_one() {
+    let dir = common::temp_dir("global_mode", "integrator");
+    let render = |integrator: Option<&str>, name: &str| {
+        let out = dir.join(name);
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_illum"));
+        command.args(["render", "scenes/cornell.toml", "--mode", "global"]);
+        command.args(["--width", "16", "--height", "12", "--spp", "3", "-o"]);
+        command.arg(&out);
+        command.env_remove("ILLUM_INTEGRATOR");
+        if let Some(integrator) = integrator {
+            command.env("ILLUM_INTEGRATOR", integrator);
+        }
+        let output = command.output().expect("illum runs");
+        assert!(output.status.success(), "{output:?}");
+        (
+            std::fs::read(&out).expect("image written"),
+            String::from_utf8_lossy(&output.stderr).into_owned(),
+        )
+    };
+    let (default, _) = render(None, "default.exr");
+    let (path, _) = render(Some("path"), "path.exr");
+    let (wavefront, _) = render(Some("wavefront"), "wavefront.exr");
+    let (unknown, warning) = render(Some("stream"), "unknown.exr");
+    assert_eq!(path, default);
+    assert_eq!(wavefront, default);
+    assert_eq!(unknown, default);
+    assert!(
+        warning.contains(
+            "warning: ILLUM_INTEGRATOR=\"stream\" is not one of wavefront, path; using path"
+        ),
+        "{warning}"
+    );
+}

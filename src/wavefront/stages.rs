@@ -165,6 +165,9 @@ impl Paths {
     #[inline(never)] // a stage: one call a bounce, and its own line in a profile
     fn compact(&mut self, emit: &mut impl FnMut(u32, Rgb)) {
         let count = self.len();
+        if !self.ended.contains(&true) {
+            return;
+        }
         let Paths {
             pixel,
             sampler,
