@@ -3,12 +3,14 @@
 
 mod common;
 
-use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays};
+use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays, image_bits};
 
-use illum::render::{Mode, Rendered, Settings, render};
+use illum::cpu::Width;
+use illum::render::{Mode, Rendered, Settings, render, render_global};
 use illum::sampler::SamplerKind;
 use illum::scene::{Scene, load_scene, parse_scene};
 use illum::stats::block_z_test;
+use illum::wavefront::Integrator;
 use illum::world::World;
 use std::path::Path;
 
@@ -311,5 +313,197 @@ fn camera_ray_packets_and_single_paths_give_the_same_image() {
         // Not trivial: lit pixels, and pixels that miss everything.
         let lit = packets.image.pixels.iter().filter(|p| p.x > 0.0).count();
         assert!(lit > 500 && lit < 45 * 29, "{sampler:?}: {lit} lit pixels");
+    }
+}
+
+/// Renders `scene` in the global mode by `integrator` on a pool of
+/// `threads` threads.
+fn rendered_by(scene: &Scene, integrator: Integrator, threads: usize) -> Rendered {
+    let world = World::build(scene).expect("scene builds");
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("thread pool")
+        .install(|| render_global(&world, &Settings::of(&scene.render), integrator, &|| {}))
+}
+
+/// The wavefront (`wavefront.rs`) against `path.rs`, one path at a time:
+/// the same image and sample variances bit for bit, the same rays counted
+/// and samples dropped, for batches of 1, 13 and 2048 paths (a batch
+/// narrower than a row, one that splits rows and samples unevenly, several
+/// samples a batch) and 1 or 3 threads, with both samplers, on: the Cornell
+/// box (one area light, max_depth 8); the packet test's scene with point,
+/// spot and directional lights, a rectangle and a sphere area light and a
+/// specular material, no depth limit (Russian roulette from depth 5); the
+/// bunny (an OBJ mesh with vertex normals, a disk area light and a point
+/// light, max_depth 5); the many-lights scene (64 point lights, the light
+/// sampler's choice of one per vertex, max_depth 8).
+#[test]
+fn wavefront_matches_the_path_tracer_bit_for_bit() {
+    let mut cornell = load_scene(Path::new("scenes/cornell.toml")).expect("cornell loads");
+    (
+        cornell.render.width,
+        cornell.render.height,
+        cornell.render.spp,
+    ) = (24, 20, 5);
+    let mut lights = scene(&format!(
+        r#"
+        [render]
+        width = 23
+        height = 17
+        spp = 4
+        max_depth = -1
+        {PACKET_TEST_OBJECTS}
+        [materials.bulb]
+        kd = [0, 0, 0]
+        emission = [2, 1.5, 1]
+        [[objects]]
+        shape = "sphere"
+        center = [0.8, 1.2, -0.5]
+        radius = 0.2
+        material = "bulb"
+        [[lights]]
+        type = "point"
+        position = [2, 2, 2]
+        intensity = [4, 4, 4]
+        [[lights]]
+        type = "spot"
+        position = [-2, 3, 1]
+        target = [0, 0, 0]
+        intensity = [6, 5, 4]
+        cutoff = 30
+        exponent = 5
+        [[lights]]
+        type = "directional"
+        direction = [0.3, -1, -0.2]
+        irradiance = [0.6, 0.6, 0.7]
+        "#
+    ));
+    lights.render.rr_depth = 5;
+    let mut bunny = load_scene(Path::new("tests/scenes/bunny.toml")).expect("bunny loads");
+    (bunny.render.width, bunny.render.height, bunny.render.spp) = (20, 20, 3);
+    let mut many = load_scene(Path::new("scenes/many_lights.toml")).expect("many_lights loads");
+    (many.render.width, many.render.height, many.render.spp) = (24, 18, 3);
+    for (name, mut s) in [
+        ("cornell", cornell),
+        ("lights", lights),
+        ("bunny", bunny),
+        ("many_lights", many),
+    ] {
+        for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
+            s.render.sampler = sampler;
+            let path = rendered_by(&s, Integrator::Path, 2);
+            let lit = path.image.pixels.iter().filter(|p| p.x > 0.0).count();
+            assert!(lit > 100, "{name}: {lit} lit pixels");
+            let widths = Width::supported();
+            let cases = [
+                (1, 1, widths[0]),
+                (13, 3, *widths.last().unwrap()),
+                (2048, 2, widths[widths.len() / 2]),
+            ];
+            for (batch_paths, threads, width) in cases {
+                let label = format!(
+                    "{name}, {sampler:?}, batch {batch_paths}, {threads} threads, {}",
+                    width.name()
+                );
+                let wave = rendered_by(&s, Integrator::Wavefront { batch_paths, width }, threads);
+                assert_eq!(image_bits(&wave.image), image_bits(&path.image), "{label}");
+                assert_eq!(
+                    image_bits(&wave.variance),
+                    image_bits(&path.variance),
+                    "{label}: variance"
+                );
+                assert_eq!(wave.stats.rays, path.stats.rays, "{label}: rays");
+                assert_eq!(
+                    (wave.stats.non_finite_samples, wave.stats.first_non_finite),
+                    (path.stats.non_finite_samples, path.stats.first_non_finite),
+                    "{label}: dropped samples"
+                );
+            }
+        }
+    }
+}
+
+/// `ILLUM_INTEGRATOR` picks the global mode's integrator for `illum render`:
+/// `wavefront` and `path` (the default) write the same EXR byte for byte,
+/// and an unknown name is refused with a warning naming the choices (and
+/// renders with `path`).
+#[test]
+fn illum_integrator_selects_the_integrator_and_warns_on_an_unknown_one() {
+    let dir = common::temp_dir("global_mode", "integrator");
+    let render = |integrator: Option<&str>, name: &str| {
+        let out = dir.join(name);
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_illum"));
+        command.args(["render", "scenes/cornell.toml", "--mode", "global"]);
+        command.args(["--width", "16", "--height", "12", "--spp", "3", "-o"]);
+        command.arg(&out);
+        command.env_remove("ILLUM_INTEGRATOR");
+        if let Some(integrator) = integrator {
+            command.env("ILLUM_INTEGRATOR", integrator);
+        }
+        let output = command.output().expect("illum runs");
+        assert!(output.status.success(), "{output:?}");
+        (
+            std::fs::read(&out).expect("image written"),
+            String::from_utf8_lossy(&output.stderr).into_owned(),
+        )
+    };
+    let (default, _) = render(None, "default.exr");
+    let (path, _) = render(Some("path"), "path.exr");
+    let (wavefront, _) = render(Some("wavefront"), "wavefront.exr");
+    let (unknown, warning) = render(Some("stream"), "unknown.exr");
+    assert_eq!(path, default);
+    assert_eq!(wavefront, default);
+    assert_eq!(unknown, default);
+    assert!(
+        warning.contains(
+            "warning: ILLUM_INTEGRATOR=\"stream\" is not one of wavefront, path; using path"
+        ),
+        "{warning}"
+    );
+}
+
+/// The wavefront does `path.rs`'s next-event estimation under every light
+/// sampler `ILLUM_LIGHT_SAMPLER` can pick (read once a process, so each
+/// strategy is its own `illum render`): for `bvh`, `power`, `uniform` and
+/// the every-light estimator `all`, `ILLUM_INTEGRATOR=wavefront` writes the
+/// EXR of `ILLUM_INTEGRATOR=path` byte for byte, on the bunny (a disk area
+/// light and a point light: delta and area lights in one choice, and
+/// under `all` both in `path.rs`'s order) and the many-lights scene (64 point
+/// lights), while the strategies' images differ (each is its own estimator).
+#[test]
+fn wavefront_matches_the_path_tracer_under_every_light_sampler() {
+    let dir = common::temp_dir("global_mode", "light_samplers");
+    let render = |scene: &str, integrator: &str, strategy: &str| {
+        let out = dir.join(format!("{integrator}-{strategy}.exr"));
+        let output = std::process::Command::new(env!("CARGO_BIN_EXE_illum"))
+            .args(["render", scene, "--mode", "global"])
+            .args(["--width", "20", "--height", "15", "--spp", "3", "-o"])
+            .arg(&out)
+            .env("ILLUM_INTEGRATOR", integrator)
+            .env("ILLUM_LIGHT_SAMPLER", strategy)
+            .output()
+            .expect("illum runs");
+        assert!(output.status.success(), "{output:?}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!stderr.contains("warning: ILLUM_"), "{stderr}");
+        std::fs::read(&out).expect("image written")
+    };
+    for scene in ["tests/scenes/bunny.toml", "scenes/many_lights.toml"] {
+        let mut images = Vec::new();
+        for strategy in ["bvh", "power", "uniform", "all"] {
+            let path = render(scene, "path", strategy);
+            let wavefront = render(scene, "wavefront", strategy);
+            assert!(path == wavefront, "{scene}, {strategy}: the EXRs differ");
+            images.push(path);
+        }
+        for i in 0..images.len() {
+            for j in i + 1..images.len() {
+                assert!(
+                    images[i] != images[j],
+                    "{scene}: strategies {i} and {j} agree"
+                );
+            }
+        }
     }
 }
