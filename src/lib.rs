@@ -7,6 +7,7 @@
 //! - `scene/`: the scene file parsed into plain data (`file.rs`), built-in materials (`presets.rs`);
 //! - `geometry.rs`, `shapes.rs`, `mesh.rs`: world-space geometry, Mitsuba's canonical shapes, OBJ files;
 //! - `cpu.rs`: which SIMD width runs (AVX-512, AVX2, scalar), chosen at run time;
+//!   `lanes.rs`: the lane type the kernels are written over, generic in its width;
 //! - `float_error.rs`: floating-point error bounds (γ(n), points' error
 //!   boxes) and the spawned rays' origins, a leaf module;
 //! - `bvh.rs`, `intersect.rs`: the ray-casting core (one BVH over every primitive);
@@ -16,7 +17,8 @@
 //!   numbers, the independent and Owen-scrambled Sobol samplers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
 //!   `light_sampler.rs`: the global mode's choice of one light per path vertex;
-//! - `local.rs`, `path.rs`: the local model and the path tracer;
+//! - `local.rs`, `path.rs`, `wavefront.rs`: the local model, the path tracer, and the
+//!   same path tracer run a stage at a time over batches of paths;
 //!   `aov.rs`: the local image's terms (ambient, diffuse, specular, visibility) as images;
 //! - `render.rs`, `image.rs`: the image loop and image files;
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
@@ -45,6 +47,7 @@ pub mod font;
 pub mod geometry;
 pub mod image;
 pub mod intersect;
+pub mod lanes;
 pub mod light_sampler;
 pub mod lights;
 pub mod local;
@@ -64,4 +67,5 @@ pub mod shapes;
 pub mod stats;
 pub mod sweep;
 pub mod view;
+pub mod wavefront;
 pub mod world;
