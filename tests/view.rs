@@ -395,10 +395,16 @@ fn the_global_spp_rises_and_an_edit_restarts_it() {
     // An edit: the global image starts again from 1 spp, for the new generation.
     let r = post(addr, "/api/edit", r#"{"max_depth": 2}"#);
     assert_eq!(r.status, 200);
-    let restarted = wait_for(addr, "the edit's global frame", |s| {
-        s["global"]["generation"] == 1
+    // The edit's first global frame (1 spp) comes before its complete local
+    // image, and the figures only once that is there: wait for both.
+    let restarted = wait_for(addr, "the edit's global frame and figures", |s| {
+        s["global"]["generation"] == 1 && s["figures"]["generation"] == 1
     });
-    assert_eq!(restarted["figures"]["generation"], 1);
+    assert_eq!(restarted["local"]["generation"], 1);
+    assert_eq!(
+        restarted["figures"]["global_spp"],
+        restarted["global"]["spp"]
+    );
     // At max_depth 2 the global image is direct light only (MODEL.md,
     // identity 1): the indirect share is noise around 0.
     let converged = wait_for(addr, "64 spp of the edit", |s| {
