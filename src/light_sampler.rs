@@ -133,8 +133,17 @@ pub struct LightSampler {
 impl LightSampler {
     /// The sampler of [`Strategy::chosen`] over `delta` and `area`;
     /// `scene_radius` bounds the scene (for a directional light's power).
+    /// A scene of one light samples it at every vertex ([`Strategy::EveryLight`]):
+    /// every strategy's pmf is 1 there (or 0 where it cannot reach), so the
+    /// estimator is the same, and the vertex pays for no choice (on the
+    /// Cornell box the choice's draw and bookkeeping cost ~10–20 % of the render).
     pub fn new(delta: &[DeltaLight], area: &[AreaLight], scene_radius: f32) -> LightSampler {
-        LightSampler::with_strategy(Strategy::chosen(), delta, area, scene_radius)
+        let strategy = if delta.len() + area.len() == 1 {
+            Strategy::EveryLight
+        } else {
+            Strategy::chosen()
+        };
+        LightSampler::with_strategy(strategy, delta, area, scene_radius)
     }
 
     pub fn with_strategy(
