@@ -459,12 +459,21 @@ impl BvhLightSampler {
         }
         u = ((u - p_dir) / (1.0 - p_dir)).min(ONE_MINUS_EPSILON);
         let mut pmf = 1.0 - p_dir;
+        let root = &self.nodes[0];
+        if root.leaf {
+            // One light in the tree: it is chosen wherever it can send light.
+            return (root.bounds.importance(p, n) > 0.0)
+                .then(|| (self.lights[root.index as usize], pmf));
+        }
         let mut node = 0usize;
         loop {
             let nd = &self.nodes[node];
             if nd.leaf {
-                return (nd.bounds.importance(p, n) > 0.0)
-                    .then(|| (self.lights[nd.index as usize], pmf));
+                // A child is only entered with a probability > 0, so its
+                // importance, computed by `child_probability`, was > 0: a
+                // child with importance 0 has probability exactly 0 (its
+                // sibling's first / (first + 0) is exactly 1, and u < 1).
+                return Some((self.lights[nd.index as usize], pmf));
             }
             let p_first = self.child_probability(node, p, n)?;
             if u < p_first {
@@ -501,7 +510,11 @@ impl BvhLightSampler {
                 node = self.nodes[node].index as usize;
             }
         }
-        if self.nodes[node].bounds.importance(p, n) > 0.0 {
+        if depth > 0 {
+            // The leaf's importance is > 0 wherever its probability along
+            // the trail is (see `sample`), and where that is 0, pmf is 0.
+            pmf
+        } else if self.nodes[node].bounds.importance(p, n) > 0.0 {
             pmf
         } else {
             0.0
