@@ -12,7 +12,9 @@
 //! - `GET /api/scene`: the controls' current values (`edit::Controls`);
 //! - `GET /api/state`: the latest edit's generation, the local and global
 //!   frames' ids, generations, spp and whether complete (the local: not the
-//!   1-spp preview; the global: refinement over), the figures, a render error;
+//!   1-spp preview; the global: refinement over), the figures, a render error,
+//!   and `geometry_builds`, how many times a BVH was built (once, unless an
+//!   edit's objects differ: `renderer.rs`);
 //! - `GET /local.png`, `GET /global.png` (`?exposure=STOPS&tonemap=clamp|reinhard|aces`,
 //!   default 0 and clamp, as `illum render`): the current frame as the PNG
 //!   `illum render` writes of that image; 503 before the first frame;
@@ -20,6 +22,15 @@
 //!   local frame's term NAME (`emission`, `ambient`, `diffuse`, `specular`,
 //!   `visibility`; `aov.rs`) as a PNG; the first request asks the render
 //!   thread for the terms (503 until they are rendered);
+//! - `GET /error.png`: the relative-error map of the current local frame
+//!   against the global frame of the same edit (503 until there is one):
+//!   per pixel ‖global − local‖₁/‖global‖₁ (`compare::relative_error_map`)
+//!   through viridis on [0, 1], values ≥ 1 at the top colour: the map
+//!   `illum compare` writes as `error.png`, without its colour bar;
+//!   header `x-illum-frame: GLOBAL_ID GENERATION GLOBAL_SPP LOCAL_ID`;
+//! - `GET /colour-bar.png`: that map's colour bar, [`COLOUR_BAR_WIDTH`]
+//!   columns, column x the colour of the relative error x/(width − 1)
+//!   (`Canvas::colour_bar`'s gradient): the page labels it 0, 50 %, ≥ 100 %;
 //! - `GET /api/pixel?x=X&y=Y`: the pixel inspector: at pixel (X, Y) of the
 //!   current frames, the local and the global radiance, each term (`null`
 //!   until rendered; the first request asks for them), and the relative
@@ -37,6 +48,7 @@
 pub mod edit;
 pub mod renderer;
 
+use crate::canvas::viridis;
 use crate::image::{Image, Tonemap};
 use axum::Router;
 use axum::body::Bytes;
@@ -55,6 +67,12 @@ use std::thread::JoinHandle;
 
 /// The largest request body accepted, in bytes.
 pub const BODY_LIMIT: usize = 64 * 1024;
+
+/// The width of `/colour-bar.png` in pixels (the page stretches it).
+pub const COLOUR_BAR_WIDTH: u32 = 256;
+
+/// The height of `/colour-bar.png` in pixels.
+const COLOUR_BAR_HEIGHT: u32 = 12;
 
 /// The page, compiled into the binary.
 const PAGE: &str = include_str!("view/page.html");
@@ -200,6 +218,8 @@ fn router(state: AppState) -> Router {
         .route("/local.png", get(local_png))
         .route("/global.png", get(global_png))
         .route("/term.png", get(term_png))
+        .route("/error.png", get(error_png))
+        .route("/colour-bar.png", get(colour_bar_png))
         .route("/api/pixel", get(pixel))
         .fallback(|| async { error(StatusCode::NOT_FOUND, None, "no such page".into()) })
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
@@ -253,6 +273,7 @@ async fn current_state(State(s): State<AppState>) -> Response {
         "terms": p.terms.as_ref().map(|t| json!({ "generation": t.generation, "local_id": t.local_id })),
         "error": p.error,
         "max_global_spp": renderer::MAX_GLOBAL_SPP,
+        "geometry_builds": s.shared.geometry_builds.load(std::sync::atomic::Ordering::SeqCst),
     }))
     .into_response()
 }
@@ -442,6 +463,65 @@ async fn pixel(State(s): State<AppState>, Query(q): Query<PixelQuery>) -> Respon
     .into_response()
 }
 
+/// A PNG reply: `frame` names what it shows (`x-illum-frame`), never cached.
+fn png_reply(frame: String, bytes: Bytes) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "image/png".to_string()),
+            (header::CACHE_CONTROL, "no-store".to_string()),
+            (header::HeaderName::from_static("x-illum-frame"), frame),
+        ],
+        bytes,
+    )
+        .into_response()
+}
+
+async fn error_png(State(s): State<AppState>) -> Response {
+    let frames = {
+        let p = lock(&s.shared.published);
+        p.local.clone().zip(p.global.clone())
+    };
+    let Some((local, global)) = frames.filter(|(l, g)| l.generation == g.generation) else {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            None,
+            "no global frame of this edit yet".into(),
+        );
+    };
+    let name = format!(
+        "{} {} {} {}",
+        global.id, global.generation, global.spp, local.id
+    );
+    let encoded = tokio::task::spawn_blocking(move || {
+        let map = crate::compare::relative_error_map(&local.image, &global.image);
+        let rgb: Vec<u8> = map.iter().flat_map(|&e| viridis(e)).collect();
+        encode_rgb8_png(&rgb, global.image.width, global.image.height)
+    })
+    .await;
+    match encoded {
+        Ok(Ok(b)) => png_reply(name, Bytes::from(b)),
+        Ok(Err(e)) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+    }
+}
+
+async fn colour_bar_png() -> Response {
+    let rgb: Vec<u8> = (0..COLOUR_BAR_HEIGHT)
+        .flat_map(|_| (0..COLOUR_BAR_WIDTH).flat_map(|x| viridis(colour_bar_value(x))))
+        .collect();
+    match encode_rgb8_png(&rgb, COLOUR_BAR_WIDTH, COLOUR_BAR_HEIGHT) {
+        Ok(b) => png_reply("colour-bar".into(), Bytes::from(b)),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e),
+    }
+}
+
+/// The relative error column `x` of the colour bar stands for: x/(width − 1),
+/// 0 at the left end, 1 (100 %, and above) at the right, as in
+/// `Canvas::colour_bar`.
+pub fn colour_bar_value(x: u32) -> f32 {
+    x as f32 / (COLOUR_BAR_WIDTH - 1) as f32
+}
+
 async fn png(
     State(s): State<AppState>,
     Query(q): Query<PngQuery>,
@@ -490,32 +570,28 @@ async fn png(
             }
         }
     };
-    (
-        [
-            (header::CONTENT_TYPE, "image/png".to_string()),
-            (header::CACHE_CONTROL, "no-store".to_string()),
-            (
-                header::HeaderName::from_static("x-illum-frame"),
-                format!("{} {} {}", frame.id, frame.generation, frame.spp),
-            ),
-        ],
+    png_reply(
+        format!("{} {} {}", frame.id, frame.generation, frame.spp),
         bytes,
     )
-        .into_response()
 }
 
 /// The PNG `illum render` writes of `image` (`image::write_image`: 8-bit
 /// sRGB, the `image` crate's PNG encoder at its defaults), in memory.
 pub fn encode_png(image: &Image, exposure: f32, tonemap: Tonemap) -> Result<Vec<u8>, String> {
+    encode_rgb8_png(
+        &image.to_srgb8(exposure, tonemap),
+        image.width,
+        image.height,
+    )
+}
+
+/// 8-bit RGB pixels, row by row, as a PNG (the `image` crate's encoder at its defaults).
+fn encode_rgb8_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
     use ::image::ImageEncoder;
     let mut bytes = Vec::new();
     ::image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(
-            &image.to_srgb8(exposure, tonemap),
-            image.width,
-            image.height,
-            ::image::ExtendedColorType::Rgb8,
-        )
+        .write_image(rgb, width, height, ::image::ExtendedColorType::Rgb8)
         .map_err(|e| e.to_string())?;
     Ok(bytes)
 }

@@ -13,10 +13,11 @@ use crate::intersect::{Hit, Primitive, Ray};
 use crate::light_sampler::LightSampler;
 use crate::lights::DeltaLight;
 use crate::mesh;
-use crate::scene::{Light, Material, Model, Rgb, Scene, Shape, read_physically};
+use crate::scene::{Light, Material, Model, Object, Rgb, Scene, Shape, read_physically};
 use crate::shapes;
 use glam::Vec3;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// What the BVH's primitive `i` is in the world's geometry.
@@ -79,7 +80,8 @@ pub struct BuildTimes {
 /// from one render to the next (samples, depth, shading, seed, ...) is not
 /// here but in the [`render::Settings`](crate::render::Settings) each render
 /// takes; what changes the world itself (geometry, materials, lights,
-/// resolution) needs a new [`World::build`].
+/// resolution) needs a new [`World::build`], or [`World::build_reusing`],
+/// which keeps the geometry and its BVH where only the rest changed.
 pub struct World {
     scene_path: PathBuf,
     model: Model,
@@ -90,12 +92,8 @@ pub struct World {
     /// The scene's materials, then the default grey, then those read from
     /// MTL files, prepared for shading.
     materials: Vec<SurfaceMaterial>,
-    meshes: Vec<TriangleMesh>,
-    spheres: Vec<Sphere>,
-    disks: Vec<Disk>,
-    /// The BVH's primitives, in the order given to its builder.
-    prims: Vec<PrimRef>,
-    bvh: Bvh,
+    /// The objects' geometry and its BVH, shared by the worlds built over it.
+    geometry: Arc<Geometry>,
     /// Point, spot and directional lights, prepared for shading.
     lights: Vec<DeltaLight>,
     /// The sum of the ambient lights' intensities, Ia.
@@ -105,6 +103,36 @@ pub struct World {
     light_of_prim: Vec<u32>,
     /// The global mode's choice of one light per path vertex (`light_sampler.rs`).
     light_sampler: LightSampler,
+    /// The geometry's messages (one per mesh), then the physical reading's.
+    warnings: Vec<String>,
+}
+
+/// What a scene's objects make, whatever the values of its materials and
+/// lights: the world-space meshes, spheres and disks, the BVH over them, and
+/// the materials the MTL files bring. Several worlds may share one
+/// ([`World::build_reusing`]): an edit of lights or materials (the view's)
+/// keeps the BVH. It is of a scene ([`Geometry::is_of`]) whose objects are
+/// those it was built from and whose materials are as many (the index of
+/// the default grey and of the MTL materials follows them). The mesh files
+/// are read when it is built, not again.
+#[derive(Clone)]
+pub struct Geometry {
+    /// What it was built from (see [`Geometry::is_of`]).
+    objects: Vec<Object>,
+    scene_material_count: usize,
+    /// The default grey, then the MTL files' materials, as read (before any
+    /// physical reading): they follow the scene's own in a world's materials.
+    loaded_materials: Vec<Material>,
+    meshes: Vec<TriangleMesh>,
+    spheres: Vec<Sphere>,
+    disks: Vec<Disk>,
+    /// The object each mesh, sphere and disk came from (area lights' names).
+    mesh_owner: Vec<usize>,
+    sphere_owner: Vec<usize>,
+    disk_owner: Vec<usize>,
+    /// The BVH's primitives, in the order given to its builder.
+    prims: Vec<PrimRef>,
+    bvh: Bvh,
     /// For each primitive that is a triangle, its unit geometric normal
     /// ([`face_normal`]), computed once here rather than at every hit.
     face_normals: Vec<Vec3>,
@@ -115,10 +143,9 @@ pub struct World {
 
 pub const NO_LIGHT: u32 = u32::MAX;
 
-impl World {
-    /// Builds `scene` for an image of its `[render]` width and height (the
-    /// command line overrides them in the `Scene` before this).
-    pub fn build(scene: &Scene) -> Result<World, BuildError> {
+impl Geometry {
+    /// Loads and tessellates `scene`'s objects and builds the BVH over them.
+    fn build(scene: &Scene) -> Result<Geometry, BuildError> {
         let start = Instant::now();
         let mut materials = scene.materials.clone();
         let default_material = materials.len() as u32;
@@ -221,18 +248,13 @@ impl World {
             }
         }
 
-        // One primitive list for the BVH: every triangle, sphere and disk;
-        // and, as each emissive mesh, sphere or disk is pushed, its area
-        // light, with `light_of_prim` filled for its primitives.
+        // One primitive list for the BVH: every triangle, then every sphere,
+        // then every disk (`World::assemble` walks them in this order).
         let mut prims = Vec::new();
         let mut geometry = Vec::new();
         let mut face_normals = Vec::new();
-        let mut area_lights = Vec::new();
-        let mut light_of_prim = Vec::new();
-        let object_name = |i: usize| scene.objects[i].name.clone();
         for (m, mesh) in meshes.iter().enumerate() {
-            let count = mesh.indices.len();
-            for tri in 0..count {
+            for tri in 0..mesh.indices.len() {
                 prims.push(PrimRef::Triangle {
                     mesh: m as u32,
                     tri: tri as u32,
@@ -241,19 +263,6 @@ impl World {
                 face_normals.push(face_normal(corners));
                 geometry.push(Primitive::Triangle(corners));
             }
-            let material = &materials[mesh.material as usize];
-            let light = material
-                .is_emissive()
-                .then(|| {
-                    let corners = (0..count).map(|t| mesh.corners(t)).collect();
-                    AreaLight::from_triangles(
-                        object_name(mesh_owner[m]),
-                        material.emission,
-                        corners,
-                    )
-                })
-                .flatten();
-            light_of_prim.resize(prims.len(), push_light(&mut area_lights, light));
         }
         for (i, s) in spheres.iter().enumerate() {
             prims.push(PrimRef::Sphere(i as u32));
@@ -261,27 +270,114 @@ impl World {
                 center: s.center,
                 radius: s.radius,
             });
-            let material = &materials[s.material as usize];
-            let light = material.is_emissive().then(|| {
-                AreaLight::from_sphere(object_name(sphere_owner[i]), material.emission, *s)
-            });
-            light_of_prim.push(push_light(&mut area_lights, light));
         }
         for (i, d) in disks.iter().enumerate() {
             prims.push(PrimRef::Disk(i as u32));
             geometry.push(Primitive::Disk {
                 to_local: d.to_local,
             });
-            let material = &materials[d.material as usize];
-            let light = material
-                .is_emissive()
-                .then(|| AreaLight::from_disk(object_name(disk_owner[i]), material.emission, *d));
-            light_of_prim.push(push_light(&mut area_lights, light));
         }
         let bvh_start = Instant::now();
         let bvh = Bvh::build(&geometry);
         let bvh_time = bvh_start.elapsed();
         drop(geometry);
+
+        Ok(Geometry {
+            objects: scene.objects.clone(),
+            scene_material_count: scene.materials.len(),
+            loaded_materials: materials.split_off(scene.materials.len()),
+            meshes,
+            spheres,
+            disks,
+            mesh_owner,
+            sphere_owner,
+            disk_owner,
+            prims,
+            bvh,
+            face_normals,
+            warnings,
+            times: BuildTimes {
+                geometry: geometry_time,
+                bvh: bvh_time,
+            },
+        })
+    }
+
+    /// Whether this is the geometry of `scene`: built from the same objects
+    /// (shapes, transforms, mesh files, material indices, names) with as many
+    /// scene materials. Lights, the values of materials, the camera, the
+    /// image's size and the render settings may differ.
+    pub fn is_of(&self, scene: &Scene) -> bool {
+        self.scene_material_count == scene.materials.len() && self.objects == scene.objects
+    }
+}
+
+impl World {
+    /// Builds `scene` for an image of its `[render]` width and height (the
+    /// command line overrides them in the `Scene` before this).
+    pub fn build(scene: &Scene) -> Result<World, BuildError> {
+        World::build_reusing(scene, None)
+    }
+
+    /// Builds `scene` over `geometry` (and its BVH, shared, not copied)
+    /// where that is `scene`'s ([`Geometry::is_of`]: only lights, material
+    /// values, camera or settings differ); otherwise as [`World::build`].
+    /// Either way the world renders what `World::build(scene)` renders, bit
+    /// for bit. [`World::geometry`] says which geometry it got.
+    pub fn build_reusing(
+        scene: &Scene,
+        geometry: Option<&Arc<Geometry>>,
+    ) -> Result<World, BuildError> {
+        let geometry = match geometry {
+            Some(g) if g.is_of(scene) => g.clone(),
+            _ => Arc::new(Geometry::build(scene)?),
+        };
+        Ok(World::assemble(scene, geometry))
+    }
+
+    /// The world of `scene` over its `geometry`: materials, area lights,
+    /// delta and ambient lights, the light sampler and the camera.
+    fn assemble(scene: &Scene, geometry: Arc<Geometry>) -> World {
+        let mut materials = scene.materials.clone();
+        materials.extend(geometry.loaded_materials.iter().cloned());
+
+        // Each emissive mesh, sphere or disk is an area light, its
+        // primitives' `light_of_prim` its index, in the BVH's primitive
+        // order (meshes, spheres, disks).
+        let mut area_lights = Vec::new();
+        let mut light_of_prim = Vec::with_capacity(geometry.prims.len());
+        let object_name = |i: usize| scene.objects[i].name.clone();
+        for (m, mesh) in geometry.meshes.iter().enumerate() {
+            let count = mesh.indices.len();
+            let material = &materials[mesh.material as usize];
+            let light = material
+                .is_emissive()
+                .then(|| {
+                    let corners = (0..count).map(|t| mesh.corners(t)).collect();
+                    AreaLight::from_triangles(
+                        object_name(geometry.mesh_owner[m]),
+                        material.emission,
+                        corners,
+                    )
+                })
+                .flatten();
+            let index = push_light(&mut area_lights, light);
+            light_of_prim.resize(light_of_prim.len() + count, index);
+        }
+        for (i, s) in geometry.spheres.iter().enumerate() {
+            let material = &materials[s.material as usize];
+            let light = material.is_emissive().then(|| {
+                AreaLight::from_sphere(object_name(geometry.sphere_owner[i]), material.emission, *s)
+            });
+            light_of_prim.push(push_light(&mut area_lights, light));
+        }
+        for (i, d) in geometry.disks.iter().enumerate() {
+            let material = &materials[d.material as usize];
+            let light = material.is_emissive().then(|| {
+                AreaLight::from_disk(object_name(geometry.disk_owner[i]), material.emission, *d)
+            });
+            light_of_prim.push(push_light(&mut area_lights, light));
+        }
 
         let ambient = scene
             .lights
@@ -295,6 +391,7 @@ impl World {
             })
             .sum();
         let lights: Vec<DeltaLight> = scene.lights.iter().filter_map(DeltaLight::new).collect();
+        let mut warnings = geometry.warnings.clone();
         // MODEL.md, "Physical reading of a classic material": the physical
         // reading scales a material whose kd + ks exceeds 1 (one line each,
         // the default grey and MTL materials included); the classic reading
@@ -305,38 +402,35 @@ impl World {
             warnings.extend(energy_warnings);
         }
 
-        Ok(World {
+        World {
             scene_path: scene.path.clone(),
             model: scene.model,
             width: scene.render.width,
             height: scene.render.height,
             camera: Camera::new(&scene.camera, scene.render.width, scene.render.height),
             materials: materials.iter().map(SurfaceMaterial::new).collect(),
-            meshes,
-            spheres,
-            disks,
-            prims,
             light_sampler: LightSampler::new(
                 &lights,
                 &area_lights,
-                0.5 * bvh.cwbvh().total_aabb.diagonal().length(),
+                0.5 * geometry.bvh.cwbvh().total_aabb.diagonal().length(),
             ),
-            bvh,
+            geometry,
             lights,
             ambient,
             area_lights,
             light_of_prim,
-            face_normals,
             warnings,
-            times: BuildTimes {
-                geometry: geometry_time,
-                bvh: bvh_time,
-            },
-        })
+        }
+    }
+
+    /// The geometry and BVH this world renders (shared with the worlds
+    /// built over it by [`World::build_reusing`]).
+    pub fn geometry(&self) -> &Arc<Geometry> {
+        &self.geometry
     }
 
     pub fn triangle_count(&self) -> usize {
-        self.meshes.iter().map(|m| m.indices.len()).sum()
+        self.geometry.meshes.iter().map(|m| m.indices.len()).sum()
     }
 
     /// The scene file this world was built from.
@@ -372,28 +466,28 @@ impl World {
     }
 
     pub fn meshes(&self) -> &[TriangleMesh] {
-        &self.meshes
+        &self.geometry.meshes
     }
 
     pub fn spheres(&self) -> &[Sphere] {
-        &self.spheres
+        &self.geometry.spheres
     }
 
     pub fn disks(&self) -> &[Disk] {
-        &self.disks
+        &self.geometry.disks
     }
 
     /// The BVH's primitives, in the order given to its builder: a hit's
     /// `prim` indexes them.
     #[inline]
     pub fn prims(&self) -> &[PrimRef] {
-        &self.prims
+        &self.geometry.prims
     }
 
     /// The one BVH over every primitive.
     #[inline]
     pub fn bvh(&self) -> &Bvh {
-        &self.bvh
+        &self.geometry.bvh
     }
 
     /// Point, spot and directional lights, prepared for shading.
@@ -427,14 +521,16 @@ impl World {
         &self.light_sampler
     }
 
-    /// Messages from loading (degenerate triangles dropped, ...), one per mesh.
+    /// Messages from loading (degenerate triangles dropped, ...), one per
+    /// mesh, then those of the physical reading (a material scaled).
     pub fn warnings(&self) -> &[String] {
         &self.warnings
     }
 
-    /// Where the build spent its time.
+    /// Where the build of its geometry spent its time (the first world's,
+    /// for worlds sharing one).
     pub fn times(&self) -> BuildTimes {
-        self.times
+        self.geometry.times
     }
 
     /// Runs the SIMD code at `width` as far as the CPU allows
@@ -444,14 +540,14 @@ impl World {
     /// and benchmarks that compare them. A world is built at
     /// [`Width::chosen`](crate::cpu::Width::chosen).
     pub fn set_width(&mut self, width: crate::cpu::Width) -> crate::cpu::Width {
-        self.bvh.set_width(width)
+        Arc::make_mut(&mut self.geometry).bvh.set_width(width)
     }
 
     /// The unit geometric normal of primitive `prim`, a triangle
     /// ([`face_normal`], computed at build).
     #[inline]
     pub(crate) fn face_normal_of(&self, prim: u32) -> Vec3 {
-        self.face_normals[prim as usize]
+        self.geometry.face_normals[prim as usize]
     }
 
     /// The hit's position, normals and material. (Always inlined, as are
@@ -460,10 +556,10 @@ impl World {
     /// path vertex.)
     #[inline(always)]
     pub fn surface_point(&self, ray: &Ray, hit: &Hit) -> SurfacePoint {
-        let prim = self.prims[hit.prim as usize];
+        let prim = self.geometry.prims[hit.prim as usize];
         match prim {
             PrimRef::Triangle { mesh, tri } => {
-                let m = &self.meshes[mesh as usize];
+                let m = &self.geometry.meshes[mesh as usize];
                 let [a, b, c] = m.corners(tri as usize);
                 let (b1, b2) = (hit.b1, hit.b2);
                 let b0 = 1.0 - b1 - b2;
@@ -499,7 +595,7 @@ impl World {
                 }
             }
             PrimRef::Sphere(i) => {
-                let s = &self.spheres[i as usize];
+                let s = &self.geometry.spheres[i as usize];
                 let on_ray = ray.origin + ray.dir * hit.t;
                 // Divided by the radius first: the squared length of p − c
                 // under- or overflows f32 on spheres of radius below ~1e-19 or
@@ -519,7 +615,7 @@ impl World {
                 }
             }
             PrimRef::Disk(i) => {
-                let d = &self.disks[i as usize];
+                let d = &self.geometry.disks[i as usize];
                 // o + t·d is off the plane by the error of t times |d|, which
                 // grows with the distance from the ray's origin: project onto
                 // the plane through the centre c (in f64), which leaves the
@@ -659,6 +755,7 @@ impl World {
     ) -> bool {
         *rays += 1;
         !self
+            .geometry
             .bvh
             .occluded(&shadow_ray(p, p_error, ng, side, dir, distance))
     }
@@ -681,6 +778,105 @@ impl World {
         rays: &mut u64,
     ) -> bool {
         *rays += 1;
-        mutual_ray(p, p_error, ng, side, q, q_error, nq).is_some_and(|ray| !self.bvh.occluded(&ray))
+        mutual_ray(p, p_error, ng, side, q, q_error, nq)
+            .is_some_and(|ray| !self.geometry.bvh.occluded(&ray))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::{Mode, Settings, render};
+    use crate::scene::parse_scene;
+    use std::path::Path;
+
+    /// A sphere and a floor under a point light, an emitting disk, ambient.
+    const SCENE: &str = r#"
+[render]
+width = 16
+height = 12
+spp = 2
+max_depth = 3
+[camera]
+eye = [0, 1, 4]
+target = [0, 0, 0]
+[materials.shiny]
+kd = [0.4, 0.3, 0.2]
+ks = 0.3
+shininess = 20
+[materials.lamp]
+kd = 0
+emission = 2
+[[objects]]
+shape = "sphere"
+material = "shiny"
+[[objects]]
+shape = "rectangle"
+transform = { scale = 3, rotate = { axis = [1, 0, 0], angle = -90 }, translate = [0, -1, 0] }
+[[objects]]
+shape = "disk"
+material = "lamp"
+transform = { scale = 0.5, rotate = { axis = [1, 0, 0], angle = 90 }, translate = [0, 2, 0] }
+[[lights]]
+type = "point"
+position = [1, 2, 2]
+intensity = 5
+[[lights]]
+type = "ambient"
+intensity = 0.1
+"#;
+
+    fn scene(text: &str) -> Scene {
+        parse_scene(text, Path::new("world-test.toml")).unwrap()
+    }
+
+    fn bits(world: &World, scene: &Scene, mode: Mode) -> Vec<u32> {
+        let image = render(world, &Settings::of(&scene.render), mode, &|| {}).image;
+        image
+            .pixels
+            .iter()
+            .flat_map(|p| p.to_array().map(f32::to_bits))
+            .collect()
+    }
+
+    /// An edit of lights and material values (an emitter's emission
+    /// included, which changes the area lights) and of the model keeps the
+    /// geometry, shared, and the world renders what a fresh build renders,
+    /// bit for bit, in both modes; moving an object or adding a material
+    /// builds the geometry anew.
+    #[test]
+    fn a_world_over_the_same_geometry_renders_as_a_fresh_build() {
+        let first = scene(SCENE);
+        let world = World::build(&first).unwrap();
+        let edited = scene(
+            &SCENE
+                .replace("position = [1, 2, 2]", "position = [-1, 1.5, 2]")
+                .replace("emission = 2", "emission = [4, 1, 0.5]")
+                .replace("shininess = 20", "shininess = 3\nka = 0.2")
+                .replace("[render]", "model = \"classic\"\n[render]"),
+        );
+        let reused = World::build_reusing(&edited, Some(world.geometry())).unwrap();
+        assert!(Arc::ptr_eq(reused.geometry(), world.geometry()));
+        let fresh = World::build(&edited).unwrap();
+        assert!(!Arc::ptr_eq(fresh.geometry(), world.geometry()));
+        for mode in [Mode::Local, Mode::Global] {
+            assert_eq!(
+                bits(&reused, &edited, mode),
+                bits(&fresh, &edited, mode),
+                "{mode:?}"
+            );
+            assert_ne!(
+                bits(&reused, &edited, mode),
+                bits(&world, &first, mode),
+                "the edit changes the image ({mode:?})"
+            );
+        }
+
+        let moved = scene(&SCENE.replace("translate = [0, 2, 0]", "translate = [0, 1.8, 0]"));
+        assert!(!world.geometry().is_of(&moved));
+        let rebuilt = World::build_reusing(&moved, Some(world.geometry())).unwrap();
+        assert!(!Arc::ptr_eq(rebuilt.geometry(), world.geometry()));
+        let more = scene(&format!("{SCENE}\n[materials.spare]\nkd = 0.1\n"));
+        assert!(!world.geometry().is_of(&more));
     }
 }

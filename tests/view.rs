@@ -177,7 +177,11 @@ fn the_page_is_served_and_unknown_routes_are_404() {
         "/api/save",
         "/api/pixel",
         "/term.png",
+        "/error.png",
+        "/colour-bar.png",
         ".png?exposure=",
+        "&tonemap=",
+        "max-depth-slider",
     ] {
         assert!(text.contains(route), "the page uses {route}");
     }
@@ -602,4 +606,289 @@ fn the_inspector_gives_the_radiances_the_terms_and_the_error_at_a_pixel() {
         assert_eq!(r.json()["error"], message, "{query}");
     }
     assert_eq!(get(addr, &at).status, 200, "the server goes on");
+}
+
+/// The x-illum-frame header of an image reply: its numbers (frame id,
+/// generation, spp, and the local frame's id for `/error.png`).
+fn frame_header(r: &Reply) -> Vec<u64> {
+    let line = r
+        .headers
+        .lines()
+        .find_map(|l| {
+            l.to_ascii_lowercase()
+                .strip_prefix("x-illum-frame:")
+                .map(str::to_string)
+        })
+        .unwrap_or_else(|| panic!("no x-illum-frame header: {}", r.headers));
+    line.split_whitespace()
+        .map(|n| n.parse().unwrap())
+        .collect()
+}
+
+/// The global frame at `spp` samples per pixel of `scene` as the view's rule
+/// (`view/renderer.rs`) makes it from `illum render --mode global` runs:
+/// rounds of 1, 1, 2, 4, … spp (at most 64 a round), round k at the seed
+/// `seed ^ k·0x9E3779B97F4A7C15` (round 0 the scene's own), their mean
+/// weighted by spp, summed in f64.
+fn global_frame_from_illum_renders(scene: &Path, dir: &Path, spp: u32) -> illum::image::Image {
+    let seed = illum::scene::load_scene(scene).unwrap().render.seed;
+    let (mut done, mut round) = (0u32, 0u64);
+    let mut sum: Vec<[f64; 3]> = Vec::new();
+    let (mut width, mut height) = (0, 0);
+    while done < spp {
+        let round_spp = if done == 0 { 1 } else { done.min(64) };
+        let round_seed = seed ^ round.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let out = dir.join(format!("round-{round}.exr"));
+        let (spp_arg, seed_arg) = (round_spp.to_string(), round_seed.to_string());
+        let run = common::illum(&[
+            "render",
+            scene.to_str().unwrap(),
+            "--mode",
+            "global",
+            "--spp",
+            &spp_arg,
+            "--seed",
+            &seed_arg,
+            "-o",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let image = illum::image::read_exr(&out).unwrap();
+        (width, height) = (image.width, image.height);
+        sum.resize(image.pixels.len(), [0.0; 3]);
+        for (s, p) in sum.iter_mut().zip(&image.pixels) {
+            for c in 0..3 {
+                s[c] += f64::from(round_spp) * f64::from(p[c]);
+            }
+        }
+        done += round_spp;
+        round += 1;
+    }
+    assert_eq!(done, spp, "a frame's spp is a sum of whole rounds");
+    let n = f64::from(spp);
+    let pixels = sum
+        .iter()
+        .map(|s| illum::scene::Rgb::new((s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32))
+        .collect();
+    illum::image::Image::from_pixels(width, height, pixels)
+}
+
+/// The bounce ladder: max_depth 2 set on the page restarts the global side,
+/// whose frame is then (PNG byte for byte) what `illum render --mode global`
+/// makes of the saved scene at the frame's spp and the rounds' seeds; the
+/// saved scene holds max_depth 2, and the first round alone is `illum render
+/// --mode global --spp 1` of it.
+#[test]
+fn the_global_frame_at_max_depth_2_is_illum_renders_of_the_saved_scene() {
+    let (server, dir) = start("ladder");
+    let addr = server.addr();
+    wait_for(addr, "the first global frame", |s| {
+        s["global"]["generation"] == 0
+    });
+    let r = post(addr, "/api/edit", r#"{"max_depth": 2}"#);
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    wait_for(addr, "4 spp of the edit", |s| {
+        s["global"]["generation"] == 1 && s["global"]["spp"].as_u64() >= Some(4)
+    });
+    assert_eq!(get(addr, "/api/scene").json()["max_depth"], 2);
+    let saved = post(addr, "/api/save", "").json();
+    let saved = PathBuf::from(saved["path"].as_str().unwrap());
+    assert_eq!(
+        illum::scene::load_scene(&saved).unwrap().render.max_depth,
+        2
+    );
+
+    let shown = get(addr, "/global.png");
+    assert_eq!(shown.status, 200);
+    let header = frame_header(&shown);
+    assert_eq!(header[1], 1, "the edit's frame");
+    let spp = header[2] as u32;
+    let want = global_frame_from_illum_renders(&saved, &dir, spp);
+    let want = illum::view::encode_png(&want, 0.0, illum::image::Tonemap::Clamp).unwrap();
+    assert!(
+        shown.body == want,
+        "the global frame at {spp} spp differs from illum render's rounds"
+    );
+    // Round 0 is `illum render --mode global --max-depth 2 --spp 1` itself.
+    let one = dir.join("one.exr");
+    let run = common::illum(&[
+        "render",
+        saved.to_str().unwrap(),
+        "--mode",
+        "global",
+        "--max-depth",
+        "2",
+        "--spp",
+        "1",
+        "-o",
+        one.to_str().unwrap(),
+    ]);
+    assert!(run.status.success());
+    assert_eq!(
+        common::image_bits(&illum::image::read_exr(&one).unwrap()),
+        common::image_bits(&illum::image::read_exr(&dir.join("round-0.exr")).unwrap())
+    );
+    // The scene file's rule for max_depth: -1 is accepted (no limit), -2 not.
+    let r = post(addr, "/api/edit", r#"{"max_depth": -2}"#);
+    assert_eq!(r.status, 400);
+    assert_eq!(
+        r.json()["error"],
+        "render.max_depth: must be -1 (no limit) or ≥ 1, got -2"
+    );
+    assert_eq!(post(addr, "/api/edit", r#"{"max_depth": -1}"#).status, 200);
+    assert_eq!(get(addr, "/api/scene").json()["max_depth"], -1);
+}
+
+/// The tone curve of the image routes is `illum render --tonemap`'s: the
+/// local PNG at each curve and an exposure is `illum render`'s byte for
+/// byte; an unknown curve gets 400 naming `tonemap`.
+#[test]
+fn the_tone_curves_are_illum_renders() {
+    let (server, dir) = start("tonemap");
+    let addr = server.addr();
+    wait_for(addr, "the local image", |s| local_generation(s) == Some(0));
+    let mut shown = Vec::new();
+    for curve in ["clamp", "reinhard", "aces"] {
+        let r = get(addr, &format!("/local.png?exposure=1.5&tonemap={curve}"));
+        assert_eq!(r.status, 200);
+        let out = dir.join(format!("{curve}.png"));
+        let run = common::illum(&[
+            "render",
+            dir.join("scene.toml").to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--exposure",
+            "1.5",
+            "--tonemap",
+            curve,
+        ]);
+        assert!(run.status.success());
+        assert!(
+            std::fs::read(&out).unwrap() == r.body,
+            "{curve}: the page's PNG differs from illum render's"
+        );
+        shown.push(r.body);
+    }
+    assert!(
+        shown[0] != shown[1] && shown[1] != shown[2],
+        "the curves differ"
+    );
+    let r = get(addr, "/local.png?tonemap=filmic");
+    assert_eq!(r.status, 400);
+    assert_eq!(r.json()["field"], "tonemap");
+    assert_eq!(
+        r.json()["error"],
+        "tonemap: unknown tone curve \"filmic\"; expected clamp, reinhard or aces"
+    );
+}
+
+/// The relative-error map is, pixel by pixel, viridis of the error the
+/// inspector gives there (the same local and global frames: their ids and
+/// spp in the answers), on [0, 1]; the colour bar runs the same map over
+/// the same range, 0 at the left, 100 % at the right.
+#[test]
+fn the_error_map_and_its_colour_bar_share_the_colour_map_and_range() {
+    let (server, _dir) = start("error-map");
+    let addr = server.addr();
+    wait_for(addr, "the complete local image and a global frame", |s| {
+        local_generation(s) == Some(0) && s["global"]["generation"] == 0
+    });
+    let pixels = [(0u32, 0u32), (30, 25), (24, 10), (47, 35), (5, 30)];
+    let start = Instant::now();
+    let checked = loop {
+        let map = get(addr, "/error.png");
+        assert_eq!(map.status, 200);
+        let header = frame_header(&map);
+        let state = get(addr, "/api/state").json();
+        let answers: Vec<Value> = pixels
+            .iter()
+            .map(|(x, y)| get(addr, &format!("/api/pixel?x={x}&y={y}")).json())
+            .collect();
+        let after = get(addr, "/api/state").json();
+        // The same frames throughout: retry if the global side moved on.
+        let same = state["global"]["id"].as_u64() == Some(header[0])
+            && after["global"]["id"] == state["global"]["id"]
+            && state["local"]["id"].as_u64() == Some(header[3])
+            && after["local"]["id"] == state["local"]["id"];
+        if same {
+            break (map, answers);
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the frames never held still"
+        );
+    };
+    let (map, answers) = checked;
+    let map = image::load_from_memory(&map.body).unwrap().to_rgb8();
+    assert_eq!(map.dimensions(), (48, 36));
+    let mut seen = Vec::new();
+    for ((x, y), a) in pixels.iter().zip(&answers) {
+        let e = a["relative_error"].as_f64().unwrap() as f32;
+        assert_eq!(
+            map.get_pixel(*x, *y).0,
+            illum::canvas::viridis(e),
+            "at ({x}, {y}), error {e}"
+        );
+        seen.push(e);
+    }
+    assert!(
+        seen.iter().any(|e| *e > 0.0 && *e < 1.0),
+        "some pixel between the ends: {seen:?}"
+    );
+
+    let bar = get(addr, "/colour-bar.png");
+    assert_eq!(bar.status, 200);
+    let bar = image::load_from_memory(&bar.body).unwrap().to_rgb8();
+    assert_eq!(bar.width(), illum::view::COLOUR_BAR_WIDTH);
+    let last = bar.width() - 1;
+    for x in 0..bar.width() {
+        let e = x as f32 / last as f32;
+        assert_eq!(
+            bar.get_pixel(x, bar.height() / 2).0,
+            illum::canvas::viridis(e),
+            "column {x}"
+        );
+    }
+    // Its ends are the map's 0 and its ≥ 100 %.
+    assert_eq!(bar.get_pixel(0, 0).0, illum::canvas::viridis(0.0));
+    assert_eq!(bar.get_pixel(last, 0).0, illum::canvas::viridis(1.0));
+    assert_eq!(illum::canvas::viridis(1.0), illum::canvas::viridis(3.0));
+}
+
+/// Edits of lights, materials (an emitter's emission included) and render
+/// settings reuse the BVH built for the first scene: after each edit's
+/// renders, the view has built one.
+#[test]
+fn edits_of_lights_materials_and_settings_reuse_the_bvh() {
+    let (server, _dir) = start("bvh");
+    let addr = server.addr();
+    let done = |generation: u64| {
+        move |s: &Value| {
+            local_generation(s) == Some(generation) && s["figures"]["generation"] == generation
+        }
+    };
+    wait_for(addr, "the first scene's figures", done(0));
+    for (generation, edit) in [
+        (
+            1,
+            r#"{"lights": [{"index": 0, "position": [-1, 2, 1], "intensity": [2, 4, 8]}]}"#,
+        ),
+        (
+            2,
+            r#"{"materials": [{"name": "lamp", "emission": [9, 1, 1]}, {"name": "shiny", "kd": [0.1, 0.1, 0.6]}]}"#,
+        ),
+        (
+            3,
+            r#"{"shading": "flat", "shadows": false, "max_depth": 3}"#,
+        ),
+    ] {
+        let r = post(addr, "/api/edit", edit);
+        assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+        let state = wait_for(addr, "the edit's figures", done(generation));
+        assert_eq!(state["geometry_builds"], 1, "after edit {generation}");
+    }
 }

@@ -553,3 +553,145 @@ async fn the_terms_view_and_the_inspector() {
     save_screenshot(&c, &dir, "view_terms.png").await;
     c.close().await.unwrap();
 }
+
+/// Sets the range input `id` to `value` as a drag would (its `input` event).
+async fn slide(c: &Client, id: &str, value: &str) {
+    c.execute(
+        "const s = document.getElementById(arguments[0]); s.value = arguments[1];
+         s.dispatchEvent(new Event('input', { bubbles: true })); return s.value;",
+        vec![json!(id), json!(value)],
+    )
+    .await
+    .unwrap();
+}
+
+/// The global panel's frame of the latest edit, once the server's scene
+/// has max_depth `depth` (the page sends its edit after a pause).
+async fn wait_global_at_depth(c: &Client, depth: i64) -> Value {
+    wait_for(
+        c,
+        &format!("the scene at max_depth {depth}"),
+        "return fetch('/api/scene').then((r) => r.json()).then((s) => s.max_depth === arguments[0]);",
+        vec![json!(depth)],
+    )
+    .await;
+    let script = "return fetch('/api/state').then((r) => r.json()).then((s) => {
+        const f = window.loadedFrames.global;
+        return f && f.generation === s.generation
+            && document.getElementById('error').textContent === '' ? f : null; });";
+    wait_for(c, "the global image of the latest edit", script, vec![]).await
+}
+
+/// The new controls: the tone curve chosen on the page gives the local PNG
+/// `illum render --tonemap` makes, pixel for pixel; the relative-error map
+/// shows with its colour bar (the server's gradient, as wide as the map)
+/// labelled 0, 50 %, ≥ 100 %; the max_depth slider walks the bounce ladder:
+/// at 2 the page says "direct light", the scene holds max_depth 2 and the
+/// global side restarts for that edit; at its last position it is ∞ (-1).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn the_tone_curve_the_error_map_and_the_bounce_ladder() {
+    let dir = common::temp_dir("view-browser", "ladder");
+    let view = start_view(&dir);
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+    let local = wait_frame(&c, "local", -1, "f.complete").await;
+    wait_frame(&c, "global", -1, "true").await;
+    let shots = screenshot_dir().is_some();
+    let cornell = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell.toml");
+    let size: Vec<&str> = if shots {
+        vec!["--width", "512", "--height", "512"]
+    } else {
+        vec!["--width", "64", "--height", "64", "--spp", "4"]
+    };
+
+    // The tone curve.
+    let select = c.find(Locator::Id("tonemap")).await.unwrap();
+    select.select_by_value("aces").await.unwrap();
+    wait_for(
+        &c,
+        "the local image through ACES",
+        "const i = document.getElementById('local');
+         return i.src.includes('tonemap=aces') && i.complete && i.naturalWidth > 0;",
+        vec![],
+    )
+    .await;
+    let shown = rgb8(&shown_png(&c, "local", local["id"].as_i64().unwrap()).await);
+    let mut args = size.clone();
+    args.extend(["--tonemap", "aces"]);
+    let rendered = illum_render(&cornell, &dir, "aces", &args);
+    assert_same_pixels(&shown, &rendered, "the local image through ACES");
+    let clamp = illum_render(&cornell, &dir, "clamp", &size);
+    assert!(clamp != rendered, "ACES is not the clamp");
+
+    // The relative-error map and its colour bar.
+    c.find(Locator::Id("error-toggle"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_for(
+        &c,
+        "the error map",
+        "return window.loadedFrames.error;",
+        vec![],
+    )
+    .await;
+    let legend = wait_for(
+        &c,
+        "the colour bar",
+        "const b = document.getElementById('colour-bar'), m = document.getElementById('error-map');
+         if (!(b.complete && b.naturalWidth > 0)) return null;
+         const br = b.getBoundingClientRect(), mr = m.getBoundingClientRect();
+         return [b.naturalWidth, br.width, mr.width, br.top - mr.bottom,
+                 document.getElementById('colour-bar-labels').textContent];",
+        vec![],
+    )
+    .await;
+    assert_eq!(legend[0], json!(illum::view::COLOUR_BAR_WIDTH));
+    assert_eq!(legend[1], legend[2], "the bar is as wide as the map");
+    let gap = legend[3].as_f64().unwrap();
+    assert!(
+        (0.0..20.0).contains(&gap),
+        "the bar is right below the map: {gap}"
+    );
+    let labels = legend[4].as_str().unwrap();
+    for label in ["0", "50 %", "≥ 100 %"] {
+        assert!(labels.contains(label), "the bar's labels: {labels}");
+    }
+    if shots {
+        wait_frame(&c, "global", -1, "f.spp >= 64").await;
+        wait_for(
+            &c,
+            "the error map at 64 spp",
+            "const f = window.loadedFrames.error; return f && f.spp >= 64;",
+            vec![],
+        )
+        .await;
+        save_screenshot(&c, &dir, "view_controls.png").await;
+    }
+
+    // The bounce ladder.
+    slide(&c, "max-depth-slider", "2").await;
+    let frame = wait_global_at_depth(&c, 2).await;
+    assert!(frame["generation"].as_u64().unwrap() >= 1);
+    assert_eq!(text_of(&c, "max-depth-label").await, "direct light");
+    let depth = c
+        .find(Locator::Css(r#"input[data-field="render.max_depth"]"#))
+        .await
+        .unwrap();
+    assert_eq!(depth.prop("value").await.unwrap().as_deref(), Some("2"));
+    let top = c
+        .execute(
+            "return document.getElementById('max-depth-slider').max;",
+            vec![],
+        )
+        .await
+        .unwrap();
+    slide(&c, "max-depth-slider", top.as_str().unwrap()).await;
+    wait_global_at_depth(&c, -1).await;
+    assert_eq!(text_of(&c, "max-depth-label").await, "∞: no limit");
+    assert_eq!(depth.prop("value").await.unwrap().as_deref(), Some("-1"));
+    c.close().await.unwrap();
+}

@@ -99,9 +99,15 @@ pub struct SceneDocument {
 }
 
 impl SceneDocument {
-    /// Reads the scene file: its text must be a valid scene.
+    /// Reads the scene file: its text must be a valid scene. The scene
+    /// returned is the document's reading, as every edit's is: the same
+    /// scene, but with `[materials.*]` in the document's (alphabetical)
+    /// order rather than the file's, so that the objects' material indices
+    /// do not change at the first edit (which would rebuild the BVH:
+    /// `world::Geometry::is_of`).
     pub fn load(path: &Path) -> Result<(SceneDocument, Scene), String> {
-        let scene = crate::scene::load_scene(path).map_err(|e| e.to_string())?;
+        // The file's own reading first, for its messages with line numbers.
+        crate::scene::load_scene(path).map_err(|e| e.to_string())?;
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read the scene file: {e}", path.display()))?;
         let table: Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -109,8 +115,7 @@ impl SceneDocument {
             path: path.to_path_buf(),
             table,
         };
-        // The document as the view writes it must mean what the file means.
-        doc.parse().map_err(|e| e.to_string())?;
+        let scene = doc.parse().map_err(|e| e.to_string())?;
         Ok((doc, scene))
     }
 

@@ -30,6 +30,13 @@
 //!   ([`Shared::request_terms`]: the terms view, the pixel inspector), then
 //!   for every edit, next after the complete local image. Five scalar passes
 //!   of the local model: not rendered unless wanted.
+//! - One geometry and BVH for every world of an edit and across edits
+//!   (`World::build_reusing`): the local, global and direct images' worlds
+//!   differ only in the reading of the materials (classic or physical) and
+//!   in render settings, and an edit changes only lights, material values
+//!   and settings, so the BVH is built once, for the first scene, and again
+//!   only for a scene whose objects differ (`Geometry::is_of`).
+//!   [`Shared::geometry_builds`] counts the builds.
 //! - The figures, after each global round once the local image is complete: mean radiance of the local and
 //!   the global frame; the indirect share Σ(global − direct)/Σ global, with
 //!   direct the local model without ambient on `compare::comparable`'s scene
@@ -45,7 +52,7 @@ use crate::metrics::{ErrorFigures, error_figures};
 use crate::render::{Mode, Rendered, Settings, render_packets_with};
 use crate::sampler::Sampler;
 use crate::scene::{Model, Rgb, Scene};
-use crate::world::World;
+use crate::world::{Geometry, World};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -130,6 +137,9 @@ pub struct Shared {
     next_frame_id: AtomicU64,
     /// A page asked for the terms: render them for every edit from now on.
     want_terms: AtomicBool,
+    /// How many times the render thread built a geometry and its BVH (the
+    /// first scene's, then only where an edit's objects differ).
+    pub geometry_builds: AtomicU64,
 }
 
 impl Shared {
@@ -146,6 +156,7 @@ impl Shared {
             stop: AtomicBool::new(false),
             next_frame_id: AtomicU64::new(0),
             want_terms: AtomicBool::new(false),
+            geometry_builds: AtomicU64::new(0),
         })
     }
 
@@ -222,6 +233,8 @@ pub fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 /// The render thread's loop; returns when [`Shared::stop`] is called.
 pub fn run(shared: &Shared) {
     let mut job: Option<Job> = None;
+    // The last geometry built: the next edit's worlds are built over it.
+    let mut geometry: Option<Arc<Geometry>> = None;
     loop {
         let pending = {
             let mut slot = lock(&shared.pending);
@@ -236,7 +249,8 @@ pub fn run(shared: &Shared) {
             }
         };
         if let Some(p) = pending {
-            job = Job::start(shared, p);
+            drop(job.take()); // its worlds go before the next ones are built
+            job = Job::start(shared, p, &mut geometry);
         } else if let Some(j) = job.as_mut() {
             j.refine(shared);
         }
@@ -255,9 +269,12 @@ struct Job {
     local_settings: Settings,
     /// The local frame published last: the 1-spp preview, then the complete one.
     local: Frame,
-    /// `compare::comparable`'s scene, the direct image's, where it is not
-    /// `global_scene` (whose world then renders it).
-    direct_scene: Option<Scene>,
+    /// The direct image's settings: `compare::comparable`'s scene (Phong
+    /// shading, shadow rays), its spp, no ambient term. It renders on
+    /// `global_world`: `comparable` changes the model to the physical
+    /// reading, which `global_scene` has already, and render settings, which
+    /// are not in a world.
+    direct_settings: Settings,
     direct: Option<Image>,
     /// Σ spp_k · image_k over the rounds so far, per channel.
     sum: Vec<[f64; 3]>,
@@ -273,13 +290,19 @@ impl Job {
     /// Renders the first local image of `p` (published at once): the 1-spp
     /// preview where the scene's spp > 1, else the complete image. `None` if
     /// the edit was superseded meanwhile or the scene failed to build (the
-    /// error is published).
-    fn start(shared: &Shared, p: Pending) -> Option<Job> {
+    /// error is published). The worlds are built over `geometry` where it
+    /// is the scene's, and `geometry` becomes theirs.
+    fn start(shared: &Shared, p: Pending, geometry: &mut Option<Arc<Geometry>>) -> Option<Job> {
         let g = p.generation;
         let mut global_scene = p.scene.clone();
         global_scene.model = Model::Physical;
         let (direct_scene, _) = comparable(&p.scene, "the view");
-        let local_world = build(shared, &p.scene)?;
+        let direct_settings = Settings {
+            spp: global_scene.render.spp,
+            ambient: false,
+            ..Settings::of(&direct_scene.render)
+        };
+        let local_world = build(shared, &p.scene, geometry)?;
         let local_settings = Settings::of(&p.scene.render);
         let preview = Settings {
             spp: 1,
@@ -288,16 +311,16 @@ impl Job {
         let first = cancellable(shared, g, &local_world, &preview, Mode::Local)?;
         let local = shared.frame(g, 1, local_settings.spp == 1, first.image);
         shared.publish_local(local.clone());
-        // The scene of a physical model is the global mode's: one build for both.
+        // The scene of a physical model is the global mode's: one world for both.
         let (global_world, local_world) = if global_scene == p.scene {
             (local_world, None)
         } else {
-            (build(shared, &global_scene)?, Some(local_world))
+            (build(shared, &global_scene, geometry)?, Some(local_world))
         };
         let pixels = global_world.width() as usize * global_world.height() as usize;
         Some(Job {
             generation: g,
-            direct_scene: (direct_scene != global_scene).then_some(direct_scene),
+            direct_settings,
             global_scene,
             global_world,
             local_world,
@@ -336,22 +359,15 @@ impl Job {
     }
 
     /// The local model without ambient on the direct scene; `None` if
-    /// superseded or it failed to build (the error is published).
+    /// superseded.
     fn render_direct(&self, shared: &Shared) -> Option<Image> {
-        let own;
-        let (world, scene) = match &self.direct_scene {
-            Some(scene) => {
-                own = build(shared, scene)?;
-                (&own, scene)
-            }
-            None => (&self.global_world, &self.global_scene),
-        };
-        let settings = Settings {
-            spp: self.global_scene.render.spp,
-            ambient: false,
-            ..Settings::of(&scene.render)
-        };
-        let direct = cancellable(shared, self.generation, world, &settings, Mode::Local);
+        let direct = cancellable(
+            shared,
+            self.generation,
+            &self.global_world,
+            &self.direct_settings,
+            Mode::Local,
+        );
         direct.map(|d| d.image)
     }
 
@@ -476,11 +492,21 @@ impl Job {
     }
 }
 
-/// `World::build(scene)`; `None` where it fails, the error published.
-fn build(shared: &Shared, scene: &Scene) -> Option<World> {
-    World::build(scene)
+/// `World::build_reusing(scene, geometry)`, counted in
+/// [`Shared::geometry_builds`] where it built a geometry, which `geometry`
+/// then holds; `None` where it fails, the error published.
+fn build(shared: &Shared, scene: &Scene, geometry: &mut Option<Arc<Geometry>>) -> Option<World> {
+    let world = World::build_reusing(scene, geometry.as_ref())
         .map_err(|e| lock(&shared.published).error = Some(e.to_string()))
-        .ok()
+        .ok()?;
+    if !geometry
+        .as_ref()
+        .is_some_and(|g| Arc::ptr_eq(g, world.geometry()))
+    {
+        shared.geometry_builds.fetch_add(1, Ordering::SeqCst);
+        *geometry = Some(world.geometry().clone());
+    }
+    Some(world)
 }
 
 fn figures(
@@ -586,7 +612,7 @@ intensity = 5
         };
         let shared = Shared::new(doc, scene.clone());
         let pending = lock(&shared.pending).take().unwrap();
-        let job = Job::start(&shared, pending).unwrap();
+        let job = Job::start(&shared, pending, &mut None).unwrap();
         (shared, job, scene)
     }
 
@@ -701,5 +727,76 @@ intensity = 5
         assert!(lock(&shared.published).global.is_none());
         assert!(job.converged(), "the abandoned job asks for no more rounds");
         assert_eq!(lock(&shared.pending).as_ref().unwrap().generation, 1);
+    }
+
+    /// The scene of `text` (a variant of `SCENE`).
+    fn parsed(text: &str) -> Scene {
+        crate::scene::parse_scene(text, &PathBuf::from("renderer-test.toml")).unwrap()
+    }
+
+    /// The first edit builds the geometry once for the local and the global
+    /// world (a classic scene: two readings of the materials); an edit of a
+    /// light and a material reuses it; a moved object builds it again. Each
+    /// job's first images are `illum render`'s of its scene all the same.
+    #[test]
+    fn an_edit_of_lights_or_materials_reuses_the_bvh_and_moved_geometry_rebuilds_it() {
+        let classic = format!("model = \"classic\"\n{SCENE}");
+        let doc = SceneDocument {
+            path: PathBuf::from("renderer-test.toml"),
+            table: toml::from_str(&classic).unwrap(),
+        };
+        let shared = Shared::new(doc, parsed(&classic));
+        let mut geometry = None;
+        let job = |generation: u64, scene: &Scene, geometry: &mut Option<Arc<Geometry>>| {
+            shared.generation.store(generation, Ordering::SeqCst);
+            let pending = Pending {
+                generation,
+                scene: scene.clone(),
+            };
+            Job::start(&shared, pending, geometry).unwrap()
+        };
+        let first = job(1, &parsed(&classic), &mut geometry);
+        assert_eq!(shared.geometry_builds.load(Ordering::SeqCst), 1);
+        let local_world = first
+            .local_world
+            .as_ref()
+            .expect("a classic scene's own world");
+        assert!(Arc::ptr_eq(
+            local_world.geometry(),
+            first.global_world.geometry()
+        ));
+
+        let edited = parsed(
+            &classic
+                .replace("intensity = 5", "intensity = [9, 2, 1]")
+                .replace("emission = 4", "emission = 7"),
+        );
+        let second = job(2, &edited, &mut geometry);
+        assert_eq!(
+            shared.geometry_builds.load(Ordering::SeqCst),
+            1,
+            "a light and a material edit keep the BVH"
+        );
+        assert!(Arc::ptr_eq(
+            second.global_world.geometry(),
+            first.global_world.geometry()
+        ));
+        let mut one_spp = edited.clone();
+        one_spp.render.spp = 1;
+        let preview = render(
+            &World::build(&one_spp).unwrap(),
+            &Settings::of(&one_spp.render),
+            Mode::Local,
+            &|| {},
+        );
+        assert_eq!(bits(&second.local.image), bits(&preview.image));
+
+        let moved = parsed(&classic.replace("translate = [0, 2, 0]", "translate = [0, 1.5, 0]"));
+        let third = job(3, &moved, &mut geometry);
+        assert_eq!(shared.geometry_builds.load(Ordering::SeqCst), 2);
+        assert!(!Arc::ptr_eq(
+            third.global_world.geometry(),
+            first.global_world.geometry()
+        ));
     }
 }
