@@ -17,8 +17,8 @@
 //!   numbers, the independent and Owen-scrambled Sobol samplers;
 //! - `brdf.rs`, `lights.rs`, `area_light.rs`: reflectance and light, as MODEL.md writes them;
 //!   `light_sampler.rs`: the global mode's choice of one light per path vertex;
-//! - `local.rs`, `path.rs`, `wavefront.rs`: the local model, the path tracer, and the
-//!   same path tracer run a stage at a time over batches of paths;
+//! - `local.rs`, `wavefront.rs`: the local model, and the path tracer, run a stage at
+//!   a time over batches of paths;
 //!   `aov.rs`: the local image's terms (ambient, diffuse, specular, visibility) as images;
 //! - `render.rs`, `image.rs`: the image loop and image files;
 //! - `compare.rs`, `sweep.rs`, `metrics.rs`, `plot.rs`: local against global, speed against
@@ -55,7 +55,6 @@ pub mod mesh;
 pub mod metrics;
 pub mod npz;
 pub mod parts;
-pub mod path;
 pub mod plot;
 pub mod ray_sets;
 pub mod render;

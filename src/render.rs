@@ -7,11 +7,11 @@
 //! ([`render_sums`], `parts`) merged afterwards. The pixel is the mean over its square (1-pixel box filter): each
 //! sample jitters the film position uniformly within the pixel.
 //!
-//! The integrator is handed the camera rays of up to [`PACKET_SIZE`]
-//! neighbouring pixels of a row at once (one sample index), so that the local
-//! model can trace them, and their shadow rays, as packets (`bvh::packet`);
-//! the path tracer traces the camera rays as a packet and then follows each
-//! path on its own.
+//! The local model is handed the camera rays of up to [`PACKET_SIZE`]
+//! neighbouring pixels of a row at once (one sample index), so that it can
+//! trace them, and their shadow rays, as packets (`bvh::packet`); the global
+//! mode's path tracer is handed whole rows, which it cuts into batches of
+//! paths run a stage at a time (`wavefront.rs`).
 
 use crate::bvh::PACKET_SIZE;
 use crate::image::Image;
@@ -20,7 +20,7 @@ use crate::sample_sum::{RUN_LENGTH, SampleRun, SampleSum};
 use crate::sampler::Sampler;
 use crate::sampler::SamplerKind;
 use crate::scene::{RenderSettings, Rgb, Shading};
-use crate::wavefront::Integrator;
+use crate::wavefront::Wavefront;
 use crate::world::World;
 use glam::Vec3;
 use rayon::prelude::*;
@@ -153,19 +153,6 @@ where
     )
 }
 
-/// An integrator over the camera rays of up to [`PACKET_SIZE`] neighbouring
-/// pixels of a row (see [`render_packets_with`]).
-pub type PacketIntegrator = fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]);
-
-/// The integrator of `mode`, as a pointer (for callers that wrap it;
-/// [`render`] calls it directly).
-pub fn integrator(mode: Mode) -> PacketIntegrator {
-    match mode {
-        Mode::Local => crate::local::local_radiance_packet,
-        Mode::Global => crate::path::path_radiance_packet,
-    }
-}
-
 /// Renders `world` at `settings` with an integrator that takes the camera
 /// rays of up to [`PACKET_SIZE`] neighbouring pixels of a row at once (same
 /// sample index), each with its pixel's sampler, and writes their radiance
@@ -281,37 +268,15 @@ pub fn render_sums(
             write,
             on_row,
         ),
-        Mode::Global => match Integrator::chosen() {
-            Integrator::Path => sum_packets_with(
-                world,
-                settings,
-                crate::path::path_radiance_packet,
-                samples,
-                rows,
-                write,
-                on_row,
-            ),
-            Integrator::Wavefront { batch_paths, width } => sum_rows_with(
-                world,
-                settings,
-                |world, settings, y, samples, sums, stats| {
-                    crate::wavefront::sum_row(
-                        world,
-                        settings,
-                        y,
-                        samples,
-                        batch_paths,
-                        width,
-                        sums,
-                        stats,
-                    )
-                },
-                samples,
-                rows,
-                write,
-                on_row,
-            ),
-        },
+        Mode::Global => sum_rows_with(
+            world,
+            settings,
+            global_rows(Wavefront::chosen()),
+            samples,
+            rows,
+            write,
+            on_row,
+        ),
     };
     // SAFETY: as in `render_packets_with`, every pixel was written.
     unsafe { sums.set_len(pixel_count) };
@@ -571,7 +536,7 @@ pub(crate) fn refuse_beyond_memory(
 }
 
 /// Renders `world` at `settings` in `mode` (the global mode by
-/// [`Integrator::chosen`]).
+/// [`Wavefront::chosen`]).
 pub fn render(
     world: &World,
     settings: &Settings,
@@ -582,37 +547,72 @@ pub fn render(
         Mode::Local => {
             render_packets_with(world, settings, crate::local::local_radiance_packet, on_row)
         }
-        Mode::Global => render_global(world, settings, Integrator::chosen(), on_row),
+        Mode::Global => render_global(world, settings, Wavefront::chosen(), on_row),
     }
 }
 
-/// Renders `world` at `settings` in the global mode with `integrator`.
+/// Renders `world` at `settings` in the global mode, by `wavefront` (its
+/// batch size and SIMD width change the speed, not the image).
 pub fn render_global(
     world: &World,
     settings: &Settings,
-    integrator: Integrator,
+    wavefront: Wavefront,
     on_row: &(dyn Fn() + Sync),
 ) -> Rendered {
-    match integrator {
-        Integrator::Path => {
-            render_packets_with(world, settings, crate::path::path_radiance_packet, on_row)
-        }
-        Integrator::Wavefront { batch_paths, width } => render_rows_with(
+    render_rows_with(world, settings, global_rows(wavefront), on_row)
+}
+
+/// [`render`] that can be abandoned: `keep_going` is asked before each row
+/// of the global mode and each packet of the local mode; once it says false
+/// the rest is skipped and `None` is returned (`illum view` abandons a
+/// render whose edit is no longer the latest).
+pub fn render_while(
+    world: &World,
+    settings: &Settings,
+    mode: Mode,
+    keep_going: &(dyn Fn() -> bool + Sync),
+) -> Option<Rendered> {
+    let rendered = match mode {
+        Mode::Local => render_packets_with(
             world,
             settings,
-            |world, settings, y, samples, sums, stats| {
-                crate::wavefront::sum_row(
-                    world,
-                    settings,
-                    y,
-                    samples,
-                    batch_paths,
-                    width,
-                    sums,
-                    stats,
-                )
+            |w: &World,
+             s: &Settings,
+             rays: &[Ray],
+             samplers: &mut [Sampler],
+             count: &mut u64,
+             out: &mut [Rgb]| {
+                if keep_going() {
+                    crate::local::local_radiance_packet(w, s, rays, samplers, count, out);
+                } else {
+                    out.fill(Rgb::ZERO);
+                }
             },
-            on_row,
+            &|| {},
         ),
+        Mode::Global => {
+            let rows = global_rows(Wavefront::chosen());
+            render_rows_with(
+                world,
+                settings,
+                |w, s, y, samples, sums, stats| {
+                    if keep_going() {
+                        rows(w, s, y, samples, sums, stats);
+                    }
+                },
+                &|| {},
+            )
+        }
+    };
+    keep_going().then_some(rendered)
+}
+
+/// The global mode's row integrator, for the image loop ([`sum_rows_with`]):
+/// `wavefront::sum_row` by `wavefront`.
+fn global_rows(
+    wavefront: Wavefront,
+) -> impl Fn(&World, &Settings, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync {
+    move |world, settings, y, samples, sums, stats| {
+        crate::wavefront::sum_row(world, settings, y, samples, wavefront, sums, stats)
     }
 }

@@ -3,14 +3,14 @@
 
 mod common;
 
-use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays, image_bits};
+use common::{PACKET_TEST_OBJECTS, image_bits};
 
 use illum::cpu::Width;
 use illum::render::{Mode, Rendered, Settings, render, render_global};
 use illum::sampler::SamplerKind;
 use illum::scene::{Scene, load_scene, parse_scene};
 use illum::stats::block_z_test;
-use illum::wavefront::Integrator;
+use illum::wavefront::{DEFAULT_BATCH_PATHS, Wavefront};
 use illum::world::World;
 use std::path::Path;
 
@@ -267,79 +267,46 @@ fn identity_1_with_point_spot_directional_lights_and_specular_materials() {
     assert_identity_1(s, 64, 64, 16, 512);
 }
 
-/// The global mode traces each packet of 8 pixels' camera rays together
-/// (`path::path_radiance_packet`) and every later ray one at a time; one
-/// path at a time (`render_with` over `path_radiance`), and without AVX2
-/// (`World::set_width(Width::Scalar)`: single rays throughout), the image and the rays
-/// counted are the same, bit for bit: every kind of light, an area light, a
-/// specular sphere, a mesh, pixels that miss, the Sobol sampler.
-#[test]
-fn camera_ray_packets_and_single_paths_give_the_same_image() {
-    for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
-        let mut s = scene(&format!(
-            r#"
-            [render]
-            width = 45
-            height = 29
-            spp = 3
-            max_depth = -1
-            {PACKET_TEST_OBJECTS}
-            [[lights]]
-            type = "point"
-            position = [2, 2, 2]
-            intensity = [4, 4, 4]
-            [[lights]]
-            type = "spot"
-            position = [-2, 3, 1]
-            target = [0, 0, 0]
-            intensity = [6, 5, 4]
-            cutoff = 30
-            exponent = 5
-            [[lights]]
-            type = "directional"
-            direction = [0.3, -1, -0.2]
-            irradiance = [0.6, 0.6, 0.7]
-            "#
-        ));
-        s.render.sampler = sampler;
-        let mut w = World::build(&s).expect("scene builds");
-        let packets = assert_packets_match_single_rays(
-            &mut w,
-            &Settings::of(&s.render),
-            Mode::Global,
-            illum::path::path_radiance,
-            &format!("{sampler:?}"),
-        );
-        // Not trivial: lit pixels, and pixels that miss everything.
-        let lit = packets.image.pixels.iter().filter(|p| p.x > 0.0).count();
-        assert!(lit > 500 && lit < 45 * 29, "{sampler:?}: {lit} lit pixels");
-    }
-}
-
-/// Renders `scene` in the global mode by `integrator` on a pool of
-/// `threads` threads.
-fn rendered_by(scene: &Scene, integrator: Integrator, threads: usize) -> Rendered {
-    let world = World::build(scene).expect("scene builds");
+/// Renders `world` at `settings` in the global mode by `wavefront` on a
+/// pool of `threads` threads.
+fn rendered_by(
+    world: &World,
+    settings: &Settings,
+    wavefront: Wavefront,
+    threads: usize,
+) -> Rendered {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .expect("thread pool")
-        .install(|| render_global(&world, &Settings::of(&scene.render), integrator, &|| {}))
+        .install(|| render_global(world, settings, wavefront, &|| {}))
 }
 
-/// The wavefront (`wavefront.rs`) against `path.rs`, one path at a time:
-/// the same image and sample variances bit for bit, the same rays counted
-/// and samples dropped, for batches of 1, 13 and 2048 paths (a batch
-/// narrower than a row, one that splits rows and samples unevenly, several
-/// samples a batch) and 1 or 3 threads, with both samplers, on: the Cornell
-/// box (one area light, max_depth 8); the packet test's scene with point,
-/// spot and directional lights, a rectangle and a sphere area light and a
-/// specular material, no depth limit (Russian roulette from depth 5); the
-/// bunny (an OBJ mesh with vertex normals, a disk area light and a point
-/// light, max_depth 5); the many-lights scene (64 point lights, the light
-/// sampler's choice of one per vertex, max_depth 8).
-#[test]
-fn wavefront_matches_the_path_tracer_bit_for_bit() {
+/// Asserts that `got` is `want` bit for bit: image, sample variances, rays
+/// counted, samples dropped.
+fn assert_same_render(got: &Rendered, want: &Rendered, label: &str) {
+    assert_eq!(image_bits(&got.image), image_bits(&want.image), "{label}");
+    assert_eq!(
+        image_bits(&got.variance),
+        image_bits(&want.variance),
+        "{label}: variance"
+    );
+    assert_eq!(got.stats.rays, want.stats.rays, "{label}: rays");
+    assert_eq!(
+        (got.stats.non_finite_samples, got.stats.first_non_finite),
+        (want.stats.non_finite_samples, want.stats.first_non_finite),
+        "{label}: dropped samples"
+    );
+}
+
+/// The scenes of the bit-identity tests, small: the Cornell box (one area
+/// light, max_depth 8); the packet test's scene with point, spot and
+/// directional lights, a rectangle and a sphere area light and a specular
+/// material, no depth limit (Russian roulette from depth 5), pixels that
+/// miss; the bunny (an OBJ mesh with vertex normals, a disk area light and a
+/// point light, max_depth 5); the many-lights scene (64 point lights, the
+/// light sampler's choice of one per vertex, max_depth 8).
+fn bit_identity_scenes() -> Vec<(&'static str, Scene)> {
     let mut cornell = load_scene(Path::new("scenes/cornell.toml")).expect("cornell loads");
     (
         cornell.render.width,
@@ -384,118 +351,161 @@ fn wavefront_matches_the_path_tracer_bit_for_bit() {
     (bunny.render.width, bunny.render.height, bunny.render.spp) = (20, 20, 3);
     let mut many = load_scene(Path::new("scenes/many_lights.toml")).expect("many_lights loads");
     (many.render.width, many.render.height, many.render.spp) = (24, 18, 3);
-    for (name, mut s) in [
+    vec![
         ("cornell", cornell),
         ("lights", lights),
         ("bunny", bunny),
         ("many_lights", many),
-    ] {
+    ]
+}
+
+/// The wavefront's image depends neither on its batch size nor on the
+/// thread count: batches of 1 path, of 13 (splitting rows and samples
+/// unevenly), of the default 2048 (several samples a batch) and of 10^6
+/// (more than a row holds), on 1, 2 or 3 threads, give the same image and
+/// sample variances bit for bit, the same rays counted and samples dropped,
+/// with both samplers, on [`bit_identity_scenes`].
+#[test]
+fn the_image_does_not_depend_on_the_batch_size_or_the_thread_count() {
+    let width = Width::chosen();
+    for (name, mut s) in bit_identity_scenes() {
         for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
             s.render.sampler = sampler;
-            let path = rendered_by(&s, Integrator::Path, 2);
-            let lit = path.image.pixels.iter().filter(|p| p.x > 0.0).count();
+            let world = World::build(&s).expect("scene builds");
+            let settings = Settings::of(&s.render);
+            let wavefront = |batch_paths| Wavefront { batch_paths, width };
+            let want = rendered_by(&world, &settings, wavefront(DEFAULT_BATCH_PATHS), 2);
+            let lit = want.image.pixels.iter().filter(|p| p.x > 0.0).count();
             assert!(lit > 100, "{name}: {lit} lit pixels");
-            let widths = Width::supported();
-            let cases = [
-                (1, 1, widths[0]),
-                (13, 3, *widths.last().unwrap()),
-                (2048, 2, widths[widths.len() / 2]),
-            ];
-            for (batch_paths, threads, width) in cases {
-                let label = format!(
-                    "{name}, {sampler:?}, batch {batch_paths}, {threads} threads, {}",
-                    width.name()
-                );
-                let wave = rendered_by(&s, Integrator::Wavefront { batch_paths, width }, threads);
-                assert_eq!(image_bits(&wave.image), image_bits(&path.image), "{label}");
-                assert_eq!(
-                    image_bits(&wave.variance),
-                    image_bits(&path.variance),
-                    "{label}: variance"
-                );
-                assert_eq!(wave.stats.rays, path.stats.rays, "{label}: rays");
-                assert_eq!(
-                    (wave.stats.non_finite_samples, wave.stats.first_non_finite),
-                    (path.stats.non_finite_samples, path.stats.first_non_finite),
-                    "{label}: dropped samples"
-                );
+            for (batch_paths, threads) in
+                [(1, 1), (13, 3), (1_000_000, 2), (DEFAULT_BATCH_PATHS, 1)]
+            {
+                let got = rendered_by(&world, &settings, wavefront(batch_paths), threads);
+                let label = format!("{name}, {sampler:?}, batch {batch_paths}, {threads} threads");
+                assert_same_render(&got, &want, &label);
             }
         }
     }
 }
 
-/// `ILLUM_INTEGRATOR` picks the global mode's integrator for `illum render`:
-/// `wavefront` and `path` (the default) write the same EXR byte for byte,
-/// and an unknown name is refused with a warning naming the choices (and
-/// renders with `path`).
+/// The global mode's image is the same bit for bit at every SIMD width:
+/// the wavefront's diffuse BRDF lanes (`wavefront/diffuse.rs`: 1, 8 or 16
+/// lanes) crossed with the BVH's traversal (`World::set_width`: single rays
+/// throughout at `Scalar`, the camera rays as 8-ray packets with AVX2),
+/// against scalar lanes on a scalar BVH, with both samplers, on
+/// [`bit_identity_scenes`], at the default batch size and at 13 (batches
+/// that leave padding lanes).
 #[test]
-fn illum_integrator_selects_the_integrator_and_warns_on_an_unknown_one() {
-    let dir = common::temp_dir("global_mode", "integrator");
-    let render = |integrator: Option<&str>, name: &str| {
-        let out = dir.join(name);
-        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_illum"));
-        command.args(["render", "scenes/cornell.toml", "--mode", "global"]);
-        command.args(["--width", "16", "--height", "12", "--spp", "3", "-o"]);
-        command.arg(&out);
-        command.env_remove("ILLUM_INTEGRATOR");
-        if let Some(integrator) = integrator {
-            command.env("ILLUM_INTEGRATOR", integrator);
+#[cfg_attr(not(host_avx2), ignore = "needs a CPU with AVX2")]
+fn the_image_is_the_same_at_every_simd_width() {
+    assert!(illum::cpu::Avx2::detect().is_some(), "no AVX2 on this CPU");
+    let widths = Width::supported();
+    assert!(widths.len() >= 2, "{widths:?}");
+    for (name, mut s) in bit_identity_scenes() {
+        for sampler in [SamplerKind::Independent, SamplerKind::Sobol] {
+            s.render.sampler = sampler;
+            let mut world = World::build(&s).expect("scene builds");
+            let settings = Settings::of(&s.render);
+            world.set_width(Width::Scalar);
+            let scalar = |batch_paths| Wavefront {
+                batch_paths,
+                width: Width::Scalar,
+            };
+            let want = rendered_by(&world, &settings, scalar(DEFAULT_BATCH_PATHS), 2);
+            for &asked in &widths {
+                // The BVH's widest traversal may be narrower than the CPU.
+                let bvh_width = world.set_width(asked);
+                for &lanes in &widths {
+                    for batch_paths in [DEFAULT_BATCH_PATHS, 13] {
+                        let reference = (Width::Scalar, Width::Scalar, DEFAULT_BATCH_PATHS);
+                        if (asked, lanes, batch_paths) == reference {
+                            continue;
+                        }
+                        let wavefront = Wavefront {
+                            batch_paths,
+                            width: lanes,
+                        };
+                        let got = rendered_by(&world, &settings, wavefront, 2);
+                        let label = format!(
+                            "{name}, {sampler:?}, BVH {}, lanes {}, batch {batch_paths}",
+                            bvh_width.name(),
+                            lanes.name()
+                        );
+                        assert_same_render(&got, &want, &label);
+                    }
+                }
+            }
         }
-        let output = command.output().expect("illum runs");
-        assert!(output.status.success(), "{output:?}");
-        (
-            std::fs::read(&out).expect("image written"),
-            String::from_utf8_lossy(&output.stderr).into_owned(),
-        )
-    };
-    let (default, _) = render(None, "default.exr");
-    let (path, _) = render(Some("path"), "path.exr");
-    let (wavefront, _) = render(Some("wavefront"), "wavefront.exr");
-    let (unknown, warning) = render(Some("stream"), "unknown.exr");
-    assert_eq!(path, default);
-    assert_eq!(wavefront, default);
-    assert_eq!(unknown, default);
-    assert!(
-        warning.contains(
-            "warning: ILLUM_INTEGRATOR=\"stream\" is not one of wavefront, path; using path"
-        ),
-        "{warning}"
-    );
+    }
 }
 
-/// The wavefront does `path.rs`'s next-event estimation under every light
-/// sampler `ILLUM_LIGHT_SAMPLER` can pick (read once a process, so each
-/// strategy is its own `illum render`): for `bvh`, `power`, `uniform` and
-/// the every-light estimator `all`, `ILLUM_INTEGRATOR=wavefront` writes the
-/// EXR of `ILLUM_INTEGRATOR=path` byte for byte, on the bunny (a disk area
-/// light and a point light: delta and area lights in one choice, and
-/// under `all` both in `path.rs`'s order) and the many-lights scene (64 point
-/// lights), while the strategies' images differ (each is its own estimator).
+/// Renders `scene` with `illum render --mode global` at 20×15, 3 spp, with
+/// the environment `env` and the extra arguments `args`, into `dir/name`;
+/// returns the EXR's bytes and the stderr.
+fn illum_render(
+    dir: &Path,
+    name: &str,
+    scene: &str,
+    env: &[(&str, &str)],
+    args: &[&str],
+) -> (Vec<u8>, String) {
+    let out = dir.join(name);
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_illum"));
+    command.args(["render", scene, "--mode", "global"]);
+    command.args(["--width", "20", "--height", "15", "--spp", "3"]);
+    command.args(args).arg("-o").arg(&out);
+    for var in ["ILLUM_SIMD", "ILLUM_BATCH_PATHS", "ILLUM_LIGHT_SAMPLER"] {
+        command.env_remove(var);
+    }
+    command.envs(env.iter().copied());
+    let output = command.output().expect("illum runs");
+    assert!(output.status.success(), "{output:?}");
+    (
+        std::fs::read(&out).expect("image written"),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+/// Under every light sampler `ILLUM_LIGHT_SAMPLER` can pick (read once a
+/// process, so each strategy is its own `illum render`), for `bvh`,
+/// `power`, `uniform` and the every-light estimator `all`: the scalar lanes
+/// and BVH with batches of 13 paths on 3 threads (`ILLUM_SIMD=scalar`,
+/// `ILLUM_BATCH_PATHS=13`, `--threads 3`) and batches of one path on one
+/// thread write the EXR of the default run (the CPU's widest width, 2048
+/// paths a batch, every core) byte for byte, on the bunny (a disk area
+/// light and a point light: delta and area lights in one choice, and under
+/// `all` both) and the many-lights scene (64 point lights), while the
+/// strategies' images differ (each is its own estimator).
 #[test]
-fn wavefront_matches_the_path_tracer_under_every_light_sampler() {
+fn the_image_is_the_same_at_every_width_and_batch_size_under_every_light_sampler() {
     let dir = common::temp_dir("global_mode", "light_samplers");
-    let render = |scene: &str, integrator: &str, strategy: &str| {
-        let out = dir.join(format!("{integrator}-{strategy}.exr"));
-        let output = std::process::Command::new(env!("CARGO_BIN_EXE_illum"))
-            .args(["render", scene, "--mode", "global"])
-            .args(["--width", "20", "--height", "15", "--spp", "3", "-o"])
-            .arg(&out)
-            .env("ILLUM_INTEGRATOR", integrator)
-            .env("ILLUM_LIGHT_SAMPLER", strategy)
-            .output()
-            .expect("illum runs");
-        assert!(output.status.success(), "{output:?}");
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert!(!stderr.contains("warning: ILLUM_"), "{stderr}");
-        std::fs::read(&out).expect("image written")
-    };
     for scene in ["tests/scenes/bunny.toml", "scenes/many_lights.toml"] {
         let mut images = Vec::new();
         for strategy in ["bvh", "power", "uniform", "all"] {
-            let path = render(scene, "path", strategy);
-            let wavefront = render(scene, "wavefront", strategy);
-            assert!(path == wavefront, "{scene}, {strategy}: the EXRs differ");
-            images.push(path);
+            let sampler = ("ILLUM_LIGHT_SAMPLER", strategy);
+            let render = |name: &str, env: &[(&str, &str)], args: &[&str]| {
+                let (exr, stderr) = illum_render(&dir, name, scene, env, args);
+                assert!(!stderr.contains("warning: ILLUM_"), "{stderr}");
+                exr
+            };
+            let default = render("default.exr", &[sampler], &[]);
+            let scalar = render(
+                "scalar.exr",
+                &[
+                    sampler,
+                    ("ILLUM_SIMD", "scalar"),
+                    ("ILLUM_BATCH_PATHS", "13"),
+                ],
+                &["--threads", "3"],
+            );
+            let single = render(
+                "single.exr",
+                &[sampler, ("ILLUM_BATCH_PATHS", "1")],
+                &["--threads", "1"],
+            );
+            assert!(scalar == default, "{scene}, {strategy}: scalar, batch 13");
+            assert!(single == default, "{scene}, {strategy}: batch 1");
+            images.push(default);
         }
         for i in 0..images.len() {
             for j in i + 1..images.len() {
@@ -506,4 +516,22 @@ fn wavefront_matches_the_path_tracer_under_every_light_sampler() {
             }
         }
     }
+}
+
+/// `ILLUM_BATCH_PATHS` takes a positive number of paths; anything else is
+/// refused with a warning naming the default, and the default renders (the
+/// same EXR byte for byte as without the variable).
+#[test]
+fn an_unknown_batch_size_warns_and_renders_with_the_default() {
+    let dir = common::temp_dir("global_mode", "batch_paths");
+    let scene = "scenes/cornell.toml";
+    let (default, _) = illum_render(&dir, "default.exr", scene, &[], &[]);
+    let (zero, warning) = illum_render(&dir, "zero.exr", scene, &[("ILLUM_BATCH_PATHS", "0")], &[]);
+    assert!(zero == default, "the EXRs differ");
+    assert!(
+        warning.contains(&format!(
+            "warning: ILLUM_BATCH_PATHS=\"0\" is not a positive number of paths; using {DEFAULT_BATCH_PATHS}"
+        )),
+        "{warning}"
+    );
 }

@@ -1325,32 +1325,61 @@ fn energy_creating_materials_are_scaled_in_the_physical_reading() {
 /// Kept energy-creating coefficients (--keep-coefficients) with no depth
 /// limit: the throughput grows without bound, and the image stays finite
 /// (a path ends when its throughput overflows f32). Every sample the path
-/// tracer returns is finite; the image loop drops those of magnitude 2^31 or
-/// more (beyond its exact sums' range, `sample_sum`), and only those.
+/// tracer returns is finite (each path's radiance, as
+/// `wavefront::trace_row` hands it over); the image loop drops those of
+/// magnitude 2^31 or more (beyond its exact sums' range, `sample_sum`), and
+/// only those.
 #[test]
 fn kept_energy_creating_materials_stay_finite() {
-    use std::sync::atomic::{AtomicU64, Ordering};
+    use illum::scene::Rgb;
+    use illum::wavefront::{PathSink, Wavefront, trace_row};
+    /// Checks each sample and counts those beyond the sums' range.
+    struct Samples {
+        seen: u64,
+        beyond: u64,
+    }
+    impl PathSink for Samples {
+        fn path(&mut self, _offset: u32, l: Rgb) {
+            assert!(l.is_finite(), "a sample {l}");
+            self.seen += 1;
+            if l.abs().max_element() >= illum::sample_sum::CHANNEL_LIMIT {
+                self.beyond += 1;
+            }
+        }
+        fn batch_ended(&mut self, _pixels: std::ops::Range<u32>) {}
+    }
     for (kd, ks) in [(0.9, 0.3), (1e20, 1e20)] {
         let mut s = scene(&furnace(kd, ks, 10.0, -1, 16));
         s.keep_coefficients = true;
         let w = World::build(&s).expect("scene builds");
         assert_eq!(w.warnings().len(), 1, "{:?}", w.warnings());
-        let beyond = AtomicU64::new(0);
-        let r = illum::render::render_packets_with(
-            &w,
-            &Settings::of(&s.render),
-            |w, settings, rays, samplers, count, out| {
-                illum::path::path_radiance_packet(w, settings, rays, samplers, count, out);
-                for l in out.iter() {
-                    assert!(l.is_finite(), "kd {kd} ks {ks}: a sample {l}");
-                    if l.abs().max_element() >= illum::sample_sum::CHANNEL_LIMIT {
-                        beyond.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-            },
-            &|| {},
+        let settings = Settings::of(&s.render);
+        let mut samples = Samples { seen: 0, beyond: 0 };
+        let mut rays = 0;
+        for y in 0..w.height() {
+            let spp = 0..settings.spp;
+            trace_row(
+                &w,
+                &settings,
+                y,
+                spp,
+                Wavefront::chosen(),
+                &mut samples,
+                &mut rays,
+            );
+        }
+        let pixels = u64::from(w.width()) * u64::from(w.height());
+        assert_eq!(
+            samples.seen,
+            pixels * u64::from(settings.spp),
+            "kd {kd} ks {ks}"
         );
-        assert_eq!(r.stats.non_finite_samples, beyond.load(Ordering::Relaxed));
+        let r = rendered(&w, &settings, Mode::Global);
+        assert_eq!(r.stats.rays, rays, "kd {kd} ks {ks}: the same paths");
+        assert_eq!(
+            r.stats.non_finite_samples, samples.beyond,
+            "kd {kd} ks {ks}"
+        );
         assert!(
             r.image.is_finite() && r.variance.is_finite(),
             "kd {kd} ks {ks}"

@@ -40,10 +40,8 @@ use super::edit::SceneDocument;
 use crate::aov::{TERM_NAMES, render_terms};
 use crate::compare::comparable;
 use crate::image::Image;
-use crate::intersect::Ray;
 use crate::metrics::{ErrorFigures, error_figures};
-use crate::render::{Mode, Rendered, Settings, render_packets_with};
-use crate::sampler::Sampler;
+use crate::render::{Mode, Rendered, Settings, render_while};
 use crate::scene::{Model, Rgb, Scene};
 use crate::world::World;
 use serde::Serialize;
@@ -509,7 +507,8 @@ fn figures(
 }
 
 /// `render::render(world, settings, mode)`, abandoned (`None`) once the
-/// edit `generation` is no longer the latest.
+/// edit `generation` is no longer the latest (asked before each row of the
+/// global mode and each packet of the local mode, `render::render_while`).
 fn cancellable(
     shared: &Shared,
     generation: u64,
@@ -517,25 +516,7 @@ fn cancellable(
     settings: &Settings,
     mode: Mode,
 ) -> Option<Rendered> {
-    let integrator = crate::render::integrator(mode);
-    let rendered = render_packets_with(
-        world,
-        settings,
-        |w: &World,
-         s: &Settings,
-         rays: &[Ray],
-         samplers: &mut [Sampler],
-         count: &mut u64,
-         out: &mut [Rgb]| {
-            if shared.current(generation) {
-                integrator(w, s, rays, samplers, count, out);
-            } else {
-                out.fill(Rgb::ZERO);
-            }
-        },
-        &|| {},
-    );
-    shared.current(generation).then_some(rendered)
+    render_while(world, settings, mode, &|| shared.current(generation))
 }
 
 #[cfg(test)]

@@ -1,36 +1,36 @@
 //! The wavefront's batch of paths (structure of arrays) and its stages, each
-//! run over every path still alive. Each stage does, per path, exactly the
-//! f32 operations of the matching lines of `path.rs`, in the same order, and
-//! draws from the path's sampler in the same order, so a path's radiance is
-//! `path.rs`'s bit for bit (see `wavefront.rs`).
+//! run over every path still alive. A stage does, per path, the same f32
+//! operations in the same order whatever the batch, and draws from the
+//! path's sampler in the order `wavefront.rs` states, so a path's radiance
+//! depends on its pixel and sample index alone (see `wavefront.rs`).
 //!
-//! Next-event estimation is `path.rs`'s: one light per vertex chosen by
+//! Next-event estimation: one light per vertex chosen by
 //! `World::light_sampler` ([`one_light_stage`]), or, under the benchmark
 //! switch `ILLUM_LIGHT_SAMPLER=all`, every light ([`every_delta_light_stage`],
-//! [`every_area_light_stage`]).
+//! [`every_area_light_stage`]); the light terms are `estimator.rs`'s.
 
 use super::TraceSettings;
 use super::diffuse::Scratch;
-use crate::area_light::AreaLight;
+use super::estimator::{
+    Vertex, add, area_light_ray, delta_light_ray, light_pdf_of_hit, power_heuristic,
+};
 use crate::brdf;
-use crate::brdf::SurfaceMaterial;
 use crate::float_error::spawn_origin;
 use crate::geometry::facing;
 use crate::intersect::{Hit, Ray};
 use crate::light_sampler::{LightRef, ShadingPoint};
-use crate::lights::{DeltaLight, sample_light};
-use crate::path::{add, power_heuristic};
 use crate::sampler::Sampler;
 use crate::scene::Rgb;
-use crate::world::{NO_LIGHT, SpawnSide, World, mutual_ray, shadow_ray};
+use crate::world::{NO_LIGHT, World};
 use glam::Vec3;
 use std::ops::Range;
 
-/// The paths of a batch, one entry per path in every vector (the vertex
-/// fields are those of the path's current vertex, written by
-/// [`surface_stage`] and read until [`brdf_stage`]). A path that ends is
-/// marked `ended`, skipped by the later stages of its bounce, and removed
-/// at the bounce's end ([`Paths::compact`]).
+/// The paths of a batch, one entry per path in every vector (`vertex` and
+/// `material` are the path's current vertex, written by [`surface_stage`]
+/// and read until [`brdf_stage`]; they may be longer than the batch, and
+/// their entries are dead outside a bounce). A path that ends is marked
+/// `ended`, skipped by the later stages of its bounce, and removed at the
+/// bounce's end ([`Paths::compact`]).
 #[derive(Default)]
 pub struct Paths {
     /// The path's pixel, as an offset in the batch's span of the row.
@@ -45,17 +45,12 @@ pub struct Paths {
     /// camera ray (a BRDF sample's density is > 0, `brdf::sample_toward`).
     prev_brdf_pdf: Vec<f32>,
     /// The vertex `ray` left from (position, shading normal), for the light
-    /// sampler's pmf there in the emission's MIS weight (`path.rs`'s
-    /// `prev_vertex`); unread for the camera ray.
+    /// sampler's pmf there in the emission's MIS weight; unread for the
+    /// camera ray.
     prev_vertex: Vec<ShadingPoint>,
-    // The current vertex.
-    p: Vec<Vec3>,
-    p_error: Vec<Vec3>,
-    ng: Vec<Vec3>,
-    /// The shading normal flipped to the side of v.
-    n: Vec<Vec3>,
-    /// −ray.dir, toward the previous vertex.
-    v: Vec<Vec3>,
+    /// The current vertex, one struct a path: every stage that reads it
+    /// reads most of its fields together.
+    vertex: Vec<Vertex>,
     material: Vec<u32>,
     /// Set by a stage where the path ends; [`Paths::compact`] removes it.
     ended: Vec<bool>,
@@ -165,18 +160,12 @@ impl Paths {
                 n: Vec3::ZERO,
             },
         );
-        for field in [
-            &mut self.p,
-            &mut self.p_error,
-            &mut self.ng,
-            &mut self.n,
-            &mut self.v,
-        ] {
-            field.clear();
-            field.resize(count, Vec3::ZERO);
+        // The vertex fields are written before they are read, each bounce:
+        // only their length matters here.
+        if self.vertex.len() < count {
+            self.vertex.resize(count, Vertex::default());
+            self.material.resize(count, 0);
         }
-        self.material.clear();
-        self.material.resize(count, 0);
         self.ended.clear();
         self.ended.resize(count, false);
     }
@@ -294,11 +283,7 @@ fn surface_stage(world: &World, settings: &TraceSettings, paths: &mut Paths) {
     let Paths {
         ended,
         radiance,
-        p,
-        p_error,
-        ng,
-        n,
-        v,
+        vertex,
         material,
         hit,
         ray,
@@ -309,11 +294,7 @@ fn surface_stage(world: &World, settings: &TraceSettings, paths: &mut Paths) {
     } = paths;
     let ended = &mut ended[..count];
     let radiance = &mut radiance[..count];
-    let p = &mut p[..count];
-    let p_error = &mut p_error[..count];
-    let ng = &mut ng[..count];
-    let n = &mut n[..count];
-    let v = &mut v[..count];
+    let vertex = &mut vertex[..count];
     let material = &mut material[..count];
     let hit = &hit[..count];
     let ray = &ray[..count];
@@ -336,13 +317,13 @@ fn surface_stage(world: &World, settings: &TraceSettings, paths: &mut Paths) {
             } else {
                 // The light-sampling density of this point: the choice of
                 // its light at the previous vertex times its own density in
-                // solid angle (`path.rs`, MODEL.md "Local and global modes").
+                // solid angle (MODEL.md "Local and global modes").
                 let cos_light = -sp.ng.dot(ray.dir);
                 let pmf = world
                     .light_sampler()
                     .pmf(&prev_vertex[i], LightRef::Area(light));
                 let light_pdf =
-                    pmf * world.area_lights()[light as usize].pdf_li(hit.t * hit.t, cos_light);
+                    light_pdf_of_hit(&world.area_lights()[light as usize], pmf, hit.t, cos_light);
                 power_heuristic(brdf_pdf, light_pdf)
             };
             add(&mut radiance[i], throughput[i] * m.emission * weight);
@@ -357,97 +338,46 @@ fn surface_stage(world: &World, settings: &TraceSettings, paths: &mut Paths) {
             ended[i] = true;
             continue;
         }
-        p[i] = sp.p;
-        p_error[i] = sp.p_error;
-        ng[i] = sp.ng;
-        n[i] = normal;
-        v[i] = to_eye;
+        vertex[i] = Vertex {
+            p: sp.p,
+            p_error: sp.p_error,
+            ng: sp.ng,
+            n: normal,
+            v: to_eye,
+        };
         material[i] = sp.material;
     }
 }
 
-/// The shadow ray from the vertex (`point`, error bound `p_error`,
-/// geometric normal `ng`) toward the delta light `light`, with what the light
-/// sends through the BRDF toward `to_eye` if it reaches the vertex,
-/// f·I·A·S·cos θ (MODEL.md, physical reading; `path.rs`'s
-/// `delta_light_term`); `None` where it sends nothing.
-#[allow(clippy::too_many_arguments)]
+/// Queues the shadow ray of path `path` with its contribution, and counts
+/// it in `rays`: also where `ray` is `None`, the two ends coinciding and no
+/// ray cast, as `World::mutual_visibility` counts one.
 #[inline(always)]
-fn delta_light_ray(
-    light: &DeltaLight,
-    m: &SurfaceMaterial,
-    point: Vec3,
-    p_error: Vec3,
-    ng: Vec3,
-    normal: Vec3,
-    to_eye: Vec3,
-) -> Option<(Ray, Rgb)> {
-    let ls = sample_light(light, point)?;
-    let term = brdf::reflected(false, m, normal, ls.dir, to_eye, ls.intensity, ls.intensity);
-    if term == Rgb::ZERO || !term.is_finite() {
-        return None;
+fn queue_shadow_ray(
+    queue: &mut Vec<ShadowRay>,
+    rays: &mut u64,
+    path: usize,
+    ray: Option<Ray>,
+    contribution: Rgb,
+) {
+    *rays += 1;
+    if let Some(ray) = ray {
+        queue.push(ShadowRay {
+            path: path as u32,
+            ray,
+            contribution,
+        });
     }
-    let ray = shadow_ray(
-        point,
-        p_error,
-        ng,
-        SpawnSide::TowardRay,
-        ls.dir,
-        ls.distance,
-    );
-    Some((ray, term))
-}
-
-/// One point on the area light `light`, chosen with probability `pmf`, from
-/// the uniforms (u0, u1, u2), MIS-weighted against BRDF sampling (power
-/// heuristic): f·Le·cos θ·w / p_light with p_light = pmf·pdf_li (MODEL.md,
-/// "Local and global modes"; `path.rs`'s `area_light_term`, operation for
-/// operation). `None` where the point sends nothing finite; otherwise the
-/// contribution with the shadow ray to the point, `None` where the two ends
-/// coincide and no ray is cast (`World::mutual_visibility` counts a ray
-/// either way, and so do the callers).
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn area_light_ray(
-    light: &AreaLight,
-    pmf: f32,
-    m: &SurfaceMaterial,
-    point: Vec3,
-    p_error: Vec3,
-    ng: Vec3,
-    normal: Vec3,
-    to_eye: Vec3,
-    (u0, u1, u2): (f32, f32, f32),
-) -> Option<(Option<Ray>, Rgb)> {
-    let lp = light.sample_from(point, u0, u1, u2)?;
-    let (f, cos_theta, brdf_pdf) = brdf::eval_toward(m, normal, to_eye, lp.dir)?;
-    let s = lp.sample;
-    let light_pdf = pmf * light.pdf_li(lp.distance_squared, lp.cos_light);
-    let weight = power_heuristic(light_pdf, brdf_pdf);
-    let contribution = f * light.emission * (cos_theta * weight / light_pdf);
-    if !contribution.is_finite() {
-        return None;
-    }
-    let ray = mutual_ray(
-        point,
-        p_error,
-        ng,
-        SpawnSide::TowardRay,
-        s.p,
-        s.p_error,
-        s.n,
-    );
-    Some((ray, contribution))
 }
 
 /// Next-event estimation from ONE light per path, chosen by
 /// `World::light_sampler` at the vertex (its position and shading normal)
-/// with probability p, as `path.rs`'s `sample_one_light`: four numbers drawn
-/// from the path's sampler whichever light is chosen (the choice, then u0,
-/// (u1, u2) for a point on an area light); a delta light's term is divided
-/// by p, an area light's MIS-weighted with p in its density. Each term that
-/// reaches a shadow ray queues it (counted in `rays`). Run only where the
-/// world has lights.
+/// with probability p: four numbers drawn from the path's sampler whichever
+/// light is chosen (the choice, then u0, (u1, u2) for a point on an area
+/// light), so that the later draws do not depend on the choice; a delta
+/// light's term is divided by p, an area light's MIS-weighted with p in its
+/// density. Each term that reaches a shadow ray queues it. Run only where
+/// the world has lights.
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>, rays: &mut u64) {
     let count = paths.len();
@@ -455,22 +385,14 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
         ended,
         sampler,
         material,
-        p,
-        n,
-        v,
-        p_error,
-        ng,
+        vertex,
         throughput,
         ..
     } = paths;
     let ended = &ended[..count];
     let sampler = &mut sampler[..count];
     let material = &material[..count];
-    let p = &p[..count];
-    let n = &n[..count];
-    let v = &v[..count];
-    let p_error = &p_error[..count];
-    let ng = &ng[..count];
+    let vertex = &vertex[..count];
     let throughput = &throughput[..count];
     let lights = world.light_sampler();
     for i in 0..count {
@@ -478,55 +400,26 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
             continue;
         }
         let m = &world.materials()[material[i] as usize];
-        let (point, normal, to_eye) = (p[i], n[i], v[i]);
+        let at = &vertex[i];
         let sampler = &mut sampler[i];
         let u_choice = sampler.next_1d();
         let u0 = sampler.next_1d();
         let (u1, u2) = sampler.next_2d();
-        let at = ShadingPoint {
-            p: point,
-            n: normal,
-        };
-        let Some((light, pmf)) = lights.sample(&at, u_choice) else {
+        let shading = ShadingPoint { p: at.p, n: at.n };
+        let Some((light, pmf)) = lights.sample(&shading, u_choice) else {
             continue;
         };
         match light {
             LightRef::Delta(l) => {
                 let light = &world.lights()[l as usize];
-                let Some((ray, term)) =
-                    delta_light_ray(light, m, point, p_error[i], ng[i], normal, to_eye)
-                else {
-                    continue;
-                };
-                *rays += 1;
-                queue.push(ShadowRay {
-                    path: i as u32,
-                    ray,
-                    contribution: throughput[i] * (term / pmf),
-                });
+                if let Some((ray, term)) = delta_light_ray(light, m, at) {
+                    queue_shadow_ray(queue, rays, i, Some(ray), throughput[i] * (term / pmf));
+                }
             }
             LightRef::Area(l) => {
                 let light = &world.area_lights()[l as usize];
-                let Some((ray, contribution)) = area_light_ray(
-                    light,
-                    pmf,
-                    m,
-                    point,
-                    p_error[i],
-                    ng[i],
-                    normal,
-                    to_eye,
-                    (u0, u1, u2),
-                ) else {
-                    continue;
-                };
-                *rays += 1;
-                if let Some(ray) = ray {
-                    queue.push(ShadowRay {
-                        path: i as u32,
-                        ray,
-                        contribution: throughput[i] * contribution,
-                    });
+                if let Some((ray, term)) = area_light_ray(light, pmf, m, at, (u0, u1, u2)) {
+                    queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
                 }
             }
         }
@@ -534,9 +427,8 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
 }
 
 /// Next-event estimation from every delta light (point, spot, directional;
-/// no MIS), under `ILLUM_LIGHT_SAMPLER=all` (`path.rs`'s
-/// `sample_every_light`): each light that reflects something toward v
-/// queues its shadow ray (counted in `rays`). Draws nothing from the samplers.
+/// no MIS), under `ILLUM_LIGHT_SAMPLER=all`: each light that reflects
+/// something toward v queues its shadow ray. Draws nothing from the samplers.
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn every_delta_light_stage(
     world: &World,
@@ -545,51 +437,27 @@ fn every_delta_light_stage(
     rays: &mut u64,
 ) {
     let count = paths.len();
-    let Paths {
-        ended,
-        material,
-        p,
-        n,
-        v,
-        p_error,
-        ng,
-        throughput,
-        ..
-    } = paths;
-    let ended = &ended[..count];
-    let material = &material[..count];
-    let p = &p[..count];
-    let n = &n[..count];
-    let v = &v[..count];
-    let p_error = &p_error[..count];
-    let ng = &ng[..count];
-    let throughput = &throughput[..count];
+    let ended = &paths.ended[..count];
+    let material = &paths.material[..count];
+    let vertex = &paths.vertex[..count];
+    let throughput = &paths.throughput[..count];
     for i in 0..count {
         if ended[i] {
             continue;
         }
         let m = &world.materials()[material[i] as usize];
         for light in world.lights() {
-            let Some((ray, term)) = delta_light_ray(light, m, p[i], p_error[i], ng[i], n[i], v[i])
-            else {
-                continue;
-            };
-            *rays += 1;
-            queue.push(ShadowRay {
-                path: i as u32,
-                ray,
-                contribution: throughput[i] * term,
-            });
+            if let Some((ray, term)) = delta_light_ray(light, m, &vertex[i]) {
+                queue_shadow_ray(queue, rays, i, Some(ray), throughput[i] * term);
+            }
         }
     }
 }
 
 /// Next-event estimation from one point on each area light (three numbers
 /// from the path's sampler per light, p = 1), MIS-weighted (power heuristic)
-/// against BRDF sampling, under `ILLUM_LIGHT_SAMPLER=all` (`path.rs`'s
-/// `sample_every_light`); a finite contribution queues its shadow ray (and
-/// counts it in `rays`, also where the two ends coincide and no ray is cast,
-/// as `World::mutual_visibility` does).
+/// against BRDF sampling, under `ILLUM_LIGHT_SAMPLER=all`: a finite
+/// contribution queues its shadow ray.
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn every_area_light_stage(
     world: &World,
@@ -602,22 +470,14 @@ fn every_area_light_stage(
         ended,
         sampler,
         material,
-        p,
-        n,
-        v,
-        p_error,
-        ng,
+        vertex,
         throughput,
         ..
     } = paths;
     let ended = &ended[..count];
     let sampler = &mut sampler[..count];
     let material = &material[..count];
-    let p = &p[..count];
-    let n = &n[..count];
-    let v = &v[..count];
-    let p_error = &p_error[..count];
-    let ng = &ng[..count];
+    let vertex = &vertex[..count];
     let throughput = &throughput[..count];
     for i in 0..count {
         if ended[i] {
@@ -628,26 +488,8 @@ fn every_area_light_stage(
         for light in world.area_lights() {
             let u0 = sampler.next_1d();
             let (u1, u2) = sampler.next_2d();
-            let Some((ray, contribution)) = area_light_ray(
-                light,
-                1.0,
-                m,
-                p[i],
-                p_error[i],
-                ng[i],
-                n[i],
-                v[i],
-                (u0, u1, u2),
-            ) else {
-                continue;
-            };
-            *rays += 1;
-            if let Some(ray) = ray {
-                queue.push(ShadowRay {
-                    path: i as u32,
-                    ray,
-                    contribution: throughput[i] * contribution,
-                });
+            if let Some((ray, term)) = area_light_ray(light, 1.0, m, &vertex[i], (u0, u1, u2)) {
+                queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
             }
         }
     }
@@ -656,7 +498,8 @@ fn every_area_light_stage(
 /// Traces the queued shadow rays, in queue order, adding each unoccluded
 /// one's contribution to its path (per path, the queue holds the one
 /// light's ray, or under `ILLUM_LIGHT_SAMPLER=all` the delta lights' rays in
-/// light order, then the area lights': `path.rs`'s order of additions). The stages that queued them counted them.
+/// light order, then the area lights'). The stages that queued them counted
+/// them.
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn shadow_stage(world: &World, paths: &mut Paths, queue: &[ShadowRay]) {
     for shadow in queue {
@@ -687,11 +530,7 @@ fn brdf_stage(world: &World, settings: &TraceSettings, paths: &mut Paths) {
         prev_vertex,
         ray,
         material,
-        n,
-        v,
-        p,
-        p_error,
-        ng,
+        vertex,
         ..
     } = paths;
     let ended = &mut ended[..count];
@@ -701,28 +540,25 @@ fn brdf_stage(world: &World, settings: &TraceSettings, paths: &mut Paths) {
     let prev_vertex = &mut prev_vertex[..count];
     let ray = &mut ray[..count];
     let material = &material[..count];
-    let n = &n[..count];
-    let v = &v[..count];
-    let p = &p[..count];
-    let p_error = &p_error[..count];
-    let ng = &ng[..count];
+    let vertex = &vertex[..count];
     for i in 0..count {
         if ended[i] {
             continue;
         }
         let m = &world.materials()[material[i] as usize];
+        let at = &vertex[i];
         let sampler = &mut sampler[i];
         let u0 = sampler.next_1d();
         let (u1, u2) = sampler.next_2d();
-        let Some(bs) = brdf::sample_toward(m, n[i], v[i], u0, u1, u2) else {
+        let Some(bs) = brdf::sample_toward(m, at.n, at.v, u0, u1, u2) else {
             ended[i] = true;
             continue;
         };
         let mut beta = throughput[i] * bs.weight;
         prev_brdf_pdf[i] = bs.pdf;
-        prev_vertex[i] = ShadingPoint { p: p[i], n: n[i] };
+        prev_vertex[i] = ShadingPoint { p: at.p, n: at.n };
         ray[i] = Ray {
-            origin: spawn_origin(p[i], p_error[i], facing(ng[i], bs.l)),
+            origin: spawn_origin(at.p, at.p_error, facing(at.ng, bs.l)),
             dir: bs.l,
             tmax: f32::INFINITY,
         };
@@ -773,13 +609,13 @@ fn diffuse_brdf_stage(
             ended,
             sampler,
             material,
-            n,
+            vertex,
             throughput,
             ..
         } = &mut *paths;
         let (ended, sampler, material) =
             (&ended[..count], &mut sampler[..count], &material[..count]);
-        let (n, throughput) = (&n[..count], &throughput[..count]);
+        let (vertex, throughput) = (&vertex[..count], &throughput[..count]);
         let Scratch {
             n: sn,
             u1: su1,
@@ -809,7 +645,8 @@ fn diffuse_brdf_stage(
             // u0 picks the lobe: always the diffuse one here, but drawn all the same.
             let _u0 = sampler.next_1d();
             let (u1, u2) = sampler.next_2d();
-            (nx[i], ny[i], nz[i]) = (n[i].x, n[i].y, n[i].z);
+            let n = vertex[i].n;
+            (nx[i], ny[i], nz[i]) = (n.x, n.y, n.z);
             (dr[i], dg[i], db[i]) = (m.diffuse.x, m.diffuse.y, m.diffuse.z);
             let t = throughput[i];
             (tr[i], tg[i], tb[i]) = (t.x, t.y, t.z);
@@ -829,13 +666,11 @@ fn diffuse_brdf_stage(
         }
         let l = Vec3::new(scratch.l[0][i], scratch.l[1][i], scratch.l[2][i]);
         let mut beta = Vec3::new(scratch.beta[0][i], scratch.beta[1][i], scratch.beta[2][i]);
+        let at = &paths.vertex[i];
         paths.prev_brdf_pdf[i] = scratch.pdf[i];
-        paths.prev_vertex[i] = ShadingPoint {
-            p: paths.p[i],
-            n: paths.n[i],
-        };
+        paths.prev_vertex[i] = ShadingPoint { p: at.p, n: at.n };
         paths.ray[i] = Ray {
-            origin: spawn_origin(paths.p[i], paths.p_error[i], facing(paths.ng[i], l)),
+            origin: spawn_origin(at.p, at.p_error, facing(at.ng, l)),
             dir: l,
             tmax: f32::INFINITY,
         };
