@@ -51,9 +51,10 @@
 //!    one point on every area light); the light terms are `estimator.rs`'s;
 //! 4. the shadow rays of the queue, then their contributions added in queue
 //!    order (per path, the order of its lights);
-//! 5. BRDF sampling and Russian roulette;
-//! 6. compaction: ended paths hand their radiance to their pixel's sums and
-//!    leave the batch.
+//! 5. BRDF sampling and Russian roulette, and in the same loop compaction:
+//!    ended paths hand their radiance to their pixel's sums and leave the
+//!    batch, the others move up, in order, writing their next segment's
+//!    state straight into their new slot.
 //!
 //! Stages a scene does not need are skipped for the whole batch (no lights:
 //! no light stage; under `all`, no delta lights: no delta stage, no area

@@ -30,7 +30,7 @@ use std::ops::Range;
 /// and read until [`brdf_stage`]; they may be longer than the batch, and
 /// their entries are dead outside a bounce). A path that ends is marked
 /// `ended`, skipped by the later stages of its bounce, and removed at the
-/// bounce's end ([`Paths::compact`]).
+/// bounce's end, in the BRDF stage's loop ([`keep_path`]).
 #[derive(Default)]
 pub struct Paths {
     /// The path's pixel, as an offset in the batch's span of the row.
@@ -52,7 +52,7 @@ pub struct Paths {
     /// reads most of its fields together.
     vertex: Vec<Vertex>,
     material: Vec<u32>,
-    /// Set by a stage where the path ends; [`Paths::compact`] removes it.
+    /// Set by a stage where the path ends; the BRDF stage removes it.
     ended: Vec<bool>,
     /// Segments so far: the same for every path of the batch (they bounce
     /// in lockstep).
@@ -170,51 +170,9 @@ impl Paths {
         self.ended.resize(count, false);
     }
 
-    /// Removes the ended paths, keeping the others in order, and hands each
-    /// ended path's pixel and radiance to `emit`. Runs once a bounce, after
-    /// the BRDF stage: the vertex fields are dead then, and are not moved.
-    #[inline(never)] // a stage: one call a bounce, and its own line in a profile
-    fn compact(&mut self, emit: &mut impl FnMut(u32, Rgb)) {
-        let count = self.len();
-        if !self.ended.contains(&true) {
-            return;
-        }
-        let Paths {
-            pixel,
-            sampler,
-            ray,
-            throughput,
-            radiance,
-            prev_brdf_pdf,
-            prev_vertex,
-            ended,
-            ..
-        } = self;
-        let (pixel, sampler, ray) = (
-            &mut pixel[..count],
-            &mut sampler[..count],
-            &mut ray[..count],
-        );
-        let (throughput, radiance) = (&mut throughput[..count], &mut radiance[..count]);
-        let prev_brdf_pdf = &mut prev_brdf_pdf[..count];
-        let prev_vertex = &mut prev_vertex[..count];
-        let mut kept = 0;
-        for i in 0..count {
-            if ended[i] {
-                emit(pixel[i], radiance[i]);
-                continue;
-            }
-            if kept != i {
-                pixel[kept] = pixel[i];
-                sampler.swap(kept, i);
-                ray[kept] = ray[i];
-                throughput[kept] = throughput[i];
-                radiance[kept] = radiance[i];
-                prev_brdf_pdf[kept] = prev_brdf_pdf[i];
-                prev_vertex[kept] = prev_vertex[i];
-            }
-            kept += 1;
-        }
+    /// Keeps the first `kept` paths, those the BRDF stage compacted to the
+    /// front of the batch (`keep_path`), all alive.
+    fn truncate(&mut self, kept: usize) {
         self.pixel.truncate(kept);
         self.sampler.truncate(kept);
         self.ray.truncate(kept);
@@ -259,11 +217,10 @@ pub fn trace(
             paths.ended[i] || world.materials()[paths.material[i] as usize].is_diffuse_only()
         });
         if diffuse_only {
-            diffuse_brdf_stage(world, settings, paths, &mut scratch);
+            diffuse_brdf_stage(world, settings, paths, &mut scratch, emit);
         } else {
-            brdf_stage(world, settings, paths);
+            brdf_stage(world, settings, paths, emit);
         }
-        paths.compact(emit);
         if paths.is_empty() {
             break;
         }
@@ -516,67 +473,84 @@ fn shadow_stage(world: &World, paths: &mut Paths, queue: &[ShadowRay]) {
 /// next segment, the throughput's update, and Russian roulette by Mitsuba's
 /// rule from rr_depth (one more number); ends the paths whose sample is
 /// rejected, whose throughput is zero or overflowed, or that the roulette
-/// stops.
+/// stops; and compaction, in the same loop: each path that ended (in this
+/// bounce's earlier stages or here) goes to `emit(pixel, radiance)`, each
+/// that goes on writes its next segment's state into the first free slot
+/// ([`keep_path`]), so no pass moves it again.
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
-fn brdf_stage(world: &World, settings: &TraceSettings, paths: &mut Paths) {
+fn brdf_stage(
+    world: &World,
+    settings: &TraceSettings,
+    paths: &mut Paths,
+    emit: &mut impl FnMut(u32, Rgb),
+) {
     paths.depth += 1;
     let roulette = paths.depth >= settings.rr_depth;
     let count = paths.len();
-    let Paths {
-        ended,
-        sampler,
-        throughput,
-        prev_brdf_pdf,
-        prev_vertex,
-        ray,
-        material,
-        vertex,
-        ..
-    } = paths;
-    let ended = &mut ended[..count];
-    let sampler = &mut sampler[..count];
-    let throughput = &mut throughput[..count];
-    let prev_brdf_pdf = &mut prev_brdf_pdf[..count];
-    let prev_vertex = &mut prev_vertex[..count];
-    let ray = &mut ray[..count];
-    let material = &material[..count];
-    let vertex = &vertex[..count];
-    for i in 0..count {
-        if ended[i] {
-            continue;
-        }
-        let m = &world.materials()[material[i] as usize];
-        let at = &vertex[i];
-        let sampler = &mut sampler[i];
-        let u0 = sampler.next_1d();
-        let (u1, u2) = sampler.next_2d();
-        let Some(bs) = brdf::sample_toward(m, at.n, at.v, u0, u1, u2) else {
-            ended[i] = true;
-            continue;
-        };
-        let mut beta = throughput[i] * bs.weight;
-        prev_brdf_pdf[i] = bs.pdf;
-        prev_vertex[i] = ShadingPoint { p: at.p, n: at.n };
-        ray[i] = Ray {
-            origin: spawn_origin(at.p, at.p_error, facing(at.ng, bs.l)),
-            dir: bs.l,
-            tmax: f32::INFINITY,
-        };
-        let throughput_max = beta.max_element();
-        if !(throughput_max > 0.0) || !beta.is_finite() {
-            ended[i] = true;
-            continue;
-        }
-        if roulette {
-            let q = throughput_max.min(0.95);
-            if sampler.next_1d() >= q {
-                ended[i] = true;
+    let mut kept = 0;
+    {
+        let Paths {
+            pixel,
+            ended,
+            sampler,
+            throughput,
+            radiance,
+            prev_brdf_pdf,
+            prev_vertex,
+            ray,
+            material,
+            vertex,
+            ..
+        } = &mut *paths;
+        let (pixel, ended, sampler) = (&mut pixel[..count], &ended[..count], &mut sampler[..count]);
+        let (throughput, radiance) = (&mut throughput[..count], &mut radiance[..count]);
+        let prev_brdf_pdf = &mut prev_brdf_pdf[..count];
+        let prev_vertex = &mut prev_vertex[..count];
+        let ray = &mut ray[..count];
+        let material = &material[..count];
+        let vertex = &vertex[..count];
+        for i in 0..count {
+            if ended[i] {
+                emit(pixel[i], radiance[i]);
                 continue;
             }
-            beta /= q;
+            let m = &world.materials()[material[i] as usize];
+            let at = &vertex[i];
+            let path_sampler = &mut sampler[i];
+            let u0 = path_sampler.next_1d();
+            let (u1, u2) = path_sampler.next_2d();
+            let Some(bs) = brdf::sample_toward(m, at.n, at.v, u0, u1, u2) else {
+                emit(pixel[i], radiance[i]);
+                continue;
+            };
+            let mut beta = throughput[i] * bs.weight;
+            let throughput_max = beta.max_element();
+            if !(throughput_max > 0.0) || !beta.is_finite() {
+                emit(pixel[i], radiance[i]);
+                continue;
+            }
+            if roulette {
+                let q = throughput_max.min(0.95);
+                if path_sampler.next_1d() >= q {
+                    emit(pixel[i], radiance[i]);
+                    continue;
+                }
+                beta /= q;
+            }
+            // The path goes on, from slot `kept` ≤ i.
+            throughput[kept] = beta;
+            prev_brdf_pdf[kept] = bs.pdf;
+            prev_vertex[kept] = ShadingPoint { p: at.p, n: at.n };
+            ray[kept] = Ray {
+                origin: spawn_origin(at.p, at.p_error, facing(at.ng, bs.l)),
+                dir: bs.l,
+                tmax: f32::INFINITY,
+            };
+            keep_path(pixel, sampler, radiance, i, kept);
+            kept += 1;
         }
-        throughput[i] = beta;
     }
+    paths.truncate(kept);
 }
 
 /// The closest hit of each path's new segment, one ray at a time from the
@@ -592,13 +566,15 @@ fn closest_hit_stage(world: &World, paths: &mut Paths, rays: &mut u64) {
 /// [`brdf_stage`] for a batch whose live paths' materials are all diffuse
 /// (`SurfaceMaterial::is_diffuse_only`): the numbers drawn in the same
 /// order, the sampling itself in lanes of the chosen width
-/// (`diffuse::Scratch::run`), then the segment and Russian roulette per path.
+/// (`diffuse::Scratch::run`), then the segment, Russian roulette and
+/// compaction per path.
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn diffuse_brdf_stage(
     world: &World,
     settings: &TraceSettings,
     paths: &mut Paths,
     scratch: &mut Scratch,
+    emit: &mut impl FnMut(u32, Rgb),
 ) {
     paths.depth += 1;
     let roulette = paths.depth >= settings.rr_depth;
@@ -656,37 +632,78 @@ fn diffuse_brdf_stage(
         }
     }
     scratch.run(settings.simd);
-    for i in 0..count {
-        if paths.ended[i] {
-            continue;
-        }
-        if !scratch.valid[i] {
-            paths.ended[i] = true;
-            continue;
-        }
-        let l = Vec3::new(scratch.l[0][i], scratch.l[1][i], scratch.l[2][i]);
-        let mut beta = Vec3::new(scratch.beta[0][i], scratch.beta[1][i], scratch.beta[2][i]);
-        let at = &paths.vertex[i];
-        paths.prev_brdf_pdf[i] = scratch.pdf[i];
-        paths.prev_vertex[i] = ShadingPoint { p: at.p, n: at.n };
-        paths.ray[i] = Ray {
-            origin: spawn_origin(at.p, at.p_error, facing(at.ng, l)),
-            dir: l,
-            tmax: f32::INFINITY,
-        };
-        let throughput_max = beta.max_element();
-        if !(throughput_max > 0.0) || !beta.is_finite() {
-            paths.ended[i] = true;
-            continue;
-        }
-        if roulette {
-            let q = throughput_max.min(0.95);
-            if paths.sampler[i].next_1d() >= q {
-                paths.ended[i] = true;
+    let mut kept = 0;
+    {
+        let Paths {
+            pixel,
+            ended,
+            sampler,
+            throughput,
+            radiance,
+            prev_brdf_pdf,
+            prev_vertex,
+            ray,
+            vertex,
+            ..
+        } = &mut *paths;
+        let (pixel, ended, sampler) = (&mut pixel[..count], &ended[..count], &mut sampler[..count]);
+        let (throughput, radiance) = (&mut throughput[..count], &mut radiance[..count]);
+        let prev_brdf_pdf = &mut prev_brdf_pdf[..count];
+        let prev_vertex = &mut prev_vertex[..count];
+        let ray = &mut ray[..count];
+        let vertex = &vertex[..count];
+        for i in 0..count {
+            if ended[i] || !scratch.valid[i] {
+                emit(pixel[i], radiance[i]);
                 continue;
             }
-            beta /= q;
+            let l = Vec3::new(scratch.l[0][i], scratch.l[1][i], scratch.l[2][i]);
+            let mut beta = Vec3::new(scratch.beta[0][i], scratch.beta[1][i], scratch.beta[2][i]);
+            let throughput_max = beta.max_element();
+            if !(throughput_max > 0.0) || !beta.is_finite() {
+                emit(pixel[i], radiance[i]);
+                continue;
+            }
+            if roulette {
+                let q = throughput_max.min(0.95);
+                if sampler[i].next_1d() >= q {
+                    emit(pixel[i], radiance[i]);
+                    continue;
+                }
+                beta /= q;
+            }
+            // The path goes on, from slot `kept` ≤ i.
+            let at = &vertex[i];
+            throughput[kept] = beta;
+            prev_brdf_pdf[kept] = scratch.pdf[i];
+            prev_vertex[kept] = ShadingPoint { p: at.p, n: at.n };
+            ray[kept] = Ray {
+                origin: spawn_origin(at.p, at.p_error, facing(at.ng, l)),
+                dir: l,
+                tmax: f32::INFINITY,
+            };
+            keep_path(pixel, sampler, radiance, i, kept);
+            kept += 1;
         }
-        paths.throughput[i] = beta;
+    }
+    paths.truncate(kept);
+}
+
+/// Compaction, in the BRDF stages' loop: moves what a path that goes on
+/// keeps but the BRDF stage does not write itself (its pixel, sampler and
+/// radiance) from slot `i` to slot `kept` ≤ i, so that the paths still
+/// alive stay in order at the front of the batch.
+#[inline(always)]
+fn keep_path(
+    pixel: &mut [u32],
+    sampler: &mut [Sampler],
+    radiance: &mut [Rgb],
+    i: usize,
+    kept: usize,
+) {
+    if kept != i {
+        pixel[kept] = pixel[i];
+        sampler.swap(kept, i);
+        radiance[kept] = radiance[i];
     }
 }
