@@ -5,7 +5,12 @@
 //! `tests/mitsuba_references.rs`. Prints one JSON object.
 //!
 //! cargo run --release --example mitsuba_compare -- SCENE --reference REF.exr --reference-spp N \
-//!     --width W --height H --spp S --max-depth D [--seed K] [--save OUT.exr]
+//!     --width W --height H --spp S --max-depth D [--seed K] [--sampler independent|sobol] [--save OUT.exr]
+//!
+//! Its sampler is `independent` unless `--sampler` says otherwise, though
+//! `illum render`'s default is Sobol: the test's z-scores take illum's noise
+//! from the per-pixel sample variance, the variance of a pixel's mean for
+//! independent samples only (under Sobol they would be conservative).
 //!
 //! With `--candidate IMG.exr --candidate-spp N` it compares that image (and
 //! its IMG.var.exr) with the reference instead of rendering SCENE: the
@@ -27,6 +32,7 @@ use illum::crosscheck::{
 };
 use illum::export_mitsuba::export_mitsuba;
 use illum::image::{Tonemap, write_image};
+use illum::sampler::SamplerKind;
 use illum::scene::load_scene;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -61,6 +67,9 @@ struct Args {
     max_depth: Option<i32>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Where illum's samples' numbers come from (see above: independent for the statistics).
+    #[arg(long, default_value = "independent", value_parser = ["independent", "sobol"])]
+    sampler: String,
     /// Also write illum's image (and its variance beside it, NAME.var.exr).
     #[arg(long)]
     save: Option<PathBuf>,
@@ -99,12 +108,13 @@ fn main() -> ExitCode {
                 let spp = args.spp.expect("required");
                 let mut scene = scene()?;
                 let r = &mut scene.render;
-                (r.width, r.height, r.spp, r.max_depth, r.seed) = (
+                (r.width, r.height, r.spp, r.max_depth, r.seed, r.sampler) = (
                     args.width.expect("required"),
                     args.height.expect("required"),
                     spp,
                     args.max_depth.expect("required"),
                     args.seed,
+                    SamplerKind::from_name(&args.sampler).expect("clap checked the name"),
                 );
                 let rendered = render_global(&scene).map_err(|e| e.to_string())?;
                 if let Some(out) = &args.save {

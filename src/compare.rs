@@ -26,7 +26,7 @@ use crate::image::{
 use crate::intersect::Ray;
 pub use crate::metrics::{ErrorFigures, error_figures};
 use crate::render::{Mode, Rendered, Settings, render_with};
-use crate::sampler::Sampler;
+use crate::sampler::{Sampler, SamplerKind};
 use crate::scene::{Model, Rgb, Scene, Shading};
 use crate::world::{BuildError, World};
 use base64::Engine;
@@ -94,7 +94,9 @@ pub struct CompareReport {
     pub direct_vs_global: ErrorFigures,
     pub best_fit_ambient: [f64; 3],
     /// Standard error of Ia* from the per-pixel sample variances of the
-    /// global and direct renders (K held fixed).
+    /// global and direct renders (K held fixed). Exact in expectation for the
+    /// independent sampler; under Sobol (the default) an over-estimate,
+    /// about the independent sampler's (`sampler.rs`), and a note says so.
     pub best_fit_ambient_standard_error: [f64; 3],
     pub best_fit_vs_global: ErrorFigures,
     pub ladder: Vec<LadderStep>,
@@ -130,7 +132,11 @@ pub fn best_fit_ambient(direct: &Image, ka: &Image, global: &Image) -> [f64; 3] 
 
 /// The standard error of `best_fit_ambient`: Var Ia* = Σ K²·(s²_G/n_G + s²_D/n_D) / (Σ K²)²,
 /// with n_G and n_D the global and direct renders' spp (they differ when the
-/// global image is a merged reference).
+/// global image is a merged reference). s²/n is the variance of a pixel's
+/// mean for independent samples only; for Sobol's stratified samples it is
+/// about the independent sampler's variance at that spp, so the standard
+/// error is then conservative: too large wherever Sobol beats independent
+/// samples (`sampler.rs` has the identity).
 pub fn best_fit_ambient_standard_error(
     direct: &Rendered,
     direct_spp: u32,
@@ -264,7 +270,10 @@ pub fn comparable(scene: &Scene, who: &str) -> (Scene, Vec<String>) {
 /// unless it is of `scene` at the comparison's global settings (mode global,
 /// the scene's size and max_depth, Phong shading, shadows, the physical
 /// reading; `parts::merged_reference::check_matches`).
-fn merged_global(path: &Path, scene: &Scene) -> Result<(Rendered, u32, String), CompareError> {
+fn merged_global(
+    path: &Path,
+    scene: &Scene,
+) -> Result<(Rendered, u32, String, SamplerKind), CompareError> {
     let wanted = crate::parts::PartSettings::of(scene, Mode::Global);
     let r = crate::parts::merged_reference::read_reference(path, scene, &wanted, "the comparison")
         .map_err(CompareError::Reference)?;
@@ -286,7 +295,9 @@ fn merged_global(path: &Path, scene: &Scene) -> Result<(Rendered, u32, String), 
         variance: r.variance,
         stats,
     };
-    Ok((global, s.spp, note))
+    // A name this illum does not know is read as Sobol: its note is the cautious one.
+    let sampler = SamplerKind::from_name(&s.sampler).unwrap_or(SamplerKind::Sobol);
+    Ok((global, s.spp, note, sampler))
 }
 
 /// Renders the comparison of `scene` (its `[render]` already carries the
@@ -318,17 +329,25 @@ pub fn compare(
         .expect("an uncancelled render gives its terms");
     let direct = renderer(&world, &without_ambient, Mode::Local, "direct");
     let ka = render_with(&world, &settings, ambient_coefficient, &|| {});
-    let (global, global_spp) = match &options.reference {
+    let (global, global_spp, global_sampler) = match &options.reference {
         None => (
             renderer(&world, &settings, Mode::Global, "global"),
             scene.render.spp,
+            scene.render.sampler,
         ),
         Some(path) => {
-            let (global, spp, note) = merged_global(path, &scene)?;
+            let (global, spp, note, sampler) = merged_global(path, &scene)?;
             notes.push(note);
-            (global, spp)
+            (global, spp, sampler)
         }
     };
+    if scene.render.sampler == SamplerKind::Sobol || global_sampler == SamplerKind::Sobol {
+        notes.push(
+            "the standard error of Ia* is from the per-pixel sample variance, which for the Sobol \
+             sampler is about the independent sampler's: an over-estimate (conservative)"
+                .into(),
+        );
+    }
     let indirect = global.image.sub(&direct.image);
 
     let mut renders = vec![

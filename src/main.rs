@@ -95,9 +95,9 @@ fn check_depths(what: &str, depths: &[i32]) -> Result<(), String> {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum SamplerArg {
-    /// Independent uniform numbers (Mitsuba's `independent`).
+    /// Independent uniform numbers (Mitsuba's `independent`; what the statistical tests use).
     Independent,
-    /// Owen-scrambled Sobol, padded (low discrepancy; best at power-of-two spp).
+    /// Owen-scrambled Sobol, padded (low discrepancy; best at power-of-two spp). The default.
     Sobol,
 }
 
@@ -137,7 +137,9 @@ struct Overrides {
     no_shadows: bool,
     #[arg(long)]
     seed: Option<u64>,
-    /// Where the samples' random numbers come from (default independent).
+    /// Where the samples' random numbers come from (default sobol: the lower error at
+    /// equal spp). Under sobol the per-pixel variance (merge's NAME.var.exr, compare's
+    /// standard error) over-estimates the noise: it is about the independent sampler's.
     #[arg(long, value_enum)]
     sampler: Option<SamplerArg>,
     /// Worker threads (default: all cores). The image does not depend on it.
@@ -266,8 +268,10 @@ struct SweepArgs {
     /// Seconds each curve may spend; its larger spp are skipped once it has.
     #[arg(long)]
     time_budget: Option<f64>,
-    /// Samplers to sweep, one curve each (the reference always uses the independent one).
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "independent")]
+    /// Samplers to sweep, one curve each (default: sobol, the one `illum render` uses;
+    /// `independent,sobol` compares the two). The reference the sweep renders always uses
+    /// the independent one, whose per-pixel variance gives its noise exactly.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "sobol")]
     sampler: Vec<SamplerArg>,
     /// Mitsuba's curve (CSV: variant,spp,seconds,error,robust_relmse, as
     /// tests/mitsuba/sweep_mitsuba.py writes it; or the older form without

@@ -527,8 +527,14 @@ fn check_same_render(
             .and_then(|o| o.iter().find(|(k, v)| sb.get(k.as_str()) != Some(v)))
             .map(|(k, v)| format!("{k} {v} against {}", sb[k.as_str()]))
             .unwrap_or_default();
+        // Parts from before Sobol became the default (issue #13) say "independent".
+        let hint = if a.settings.sampler != b.settings.sampler {
+            "; the sampler is sobol unless --sampler says otherwise: render every part with the same --sampler"
+        } else {
+            ""
+        };
         return Err(format!(
-            "cannot merge {a_name} and {b_name}: parts of different settings ({field})"
+            "cannot merge {a_name} and {b_name}: parts of different settings ({field}){hint}"
         ));
     }
     Ok(())

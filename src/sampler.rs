@@ -1,6 +1,25 @@
-//! The random numbers of one sample of one pixel: independent (the default,
-//! Mitsuba's `independent`, which the statistical tests against Mitsuba use)
-//! or Owen-scrambled Sobol (`--sampler sobol`, a low-discrepancy option).
+//! The random numbers of one sample of one pixel: Owen-scrambled Sobol (the
+//! default) or independent (`--sampler independent`, Mitsuba's
+//! `independent`, which the statistical tests against Mitsuba and closed
+//! forms use).
+//!
+//! Why Sobol is the default (issue #13): the default is whichever sampler
+//! reaches equal error soonest and passes the Mitsuba reference tests. On the
+//! Cornell box (256², global, max_depth 8) Sobol's RMSE at equal spp is 0.58×
+//! the independent sampler's at 16 spp and 0.45× at 64 (README, "Command
+//! line", `--sampler`: the independent sampler needs about 3× and 5× the spp
+//! for those errors), for 1.12× the instructions per render, and it passes
+//! `tests/mitsuba_references.rs` (`*_with_the_sobol_sampler`).
+//!
+//! What the choice changes for the figures: a pixel's per-pixel sample
+//! variance s² estimates the variance σ² of one sample, and s²/spp is the
+//! variance of the pixel's mean only for independent samples. Sobol's
+//! stratified mean varies less than σ²/spp, and E[s²] = spp/(spp−1)·(σ² −
+//! Var(mean)) (a sample identity, whatever the correlation), so s²/spp is
+//! then about the independent sampler's σ²/spp: an over-estimate of Sobol's
+//! noise (conservative) wherever Sobol does better than independent samples.
+//! The statistical tests, whose z-scores need s²/spp to be the variance of
+//! the mean, run on the independent sampler.
 //!
 //! Both are pure functions of (seed, pixel, sample index, dimension), so the
 //! image stays bit-identical for any thread count.
@@ -21,10 +40,11 @@
 use crate::rng::{Rng, mix64};
 
 /// Which sequence the samples draw from.
+/// The default is Sobol (see the module documentation).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum SamplerKind {
-    #[default]
     Independent,
+    #[default]
     Sobol,
 }
 
@@ -35,6 +55,14 @@ impl SamplerKind {
             SamplerKind::Independent => "independent",
             SamplerKind::Sobol => "sobol",
         }
+    }
+
+    /// The sampler of that [`name`](SamplerKind::name) (a part file's header
+    /// records it so); `None` for any other.
+    pub fn from_name(name: &str) -> Option<SamplerKind> {
+        [SamplerKind::Independent, SamplerKind::Sobol]
+            .into_iter()
+            .find(|k| k.name() == name)
     }
 }
 
@@ -427,6 +455,22 @@ mod tests {
                 sum_sq[i] / count
             );
         }
+    }
+
+    /// Issue #13: the library's settings, and so a scene file (which has no
+    /// sampler field) and every command without `--sampler`, use Sobol; a
+    /// part header's name reads back as its sampler.
+    #[test]
+    fn the_default_is_sobol_and_the_names_read_back() {
+        assert_eq!(SamplerKind::default(), SamplerKind::Sobol);
+        assert_eq!(
+            crate::scene::RenderSettings::default().sampler,
+            SamplerKind::Sobol
+        );
+        for kind in [SamplerKind::Independent, SamplerKind::Sobol] {
+            assert_eq!(SamplerKind::from_name(kind.name()), Some(kind));
+        }
+        assert_eq!(SamplerKind::from_name("stratified"), None);
     }
 
     #[test]

@@ -8,7 +8,10 @@
 //!   `reference_spp` samples, at the deepest of the curves' max_depth (−1 if
 //!   any is −1; the scene's without `--max-depth`) unless `reference_depth`
 //!   says otherwise ([`reference::reference_depth`]), with a seed of its own so
-//!   that its noise is independent of the renders it judges.
+//!   that its noise is independent of the renders it judges, and always the
+//!   independent sampler, whose per-pixel variance gives its noise exactly.
+//! - The curves: each mode, depth and sampler; without samplers, the default
+//!   one (Sobol: what `illum render` renders).
 //! - The reference's own noise must be at most a third of the smallest error
 //!   measured against it, or the sweep is refused after its renders, before
 //!   it writes any result ([`reference::check_reference`]); where that noise is
@@ -33,7 +36,11 @@
 //!   reference noise² (independent samples), the bias left at a curve's last
 //!   point is sqrt(max(0, rmse² − noise² − reference noise²)). For the local
 //!   model this is its distance from the truth: the curve flattens where its
-//!   own noise falls below that bias, and more samples no longer help.
+//!   own noise falls below that bias, and more samples no longer help. Under
+//!   the Sobol sampler the per-pixel variance over-estimates a render's noise
+//!   (it is about the independent sampler's at the same spp: `sampler.rs`),
+//!   so a Sobol curve's noise is conservative (high), its bias estimate low,
+//!   and the spp from which it is flat found late.
 
 use crate::image::{ImageError, Tonemap, read_exr, write_bytes_atomically, write_image};
 use crate::metrics::{error_figures, flip_mean, robust_relmse};
@@ -58,7 +65,7 @@ pub struct SweepOptions {
     pub modes: Vec<Mode>,
     /// The global mode's max_depth values (one curve each); empty: the scene's.
     pub max_depths: Vec<i32>,
-    /// The samplers (one curve each per mode and depth); empty: the independent one.
+    /// The samplers (one curve each per mode and depth); empty: the default one.
     pub samplers: Vec<SamplerKind>,
     /// Seconds one curve may spend: once its renders add up to this, its
     /// larger spp are skipped (and listed in the notes).
@@ -99,7 +106,8 @@ pub struct SweepPoint {
     /// Mean LDR-FLIP of the PNG a user would see (metrics.rs).
     pub flip: f64,
     /// sqrt(mean(variance) / spp): the render's own noise, in RMSE units
-    /// (None at 1 spp, where one sample says nothing of its variance).
+    /// (None at 1 spp, where one sample says nothing of its variance). For
+    /// the Sobol sampler an over-estimate: about the independent sampler's.
     pub noise_rmse: Option<f64>,
 }
 
@@ -272,7 +280,9 @@ pub struct Curve {
 }
 
 impl Curve {
-    /// "local", "global, max_depth 8", "global, no depth limit, sobol".
+    /// "local", "global, max_depth 8", "global, no depth limit, sobol": a
+    /// Sobol curve is named, an independent one is not (as before Sobol became
+    /// the default, so that the labels of older sweep.json files mean the same).
     pub fn label(&self) -> String {
         let mut label = match (self.mode, self.max_depth) {
             (Mode::Global, Some(d)) if d < 0 => "global, no depth limit".to_string(),
@@ -718,7 +728,7 @@ fn given_reference(
 /// The sweep's curves: each mode, each of its depths (global mode), each sampler.
 fn curves_of(scene: &Scene, options: &SweepOptions) -> Vec<Curve> {
     let samplers = if options.samplers.is_empty() {
-        vec![SamplerKind::Independent]
+        vec![SamplerKind::default()]
     } else {
         options.samplers.clone()
     };

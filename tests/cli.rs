@@ -198,6 +198,52 @@ fn threads_1_and_2_give_byte_identical_exr_files() {
     }
 }
 
+/// Issue #13: without `--sampler` a render uses Sobol; `--sampler
+/// independent` still gives the independent sampler's image, the library's
+/// `SamplerKind::Independent` (the counter-based stream: `sampler.rs` tests
+/// it is `Rng`'s), bit for bit, and the two differ. In both modes: the local
+/// mode draws the jitter only, the global mode many numbers per sample.
+#[test]
+fn the_default_sampler_is_sobol_and_independent_is_still_there() {
+    use illum::render::{Mode, Settings, render};
+    use illum::sampler::SamplerKind;
+    let dir = common::temp_dir("cli", "sampler");
+    let scene = dir.join("scene.toml");
+    std::fs::write(&scene, GOOD).unwrap();
+    let parsed = illum::scene::load_scene(&scene).unwrap();
+    let world = illum::world::World::build(&parsed).unwrap();
+    for (mode, name) in [(Mode::Local, "local"), (Mode::Global, "global")] {
+        let cli = |sampler: &str, extra: &[&str]| {
+            let out = dir.join(format!("{name}-{sampler}.exr"));
+            let mut args = vec![
+                "render",
+                scene.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--mode",
+                name,
+            ];
+            args.extend_from_slice(extra);
+            let o = illum(&args);
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            common::image_bits(&illum::image::read_exr(&out).unwrap())
+        };
+        let library = |sampler: SamplerKind| {
+            let settings = Settings {
+                sampler,
+                ..Settings::of(&parsed.render)
+            };
+            common::image_bits(&render(&world, &settings, mode, &|| {}).image)
+        };
+        let default = cli("default", &[]);
+        let independent = cli("independent", &["--sampler", "independent"]);
+        assert_eq!(default, cli("sobol", &["--sampler", "sobol"]), "{name}");
+        assert_eq!(default, library(SamplerKind::Sobol), "{name}");
+        assert_eq!(independent, library(SamplerKind::Independent), "{name}");
+        assert_ne!(default, independent, "{name}: the samplers gave one image");
+    }
+}
+
 #[test]
 fn info_describes_the_scene() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));

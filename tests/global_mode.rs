@@ -18,9 +18,16 @@ fn scene(toml: &str) -> Scene {
     parse_scene(toml, Path::new("test.toml")).expect("scene parses")
 }
 
+/// The render of `scene` on the independent sampler: every check that uses
+/// it takes its standard errors from the per-pixel sample variance, which is
+/// the variance of a pixel's mean for independent samples only (`sampler.rs`).
 fn rendered(scene: &Scene, mode: Mode) -> Rendered {
     let world = World::build(scene).expect("scene builds");
-    render(&world, &Settings::of(&scene.render), mode, &|| {})
+    let settings = Settings {
+        sampler: SamplerKind::Independent,
+        ..Settings::of(&scene.render)
+    };
+    render(&world, &settings, mode, &|| {})
 }
 
 /// The camera inside a unit sphere (kd, ks = 0) with a point light of

@@ -10,6 +10,7 @@ use glam::{DVec3, Vec3};
 use illum::intersect::{Primitive, Ray, closest_hit_brute_force, occluded_brute_force};
 use illum::render::{Mode, Rendered, Settings, render};
 use illum::rng::Rng;
+use illum::sampler::SamplerKind;
 use illum::scene::{Scene, parse_scene};
 use illum::world::World;
 use std::f64::consts::PI;
@@ -31,6 +32,17 @@ fn build(toml: &str) -> (World, Settings) {
         World::build(&s).expect("scene builds"),
         Settings::of(&s.render),
     )
+}
+
+/// `settings` on the independent sampler: for the tests that recompute a
+/// pixel's jitter from its counter-based stream (`Rng::new(seed, pixel, s)`)
+/// or take a standard error from the per-pixel sample variance (the variance
+/// of a pixel's mean for independent samples only: `sampler.rs`).
+fn independent(settings: Settings) -> Settings {
+    Settings {
+        sampler: SamplerKind::Independent,
+        ..settings
+    }
 }
 
 fn rendered(w: &World, settings: &Settings, mode: Mode) -> Rendered {
@@ -253,7 +265,7 @@ mod grazing_ref {
 /// f32 evaluation; per light the tolerance is kd/π·E·that.
 fn check_grazing(g: &Grazing) -> (usize, usize) {
     let (w, settings) = build(&g.toml());
-    let r = rendered(&w, &settings, Mode::Local);
+    let r = rendered(&w, &independent(settings), Mode::Local);
     assert_all_finite(&r, "grazing");
     let biggest = [
         g.w(Grazing::eye()),
@@ -901,7 +913,7 @@ fn shading_normals_follow_mitsubas_rule_on_a_low_poly_sphere() {
     let scale = 0.8 / PI * 2.0;
     for shadows in [true, false] {
         let (w, settings) = build(&toml(shadows));
-        let r = rendered(&w, &settings, Mode::Local);
+        let r = rendered(&w, &independent(settings), Mode::Local);
         assert_all_finite(&r, "low-poly sphere");
         let mesh = &w.meshes()[0];
         let normals = mesh
@@ -1090,7 +1102,7 @@ fn check_floor_lights(
         {lights}
         "#
     ));
-    let r = rendered(&w, &settings, Mode::Local);
+    let r = rendered(&w, &independent(settings), Mode::Local);
     assert_all_finite(&r, what);
     let eye = w.camera().eye.as_dvec3();
     let mut checked = 0;
@@ -1399,7 +1411,8 @@ fn furnace_with_kd_plus_ks_one_converges_to_its_analytic_value() {
         );
     }
     let spp = 256;
-    let r = rendered_toml(&furnace(kd, ks, alpha, 3, spp), Mode::Global);
+    let (w, settings) = build(&furnace(kd, ks, alpha, 3, spp));
+    let r = rendered(&w, &independent(settings), Mode::Global);
     assert_all_finite(&r, "furnace depth 3");
     let n = r.image.pixels.len() as f64;
     let mean = r.image.pixels.iter().map(|p| p.x as f64).sum::<f64>() / n;

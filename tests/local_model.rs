@@ -6,6 +6,7 @@ use common::{PACKET_TEST_OBJECTS, assert_packets_match_single_rays, image_bits};
 use glam::{DVec3, Vec3};
 use illum::render::{Mode, Settings, render};
 use illum::rng::Rng;
+use illum::sampler::SamplerKind;
 use illum::scene::parse_scene;
 use illum::world::World;
 use std::path::Path;
@@ -15,6 +16,15 @@ fn world(toml: &str) -> (World, Settings) {
     let scene = parse_scene(toml, Path::new("test.toml")).expect("scene parses");
     let settings = Settings::of(&scene.render);
     (World::build(&scene).expect("scene builds"), settings)
+}
+
+/// `settings` on the independent sampler, for the tests that recompute a
+/// pixel's jitter from its counter-based stream, `Rng::new(seed, pixel, s)`.
+fn independent(settings: Settings) -> Settings {
+    Settings {
+        sampler: SamplerKind::Independent,
+        ..settings
+    }
 }
 
 /// A unit sphere under one directional light, 256×256: every pixel whose
@@ -45,7 +55,7 @@ fn lambert_sphere_matches_the_closed_form_pixel_by_pixel() {
         irradiance = [2, 2, 2]
         "#,
     );
-    let image = render(&w, &settings, Mode::Local, &|| {}).image;
+    let image = render(&w, &independent(settings), Mode::Local, &|| {}).image;
     let kd = DVec3::new(0.8, 0.6, 0.4);
     let l = DVec3::new(1.0, 1.0, 1.0).normalize();
     let eye = DVec3::new(0.0, 0.0, 4.0);
@@ -137,7 +147,7 @@ fn classic_model_on_a_floor_matches_the_formula() {
         intensity = [0.1, 0.1, 0.1]
         "#,
     );
-    let image = render(&w, &settings, Mode::Local, &|| {}).image;
+    let image = render(&w, &independent(settings), Mode::Local, &|| {}).image;
     let eye = Vec3::new(0.0, 5.0, 0.0);
     let n = Vec3::Y;
     let (kd, ks, ka, alpha) = (0.5f32, 0.25f32, 0.2f32, 8.0f32);

@@ -63,7 +63,11 @@ fn case(name: &'static str) -> Case {
 }
 
 impl Case {
-    /// The scene illum renders for this case, at the reference's settings.
+    /// The scene illum renders for this case, at the reference's settings,
+    /// on the independent sampler: the z-scores take illum's noise from its
+    /// per-pixel sample variance, the variance of a pixel's mean for
+    /// independent samples only (`sampler.rs`; the Sobol tests below say
+    /// what changes under Sobol).
     fn scene(&self) -> Scene {
         let m = &self.meta;
         let mut scene =
@@ -75,6 +79,7 @@ impl Case {
         r.rr_depth = m["rr_depth"].as_u64().unwrap() as u32;
         r.spp = m["illum_spp"].as_u64().unwrap() as u32;
         r.seed = 7;
+        r.sampler = illum::sampler::SamplerKind::Independent;
         scene
     }
 

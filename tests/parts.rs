@@ -194,9 +194,10 @@ fn a_part_is_the_same_for_any_thread_count_and_reads_back() {
         (h.settings.width, h.settings.height, h.settings.spp),
         (8, 8, SPP)
     );
+    // The sampler is the default's, Sobol (issue #13), recorded by name.
     assert_eq!(
         (h.settings.mode.as_str(), h.settings.sampler.as_str()),
-        ("global", "independent")
+        ("global", "sobol")
     );
     assert_eq!(h.format, "illum part");
     assert!(h.scene_hash.starts_with("sha256:") && h.scene_hash.len() == 7 + 64);
@@ -290,8 +291,8 @@ fn merge_refuses_parts_of_different_settings() {
         ),
         (
             "sampler",
-            &["--sampler", "sobol"][..],
-            "sampler \"independent\" against \"sobol\"",
+            &["--sampler", "independent"][..],
+            "sampler \"sobol\" against \"independent\"",
         ),
         ("depth", &["--max-depth", "3"][..], "max_depth 8 against 3"),
         (
@@ -316,6 +317,15 @@ fn merge_refuses_parts_of_different_settings() {
             )],
         );
     }
+    // Parts of the independent sampler (as all parts were before Sobol became the
+    // default) against a default one: the message says how to match them.
+    assert_merge_refused(
+        &dir,
+        &[&a, &dir.join("sampler.npz")],
+        &[
+            "); the sampler is sobol unless --sampler says otherwise: render every part with the same --sampler",
+        ],
+    );
     // The whole render's spp is a setting: 0..512 of 1024 is not 0..512 of 512.
     let out = dir.join("spp.npz");
     let o = render_cli_spp(&c, &out, 512, &[]);
@@ -549,12 +559,25 @@ fn bad_sample_ranges_are_refused() {
 /// Renders cornell (or `scene`) in the global mode at 8×8, `spp` spp, as two
 /// parts, and merges them into DIR/NAME.exr (with NAME.var.exr and NAME.json).
 fn merged_reference(dir: &Path, scene: &Path, name: &str, spp: u32) -> PathBuf {
+    merged_reference_with(dir, scene, name, spp, &[])
+}
+
+/// `merged_reference` with `extra` flags for the parts.
+fn merged_reference_with(
+    dir: &Path,
+    scene: &Path,
+    name: &str,
+    spp: u32,
+    extra: &[&str],
+) -> PathBuf {
     let parts: Vec<PathBuf> = ["1/2", "2/2"]
         .iter()
         .enumerate()
         .map(|(i, k)| {
             let out = dir.join(format!("{name}{i}.npz"));
-            let o = render_cli_spp(scene, &out, spp, &["--mode", "global", "--part", k]);
+            let mut flags = vec!["--mode", "global", "--part", k];
+            flags.extend_from_slice(extra);
+            let o = render_cli_spp(scene, &out, spp, &flags);
             assert!(o.status.success(), "{}", stderr(&o));
             out
         })
@@ -665,7 +688,7 @@ fn sweep_and_compare_read_a_merged_references_spp_and_noise() {
     let notes = merged["notes"].to_string();
     assert!(
         notes.contains(&format!(
-            "the global image is the merged reference {} (64 spp, seed 0, independent sampler), not rendered here",
+            "the global image is the merged reference {} (64 spp, seed 0, sobol sampler), not rendered here",
             reference.display()
         )),
         "{notes}"
@@ -674,6 +697,34 @@ fn sweep_and_compare_read_a_merged_references_spp_and_noise() {
         std::fs::read(dir.join("merged/global.exr")).unwrap(),
         std::fs::read(dir.join("rendered/global.exr")).unwrap()
     );
+    // Under Sobol, the default, the report says that Ia*'s standard error is conservative.
+    let sobol_note = "the standard error of Ia* is from the per-pixel sample variance, which for the Sobol sampler is about the independent sampler's: an over-estimate (conservative)";
+    assert!(notes.contains(sobol_note), "{notes}");
+    assert!(rendered["notes"].to_string().contains(sobol_note));
+
+    // A reference merged from parts of the independent sampler, as every part was
+    // before Sobol became the default, is still the global side of the independent
+    // comparison, figure for figure, and that report has no such note.
+    let independent = ["--sampler", "independent"];
+    let old = merged_reference_with(&dir, &cornell(), "old", 64, &independent);
+    let rendered = compare(&dir.join("rendered-independent"), &independent);
+    let merged = compare(
+        &dir.join("merged-independent"),
+        &["--sampler", "independent", "--reference", s(&old)],
+    );
+    for figure in [
+        "best_fit_ambient",
+        "best_fit_ambient_standard_error",
+        "best_fit_vs_global",
+    ] {
+        assert_eq!(merged[figure], rendered[figure], "independent: {figure}");
+    }
+    let notes = merged["notes"].to_string();
+    assert!(
+        notes.contains("(64 spp, seed 0, independent sampler)"),
+        "{notes}"
+    );
+    assert!(!notes.contains(sobol_note), "{notes}");
 }
 
 /// A merged reference of another scene's content, or of settings that change

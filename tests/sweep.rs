@@ -79,6 +79,10 @@ fn sweep_finds_the_local_models_bias_against_the_exact_answer() {
         "4,16,...,256",
         "--mitsuba-csv",
         mitsuba.to_str().unwrap(),
+        // The bias is what is left once the noise, from the per-pixel
+        // variance, is removed: exact for independent samples only.
+        "--sampler",
+        "independent",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for f in ["sweep.csv", "sweep.json", "sweep.png"] {
@@ -244,6 +248,9 @@ fn a_reference_too_noisy_for_the_errors_is_refused_with_both_numbers() {
         "global",
         "--reference-spp",
         "2",
+        // The message names the independent curve by its label.
+        "--sampler",
+        "independent",
     ]);
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
@@ -377,6 +384,9 @@ fn a_target_error_names_each_curves_cheapest_render_and_the_least_model() {
         "5e-3",
         "--mitsuba-csv",
         mitsuba.to_str().unwrap(),
+        // The curves named below are the independent sampler's.
+        "--sampler",
+        "independent",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let report = read_json(&out.join("sweep.json"));
@@ -516,6 +526,37 @@ fn sweep_without_a_reference_renders_one_and_says_so() {
     assert!(points.iter().all(|p| p["mode"] == "global"));
     assert_eq!(points[0]["max_depth"], 2);
     assert_eq!(points[3]["max_depth"], -1);
+    // Without --sampler the curves are the default sampler's, Sobol, named so.
+    assert!(points.iter().all(|p| p["sampler"] == "sobol"), "{points:?}");
+    assert_eq!(points[3]["curve"], "global, no depth limit, sobol");
+    // The reference is the independent sampler's (its variance gives its noise
+    // exactly): `illum render` at its settings gives it bit for bit, and the
+    // Sobol render at those settings differs.
+    let render = |sampler: &str| {
+        let path = out.join(format!("again-{sampler}.exr"));
+        let seed = illum::sweep::reference_seed(0).to_string();
+        let o = illum(&[
+            "render",
+            scene.to_str().unwrap(),
+            "-o",
+            path.to_str().unwrap(),
+            "--mode",
+            "global",
+            "--spp",
+            "32",
+            "--max-depth",
+            "-1",
+            "--seed",
+            &seed,
+            "--sampler",
+            sampler,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        common::image_bits(&illum::image::read_exr(&path).unwrap())
+    };
+    let reference = common::image_bits(&reference);
+    assert_eq!(render("independent"), reference);
+    assert_ne!(render("sobol"), reference);
 }
 
 #[test]
@@ -613,6 +654,9 @@ fn a_spent_time_budget_skips_the_larger_spp_and_says_so() {
         "1,2,4",
         "--time-budget",
         "1e-9",
+        // The notes name the independent curves by their labels.
+        "--sampler",
+        "independent",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report = read_json(&out.join("sweep.json"));

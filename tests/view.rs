@@ -371,7 +371,17 @@ fn bad_bodies_get_413_and_400() {
 
 #[test]
 fn the_global_spp_rises_and_an_edit_restarts_it() {
-    let (server, _dir) = start("global");
+    // At 16 spp, not the scene's 2: the indirect share checked at max_depth 2
+    // below is the noise of the direct image (rendered at the scene's spp)
+    // around 0, which at 2 spp came within reach of the 2 % bound (−0.024 with
+    // Sobol, the default; `illum compare --spp 2 --max-depth 2` of this scene
+    // gives −0.011, 0.014 and 0.025 for seeds 0–2 with the independent sampler).
+    let (dir, scene) = setup("global");
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: vec![("spp", 16)],
+    };
+    let server = serve(&scene, "127.0.0.1:0".parse().unwrap(), options).unwrap();
     let addr = server.addr();
     let first = wait_for(addr, "a global frame", |s| {
         s["global"]["spp"].as_u64() >= Some(1)

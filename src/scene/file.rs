@@ -1904,7 +1904,7 @@ specular = [0.25, 0.25, 0.25]
                 shadows: false,
                 light_samples: 7,
                 seed: 42,
-                sampler: crate::sampler::SamplerKind::Independent,
+                sampler: crate::sampler::SamplerKind::Sobol,
             }
         );
         assert_eq!(s.camera.fov, 30.5);

@@ -57,7 +57,8 @@ pub struct RenderSettings {
     pub light_samples: u32,
     pub seed: u64,
     /// Where the samples' random numbers come from. Not a scene-file field
-    /// (SCENE_FORMAT.md has none): the command line's `--sampler`.
+    /// (SCENE_FORMAT.md has none): the command line's `--sampler`, else
+    /// [`SamplerKind::default`](crate::sampler::SamplerKind), Sobol.
     pub sampler: crate::sampler::SamplerKind,
 }
 
@@ -73,7 +74,7 @@ impl Default for RenderSettings {
             shadows: true,
             light_samples: 1,
             seed: 0,
-            sampler: crate::sampler::SamplerKind::Independent,
+            sampler: crate::sampler::SamplerKind::default(),
         }
     }
 }

@@ -207,11 +207,15 @@ def compare_with_illum(scene_toml, reference_exr, reference_spp, width, height, 
     """Runs the Rust comparison (examples/mitsuba_compare.rs): illum's global
     mode against the reference, the same test as tests/mitsuba_references.rs.
     With a centre or a scale, illum renders the scene moved and scaled as
-    ``export`` moves and scales it (to show that illum's image does not change)."""
+    ``export`` moves and scales it (to show that illum's image does not change).
+    illum renders with the independent sampler, said explicitly (illum's default is
+    Sobol): the z-scores take its noise from the per-pixel sample variance, which is
+    the variance of a pixel's mean for independent samples only."""
     import json
     cmd = [str(compare_binary()), str(scene_toml), '--reference', str(reference_exr),
            '--reference-spp', str(reference_spp), '--width', str(width), '--height', str(height),
-           '--spp', str(spp), '--max-depth', str(max_depth), '--seed', str(seed)]
+           '--spp', str(spp), '--max-depth', str(max_depth), '--seed', str(seed),
+           '--sampler', 'independent']
     if centre is not None or scale != 1:
         c = centre if centre is not None else [0.0, 0.0, 0.0]
         cmd += [f'--centre={c[0]!r},{c[1]!r},{c[2]!r}', '--scale', repr(float(scale))]

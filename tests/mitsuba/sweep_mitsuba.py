@@ -19,7 +19,10 @@ takes its time-to-equal-error ratios in the robust relMSE (by RMSE only from
 an older CSV without that column).
 
 Also prints, at each spp, illum's samples per second relative to Mitsuba's
-when given ``--illum-json`` (an ``illum sweep`` report of the same scene).
+when given ``--illum-json`` (an ``illum sweep`` report of the same scene): of
+its independent curve, like for like with Mitsuba's ``independent`` sampler,
+so that sweep needs ``--sampler independent`` or ``independent,sobol`` (its
+default is illum's default, Sobol).
 """
 
 import argparse
