@@ -506,8 +506,9 @@ pub fn write_bytes_atomically(path: &Path, bytes: &[u8]) -> Result<(), ImageErro
 
 /// Runs `write` on a fresh temporary file `.NAME.tmp-PID-N` beside `path`,
 /// syncs it and renames it over `path`. On any error the temporary file is
-/// removed and `path` is untouched.
-fn write_atomically(
+/// removed and `path` is untouched. Public for the writers that stream a
+/// file rather than build it in memory (the part file, `parts`).
+pub fn write_atomically(
     path: &Path,
     write: impl FnOnce(&mut BufWriter<File>) -> Result<(), ImageError>,
 ) -> Result<(), ImageError> {

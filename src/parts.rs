@@ -25,6 +25,14 @@
 //! - `sum_sq`: uint64, shape (height, width, 3, 3): the unsigned 192-bit
 //!   Σ trunc(x² · 2^46), lowest word first.
 //!
+//! Written streamed ([`Part::write`]): the words are serialised from the
+//! sums a piece at a time straight into the archive's entries, in a
+//! temporary file renamed over the part's path once whole (no copy of the
+//! file is made in memory: at 256² it is 7.9 MB, which was built in three
+//! copies, issue 16). Read likewise: each array's data goes straight from
+//! the file into its buffer, and the merge adds each part's words to its
+//! totals as it decodes them.
+//!
 //! # The merge's rules
 //! Every part must have the same `format`, `version`, `illum_version`,
 //! units, `scene_hash` and settings as the first one named; their
@@ -36,8 +44,8 @@
 
 pub mod merged_reference;
 
-use crate::image::{Image, ImageError, write_bytes_atomically};
-use crate::npz::{self, Array};
+use crate::image::{Image, ImageError, write_atomically};
+use crate::npz::{self, Array, NpzReader};
 use crate::render::{Mode, RenderStats, render_sums};
 use crate::sample_sum::{SUM_SCALE_BITS, SUM_SQ_SCALE_BITS, SampleSum};
 use crate::scene::{Model, Scene, Shading, Shape};
@@ -45,7 +53,7 @@ use crate::world::World;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::fs::File;
-use std::io::BufReader;
+use std::io::{self, BufReader, Cursor, Seek, Write};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
@@ -305,42 +313,159 @@ pub fn render_part(
     Ok((Part { header, sums }, stats))
 }
 
-impl Part {
-    /// The `.npz` file's bytes.
-    pub fn to_npz(&self) -> Vec<u8> {
-        let s = &self.header.settings;
-        let (h, w) = (s.height as usize, s.width as usize);
-        let mut sum = Vec::with_capacity(self.sums.len() * 6 * 8);
-        let mut sum_sq = Vec::with_capacity(self.sums.len() * 9 * 8);
-        for p in &self.sums {
-            for c in 0..3 {
-                sum.extend_from_slice(&p.sum[c].to_le_bytes());
-                sum_sq.extend_from_slice(&p.sum_sq_low[c].to_le_bytes());
-                sum_sq.extend_from_slice(&p.sum_sq_high[c].to_le_bytes());
-            }
-        }
-        let header = serde_json::to_vec_pretty(&self.header).expect("a header is JSON");
-        let words = |shape: Vec<usize>, data: Vec<u8>| Array {
-            descr: "<u8".into(),
-            shape,
-            data,
-        };
-        npz::to_npz(&[
-            ("header", &Array::bytes(header)),
-            ("sum", &words(vec![h, w, 3, 2], sum)),
-            ("sum_sq", &words(vec![h, w, 3, 3], sum_sq)),
-        ])
+/// Pixels serialised at a time into one piece of a word array: 1024 pixels
+/// are 48 KiB of `sum`, 72 KiB of `sum_sq`, each piece larger than the
+/// file's `BufWriter` (8 KiB), which so passes it on to the file at once.
+const PIXELS_PER_PIECE: usize = 1024;
+
+/// One of a part's word arrays (`sum`, `sum_sq`), serialised from the sums
+/// a piece at a time ([`PIXELS_PER_PIECE`]) as the archive is written: no
+/// copy of the words is made in memory.
+struct SumWords<'a> {
+    shape: [usize; 4],
+    sums: &'a [SampleSum],
+    /// Appends a pixel's words (little-endian u64, lowest word first) to a piece.
+    words_of: fn(&SampleSum, &mut Vec<u8>),
+}
+
+impl npz::NpyArray for SumWords<'_> {
+    fn descr(&self) -> &str {
+        "<u8"
     }
 
-    /// Writes the part file, whole or not at all.
+    fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+
+    fn write_data(&self, out: &mut dyn Write) -> io::Result<()> {
+        let mut piece = Vec::with_capacity(PIXELS_PER_PIECE * self.shape[2] * self.shape[3] * 8);
+        for pixels in self.sums.chunks(PIXELS_PER_PIECE) {
+            piece.clear();
+            for p in pixels {
+                (self.words_of)(p, &mut piece);
+            }
+            out.write_all(&piece)?;
+        }
+        Ok(())
+    }
+}
+
+/// A pixel's `sum` words: per channel the i128 as two's complement, low word first.
+fn sum_words(p: &SampleSum, out: &mut Vec<u8>) {
+    for c in 0..3 {
+        out.extend_from_slice(&p.sum[c].to_le_bytes());
+    }
+}
+
+/// A pixel's `sum_sq` words: per channel the 192-bit sum, lowest word first.
+fn sum_sq_words(p: &SampleSum, out: &mut Vec<u8>) {
+    for c in 0..3 {
+        out.extend_from_slice(&p.sum_sq_low[c].to_le_bytes());
+        out.extend_from_slice(&p.sum_sq_high[c].to_le_bytes());
+    }
+}
+
+/// Bytes of a pixel's `sum` words (3 channels × 2 u64).
+const SUM_BYTES: usize = 3 * 2 * 8;
+/// Bytes of a pixel's `sum_sq` words (3 channels × 3 u64).
+const SUM_SQ_BYTES: usize = 3 * 3 * 8;
+
+/// A pixel's sums from its words in the file (`sum`: [`SUM_BYTES`],
+/// `sum_sq`: [`SUM_SQ_BYTES`]), the inverse of [`sum_words`] and
+/// [`sum_sq_words`].
+fn pixel_of_words(sum: &[u8], sum_sq: &[u8]) -> SampleSum {
+    let word =
+        |bytes: &[u8], at: usize| -> [u8; 8] { bytes[at..at + 8].try_into().expect("8 bytes") };
+    let wide =
+        |bytes: &[u8], at: usize| -> [u8; 16] { bytes[at..at + 16].try_into().expect("16 bytes") };
+    SampleSum {
+        sum: std::array::from_fn(|c| i128::from_le_bytes(wide(sum, 16 * c))),
+        sum_sq_low: std::array::from_fn(|c| u128::from_le_bytes(wide(sum_sq, 24 * c))),
+        sum_sq_high: std::array::from_fn(|c| u64::from_le_bytes(word(sum_sq, 24 * c + 16))),
+    }
+}
+
+impl Part {
+    /// Writes the part's `.npz` to `out` (see the module documentation), the
+    /// sums serialised straight into the archive's entries; returns `out`.
+    /// Sums that do not fill the header's image are refused (`InvalidInput`).
+    pub fn write_npz<W: Write + Seek>(&self, out: W) -> io::Result<W> {
+        let s = &self.header.settings;
+        let (h, w) = (s.height as usize, s.width as usize);
+        if self.sums.len() != h * w {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!(
+                    "{} pixels of sums for the header's {w} × {h} image",
+                    self.sums.len()
+                ),
+            ));
+        }
+        let header = Array::bytes(serde_json::to_vec_pretty(&self.header)?);
+        let sum = SumWords {
+            shape: [h, w, 3, 2],
+            sums: &self.sums,
+            words_of: sum_words,
+        };
+        let sum_sq = SumWords {
+            shape: [h, w, 3, 3],
+            sums: &self.sums,
+            words_of: sum_sq_words,
+        };
+        npz::write_npz(
+            out,
+            &[("header", &header), ("sum", &sum), ("sum_sq", &sum_sq)],
+        )
+    }
+
+    /// The `.npz` file's bytes, in memory ([`Part::write_npz`] to a buffer).
+    pub fn to_npz(&self) -> Vec<u8> {
+        self.write_npz(Cursor::new(Vec::new()))
+            .expect("writing to memory the sums of the header's image")
+            .into_inner()
+    }
+
+    /// Writes the part file, whole or not at all: streamed to a temporary
+    /// file beside `path`, synced and renamed over it (`write_atomically`);
+    /// on an error, which names `path`, no file is left.
     pub fn write(&self, path: &Path) -> Result<(), ImageError> {
-        write_bytes_atomically(path, &self.to_npz())
+        write_atomically(path, |w| {
+            self.write_npz(w)
+                .map(drop)
+                .map_err(|source| ImageError::Write {
+                    path: path.to_path_buf(),
+                    source,
+                })
+        })
     }
 }
 
 /// Reads a part file's header; the error names the file.
 pub fn read_header(path: &Path) -> Result<PartHeader, String> {
-    let [header] = read_arrays(path, ["header"])?;
+    header_of(path, &mut open_part(path)?)
+}
+
+/// The part file at `path`, opened (its zip directory read); the error names the file.
+fn open_part(path: &Path) -> Result<NpzReader<BufReader<File>>, String> {
+    let file = File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    NpzReader::new(BufReader::new(file))
+        .map_err(|e| format!("{}: not an illum part file ({e})", path.display()))
+}
+
+/// The array `name` of the part file `npz` at `path`; the error names the file.
+fn part_array(
+    path: &Path,
+    npz: &mut NpzReader<BufReader<File>>,
+    name: &str,
+) -> Result<Array, String> {
+    npz.array(name)
+        .map_err(|e| format!("{}: not an illum part file ({e})", path.display()))
+}
+
+/// The header of the part file `npz` at `path`, checked (format, version,
+/// units, image size); the error names the file.
+fn header_of(path: &Path, npz: &mut NpzReader<BufReader<File>>) -> Result<PartHeader, String> {
+    let header = part_array(path, npz, "header")?;
     let header: PartHeader = serde_json::from_slice(&header.data).map_err(|e| {
         format!(
             "{}: not an illum part file (its header: {e})",
@@ -374,47 +499,44 @@ pub fn read_header(path: &Path) -> Result<PartHeader, String> {
     Ok(header)
 }
 
-/// Reads a whole part file; the error names the file and the array.
-pub fn read_part(path: &Path) -> Result<Part, String> {
-    let header = read_header(path)?;
-    let [sum, sum_sq] = read_arrays(path, ["sum", "sum_sq"])?;
+/// A part file's header and its two word arrays' bytes (`sum`, `sum_sq`),
+/// checked against the header's image; the error names the file and the array.
+fn read_words(path: &Path) -> Result<(PartHeader, Vec<u8>, Vec<u8>), String> {
+    let mut npz = open_part(path)?;
+    let header = header_of(path, &mut npz)?;
     let s = &header.settings;
     let (h, w) = (s.height as usize, s.width as usize);
-    let words = |array: Array, name: &str, k: usize| {
+    let mut words = |name: &str, k: usize| {
+        let array = part_array(path, &mut npz, name)?;
         let shape = vec![h, w, 3, k];
-        match array.to_u64s() {
-            Some(v) if array.shape == shape => Ok(v),
-            _ => Err(format!(
+        if array.descr == "<u8" && array.shape == shape {
+            Ok(array.data)
+        } else {
+            Err(format!(
                 "{}: array {name} is {} of shape {:?}; the header's {w} × {h} image needs uint64 (<u8) of shape {shape:?}",
                 path.display(),
                 array.descr,
                 array.shape
-            )),
+            ))
         }
     };
-    let sum = words(sum, "sum", 2)?;
-    let sum_sq = words(sum_sq, "sum_sq", 3)?;
-    let sums = sum
-        .chunks_exact(6)
-        .zip(sum_sq.chunks_exact(9))
-        .map(|(v, q)| SampleSum {
-            sum: std::array::from_fn(|c| {
-                (u128::from(v[2 * c]) | u128::from(v[2 * c + 1]) << 64) as i128
-            }),
-            sum_sq_low: std::array::from_fn(|c| {
-                u128::from(q[3 * c]) | u128::from(q[3 * c + 1]) << 64
-            }),
-            sum_sq_high: std::array::from_fn(|c| q[3 * c + 2]),
-        })
-        .collect();
-    Ok(Part { header, sums })
+    let sum = words("sum", 2)?;
+    let sum_sq = words("sum_sq", 3)?;
+    Ok((header, sum, sum_sq))
 }
 
-/// The arrays `names` of the `.npz` at `path`; the error names the file.
-fn read_arrays<const N: usize>(path: &Path, names: [&str; N]) -> Result<[Array; N], String> {
-    let file = File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    npz::read_arrays(BufReader::new(file), names)
-        .map_err(|e| format!("{}: not an illum part file ({e})", path.display()))
+/// The pixels' sums of a part's word arrays (of [`read_words`]), row-major.
+fn pixels_of_words<'a>(sum: &'a [u8], sum_sq: &'a [u8]) -> impl Iterator<Item = SampleSum> + 'a {
+    sum.chunks_exact(SUM_BYTES)
+        .zip(sum_sq.chunks_exact(SUM_SQ_BYTES))
+        .map(|(v, q)| pixel_of_words(v, q))
+}
+
+/// Reads a whole part file; the error names the file and the array.
+pub fn read_part(path: &Path) -> Result<Part, String> {
+    let (header, sum, sum_sq) = read_words(path)?;
+    let sums = pixels_of_words(&sum, &sum_sq).collect();
+    Ok(Part { header, sums })
 }
 
 /// A merged render: the image, its variance, the first part's header (its
@@ -452,15 +574,17 @@ pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
     let mut sums = vec![SampleSum::default(); s.width as usize * s.height as usize];
     let (mut dropped, mut first_dropped, mut rays) = (0u64, None, 0u64);
     for (path, h) in paths.iter().zip(&headers) {
-        let part = read_part(path)?;
-        if &part.header != h {
+        // Each part's words are added to the totals as they are decoded:
+        // no part's sums are built in memory.
+        let (header, sum, sum_sq) = read_words(path)?;
+        if &header != h {
             return Err(format!(
                 "{}: the file changed while it was merged",
                 path.display()
             ));
         }
-        for (total, p) in sums.iter_mut().zip(&part.sums) {
-            *total = total.checked_add(p).ok_or_else(|| {
+        for (total, p) in sums.iter_mut().zip(pixels_of_words(&sum, &sum_sq)) {
+            *total = total.checked_add(&p).ok_or_else(|| {
                 format!(
                     "{}: its sums overflow the merge's (not sums illum rendered)",
                     path.display()

@@ -794,3 +794,151 @@ fn a_merged_reference_of_another_scene_or_settings_is_refused() {
         "{e}"
     );
 }
+
+/// The part file as it was made before the writer streamed (issue 16): the
+/// words of the sums, each array's whole `.npy` and the archive built in
+/// memory.
+fn part_npz_of_before(part: &illum::parts::Part) -> Vec<u8> {
+    use std::io::Write;
+    use zip::write::SimpleFileOptions;
+    let s = &part.header.settings;
+    let (h, w) = (s.height as usize, s.width as usize);
+    let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
+    for p in &part.sums {
+        for c in 0..3 {
+            sum.extend_from_slice(&p.sum[c].to_le_bytes());
+            sum_sq.extend_from_slice(&p.sum_sq_low[c].to_le_bytes());
+            sum_sq.extend_from_slice(&p.sum_sq_high[c].to_le_bytes());
+        }
+    }
+    let words = |shape: Vec<usize>, data: Vec<u8>| illum::npz::Array {
+        descr: "<u8".into(),
+        shape,
+        data,
+    };
+    let header = serde_json::to_vec_pretty(&part.header).unwrap();
+    let arrays = [
+        ("header", illum::npz::Array::bytes(header)),
+        ("sum", words(vec![h, w, 3, 2], sum)),
+        ("sum_sq", words(vec![h, w, 3, 3], sum_sq)),
+    ];
+    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    for (name, array) in &arrays {
+        let options =
+            SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+        zip.start_file(format!("{name}.npy"), options).unwrap();
+        zip.write_all(&array.to_npy()).unwrap();
+    }
+    zip.finish().unwrap().into_inner()
+}
+
+/// The part file `illum render` streams to disk is byte for byte the one
+/// built in memory before, in both modes; read back and written again, the
+/// same bytes.
+#[test]
+fn a_streamed_part_file_is_the_in_memory_one_of_before() {
+    let dir = temp_dir("parts", "streamed");
+    for mode in ["local", "global"] {
+        let path = part(&dir, &cornell(), mode, "5..37", &["--mode", mode]);
+        let file = std::fs::read(&path).unwrap();
+        let part = illum::parts::read_part(&path).unwrap();
+        assert_eq!(part.sums.len(), 64);
+        assert!(
+            part.sums.iter().any(|p| p.sum != [0; 3]),
+            "{mode}: no light"
+        );
+        assert!(
+            file == part_npz_of_before(&part),
+            "{mode}: the file differs"
+        );
+        let again = dir.join(format!("{mode}-again.npz"));
+        part.write(&again).unwrap();
+        assert!(
+            std::fs::read(&again).unwrap() == file,
+            "{mode}: written again"
+        );
+    }
+}
+
+/// A part file that cannot be written whole is not written at all: the
+/// error names the path, an older file there is left as it was, and no
+/// temporary file remains.
+#[test]
+fn a_part_file_is_written_whole_or_not_at_all() {
+    let dir = temp_dir("parts", "atomic");
+    let path = part(&dir, &cornell(), "old", "0..8", &[]);
+    let old = std::fs::read(&path).unwrap();
+    let mut bad = illum::parts::read_part(&path).unwrap();
+    bad.sums.truncate(63);
+    let e = bad.write(&path).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!(
+            "cannot write {}: 63 pixels of sums for the header's 8 × 8 image",
+            path.display()
+        )
+    );
+    assert!(std::fs::read(&path).unwrap() == old, "the old file changed");
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, ["old.npz"]);
+    let missing = dir.join("no such folder/p.npz");
+    assert_eq!(
+        bad.write(&missing).unwrap_err().to_string(),
+        format!(
+            "cannot write {}: folder {} does not exist",
+            missing.display(),
+            dir.join("no such folder").display()
+        )
+    );
+}
+
+/// NumPy reads a part file as the module documentation says (`numpy.load`:
+/// the header's JSON bytes, `sum` and `sum_sq` uint64 of shapes (8, 8, 3, 2)
+/// and (8, 8, 3, 3)), the very words illum reads.
+#[test]
+#[ignore = "needs python3 with numpy: cargo test --release --test parts -- --ignored"]
+fn numpy_reads_a_part_file() {
+    let dir = temp_dir("parts", "numpy");
+    let path = part(&dir, &cornell(), "p", "0..16", &["--mode", "global"]);
+    let script = r#"
+import json, sys
+import numpy as np
+f = np.load(sys.argv[1])
+print(json.dumps({
+    "names": sorted(f.files),
+    "header": json.loads(f["header"].tobytes()),
+    "dtypes": [str(f["sum"].dtype), str(f["sum_sq"].dtype)],
+    "shapes": [list(f["sum"].shape), list(f["sum_sq"].shape)],
+    "sum": [int(v) for v in f["sum"].ravel()],
+    "sum_sq": [int(v) for v in f["sum_sq"].ravel()],
+}))
+"#;
+    let o = std::process::Command::new("python3")
+        .args(["-c", script, s(&path)])
+        .output()
+        .expect("python3");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let got: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let part = illum::parts::read_part(&path).unwrap();
+    assert_eq!(got["names"], serde_json::json!(["header", "sum", "sum_sq"]));
+    assert_eq!(got["header"], serde_json::to_value(&part.header).unwrap());
+    assert_eq!(got["dtypes"], serde_json::json!(["uint64", "uint64"]));
+    assert_eq!(
+        got["shapes"],
+        serde_json::json!([[8, 8, 3, 2], [8, 8, 3, 3]])
+    );
+    let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
+    for p in &part.sums {
+        for c in 0..3 {
+            let v = p.sum[c] as u128;
+            sum.extend([v as u64, (v >> 64) as u64]);
+            let q = p.sum_sq_low[c];
+            sum_sq.extend([q as u64, (q >> 64) as u64, p.sum_sq_high[c]]);
+        }
+    }
+    assert_eq!(got["sum"], serde_json::json!(sum));
+    assert_eq!(got["sum_sq"], serde_json::json!(sum_sq));
+}
