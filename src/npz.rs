@@ -144,6 +144,28 @@ impl Array {
 /// buffer is never made larger, whatever the header claims. The error says
 /// what is wrong with the file.
 pub fn read_npy(reader: &mut dyn Read, size: u64) -> Result<Array, String> {
+    let mut data = Vec::new();
+    let NpyHeader { descr, shape } = read_npy_into(reader, size, &mut data)?;
+    Ok(Array { descr, shape, data })
+}
+
+/// An array's dtype and shape, as its `.npy` header gives them.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NpyHeader {
+    pub descr: String,
+    pub shape: Vec<usize>,
+}
+
+/// [`read_npy`] into `data`, which is resized to the data's length and whose
+/// memory is reused: a reader of many arrays of one size (the merge of a
+/// render's parts) zeroes a buffer once, not once an array. A fresh buffer
+/// is allocated zeroed (`vec![0; n]`: pages the system gives zeroed, which
+/// need no clearing) rather than cleared as it is read into.
+pub fn read_npy_into(
+    reader: &mut dyn Read,
+    size: u64,
+    data: &mut Vec<u8>,
+) -> Result<NpyHeader, String> {
     let io_error = |e: io::Error| format!("cannot read the .npy file: {e}");
     let mut prefix = Vec::with_capacity(12);
     Read::take(&mut *reader, 8)
@@ -193,19 +215,31 @@ pub fn read_npy(reader: &mut dyn Read, size: u64) -> Result<Array, String> {
         .iter()
         .try_fold(item, |n: usize, &d| n.checked_mul(d))
         .ok_or("the .npy shape is too large")?;
-    let mut data = Vec::with_capacity(expected.min(size as usize));
-    Read::take(&mut *reader, expected as u64)
-        .read_to_end(&mut data)
-        .map_err(io_error)?;
+    let n = expected.min(size as usize);
+    if data.capacity() == 0 {
+        *data = vec![0; n];
+    } else {
+        data.resize(n, 0);
+    }
+    let mut filled = 0;
+    while filled < n {
+        match reader.read(&mut data[filled..]) {
+            Ok(0) => break,
+            Ok(k) => filled += k,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(io_error(e)),
+        }
+    }
+    data.truncate(filled);
     // Past the data: nothing, else the file is longer than its shape.
     let beyond = io::copy(reader, &mut io::sink()).map_err(io_error)?;
-    if data.len() != expected || beyond > 0 {
+    if filled != expected || beyond > 0 {
         return Err(format!(
             "the .npy data holds {} bytes, its shape {shape_text} of {descr} needs {expected}",
-            data.len() as u64 + beyond
+            filled as u64 + beyond
         ));
     }
-    Ok(Array { descr, shape, data })
+    Ok(NpyHeader { descr, shape })
 }
 
 /// The text of `key`'s value in a `.npy` header dict: a quoted string, a
@@ -322,12 +356,20 @@ impl<R: Read + Seek> NpzReader<R> {
     /// its buffer ([`read_npy`]); the error names the array and says what is
     /// wrong (missing, unreadable, malformed).
     pub fn array(&mut self, name: &str) -> Result<Array, String> {
+        let mut data = Vec::new();
+        let NpyHeader { descr, shape } = self.array_into(name, &mut data)?;
+        Ok(Array { descr, shape, data })
+    }
+
+    /// [`NpzReader::array`] with its data read into `data`
+    /// ([`read_npy_into`]: the buffer's memory reused).
+    pub fn array_into(&mut self, name: &str, data: &mut Vec<u8>) -> Result<NpyHeader, String> {
         let mut entry = self
             .zip
             .by_name(&format!("{name}.npy"))
             .map_err(|_| format!("no array {name:?} in the archive"))?;
         let size = entry.size();
-        read_npy(&mut entry, size).map_err(|e| format!("array {name:?}: {e}"))
+        read_npy_into(&mut entry, size, data).map_err(|e| format!("array {name:?}: {e}"))
     }
 }
 

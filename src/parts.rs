@@ -321,14 +321,16 @@ const PIXELS_PER_PIECE: usize = 1024;
 /// One of a part's word arrays (`sum`, `sum_sq`), serialised from the sums
 /// a piece at a time ([`PIXELS_PER_PIECE`]) as the archive is written: no
 /// copy of the words is made in memory.
-struct SumWords<'a> {
+struct SumWords<'a, F> {
     shape: [usize; 4],
     sums: &'a [SampleSum],
-    /// Appends a pixel's words (little-endian u64, lowest word first) to a piece.
-    words_of: fn(&SampleSum, &mut Vec<u8>),
+    /// Writes a pixel's words (little-endian u64, lowest word first) to its
+    /// `shape[2] × shape[3] × 8` bytes of a piece (a closure, inlined in the
+    /// loop, rather than a call per pixel).
+    words_of: F,
 }
 
-impl npz::NpyArray for SumWords<'_> {
+impl<F: Fn(&SampleSum, &mut [u8])> npz::NpyArray for SumWords<'_, F> {
     fn descr(&self) -> &str {
         "<u8"
     }
@@ -338,30 +340,33 @@ impl npz::NpyArray for SumWords<'_> {
     }
 
     fn write_data(&self, out: &mut dyn Write) -> io::Result<()> {
-        let mut piece = Vec::with_capacity(PIXELS_PER_PIECE * self.shape[2] * self.shape[3] * 8);
+        let pixel_bytes = self.shape[2] * self.shape[3] * 8;
+        let mut piece = vec![0u8; PIXELS_PER_PIECE * pixel_bytes];
         for pixels in self.sums.chunks(PIXELS_PER_PIECE) {
-            piece.clear();
-            for p in pixels {
-                (self.words_of)(p, &mut piece);
+            let piece = &mut piece[..pixels.len() * pixel_bytes];
+            for (p, words) in pixels.iter().zip(piece.chunks_exact_mut(pixel_bytes)) {
+                (self.words_of)(p, words);
             }
-            out.write_all(&piece)?;
+            out.write_all(piece)?;
         }
         Ok(())
     }
 }
 
-/// A pixel's `sum` words: per channel the i128 as two's complement, low word first.
-fn sum_words(p: &SampleSum, out: &mut Vec<u8>) {
-    for c in 0..3 {
-        out.extend_from_slice(&p.sum[c].to_le_bytes());
+/// A pixel's `sum` words ([`SUM_BYTES`]): per channel the i128 as two's
+/// complement, low word first.
+fn sum_words(p: &SampleSum, out: &mut [u8]) {
+    for (c, words) in out.chunks_exact_mut(16).enumerate() {
+        words.copy_from_slice(&p.sum[c].to_le_bytes());
     }
 }
 
-/// A pixel's `sum_sq` words: per channel the 192-bit sum, lowest word first.
-fn sum_sq_words(p: &SampleSum, out: &mut Vec<u8>) {
-    for c in 0..3 {
-        out.extend_from_slice(&p.sum_sq_low[c].to_le_bytes());
-        out.extend_from_slice(&p.sum_sq_high[c].to_le_bytes());
+/// A pixel's `sum_sq` words ([`SUM_SQ_BYTES`]): per channel the 192-bit
+/// sum, lowest word first.
+fn sum_sq_words(p: &SampleSum, out: &mut [u8]) {
+    for (c, words) in out.chunks_exact_mut(24).enumerate() {
+        words[..16].copy_from_slice(&p.sum_sq_low[c].to_le_bytes());
+        words[16..].copy_from_slice(&p.sum_sq_high[c].to_le_bytes());
     }
 }
 
@@ -499,30 +504,30 @@ fn header_of(path: &Path, npz: &mut NpzReader<BufReader<File>>) -> Result<PartHe
     Ok(header)
 }
 
-/// A part file's header and its two word arrays' bytes (`sum`, `sum_sq`),
-/// checked against the header's image; the error names the file and the array.
-fn read_words(path: &Path) -> Result<(PartHeader, Vec<u8>, Vec<u8>), String> {
+/// A part file's header, its two word arrays' bytes (`sum`, `sum_sq`) read
+/// into `sum` and `sum_sq` (their memory reused, see
+/// `npz::read_npy_into`) and checked against the header's image; the error
+/// names the file and the array.
+fn read_words(path: &Path, sum: &mut Vec<u8>, sum_sq: &mut Vec<u8>) -> Result<PartHeader, String> {
     let mut npz = open_part(path)?;
     let header = header_of(path, &mut npz)?;
     let s = &header.settings;
     let (h, w) = (s.height as usize, s.width as usize);
-    let mut words = |name: &str, k: usize| {
-        let array = part_array(path, &mut npz, name)?;
+    for (name, k, data) in [("sum", 2, sum), ("sum_sq", 3, sum_sq)] {
+        let array = npz
+            .array_into(name, data)
+            .map_err(|e| format!("{}: not an illum part file ({e})", path.display()))?;
         let shape = vec![h, w, 3, k];
-        if array.descr == "<u8" && array.shape == shape {
-            Ok(array.data)
-        } else {
-            Err(format!(
+        if array.descr != "<u8" || array.shape != shape {
+            return Err(format!(
                 "{}: array {name} is {} of shape {:?}; the header's {w} × {h} image needs uint64 (<u8) of shape {shape:?}",
                 path.display(),
                 array.descr,
                 array.shape
-            ))
+            ));
         }
-    };
-    let sum = words("sum", 2)?;
-    let sum_sq = words("sum_sq", 3)?;
-    Ok((header, sum, sum_sq))
+    }
+    Ok(header)
 }
 
 /// The pixels' sums of a part's word arrays (of [`read_words`]), row-major.
@@ -534,7 +539,8 @@ fn pixels_of_words<'a>(sum: &'a [u8], sum_sq: &'a [u8]) -> impl Iterator<Item = 
 
 /// Reads a whole part file; the error names the file and the array.
 pub fn read_part(path: &Path) -> Result<Part, String> {
-    let (header, sum, sum_sq) = read_words(path)?;
+    let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
+    let header = read_words(path, &mut sum, &mut sum_sq)?;
     let sums = pixels_of_words(&sum, &sum_sq).collect();
     Ok(Part { header, sums })
 }
@@ -573,10 +579,11 @@ pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
     let s = &first.settings;
     let mut sums = vec![SampleSum::default(); s.width as usize * s.height as usize];
     let (mut dropped, mut first_dropped, mut rays) = (0u64, None, 0u64);
+    // Each part's words are read into the same two buffers and added to the
+    // totals as they are decoded: no part's sums are built in memory.
+    let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
     for (path, h) in paths.iter().zip(&headers) {
-        // Each part's words are added to the totals as they are decoded:
-        // no part's sums are built in memory.
-        let (header, sum, sum_sq) = read_words(path)?;
+        let header = read_words(path, &mut sum, &mut sum_sq)?;
         if &header != h {
             return Err(format!(
                 "{}: the file changed while it was merged",
