@@ -267,10 +267,13 @@ pub fn scene_content_hash(scene: &Scene) -> Result<(String, Vec<PathBuf>), Strin
     Ok((format!("sha256:{hex}"), files))
 }
 
-/// Bytes per pixel a part render or a merge may hold at its peak: the sums
-/// (128), their words (120) and the file's bytes, in memory twice while the
-/// archive is made or read (2 × 120), and slack.
-pub const PART_PEAK_BYTES_PER_PIXEL: u64 = 512;
+/// Bytes per pixel a part render or a merge may hold at its peak: the
+/// merge's, the totals' sums (128), one part's words as read (120) and the
+/// image with its variance (24), and slack; a part render holds its sums
+/// (128) and a piece of its words, the file being streamed. Measured (peak
+/// RSS from 256² to 1024², AMD EPYC Zen 3): a merge 272 bytes a pixel, a
+/// part 128 (before the file was streamed, 371 and 440).
+pub const PART_PEAK_BYTES_PER_PIXEL: u64 = 320;
 
 /// Refuses a part render or merge of `width` × `height` pixels that would
 /// need more memory than `available` bytes (the machine's:
@@ -748,12 +751,12 @@ mod tests {
         assert_eq!(parse_samples(" 3 .. 9", 16).unwrap(), 3..9);
     }
 
-    /// 1920 × 1080 × 512 bytes = 0.99 GiB: refused on a machine of 0.5 GiB.
+    /// 1920 × 1080 × 320 bytes = 0.62 GiB: refused on a machine of 0.5 GiB.
     #[test]
     fn parts_too_large_for_the_machine_are_refused() {
         assert_eq!(
             check_part_memory(1920, 1080, Some(1 << 29)).unwrap_err(),
-            "parts too large for this machine: 1920 × 1080 pixels of sums need about 1.0 GiB, it has 0.5 GiB"
+            "parts too large for this machine: 1920 × 1080 pixels of sums need about 0.6 GiB, it has 0.5 GiB"
         );
         assert_eq!(check_part_memory(1920, 1080, Some(2 << 30)), Ok(()));
         assert_eq!(check_part_memory(1920, 1080, None), Ok(()));
