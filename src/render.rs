@@ -16,7 +16,7 @@
 use crate::bvh::PACKET_SIZE;
 use crate::image::Image;
 use crate::intersect::Ray;
-use crate::sample_sum::{RUN_LENGTH, SampleRun, SampleSum};
+use crate::sample_sum::{RUN_LENGTH, SampleRun, SampleSum, one_sample_mean};
 use crate::sampler::Sampler;
 use crate::sampler::SamplerKind;
 use crate::scene::{RenderSettings, Rgb, Shading};
@@ -168,25 +168,44 @@ pub fn render_packets_with<F>(
 where
     F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
 {
+    if image_size(world, settings).2 == 1 {
+        // One sample a pixel: its mean without the exact sums (the same
+        // image bit for bit, `sample_sum::one_sample_mean`).
+        return render_rows_with(
+            world,
+            settings,
+            |world, settings, y, _, means, stats| {
+                one_sample_row(world, settings, &radiance, y, means, stats)
+            },
+            |mean: &Rgb, _| (*mean, Rgb::ZERO),
+            on_row,
+        );
+    }
     render_rows_with(
         world,
         settings,
         |world, settings, y, samples, sums, stats| {
             packet_row(world, settings, &radiance, y, samples, sums, stats)
         },
+        sum_moments,
         on_row,
     )
 }
 
-/// Renders `world` at `settings` with a row integrator (see [`sum_rows_with`]).
-fn render_rows_with<R>(
+/// Renders `world` at `settings` with a row integrator (see [`sum_rows_with`])
+/// that leaves a `T` per pixel (its exact sums, or for one sample a pixel
+/// its mean), from which `pixel(t, spp)` makes the pixel's mean and variance.
+fn render_rows_with<R, T, P>(
     world: &World,
     settings: &Settings,
     row_sums: R,
+    pixel: P,
     on_row: &(dyn Fn() + Sync),
 ) -> Rendered
 where
-    R: Fn(&World, &Settings, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync,
+    R: Fn(&World, &Settings, u32, Range<u32>, &mut [T], &mut RowStats) + Sync,
+    T: Clone + Default,
+    P: Fn(&T, u32) -> (Rgb, Rgb) + Sync,
 {
     let start = Instant::now();
     let (width, height, spp) = image_size(world, settings);
@@ -207,8 +226,9 @@ where
         0..spp,
         rows,
         |(mean_row, var_row), x, sum| {
-            mean_row[x].write(sum.mean(spp));
-            var_row[x].write(sum.variance(spp));
+            let (mean, variance) = pixel(sum, spp);
+            mean_row[x].write(mean);
+            var_row[x].write(variance);
         },
         on_row,
     );
@@ -348,7 +368,7 @@ where
 /// `samples` of each pixel x of row y to `sums[x]` (zero at first);
 /// `write(row, x, sum)` then stores pixel x's sums. Returns the statistics
 /// (but for the wall time, which the callers measure).
-fn sum_rows_with<R, Row, W>(
+fn sum_rows_with<R, Row, W, T>(
     world: &World,
     settings: &Settings,
     row_sums: R,
@@ -358,9 +378,10 @@ fn sum_rows_with<R, Row, W>(
     on_row: &(dyn Fn() + Sync),
 ) -> RenderStats
 where
-    R: Fn(&World, &Settings, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync,
+    R: Fn(&World, &Settings, u32, Range<u32>, &mut [T], &mut RowStats) + Sync,
     Row: Send,
-    W: Fn(&mut Row, usize, &SampleSum) + Sync,
+    W: Fn(&mut Row, usize, &T) + Sync,
+    T: Clone + Default,
 {
     let (width, _, _) = image_size(world, settings);
     let total_rays = AtomicU64::new(0);
@@ -368,7 +389,7 @@ where
     let bad_count = AtomicU64::new(0);
     rows.enumerate().for_each(|(y, mut row)| {
         let mut stats = RowStats::default();
-        let mut sums = vec![SampleSum::default(); width as usize];
+        let mut sums = vec![T::default(); width as usize];
         row_sums(
             world,
             settings,
@@ -439,6 +460,44 @@ fn packet_row<F>(
         }
         for i in 0..n {
             runs[i].fold_into(&mut sums[x0 as usize + i]);
+        }
+    }
+}
+
+/// Row `y` at one sample a pixel by a packet integrator: each pixel's mean
+/// straight from its sample (`sample_sum::one_sample_mean`: what
+/// [`packet_row`]'s exact sums give for it, bit for bit), its sample counted
+/// as dropped where it is refused.
+fn one_sample_row<F>(
+    world: &World,
+    settings: &Settings,
+    radiance: &F,
+    y: u32,
+    means: &mut [Rgb],
+    stats: &mut RowStats,
+) where
+    F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]),
+{
+    let (width, _, _) = image_size(world, settings);
+    let mut packet = CameraPacket::new(world, settings);
+    let mut radiances = [Rgb::ZERO; PACKET_SIZE];
+    for x0 in (0..width).step_by(PACKET_SIZE) {
+        let n = (width - x0).min(PACKET_SIZE as u32) as usize;
+        let pixel0 = y as u64 * width as u64 + x0 as u64;
+        packet.start_sample(world, settings, pixel0, x0, y, n, 0);
+        radiance(
+            world,
+            settings,
+            &packet.rays[..n],
+            &mut packet.samplers[..n],
+            &mut stats.rays,
+            &mut radiances[..n],
+        );
+        for (i, l) in radiances[..n].iter().enumerate() {
+            means[x0 as usize + i] = one_sample_mean(*l).unwrap_or_else(|| {
+                stats.add_dropped(pixel0 + i as u64);
+                Rgb::ZERO
+            });
         }
     }
 }
@@ -559,7 +618,7 @@ pub fn render_global(
     wavefront: Wavefront,
     on_row: &(dyn Fn() + Sync),
 ) -> Rendered {
-    render_rows_with(world, settings, global_rows(wavefront), on_row)
+    render_rows_with(world, settings, global_rows(wavefront), sum_moments, on_row)
 }
 
 /// [`render`] that can be abandoned: `keep_going` is asked before each row
@@ -600,11 +659,17 @@ pub fn render_while(
                         rows(w, s, y, samples, sums, stats);
                     }
                 },
+                sum_moments,
                 &|| {},
             )
         }
     };
     keep_going().then_some(rendered)
+}
+
+/// A pixel's mean and variance over `spp` samples from its exact sums.
+fn sum_moments(sum: &SampleSum, spp: u32) -> (Rgb, Rgb) {
+    (sum.mean(spp), sum.variance(spp))
 }
 
 /// The global mode's row integrator, for the image loop ([`sum_rows_with`]):

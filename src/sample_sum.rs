@@ -134,6 +134,32 @@ impl SampleRun {
     }
 }
 
+/// The mean that a pixel's exact sum gives after the one sample `l`
+/// (`SampleSum::mean(1)` of a sum holding only `l`), without the sum: `l`
+/// truncated toward zero to a multiple of 2^−SUM_SCALE_BITS, or `None` where
+/// [`in_range`] refuses it (the pixel's mean is then 0 and the sample is
+/// counted as dropped). For a render of one sample a pixel (the local mode's
+/// default), whose exact sums would cost more than its shading.
+///
+/// Bit for bit the sum's: its Σ is trunc(x·2^64), which has at most 24
+/// significant bits, so it and its products with powers of two are exact in
+/// f64, and the result has at most 24 significant bits and is exact in f32.
+#[inline]
+pub fn one_sample_mean(l: Rgb) -> Option<Rgb> {
+    if !in_range(l) {
+        return None;
+    }
+    let (scale, unit) = (
+        (SUM_SCALE_BITS as f64).exp2(),
+        (-(SUM_SCALE_BITS as f64)).exp2(),
+    );
+    Some(Rgb::from_array(std::array::from_fn(|c| {
+        // + 0.0: an integer sum has no −0, so −0 and the negatives that
+        // truncate to 0 give +0 as it does.
+        ((f64::from(l[c]) * scale).trunc() * unit + 0.0) as f32
+    })))
+}
+
 impl SampleSum {
     /// Adds one sample if [`in_range`] accepts it, and says whether it did
     /// (a render adds its samples through a [`SampleRun`]).
@@ -196,6 +222,50 @@ impl SampleSum {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The one-sample mean is the exact sum's mean of that sample, bit for
+    /// bit, over every magnitude f32 has (tiny values are truncated to
+    /// multiples of 2^−64 by both), both signs, and the values refused.
+    #[test]
+    fn one_sample_mean_is_the_sums_mean() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut values = vec![
+            0.0,
+            -0.0,
+            1.0,
+            0.5,
+            1e-19,
+            5.4e-20,
+            2e-20,
+            1e-30,
+            f32::MIN_POSITIVE,
+            1e-45,
+            2_147_483_520.0,
+            2_147_483_648.0,
+            f32::MAX,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        for _ in 0..200_000 {
+            state = crate::rng::mix64(state);
+            // Random bits: every exponent and mantissa, NaNs included.
+            values.push(f32::from_bits(state as u32));
+        }
+        for pair in values.chunks(3) {
+            let l = Rgb::new(pair[0], pair[pair.len() / 2], -pair[pair.len() - 1]);
+            let mut sum = SampleSum::default();
+            let added = sum.add_sample(l);
+            let fast = one_sample_mean(l);
+            assert_eq!(fast.is_some(), added, "{l:?}");
+            let mean = fast.unwrap_or(Rgb::ZERO);
+            assert_eq!(
+                mean.to_array().map(f32::to_bits),
+                sum.mean(1).to_array().map(f32::to_bits),
+                "{l:?}"
+            );
+            assert_eq!(sum.variance(1), Rgb::ZERO);
+        }
+    }
 
     /// The conversion against the definition, in exact integer arithmetic
     /// from the f32's bits: trunc(x · 2^64) and trunc(x² · 2^46).
