@@ -437,14 +437,13 @@ fn packet_row<F>(
         let pixel0 = y as u64 * width as u64 + x0 as u64;
         let mut runs = [SampleRun::default(); PACKET_SIZE];
         for s in samples.clone() {
-            packet.start_sample(world, settings, pixel0, x0, y, n, s);
-            radiance(
+            packet.trace(
                 world,
                 settings,
-                &packet.rays[..n],
-                &mut packet.samplers[..n],
+                radiance,
+                (pixel0, x0, y, n, s),
                 &mut stats.rays,
-                &mut radiances[..n],
+                &mut radiances,
             );
             for i in 0..n {
                 if !runs[i].add_sample(radiances[i]) {
@@ -484,14 +483,13 @@ fn one_sample_row<F>(
     for x0 in (0..width).step_by(PACKET_SIZE) {
         let n = (width - x0).min(PACKET_SIZE as u32) as usize;
         let pixel0 = y as u64 * width as u64 + x0 as u64;
-        packet.start_sample(world, settings, pixel0, x0, y, n, 0);
-        radiance(
+        packet.trace(
             world,
             settings,
-            &packet.rays[..n],
-            &mut packet.samplers[..n],
+            radiance,
+            (pixel0, x0, y, n, 0),
             &mut stats.rays,
-            &mut radiances[..n],
+            &mut radiances,
         );
         for (i, l) in radiances[..n].iter().enumerate() {
             means[x0 as usize + i] = one_sample_mean(*l).unwrap_or_else(|| {
@@ -517,6 +515,32 @@ impl CameraPacket {
             rays: [Ray::infinite(world.camera().eye, Vec3::Z); PACKET_SIZE],
             samplers: std::array::from_fn(|_| Sampler::new(settings.sampler, settings.seed, 0, 0)),
         }
+    }
+
+    /// The radiance of sample `s` of the `n` pixels from (`x0`, `y`) (see
+    /// [`CameraPacket::start_sample`]) by the packet integrator `radiance`,
+    /// into `out[..n]`, counting its rays in `rays`.
+    #[inline]
+    fn trace<F>(
+        &mut self,
+        world: &World,
+        settings: &Settings,
+        radiance: &F,
+        (pixel0, x0, y, n, s): (u64, u32, u32, usize, u32),
+        rays: &mut u64,
+        out: &mut [Rgb; PACKET_SIZE],
+    ) where
+        F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]),
+    {
+        self.start_sample(world, settings, pixel0, x0, y, n, s);
+        radiance(
+            world,
+            settings,
+            &self.rays[..n],
+            &mut self.samplers[..n],
+            rays,
+            &mut out[..n],
+        );
     }
 
     /// Sample `s` of the `n` pixels from (`x0`, `y`), the first of which is
