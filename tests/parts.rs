@@ -950,7 +950,7 @@ fn a_part_file_is_written_whole_or_not_at_all() {
 /// the header's JSON bytes, `sum` and `sum_sq` uint64 of shapes (8, 8, 3, 2)
 /// and (8, 8, 3, 3)), the very words illum reads.
 #[test]
-#[ignore = "needs python3 with numpy: cargo test --release --test parts -- --ignored"]
+#[ignore = "needs python3 with numpy: .ci/run runs it after tests/mitsuba/setup.sh installs numpy"]
 fn numpy_reads_a_part_file() {
     let dir = temp_dir("parts", "numpy");
     let path = part(&dir, &cornell(), "p", "0..16", &["--mode", "global"]);
