@@ -483,6 +483,44 @@ mod tests {
         }
     }
 
+    /// The wavefront skips the choice's number where the sampler holds one
+    /// light (`one_light_stage`): then no `u` changes what is chosen, at
+    /// points that face the light, that do not, and behind it.
+    #[test]
+    fn one_light_is_chosen_whatever_u() {
+        let (delta, area) = five();
+        let points = [
+            AT,
+            ShadingPoint {
+                p: Vec3::new(0.0, 3.0, 0.0),
+                n: Vec3::NEG_Y,
+            },
+            ShadingPoint {
+                p: Vec3::new(0.5, -2.0, 0.3),
+                n: Vec3::NEG_Y,
+            },
+        ];
+        let ones: [(&[DeltaLight], &[AreaLight]); 4] = [
+            (&delta[0..1], &[]),
+            (&delta[1..2], &[]),
+            (&delta[2..3], &[]),
+            (&[], &area[0..1]),
+        ];
+        for strategy in [Strategy::Bvh, Strategy::Power, Strategy::Uniform] {
+            for (d, a) in ones {
+                let s = LightSampler::with_strategy(strategy, d, a, 3.0);
+                assert_eq!(s.len(), 1);
+                for at in &points {
+                    let first = s.sample(at, 0.0);
+                    for k in 1..1000 {
+                        let u = k as f32 / 1000.0;
+                        assert_eq!(s.sample(at, u), first, "{strategy:?} u = {u}");
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn strategy_names_round_trip() {
         for s in [

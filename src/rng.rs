@@ -49,6 +49,12 @@ impl Rng {
         mix64(self.state)
     }
 
+    /// Skips `n` numbers: the next one drawn is the one after them.
+    #[inline]
+    pub fn skip(&mut self, n: u64) {
+        self.state = self.state.wrapping_add(GOLDEN_GAMMA.wrapping_mul(n));
+    }
+
     /// Uniform in [0, 1): the top 24 bits, so every value is exact in f32 and 1 is never returned.
     #[inline]
     pub fn next_f32(&mut self) -> f32 {

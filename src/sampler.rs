@@ -81,6 +81,7 @@ pub struct SobolState {
     key: u64,
     /// The sample index, bit-reversed: what the index shuffle starts from.
     reversed_index: u32,
+    /// Dimensions drawn so far (a 2D draw takes one).
     dimension: u32,
 }
 
@@ -103,10 +104,32 @@ impl Sampler {
         match self {
             Sampler::Independent(rng) => rng.next_f32(),
             Sampler::Sobol(s) => {
-                let seed = s.next_dimension_seed();
-                let index = s.shuffled_index(seed);
-                to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32))
+                s.dimension += 1;
+                sobol_1d(s.key, s.reversed_index, s.dimension)
             }
+        }
+    }
+
+    /// Skips the number [`Sampler::next_1d`] would draw, without computing
+    /// it: the draws after it are the ones they would have been. For a
+    /// number that a vertex draws whether or not it reads it (the order of
+    /// the draws must not depend on the choices before them), where it does
+    /// not read it.
+    #[inline]
+    pub fn skip_1d(&mut self) {
+        match self {
+            Sampler::Independent(rng) => rng.skip(1),
+            Sampler::Sobol(s) => s.dimension += 1,
+        }
+    }
+
+    /// Skips the two numbers [`Sampler::next_2d`] would draw, as
+    /// [`Sampler::skip_1d`] does one.
+    #[inline]
+    pub fn skip_2d(&mut self) {
+        match self {
+            Sampler::Independent(rng) => rng.skip(2),
+            Sampler::Sobol(s) => s.dimension += 1,
         }
     }
 
@@ -118,41 +141,57 @@ impl Sampler {
         match self {
             Sampler::Independent(rng) => rng.next_2d(),
             Sampler::Sobol(s) => {
-                let seed = s.next_dimension_seed();
-                let index = s.shuffled_index(seed);
-                let more = mix64(seed);
-                // scrambled_van_der_corput and scrambled_second_dimension,
-                // their final bit reversals done as one.
-                let (x, y) = reverse_bits_pair(
-                    laine_karras_permutation(index, (seed >> 32) as u32),
-                    laine_karras_permutation(second_dimension_reversed(index), more as u32),
-                );
-                (to_unit(x), to_unit(y))
+                s.dimension += 1;
+                sobol_2d(s.key, s.reversed_index, s.dimension)
             }
         }
     }
 }
 
-impl SobolState {
-    /// The sample index shuffled for the dimension of `seed` by a nested
-    /// uniform scramble (the spp indices of a pixel map to an aligned
-    /// block): `nested_uniform_scramble(index, seed)`, its first reversal
-    /// done once per sample.
-    #[inline]
-    fn shuffled_index(&self, seed: u64) -> u32 {
-        // The same steps as the first dimension's, on the reversed index.
-        scrambled_van_der_corput(self.reversed_index, seed as u32)
-    }
+/// The seed of dimension `dimension` of the pixel of `key`.
+#[inline(always)]
+fn dimension_seed(key: u64, dimension: u32) -> u64 {
+    mix64(key ^ u64::from(dimension).wrapping_mul(0x9e37_79b9_7f4a_7c15))
+}
 
-    #[inline]
-    fn next_dimension_seed(&mut self) -> u64 {
-        self.dimension += 1;
-        mix64(self.key ^ u64::from(self.dimension).wrapping_mul(0x9e37_79b9_7f4a_7c15))
-    }
+/// The sample index shuffled for the dimension of `seed` by a nested
+/// uniform scramble (the spp indices of a pixel map to an aligned block):
+/// `nested_uniform_scramble(index, seed)`, its first reversal done once per
+/// sample (`reversed_index`).
+#[inline(always)]
+fn shuffled_index(reversed_index: u32, seed: u64) -> u32 {
+    // The same steps as the first dimension's, on the reversed index.
+    scrambled_van_der_corput(reversed_index, seed as u32)
+}
+
+/// The 1D draw of dimension `dimension` (counted from 1) of the sample whose
+/// index is `reversed_index` reversed, in the pixel of `key`: the scrambled
+/// van der Corput point at the shuffled index ([`Sampler::next_1d`]).
+#[inline(always)]
+fn sobol_1d(key: u64, reversed_index: u32, dimension: u32) -> f32 {
+    let seed = dimension_seed(key, dimension);
+    let index = shuffled_index(reversed_index, seed);
+    to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32))
+}
+
+/// The 2D draw of dimension `dimension`, as [`sobol_1d`]: the scrambled
+/// first and second Sobol dimensions at the shuffled index.
+#[inline(always)]
+fn sobol_2d(key: u64, reversed_index: u32, dimension: u32) -> (f32, f32) {
+    let seed = dimension_seed(key, dimension);
+    let index = shuffled_index(reversed_index, seed);
+    let more = mix64(seed);
+    // scrambled_van_der_corput and scrambled_second_dimension, their final
+    // bit reversals done as one.
+    let (x, y) = reverse_bits_pair(
+        laine_karras_permutation(index, (seed >> 32) as u32),
+        laine_karras_permutation(second_dimension_reversed(index), more as u32),
+    );
+    (to_unit(x), to_unit(y))
 }
 
 /// A 32-bit fixed-point fraction as an f32 in [0, 1) (its top 24 bits, exact).
-#[inline]
+#[inline(always)]
 fn to_unit(v: u32) -> f32 {
     (v >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
 }
@@ -212,7 +251,7 @@ const SOBOL_BYTE_TABLES_REVERSED: [[u32; 256]; 4] = {
 /// Sobol's first dimension (van der Corput: `index.reverse_bits()` as a
 /// fraction), Owen-scrambled: `nested_uniform_scramble(index.reverse_bits(),
 /// seed)`, whose first reversal undoes the radical inverse's.
-#[inline]
+#[inline(always)]
 fn scrambled_van_der_corput(index: u32, seed: u32) -> u32 {
     laine_karras_permutation(index, seed).reverse_bits()
 }
@@ -226,7 +265,7 @@ fn scrambled_second_dimension(index: u32, seed: u32) -> u32 {
 }
 
 /// `sobol_second_dimension(index).reverse_bits()`, from the reversed tables.
-#[inline]
+#[inline(always)]
 fn second_dimension_reversed(index: u32) -> u32 {
     let [b0, b1, b2, b3] = index.to_le_bytes();
     let t = &SOBOL_BYTE_TABLES_REVERSED;
@@ -237,7 +276,7 @@ fn second_dimension_reversed(index: u32) -> u32 {
 /// no bit-reversal instruction; a reversal is a dozen shifts and masks,
 /// whatever its width): reversing a·2³² + b puts a's reversal in the low
 /// half and b's in the high half.
-#[inline]
+#[inline(always)]
 fn reverse_bits_pair(a: u32, b: u32) -> (u32, u32) {
     let r = (u64::from(a) << 32 | u64::from(b)).reverse_bits();
     (r as u32, (r >> 32) as u32)
@@ -257,7 +296,7 @@ fn sobol_second_dimension(index: u32) -> u32 {
 
 /// Burley's hash-based Laine–Karras permutation: bit j of the result depends
 /// only on bits ≤ j of `x` (and the seed).
-#[inline]
+#[inline(always)]
 fn laine_karras_permutation(mut x: u32, seed: u32) -> u32 {
     x = x.wrapping_add(seed);
     x ^= x.wrapping_mul(0x6c50_b47c);
@@ -288,13 +327,8 @@ mod tests {
         for _ in 0..100_000 {
             let x = rng.next_u64();
             let (index, seed) = (x as u32, (x >> 32) as u32);
-            let state = SobolState {
-                key: 0,
-                reversed_index: index.reverse_bits(),
-                dimension: 0,
-            };
             assert_eq!(
-                state.shuffled_index(u64::from(seed)),
+                shuffled_index(index.reverse_bits(), u64::from(seed)),
                 nested_uniform_scramble(index, seed)
             );
             assert_eq!(
@@ -305,6 +339,24 @@ mod tests {
                 scrambled_second_dimension(index, seed),
                 nested_uniform_scramble(sobol_second_dimension(index), seed)
             );
+        }
+    }
+
+    /// A skipped draw leaves the later draws as they would have been.
+    #[test]
+    fn skipping_a_draw_leaves_the_next_draws_unchanged() {
+        for kind in [SamplerKind::Independent, SamplerKind::Sobol] {
+            for pixel in 0..20 {
+                let mut drawn = Sampler::new(kind, 3, pixel, 5);
+                let mut skipped = drawn.clone();
+                drawn.next_1d();
+                skipped.skip_1d();
+                assert_eq!(drawn.next_2d(), skipped.next_2d());
+                drawn.next_2d();
+                skipped.skip_2d();
+                assert_eq!(drawn.next_1d(), skipped.next_1d());
+                assert_eq!(drawn.next_2d(), skipped.next_2d());
+            }
         }
     }
 
@@ -329,8 +381,9 @@ mod tests {
                 };
                 let mut state = state;
                 for _ in 0..8 {
-                    let seed = state.next_dimension_seed();
-                    let index = state.shuffled_index(seed);
+                    state.dimension += 1;
+                    let seed = dimension_seed(state.key, state.dimension);
+                    let index = shuffled_index(state.reversed_index, seed);
                     let want = (
                         to_unit(scrambled_van_der_corput(index, (seed >> 32) as u32)),
                         to_unit(scrambled_second_dimension(index, mix64(seed) as u32)),

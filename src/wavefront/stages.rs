@@ -352,6 +352,8 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
     let vertex = &vertex[..count];
     let throughput = &throughput[..count];
     let lights = world.light_sampler();
+    // With one light the choice does not read its number.
+    let choice = lights.len() > 1;
     for i in 0..count {
         if ended[i] {
             continue;
@@ -359,26 +361,33 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
         let m = &world.materials()[material[i] as usize];
         let at = &vertex[i];
         let sampler = &mut sampler[i];
-        let u_choice = sampler.next_1d();
-        let u0 = sampler.next_1d();
-        let (u1, u2) = sampler.next_2d();
-        let shading = ShadingPoint { p: at.p, n: at.n };
-        let Some((light, pmf)) = lights.sample(&shading, u_choice) else {
-            continue;
+        // The four numbers are drawn in order whichever light is chosen,
+        // but only those read are computed: the choice where there is one
+        // to make, the point's three for an area light.
+        let u_choice = if choice {
+            sampler.next_1d()
+        } else {
+            sampler.skip_1d();
+            0.0
         };
-        match light {
-            LightRef::Delta(l) => {
+        let shading = ShadingPoint { p: at.p, n: at.n };
+        let chosen = lights.sample(&shading, u_choice);
+        let Some((LightRef::Area(l), pmf)) = chosen else {
+            sampler.skip_1d();
+            sampler.skip_2d();
+            if let Some((LightRef::Delta(l), pmf)) = chosen {
                 let light = &world.lights()[l as usize];
                 if let Some((ray, term)) = delta_light_ray(light, m, at) {
                     queue_shadow_ray(queue, rays, i, Some(ray), throughput[i] * (term / pmf));
                 }
             }
-            LightRef::Area(l) => {
-                let light = &world.area_lights()[l as usize];
-                if let Some((ray, term)) = area_light_ray(light, pmf, m, at, (u0, u1, u2)) {
-                    queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
-                }
-            }
+            continue;
+        };
+        let u0 = sampler.next_1d();
+        let (u1, u2) = sampler.next_2d();
+        let light = &world.area_lights()[l as usize];
+        if let Some((ray, term)) = area_light_ray(light, pmf, m, at, (u0, u1, u2)) {
+            queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
         }
     }
 }
@@ -618,8 +627,9 @@ fn diffuse_brdf_stage(
             }
             let m = &world.materials()[material[i] as usize];
             let sampler = &mut sampler[i];
-            // u0 picks the lobe: always the diffuse one here, but drawn all the same.
-            let _u0 = sampler.next_1d();
+            // u0 picks the lobe: always the diffuse one here, so it is
+            // skipped (not computed), the later draws unchanged.
+            sampler.skip_1d();
             let (u1, u2) = sampler.next_2d();
             let n = vertex[i].n;
             (nx[i], ny[i], nz[i]) = (n.x, n.y, n.z);
