@@ -532,29 +532,16 @@ fn brdf_stage(
                 emit(pixel[i], radiance[i]);
                 continue;
             };
-            let mut beta = throughput[i] * bs.weight;
-            let throughput_max = beta.max_element();
-            if !(throughput_max > 0.0) || !beta.is_finite() {
+            let beta = throughput[i] * bs.weight;
+            let Some(beta) = goes_on(beta, roulette, path_sampler) else {
                 emit(pixel[i], radiance[i]);
                 continue;
-            }
-            if roulette {
-                let q = throughput_max.min(0.95);
-                if path_sampler.next_1d() >= q {
-                    emit(pixel[i], radiance[i]);
-                    continue;
-                }
-                beta /= q;
-            }
+            };
             // The path goes on, from slot `kept` ≤ i.
             throughput[kept] = beta;
             prev_brdf_pdf[kept] = bs.pdf;
             prev_vertex[kept] = ShadingPoint { p: at.p, n: at.n };
-            ray[kept] = Ray {
-                origin: spawn_origin(at.p, at.p_error, facing(at.ng, bs.l)),
-                dir: bs.l,
-                tmax: f32::INFINITY,
-            };
+            ray[kept] = next_segment(at, bs.l);
             keep_path(pixel, sampler, radiance, i, kept);
             kept += 1;
         }
@@ -668,35 +655,56 @@ fn diffuse_brdf_stage(
                 continue;
             }
             let l = Vec3::new(scratch.l[0][i], scratch.l[1][i], scratch.l[2][i]);
-            let mut beta = Vec3::new(scratch.beta[0][i], scratch.beta[1][i], scratch.beta[2][i]);
-            let throughput_max = beta.max_element();
-            if !(throughput_max > 0.0) || !beta.is_finite() {
+            let beta = Vec3::new(scratch.beta[0][i], scratch.beta[1][i], scratch.beta[2][i]);
+            let Some(beta) = goes_on(beta, roulette, &mut sampler[i]) else {
                 emit(pixel[i], radiance[i]);
                 continue;
-            }
-            if roulette {
-                let q = throughput_max.min(0.95);
-                if sampler[i].next_1d() >= q {
-                    emit(pixel[i], radiance[i]);
-                    continue;
-                }
-                beta /= q;
-            }
+            };
             // The path goes on, from slot `kept` ≤ i.
             let at = &vertex[i];
             throughput[kept] = beta;
             prev_brdf_pdf[kept] = scratch.pdf[i];
             prev_vertex[kept] = ShadingPoint { p: at.p, n: at.n };
-            ray[kept] = Ray {
-                origin: spawn_origin(at.p, at.p_error, facing(at.ng, l)),
-                dir: l,
-                tmax: f32::INFINITY,
-            };
+            ray[kept] = next_segment(at, l);
             keep_path(pixel, sampler, radiance, i, kept);
             kept += 1;
         }
     }
     paths.truncate(kept);
+}
+
+/// Whether a path whose throughput becomes `beta` at this bounce goes on,
+/// and its throughput if it does, for both BRDF stages: it ends where `beta`
+/// is zero or overflowed, or where Russian roulette (where `roulette`:
+/// depth ≥ rr_depth) stops it, by Mitsuba's rule: it goes on with
+/// probability q = min(max β, 0.95), one number from its sampler, and
+/// β /= q.
+#[inline(always)]
+fn goes_on(mut beta: Rgb, roulette: bool, sampler: &mut Sampler) -> Option<Rgb> {
+    let throughput_max = beta.max_element();
+    if !(throughput_max > 0.0) || !beta.is_finite() {
+        return None;
+    }
+    if roulette {
+        let q = throughput_max.min(0.95);
+        if sampler.next_1d() >= q {
+            return None;
+        }
+        beta /= q;
+    }
+    Some(beta)
+}
+
+/// The path's next segment, from the vertex `at` toward the sampled
+/// direction `l` (its origin offset off the surface to the side `l` leaves
+/// by, `world::spawn_origin`).
+#[inline(always)]
+fn next_segment(at: &Vertex, l: Vec3) -> Ray {
+    Ray {
+        origin: spawn_origin(at.p, at.p_error, facing(at.ng, l)),
+        dir: l,
+        tmax: f32::INFINITY,
+    }
 }
 
 /// Compaction, in the BRDF stages' loop: moves what a path that goes on
