@@ -12,7 +12,8 @@
 //! - `GET /api/scene`: the controls' current values (`edit::Controls`);
 //! - `GET /api/state`: the latest edit's generation, the local and global
 //!   frames' ids, generations, spp and whether complete (the local: not the
-//!   1-spp preview; the global: refinement over), the figures, a render error,
+//!   1-spp preview; the global: refinement over), the direct image's (`null`
+//!   until rendered), the figures, a render error,
 //!   and `geometry_builds`, how many times a BVH was built (once, unless an
 //!   edit's objects differ: `renderer.rs`);
 //! - `GET /local.png`, `GET /global.png` (`?exposure=STOPS&tonemap=clamp|reinhard|aces`,
@@ -22,6 +23,14 @@
 //!   local frame's term NAME (`emission`, `ambient`, `diffuse`, `specular`,
 //!   `visibility`; `aov.rs`) as a PNG; the first request asks the render
 //!   thread for the terms (503 until they are rendered);
+//! - `GET /indirect.png` (and the same `exposure`, `tonemap`): the indirect
+//!   light of the current global frame, global − direct per channel
+//!   (`illum compare`'s `indirect.exr`), as a PNG; 503 while the direct
+//!   image of the global frame's edit is still rendering (after the first
+//!   global round and the complete local image). Noise in either estimate
+//!   makes some values negative: the PNG shows them as 0 (black), the
+//!   image pipeline's rule for x ≤ 0; `/api/pixel` gives them signed.
+//!   Header `x-illum-frame: GLOBAL_ID GENERATION GLOBAL_SPP DIRECT_ID`;
 //! - `GET /error.png`: the relative-error map of the current local frame
 //!   against the global frame of the same edit (503 until there is one):
 //!   per pixel ‖global − local‖₁/‖global‖₁ (`compare::relative_error_map`)
@@ -32,9 +41,11 @@
 //!   columns, column x the colour of the relative error x/(width − 1)
 //!   (`Canvas::colour_bar`'s gradient): the page labels it 0, 50 %, ≥ 100 %;
 //! - `GET /api/pixel?x=X&y=Y`: the pixel inspector: at pixel (X, Y) of the
-//!   current frames, the local and the global radiance, each term (`null`
-//!   until rendered; the first request asks for them), and the relative
-//!   error ‖global − local‖₁/‖global‖₁ (`compare::relative_error_map`'s);
+//!   current frames, the local and the global radiance, the direct and the
+//!   indirect radiance (global − direct, signed: `null` until the direct
+//!   image is rendered), each term (`null` until rendered; the first
+//!   request asks for them), and the relative error ‖global − local‖₁/‖global‖₁
+//!   (`compare::relative_error_map`'s);
 //!   400 naming `x` or `y` outside the image;
 //! - `POST /api/edit` (JSON `edit::Edit`): checked by the scene file's rules;
 //!   200 `{"generation": N}`, or 400 naming the field (the scene is kept);
@@ -196,11 +207,11 @@ pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<Vie
 struct AppState {
     shared: Arc<Shared>,
     save_dir: PathBuf,
-    /// The last PNGs encoded: (frame id, exposure bits, tonemap) → bytes.
+    /// The last PNGs encoded: (what they show, exposure bits, tonemap) → bytes.
     png_cache: Arc<Mutex<PngCache>>,
 }
 
-type PngKey = (u64, u32, Tonemap);
+type PngKey = ((u64, Option<u64>), u32, Tonemap);
 
 /// The last PNGs encoded, oldest first.
 type PngCache = Vec<(PngKey, Bytes)>;
@@ -218,6 +229,7 @@ fn router(state: AppState) -> Router {
         .route("/local.png", get(local_png))
         .route("/global.png", get(global_png))
         .route("/term.png", get(term_png))
+        .route("/indirect.png", get(indirect_png))
         .route("/error.png", get(error_png))
         .route("/colour-bar.png", get(colour_bar_png))
         .route("/api/pixel", get(pixel))
@@ -269,6 +281,7 @@ async fn current_state(State(s): State<AppState>) -> Response {
         "generation": generation,
         "local": frame_state(&p.local),
         "global": frame_state(&p.global),
+        "direct": frame_state(&p.direct),
         "figures": p.figures,
         "terms": p.terms.as_ref().map(|t| json!({ "generation": t.generation, "local_id": t.local_id })),
         "error": p.error,
@@ -364,12 +377,74 @@ struct PngQuery {
     frame: Option<u64>,
 }
 
+/// What an image route shows.
+#[derive(Clone)]
+enum Shown {
+    /// A published frame as it is.
+    Frame(Frame),
+    /// The indirect light of a global frame: global − direct per channel
+    /// (`Image::sub`, as `illum compare` computes `indirect.exr`), the
+    /// direct image of the same edit.
+    Indirect { global: Frame, direct: Frame },
+}
+
+impl Shown {
+    /// What the PNG cache knows it by: the frame's id, and the direct
+    /// image's for the indirect light (ids are unique across frames).
+    fn key(&self) -> (u64, Option<u64>) {
+        match self {
+            Shown::Frame(f) => (f.id, None),
+            Shown::Indirect { global, direct } => (global.id, Some(direct.id)),
+        }
+    }
+
+    /// The `x-illum-frame` header: `ID GENERATION SPP` of the frame;
+    /// `GLOBAL_ID GENERATION GLOBAL_SPP DIRECT_ID` of the indirect light.
+    fn header(&self) -> String {
+        match self {
+            Shown::Frame(f) => format!("{} {} {}", f.id, f.generation, f.spp),
+            Shown::Indirect { global, direct } => format!(
+                "{} {} {} {}",
+                global.id, global.generation, global.spp, direct.id
+            ),
+        }
+    }
+
+    /// The image (the indirect light is computed here: call it off the async workers).
+    fn image(&self) -> Arc<Image> {
+        match self {
+            Shown::Frame(f) => f.image.clone(),
+            Shown::Indirect { global, direct } => Arc::new(global.image.sub(&direct.image)),
+        }
+    }
+}
+
+/// The frame `frame` as shown, or the 503 message while there is none.
+fn published(frame: &Option<Frame>) -> Result<Shown, &'static str> {
+    frame.clone().map(Shown::Frame).ok_or("not rendered yet")
+}
+
 async fn local_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
-    png(s, q, |p| p.local.clone()).await
+    png(s, q, |p| published(&p.local)).await
 }
 
 async fn global_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
-    png(s, q, |p| p.global.clone()).await
+    png(s, q, |p| published(&p.global)).await
+}
+
+/// The indirect light of the current global frame (see the module's routes).
+async fn indirect_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
+    png(s, q, |p| match (&p.global, &p.direct) {
+        (Some(global), Some(direct)) if global.generation == direct.generation => {
+            Ok(Shown::Indirect {
+                global: global.clone(),
+                direct: direct.clone(),
+            })
+        }
+        (Some(_), _) => Err("the direct image of this edit is still rendering"),
+        (None, _) => Err("not rendered yet"),
+    })
+    .await
 }
 
 async fn term_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
@@ -386,7 +461,8 @@ async fn term_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
     }
     s.shared.request_terms();
     png(s, q, move |p| {
-        p.terms.as_ref().and_then(|t| t.get(&name)).cloned()
+        let term = p.terms.as_ref().and_then(|t| t.get(&name));
+        published(&term.cloned())
     })
     .await
 }
@@ -436,6 +512,14 @@ async fn pixel(State(s): State<AppState>, Query(q): Query<PixelQuery>) -> Respon
         let one = |c| Image::from_pixels(1, 1, vec![c]);
         crate::compare::relative_error_map(&one(l), &one(g.image.get(x, y)))[0]
     });
+    // The direct image of the global frame's edit, and global − direct at
+    // the pixel: the indirect light `/indirect.png` shows, signed.
+    let direct = global
+        .and(p.direct.as_ref())
+        .filter(|d| d.generation == local.generation);
+    let indirect = global.zip(direct).map(|(g, d)| {
+        json!({ "radiance": (g.image.get(x, y) - d.image.get(x, y)).to_array(), "spp": g.spp })
+    });
     let terms = p
         .terms
         .as_ref()
@@ -457,6 +541,8 @@ async fn pixel(State(s): State<AppState>, Query(q): Query<PixelQuery>) -> Respon
         "y": y,
         "local": { "radiance": rgb(&local.image), "spp": local.spp, "complete": local.complete, "generation": local.generation },
         "global": global.map(|g| json!({ "radiance": rgb(&g.image), "spp": g.spp })),
+        "direct": direct.map(|d| json!({ "radiance": rgb(&d.image), "spp": d.spp })),
+        "indirect": indirect,
         "terms": terms,
         "relative_error": relative_error,
     }))
@@ -522,10 +608,13 @@ pub fn colour_bar_value(x: u32) -> f32 {
     x as f32 / (COLOUR_BAR_WIDTH - 1) as f32
 }
 
+/// The image `which` picks from what is published (or its 503 message) as
+/// a PNG at the query's exposure and tone curve, encoded once per frame,
+/// exposure and curve (the last few are cached).
 async fn png(
     State(s): State<AppState>,
     Query(q): Query<PngQuery>,
-    which: impl Fn(&renderer::Published) -> Option<Frame>,
+    which: impl Fn(&renderer::Published) -> Result<Shown, &'static str>,
 ) -> Response {
     let exposure = q.exposure.unwrap_or(0.0);
     if !exposure.is_finite() {
@@ -539,14 +628,11 @@ async fn png(
         Ok(t) => t,
         Err(e) => return error(StatusCode::BAD_REQUEST, Some("tonemap"), e.to_string()),
     };
-    let Some(frame) = which(&lock(&s.shared.published)) else {
-        return error(
-            StatusCode::SERVICE_UNAVAILABLE,
-            None,
-            "not rendered yet".into(),
-        );
+    let shown = match which(&lock(&s.shared.published)) {
+        Ok(shown) => shown,
+        Err(message) => return error(StatusCode::SERVICE_UNAVAILABLE, None, message.into()),
     };
-    let key = (frame.id, exposure.to_bits(), tonemap);
+    let key = (shown.key(), exposure.to_bits(), tonemap);
     let cached = lock(&s.png_cache)
         .iter()
         .find(|(k, _)| *k == key)
@@ -554,8 +640,10 @@ async fn png(
     let bytes = match cached {
         Some(b) => b,
         None => {
-            let image = frame.image.clone();
-            match tokio::task::spawn_blocking(move || encode_png(&image, exposure, tonemap)).await {
+            let image = shown.clone();
+            match tokio::task::spawn_blocking(move || encode_png(&image.image(), exposure, tonemap))
+                .await
+            {
                 Ok(Ok(b)) => {
                     let b = Bytes::from(b);
                     let mut cache = lock(&s.png_cache);
@@ -570,10 +658,7 @@ async fn png(
             }
         }
     };
-    png_reply(
-        format!("{} {} {}", frame.id, frame.generation, frame.spp),
-        bytes,
-    )
+    png_reply(shown.header(), bytes)
 }
 
 /// The PNG `illum render` writes of `image` (`image::write_image`: 8-bit

@@ -37,6 +37,12 @@
 //!   and settings, so the BVH is built once, for the first scene, and again
 //!   only for a scene whose objects differ (`Geometry::is_of`).
 //!   [`Shared::geometry_builds`] counts the builds.
+//! - The direct image (`illum compare`'s: the local model without ambient
+//!   on `compare::comparable`'s scene, at the scene's spp and seed; equal to
+//!   the global image at max_depth 2 in expectation, MODEL.md identity 1)
+//!   is published once rendered ([`Published::direct`]), so that the server
+//!   can show the indirect light, global − direct, of every later global
+//!   frame of the edit.
 //! - The figures, after each global round once the local image is complete: mean radiance of the local and
 //!   the global frame; the indirect share Σ(global − direct)/Σ global, with
 //!   direct the local model without ambient on `compare::comparable`'s scene
@@ -111,6 +117,9 @@ pub struct Published {
     pub global: Option<Frame>,
     /// The terms of the local frame, where asked for and rendered.
     pub terms: Option<TermFrames>,
+    /// The direct image of the global frame's edit, once rendered (after
+    /// the first global round and the complete local image).
+    pub direct: Option<Frame>,
     pub figures: Option<Figures>,
     /// Why the latest edit could not be rendered (the scene failed to build).
     pub error: Option<String>,
@@ -211,6 +220,13 @@ impl Shared {
                 published.global = None;
                 published.figures = None;
             }
+            if published
+                .direct
+                .as_ref()
+                .is_some_and(|d| d.generation != frame.generation)
+            {
+                published.direct = None;
+            }
             published.terms = None;
             published.local = Some(frame);
             published.error = None;
@@ -273,7 +289,8 @@ struct Job {
     /// reading, which `global_scene` has already, and render settings, which
     /// are not in a world.
     direct_settings: Settings,
-    direct: Option<Image>,
+    /// The direct image, once rendered (also published).
+    direct: Option<Frame>,
     /// Σ spp_k · image_k over the rounds so far, per channel.
     sum: Vec<[f64; 3]>,
     spp: u32,
@@ -356,17 +373,23 @@ impl Job {
         true
     }
 
-    /// The local model without ambient on the direct scene; `None` if
-    /// superseded.
-    fn render_direct(&self, shared: &Shared) -> Option<Image> {
+    /// The local model without ambient on the direct scene, published;
+    /// `None` if superseded.
+    fn render_direct(&self, shared: &Shared) -> Option<Frame> {
+        let g = self.generation;
         let direct = cancellable(
             shared,
-            self.generation,
+            g,
             &self.global_world,
             &self.direct_settings,
             Mode::Local,
-        );
-        direct.map(|d| d.image)
+        )?;
+        let frame = shared.frame(g, self.direct_settings.spp, true, direct.image);
+        let mut published = lock(&shared.published);
+        if shared.current(g) {
+            published.direct = Some(frame.clone());
+        }
+        Some(frame)
     }
 
     /// The terms of the complete local image, published; false if superseded.
@@ -476,7 +499,7 @@ impl Job {
                 self.generation,
                 self.spp,
                 &self.local.image,
-                self.direct.as_ref(),
+                self.direct.as_ref().map(|d| &*d.image),
                 &mean,
             )
         });
@@ -696,6 +719,41 @@ intensity = 5
         for (name, image) in want.named() {
             assert_eq!(bits(&terms.get(name).unwrap().image), bits(image), "{name}");
         }
+    }
+
+    /// The direct image comes after the first global round and the complete
+    /// local image, and is `illum compare`'s: the local model without
+    /// ambient on `comparable`'s scene, bit for bit; the next edit's first
+    /// local frame takes it away with the global frame.
+    #[test]
+    fn the_direct_image_is_illum_compares_and_goes_with_its_edit() {
+        let (shared, mut job, scene) = started();
+        job.refine(&shared); // the first global round
+        job.refine(&shared); // the complete local image
+        assert!(lock(&shared.published).direct.is_none());
+        job.refine(&shared); // the direct image, then a global round
+        let direct = lock(&shared.published).direct.clone();
+        let direct = direct.expect("the direct image, before the second round");
+        let (compared, _) = comparable(&scene, "the test");
+        let without_ambient = Settings {
+            ambient: false,
+            ..Settings::of(&compared.render)
+        };
+        let want = render(
+            &World::build(&compared).unwrap(),
+            &without_ambient,
+            Mode::Local,
+            &|| {},
+        );
+        assert_eq!(bits(&direct.image), bits(&want.image));
+        assert_eq!((direct.generation, direct.spp), (0, scene.render.spp));
+
+        shared.submit(1, scene);
+        let pending = lock(&shared.pending).take().unwrap();
+        let _next = Job::start(&shared, pending, &mut None).unwrap();
+        let published = lock(&shared.published);
+        assert!(published.direct.is_none() && published.global.is_none());
+        assert_eq!(published.local.as_ref().unwrap().generation, 1);
     }
 
     /// A newer edit abandons the render in flight: nothing of the older
