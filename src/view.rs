@@ -367,14 +367,15 @@ async fn save(State(s): State<AppState>) -> Response {
 }
 
 /// `?exposure=STOPS&tonemap=NAME` of the image routes (`frame` is the
-/// page's cache-buster; `name` the term of `/term.png`).
+/// page's cache-buster, any text: a frame id, or `GLOBAL-DIRECT` ids of the
+/// indirect light; `name` the term of `/term.png`).
 #[derive(Deserialize)]
 struct PngQuery {
     exposure: Option<f32>,
     tonemap: Option<String>,
     name: Option<String>,
     #[allow(dead_code)]
-    frame: Option<u64>,
+    frame: Option<String>,
 }
 
 /// What an image route shows.

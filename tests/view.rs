@@ -177,6 +177,7 @@ fn the_page_is_served_and_unknown_routes_are_404() {
         "/api/save",
         "/api/pixel",
         "/term.png",
+        "/indirect.png",
         "/error.png",
         "/colour-bar.png",
         ".png?exposure=",
@@ -685,6 +686,103 @@ fn global_frame_from_illum_renders(scene: &Path, dir: &Path, spp: u32) -> illum:
         .map(|s| illum::scene::Rgb::new((s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32))
         .collect();
     illum::image::Image::from_pixels(width, height, pixels)
+}
+
+/// The indirect tab's image: `/indirect.png` is 503, saying so, while the
+/// direct image of the edit renders (after the first global frame: at 256
+/// spp the complete local image and the direct one take a while), then the
+/// PNG of global − direct byte for byte, the global frame made of `illum
+/// render`'s rounds at the spp its header names, the direct image `illum
+/// compare`'s `direct.exr` (the scene's spp and seed); the inspector's
+/// direct radiance is that file's, and its indirect radiance is its global
+/// less its direct radiance, in f32.
+#[test]
+fn the_indirect_image_is_the_global_frame_less_illum_compares_direct_image() {
+    let dir = common::temp_dir("view", "indirect");
+    let scene = dir.join("scene.toml");
+    std::fs::write(&scene, SCENE.replace("spp = 2", "spp = 256")).unwrap();
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: Vec::new(),
+    };
+    let server = serve(&scene, "127.0.0.1:0".parse().unwrap(), options).unwrap();
+    let addr = server.addr();
+    let still_rendering = "the direct image of this edit is still rendering";
+    let (mut saw_still_rendering, start) = (false, Instant::now());
+    let shown = loop {
+        let r = get(addr, "/indirect.png");
+        if r.status == 200 {
+            break r;
+        }
+        assert_eq!(r.status, 503, "{}", String::from_utf8_lossy(&r.body));
+        let message = r.json()["error"].as_str().unwrap().to_string();
+        assert!(
+            message == still_rendering || message == "not rendered yet",
+            "{message}"
+        );
+        saw_still_rendering |= message == still_rendering;
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no indirect image"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert!(
+        saw_still_rendering,
+        "503 while the direct image renders, after the first global frame"
+    );
+    assert!(shown.body.starts_with(PNG_MAGIC));
+    let header = frame_header(&shown);
+    assert_eq!(header.len(), 4, "GLOBAL_ID GENERATION GLOBAL_SPP DIRECT_ID");
+    assert_eq!(header[1], 0, "the first edit's");
+    let state = get(addr, "/api/state").json();
+    assert_eq!(state["direct"]["id"].as_u64(), Some(header[3]));
+    assert_eq!(state["direct"]["spp"], 256);
+
+    let compared = dir.join("compare");
+    let run = common::illum(&[
+        "compare",
+        scene.to_str().unwrap(),
+        "-o",
+        compared.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let direct = illum::image::read_exr(&compared.join("direct.exr")).unwrap();
+    let spp = header[2] as u32;
+    let global = global_frame_from_illum_renders(&scene, &dir, spp);
+    let indirect = global.sub(&direct);
+    assert!(
+        indirect.pixels.iter().any(|p| p.element_sum() > 0.05),
+        "light between surfaces: the floor under the sphere"
+    );
+    let want = illum::view::encode_png(&indirect, 0.0, illum::image::Tonemap::Clamp).unwrap();
+    assert!(
+        shown.body == want,
+        "the indirect image at {spp} spp differs from illum render's rounds less illum compare's direct.exr"
+    );
+
+    let (x, y) = (24, 30);
+    let p = get(addr, &format!("/api/pixel?x={x}&y={y}")).json();
+    assert_eq!(
+        f32_bits(&p["direct"]["radiance"]),
+        exr_pixel(&compared.join("direct.exr"), x, y)
+    );
+    let channels = |v: &Value| -> Vec<f32> {
+        v["radiance"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_f64().unwrap() as f32)
+            .collect()
+    };
+    let (g, d) = (channels(&p["global"]), channels(&p["direct"]));
+    let want: Vec<u32> = g.iter().zip(&d).map(|(g, d)| (g - d).to_bits()).collect();
+    assert_eq!(f32_bits(&p["indirect"]["radiance"]), want);
+    assert_eq!(p["indirect"]["spp"], p["global"]["spp"]);
 }
 
 /// The bounce ladder: max_depth 2 set on the page restarts the global side,

@@ -695,3 +695,133 @@ async fn the_tone_curve_the_error_map_and_the_bounce_ladder() {
     assert_eq!(depth.prop("value").await.unwrap().as_deref(), Some("-1"));
     c.close().await.unwrap();
 }
+
+/// The indirect tab: ticked, it shows the indirect light, global − direct,
+/// of the global frame (the PNG the server serves for that frame and the
+/// edit's direct image, as its `x-illum-frame` header says), a new one as
+/// the global frames come; it is darker than the global image (the Cornell
+/// box's indirect share is about a quarter) but not black; the inspector
+/// over it gives the indirect radiance, `/api/pixel`'s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn the_indirect_tab_shows_global_less_direct_as_the_global_frames_come() {
+    use fantoccini::actions::{InputSource, MouseActions, PointerAction};
+    let dir = common::temp_dir("view-browser", "indirect");
+    let view = start_view(&dir);
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+    wait_frame(&c, "local", -1, "f.complete").await;
+    c.find(Locator::Id("indirect-toggle"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let first = wait_for(
+        &c,
+        "the indirect image",
+        "return window.loadedFrames.indirect;",
+        vec![],
+    )
+    .await;
+    let later = wait_for(
+        &c,
+        "a later global frame's indirect image",
+        "const f = window.loadedFrames.indirect, i = document.getElementById('indirect');
+         return f && f.global_id > arguments[0] && f.spp >= 8 && i.complete && i.naturalWidth > 0 ? f : null;",
+        vec![first["global_id"].clone()],
+    )
+    .await;
+    assert_eq!(
+        later["direct_id"], first["direct_id"],
+        "one direct image per edit"
+    );
+    let info = text_of(&c, "indirect-info").await;
+    assert!(info.contains(" spp"), "the caption gives the spp: {info}");
+
+    let width = c
+        .execute(
+            "return document.getElementById('indirect').naturalWidth;",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(
+        width,
+        json!(if screenshot_dir().is_some() { 512 } else { 64 })
+    );
+
+    // The indirect and the global PNG of one global frame (fetched together
+    // until no frame came between them), at the page's exposure 0 and clamp.
+    let script = "const get = (u) => fetch(u).then((r) => r.arrayBuffer().then((b) => {
+            const bytes = new Uint8Array(b); let s = '';
+            for (let i = 0; i < bytes.length; i++) s += String.fromCharCode(bytes[i]);
+            return [r.headers.get('x-illum-frame'), btoa(s)]; }));
+        return Promise.all([get('/indirect.png'), get('/global.png')]).then(([i, g]) =>
+            i[0] && g[0] && i[0].split(' ')[0] === g[0].split(' ')[0] ? [i, g] : null);";
+    let pair = wait_for(
+        &c,
+        "the indirect and the global PNG of one frame",
+        script,
+        vec![],
+    )
+    .await;
+    let header: Vec<i64> = pair[0][0]
+        .as_str()
+        .unwrap()
+        .split(' ')
+        .map(|n| n.parse().unwrap())
+        .collect();
+    assert_eq!(header.len(), 4, "GLOBAL_ID GENERATION GLOBAL_SPP DIRECT_ID");
+    assert_eq!(header[3], later["direct_id"].as_i64().unwrap());
+    use base64::Engine;
+    let decode = |v: &Value| {
+        rgb8(
+            &base64::engine::general_purpose::STANDARD
+                .decode(v.as_str().unwrap())
+                .unwrap(),
+        )
+    };
+    let (shown, global) = (decode(&pair[0][1]), decode(&pair[1][1]));
+    assert_eq!(shown.dimensions(), global.dimensions());
+    let total = |img: &image::RgbImage| -> u64 { img.as_raw().iter().map(|&b| u64::from(b)).sum() };
+    let (indirect_sum, global_sum) = (total(&shown), total(&global));
+    assert!(
+        indirect_sum > 0 && indirect_sum < global_sum * 3 / 4,
+        "the indirect light is a part of the global: {indirect_sum} of {global_sum}"
+    );
+    assert!(
+        shown
+            .pixels()
+            .zip(global.pixels())
+            .all(|(i, g)| (0..3).all(|k| i[k] <= g[k])),
+        "global − direct ≤ global, the direct light being ≥ 0, through a monotone encoding"
+    );
+
+    let img = c.find(Locator::Id("indirect")).await.unwrap();
+    let mouse = MouseActions::new("mouse".into()).then(PointerAction::MoveToElement {
+        element: img,
+        duration: None,
+        x: 0.0,
+        y: 20.0,
+    });
+    c.perform_actions(mouse).await.unwrap();
+    let inspected = wait_for(
+        &c,
+        "the inspector's indirect radiance",
+        "const j = window.lastInspected;
+         return j && j.indirect && document.getElementById('inspector').textContent.includes('indirect radiance') ? j : null;",
+        vec![],
+    )
+    .await;
+    let g = &inspected["global"]["radiance"];
+    let d = &inspected["direct"]["radiance"];
+    for k in 0..3 {
+        let want = (g[k].as_f64().unwrap() as f32) - (d[k].as_f64().unwrap() as f32);
+        assert_eq!(
+            inspected["indirect"]["radiance"][k].as_f64().unwrap() as f32,
+            want
+        );
+    }
+    c.close().await.unwrap();
+}
