@@ -16,6 +16,12 @@
 //!   until rendered), the figures, a render error,
 //!   and `geometry_builds`, how many times a BVH was built (once, unless an
 //!   edit's objects differ: `renderer.rs`);
+//! - `GET /api/events`: a WebSocket that pushes `/api/state`'s JSON (a text
+//!   message) at once and again whenever it changes: a new frame, new
+//!   figures, an error, an accepted edit (`events.rs`: messages from the
+//!   client over `events::MESSAGE_LIMIT` bytes close it; a closed socket
+//!   ends its task). The page listens to it, and polls `/api/state` where
+//!   the socket fails or closes;
 //! - `GET /local.png`, `GET /global.png` (`?exposure=STOPS&tonemap=clamp|reinhard|aces`,
 //!   default 0 and clamp, as `illum render`): the current frame as the PNG
 //!   `illum render` writes of that image; 503 before the first frame;
@@ -57,6 +63,7 @@
 //!   that is not JSON of the edit's shape gets 400 with serde's message.
 
 pub mod edit;
+mod events;
 pub mod renderer;
 
 use crate::canvas::viridis;
@@ -73,6 +80,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -101,6 +109,7 @@ pub struct ViewOptions {
 pub struct ViewServer {
     addr: SocketAddr,
     shared: Arc<Shared>,
+    event_sockets: Arc<AtomicUsize>,
     shutdown: Option<tokio::sync::oneshot::Sender<()>>,
     server: Option<JoinHandle<()>>,
     render: Option<JoinHandle<()>>,
@@ -115,6 +124,12 @@ impl ViewServer {
     /// `http://ADDR/`.
     pub fn url(&self) -> String {
         format!("http://{}/", self.addr)
+    }
+
+    /// How many `/api/events` sockets are open now (each has its task
+    /// until its client closes it or goes).
+    pub fn event_sockets(&self) -> usize {
+        self.event_sockets.load(Ordering::SeqCst)
     }
 
     /// Blocks until the server ends (it does not by itself).
@@ -156,9 +171,11 @@ pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<Vie
         .map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     let shared = Shared::new(document, parsed);
+    let event_sockets = Arc::new(AtomicUsize::new(0));
     let app_state = AppState {
         shared: shared.clone(),
         save_dir: options.save_dir,
+        event_sockets: event_sockets.clone(),
         png_cache: Arc::new(Mutex::new(Vec::new())),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -197,6 +214,7 @@ pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<Vie
     Ok(ViewServer {
         addr,
         shared,
+        event_sockets,
         shutdown: Some(tx),
         server: Some(server),
         render: Some(render),
@@ -207,6 +225,8 @@ pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<Vie
 struct AppState {
     shared: Arc<Shared>,
     save_dir: PathBuf,
+    /// How many `/api/events` sockets are open.
+    event_sockets: Arc<AtomicUsize>,
     /// The last PNGs encoded: (what they show, exposure bits, tonemap) → bytes.
     png_cache: Arc<Mutex<PngCache>>,
 }
@@ -224,6 +244,7 @@ fn router(state: AppState) -> Router {
         .route("/", get(|| async { Html(PAGE) }))
         .route("/api/scene", get(controls))
         .route("/api/state", get(current_state))
+        .route("/api/events", get(events::events))
         .route("/api/edit", post(apply_edit))
         .route("/api/save", post(save))
         .route("/local.png", get(local_png))
@@ -272,12 +293,14 @@ fn frame_state(f: &Option<Frame>) -> Option<FrameState> {
 }
 
 async fn current_state(State(s): State<AppState>) -> Response {
-    let generation = s
-        .shared
-        .generation
-        .load(std::sync::atomic::Ordering::SeqCst);
-    let p = lock(&s.shared.published);
-    axum::Json(json!({
+    axum::Json(state_json(&s.shared)).into_response()
+}
+
+/// What `/api/state` answers and `/api/events` pushes (see the routes).
+fn state_json(shared: &Shared) -> serde_json::Value {
+    let generation = shared.generation.load(Ordering::SeqCst);
+    let p = lock(&shared.published);
+    json!({
         "generation": generation,
         "local": frame_state(&p.local),
         "global": frame_state(&p.global),
@@ -286,9 +309,8 @@ async fn current_state(State(s): State<AppState>) -> Response {
         "terms": p.terms.as_ref().map(|t| json!({ "generation": t.generation, "local_id": t.local_id })),
         "error": p.error,
         "max_global_spp": renderer::MAX_GLOBAL_SPP,
-        "geometry_builds": s.shared.geometry_builds.load(std::sync::atomic::Ordering::SeqCst),
-    }))
-    .into_response()
+        "geometry_builds": shared.geometry_builds.load(Ordering::SeqCst),
+    })
 }
 
 async fn apply_edit(State(s): State<AppState>, body: Bytes) -> Response {
@@ -308,7 +330,7 @@ async fn apply_edit(State(s): State<AppState>, body: Bytes) -> Response {
         let mut doc = lock(&shared.document);
         let (edited, scene) = doc.edited(&edit)?;
         *doc = edited;
-        let generation = shared.generation.load(std::sync::atomic::Ordering::SeqCst) + 1;
+        let generation = shared.generation.load(Ordering::SeqCst) + 1;
         shared.submit(generation, scene);
         Ok(generation)
     })
@@ -343,7 +365,7 @@ async fn save(State(s): State<AppState>) -> Response {
     let dir = s.save_dir.clone();
     let result = tokio::task::spawn_blocking(move || -> Result<(PathBuf, u64), String> {
         let doc = lock(&shared.document);
-        let generation = shared.generation.load(std::sync::atomic::Ordering::SeqCst);
+        let generation = shared.generation.load(Ordering::SeqCst);
         std::fs::create_dir_all(&dir)
             .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
         let path = dir.join(saved_file_name(&doc.path));

@@ -173,6 +173,7 @@ fn the_page_is_served_and_unknown_routes_are_404() {
     for route in [
         "/api/scene",
         "/api/state",
+        "/api/events",
         "/api/edit",
         "/api/save",
         "/api/pixel",
@@ -506,6 +507,44 @@ fn illum_view_prints_its_url_and_warns_off_the_loopback() {
     }
 }
 
+/// The page's header names the scene as the command line gave it (here
+/// `scenes/lamp.toml`, relative to the folder the command runs in), not as
+/// an absolute path; an edit keeps it so.
+#[test]
+fn the_scene_is_named_as_given_on_the_command_line() {
+    use std::io::BufRead;
+    let (dir, _) = setup("given");
+    std::fs::create_dir_all(dir.join("scenes")).unwrap();
+    std::fs::write(dir.join("scenes/lamp.toml"), SCENE).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_illum"))
+        .current_dir(&dir)
+        .args(["view", "scenes/lamp.toml", "--port", "0"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr: Option<SocketAddr> = line
+        .trim()
+        .strip_prefix("illum view: http://")
+        .and_then(|a| a.trim_end_matches('/').parse().ok());
+    let named = addr.map(|a| {
+        let before = get(a, "/api/scene").json()["scene"].clone();
+        let edit = post(a, "/api/edit", r#"{"shading": "flat"}"#).status;
+        let after = get(a, "/api/scene").json()["scene"].clone();
+        (before, edit, after)
+    });
+    child.kill().unwrap();
+    let _ = child.wait();
+    let (before, edit, after) = named.unwrap_or_else(|| panic!("no URL: {line}"));
+    assert_eq!(before, "scenes/lamp.toml");
+    assert_eq!(edit, 200);
+    assert_eq!(after, "scenes/lamp.toml");
+}
+
 /// Pixel (x, y) of an image written by `illum render`, its channels' bits.
 fn exr_pixel(path: &Path, x: u32, y: u32) -> Vec<u32> {
     let img = illum::image::read_exr(path).unwrap();
@@ -783,6 +822,128 @@ fn the_indirect_image_is_the_global_frame_less_illum_compares_direct_image() {
     let want: Vec<u32> = g.iter().zip(&d).map(|(g, d)| (g - d).to_bits()).collect();
     assert_eq!(f32_bits(&p["indirect"]["radiance"]), want);
     assert_eq!(p["indirect"]["spp"], p["global"]["spp"]);
+}
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// The next state `/api/events` pushes (at most 60 s away).
+async fn next_state(ws: &mut Socket) -> Value {
+    use futures_util::StreamExt;
+    use tokio_tungstenite::tungstenite::Message;
+    loop {
+        let message = tokio::time::timeout(Duration::from_secs(60), ws.next())
+            .await
+            .expect("a state within 60 s")
+            .expect("the socket open")
+            .expect("a message");
+        if let Message::Text(text) = message {
+            return serde_json::from_str(text.as_str()).unwrap();
+        }
+    }
+}
+
+/// Waits (at most 10 s) until the server has `n` events sockets open.
+async fn wait_sockets(server: &ViewServer, n: usize, what: &str) {
+    let start = Instant::now();
+    while server.event_sockets() != n {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "{what}: {} sockets open, not {n}",
+            server.event_sockets()
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+/// `GET /api/events` is a WebSocket that sends `/api/state`'s JSON at once,
+/// then each new state: after an edit, states of the new generation, up to
+/// its complete local frame, within a bounded wait, the generations never
+/// going back. A socket its client closes, or drops, frees its task (the
+/// server counts the open ones); a client sending a message over the limit
+/// is closed; a plain GET of the route gets a 4xx; the server goes on.
+#[test]
+fn the_events_socket_pushes_each_new_state_and_ends_with_its_client() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let (server, _dir) = start("events");
+    let addr = server.addr();
+    let url = format!("ws://{addr}/api/events");
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+        let first = next_state(&mut ws).await;
+        let keys = |v: &Value| v.as_object().unwrap().keys().cloned().collect::<Vec<_>>();
+        assert_eq!(keys(&first), keys(&get(addr, "/api/state").json()));
+        assert_eq!(first["generation"], 0);
+        assert_eq!(server.event_sockets(), 1);
+
+        let r = post(
+            addr,
+            "/api/edit",
+            r#"{"lights": [{"index": 0, "intensity": [2, 9, 2]}]}"#,
+        );
+        assert_eq!(r.status, 200);
+        let start = Instant::now();
+        let mut generation = 0;
+        loop {
+            let state = next_state(&mut ws).await;
+            let g = state["generation"].as_u64().unwrap();
+            assert!(
+                g >= generation,
+                "the generation went back: {g} after {generation}"
+            );
+            generation = g;
+            if local_generation(&state) == Some(1) {
+                break;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "no complete local frame of the edit pushed: {state}"
+            );
+        }
+
+        // Closed by its client: the task ends.
+        ws.close(None).await.unwrap();
+        while let Ok(Some(Ok(_))) = tokio::time::timeout(Duration::from_secs(10), ws.next()).await {
+        }
+        wait_sockets(&server, 0, "after the client closed its socket").await;
+        // Dropped without a close.
+        let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+        next_state(&mut ws).await;
+        wait_sockets(&server, 1, "a second socket").await;
+        drop(ws);
+        wait_sockets(&server, 0, "after the client went").await;
+
+        // A message over the limit closes the socket.
+        let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+        next_state(&mut ws).await;
+        let big = "x".repeat(64 * 1024);
+        let _ = ws.send(Message::text(big)).await;
+        let start = Instant::now();
+        loop {
+            let next = tokio::time::timeout(Duration::from_secs(10), ws.next())
+                .await
+                .expect("the server closes the socket within 10 s");
+            match next {
+                Some(Ok(Message::Close(_))) | Some(Err(_)) | None => break,
+                Some(Ok(_)) => {} // a state pushed meanwhile
+            }
+            assert!(start.elapsed() < Duration::from_secs(10), "still open");
+        }
+        wait_sockets(&server, 0, "after the oversized message").await;
+    });
+
+    let plain = get(addr, "/api/events");
+    assert!(
+        (400..500).contains(&plain.status),
+        "a GET that is not a WebSocket upgrade: {}",
+        plain.status
+    );
+    assert_eq!(get(addr, "/api/state").status, 200, "the server goes on");
 }
 
 /// The bounce ladder: max_depth 2 set on the page restarts the global side,

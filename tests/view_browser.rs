@@ -21,6 +21,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// The scene of these tests, relative to the package's folder.
+const CORNELL: &str = "scenes/cornell.toml";
+
 const NEEDS: &str = "needs chromium and chromium-driver: .ci/run installs them";
 
 /// How long any one wait may take (the machine may be loaded).
@@ -122,8 +125,11 @@ fn screenshot_dir() -> Option<PathBuf> {
 
 /// `illum view scenes/cornell.toml --width N --height N [--spp S]` in-process:
 /// small for the tests, 512² at the file's spp for screenshots.
+///
+/// The scene's path is relative, as a user types it (cargo runs the tests
+/// in the package's folder): the page's header shows it so.
 fn start_view(dir: &Path) -> ViewServer {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell.toml");
+    let scene = Path::new(CORNELL);
     let render = if screenshot_dir().is_some() {
         vec![("width", 512), ("height", 512)]
     } else {
@@ -133,7 +139,7 @@ fn start_view(dir: &Path) -> ViewServer {
         save_dir: dir.join("saved"),
         render,
     };
-    serve(&scene, "127.0.0.1:0".parse().unwrap(), options).unwrap()
+    serve(scene, "127.0.0.1:0".parse().unwrap(), options).unwrap()
 }
 
 /// Runs `script` (a function body; `arguments` are `args`) until it returns
@@ -823,5 +829,58 @@ async fn the_indirect_tab_shows_global_less_direct_as_the_global_frames_come() {
             want
         );
     }
+    c.close().await.unwrap();
+}
+
+/// The page takes its states from the `/api/events` WebSocket: an edit's
+/// local frame arrives with no polling; once the socket is closed, the page
+/// falls back to polling `/api/state` and the next edit's frame arrives all
+/// the same. The header names the scene as it was given (relative).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn the_page_listens_to_the_events_socket_and_falls_back_to_polling() {
+    let dir = common::temp_dir("view-browser", "events");
+    let view = start_view(&dir);
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+    let first = wait_frame(&c, "local", -1, "f.complete").await;
+    wait_for(
+        &c,
+        "the events socket",
+        "return window.stateSource === 'events';",
+        vec![],
+    )
+    .await;
+    let size = if screenshot_dir().is_some() { 512 } else { 64 };
+    assert_eq!(
+        text_of(&c, "scene-name").await,
+        format!("{CORNELL} ({size}×{size})")
+    );
+
+    let edit = "return fetch('/api/edit', { method: 'POST', headers: { 'Content-Type': 'application/json' },
+        body: JSON.stringify({ shading: arguments[0] }) }).then((r) => r.status);";
+    let status = c.execute(edit, vec![json!("flat")]).await.unwrap();
+    assert_eq!(status, 200);
+    let pushed = wait_local_of_latest_edit(&c, first["id"].as_i64().unwrap()).await;
+    let source = c
+        .execute("return window.stateSource;", vec![])
+        .await
+        .unwrap();
+    assert_eq!(source, "events", "the edit's frame came over the socket");
+
+    c.execute("window.eventSocket.close(); return true;", vec![])
+        .await
+        .unwrap();
+    wait_for(
+        &c,
+        "the fallback to polling",
+        "return window.stateSource === 'polling';",
+        vec![],
+    )
+    .await;
+    let status = c.execute(edit, vec![json!("gouraud")]).await.unwrap();
+    assert_eq!(status, 200);
+    let polled = wait_local_of_latest_edit(&c, pushed["id"].as_i64().unwrap()).await;
+    assert!(polled["generation"].as_u64() > pushed["generation"].as_u64());
     c.close().await.unwrap();
 }

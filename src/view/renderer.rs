@@ -43,6 +43,9 @@
 //!   is published once rendered ([`Published::direct`]), so that the server
 //!   can show the indirect light, global − direct, of every later global
 //!   frame of the edit.
+//! - Each change of what the server shows (a publication, an accepted edit,
+//!   the stop) is told to the receivers of [`Shared::changes`]: the
+//!   `/api/events` sockets (`events.rs`).
 //! - The figures, after each global round once the local image is complete: mean radiance of the local and
 //!   the global frame; the indirect share Σ(global − direct)/Σ global, with
 //!   direct the local model without ambient on `compare::comparable`'s scene
@@ -147,6 +150,9 @@ pub struct Shared {
     /// How many times the render thread built a geometry and its BVH (the
     /// first scene's, then only where an edit's objects differ).
     pub geometry_builds: AtomicU64,
+    /// Counts the changes of what `/api/state` shows (a publication, an
+    /// accepted edit, the stop); the events sockets wait on it.
+    changes: tokio::sync::watch::Sender<u64>,
 }
 
 impl Shared {
@@ -164,6 +170,7 @@ impl Shared {
             next_frame_id: AtomicU64::new(0),
             want_terms: AtomicBool::new(false),
             geometry_builds: AtomicU64::new(0),
+            changes: tokio::sync::watch::Sender::new(0),
         })
     }
 
@@ -174,6 +181,29 @@ impl Shared {
         self.generation.store(generation, Ordering::SeqCst);
         *lock(&self.pending) = Some(Pending { generation, scene });
         self.wake.notify_all();
+        self.changed();
+    }
+
+    /// A receiver that sees every change of what `/api/state` shows from
+    /// now on (changes in a burst may be seen as one).
+    pub fn changes(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.changes.subscribe()
+    }
+
+    /// Tells the receivers of [`Shared::changes`] that the state changed.
+    fn changed(&self) {
+        self.changes.send_modify(|n| *n = n.wrapping_add(1));
+    }
+
+    /// Applies `write` to what is published, then tells the receivers.
+    fn publish(&self, write: impl FnOnce(&mut Published)) {
+        write(&mut lock(&self.published));
+        self.changed();
+    }
+
+    /// Whether [`Shared::stop`] was called.
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::SeqCst)
     }
 
     /// Asks for the terms of every complete local image from now on (the
@@ -193,8 +223,11 @@ impl Shared {
     pub fn stop(&self) {
         self.stop.store(true, Ordering::SeqCst);
         self.generation.fetch_add(1, Ordering::SeqCst);
-        let _guard = lock(&self.pending);
-        self.wake.notify_all();
+        {
+            let _guard = lock(&self.pending);
+            self.wake.notify_all();
+        }
+        self.changed();
     }
 
     fn frame(&self, generation: u64, spp: u32, complete: bool, image: Image) -> Frame {
@@ -210,8 +243,10 @@ impl Shared {
     /// Publishes a local frame of the latest edit (the global frame and the
     /// figures of an earlier one go).
     fn publish_local(&self, frame: Frame) {
-        let mut published = lock(&self.published);
-        if self.current(frame.generation) {
+        self.publish(|published| {
+            if !self.current(frame.generation) {
+                return;
+            }
             if published
                 .global
                 .as_ref()
@@ -230,7 +265,7 @@ impl Shared {
             published.terms = None;
             published.local = Some(frame);
             published.error = None;
-        }
+        });
     }
 
     fn current(&self, generation: u64) -> bool {
@@ -385,10 +420,11 @@ impl Job {
             Mode::Local,
         )?;
         let frame = shared.frame(g, self.direct_settings.spp, true, direct.image);
-        let mut published = lock(&shared.published);
-        if shared.current(g) {
-            published.direct = Some(frame.clone());
-        }
+        shared.publish(|published| {
+            if shared.current(g) {
+                published.direct = Some(frame.clone());
+            }
+        });
         Some(frame)
     }
 
@@ -406,14 +442,15 @@ impl Job {
             .zip(images)
             .map(|(name, image)| (name, shared.frame(g, self.local_settings.spp, true, image)))
             .collect();
-        let mut published = lock(&shared.published);
-        if shared.current(g) {
-            published.terms = Some(TermFrames {
-                generation: g,
-                local_id: self.local.id,
-                frames,
-            });
-        }
+        shared.publish(|published| {
+            if shared.current(g) {
+                published.terms = Some(TermFrames {
+                    generation: g,
+                    local_id: self.local.id,
+                    frames,
+                });
+            }
+        });
         self.terms_done = true;
         true
     }
@@ -504,12 +541,13 @@ impl Job {
             )
         });
         let frame = shared.frame(self.generation, self.spp, self.spp >= MAX_GLOBAL_SPP, mean);
-        let mut published = lock(&shared.published);
         // Published only while current: a stale frame never replaces a newer one.
-        if shared.current(self.generation) {
-            published.global = Some(frame);
-            published.figures = figures;
-        }
+        shared.publish(|published| {
+            if shared.current(self.generation) {
+                published.global = Some(frame);
+                published.figures = figures;
+            }
+        });
     }
 }
 
@@ -518,7 +556,7 @@ impl Job {
 /// then holds; `None` where it fails, the error published.
 fn build(shared: &Shared, scene: &Scene, geometry: &mut Option<Arc<Geometry>>) -> Option<World> {
     let world = World::build_reusing(scene, geometry.as_ref())
-        .map_err(|e| lock(&shared.published).error = Some(e.to_string()))
+        .map_err(|e| shared.publish(|p| p.error = Some(e.to_string())))
         .ok()?;
     if !geometry
         .as_ref()
