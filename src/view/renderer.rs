@@ -37,6 +37,15 @@
 //!   and settings, so the BVH is built once, for the first scene, and again
 //!   only for a scene whose objects differ (`Geometry::is_of`).
 //!   [`Shared::geometry_builds`] counts the builds.
+//! - The direct image (`illum compare`'s: the local model without ambient
+//!   on `compare::comparable`'s scene, at the scene's spp and seed; equal to
+//!   the global image at max_depth 2 in expectation, MODEL.md identity 1)
+//!   is published once rendered ([`Published::direct`]), so that the server
+//!   can show the indirect light, global − direct, of every later global
+//!   frame of the edit.
+//! - Each change of what the server shows (a publication, an accepted edit,
+//!   the stop) is told to the receivers of [`Shared::changes`]: the
+//!   `/api/events` sockets (`events.rs`).
 //! - The figures, after each global round once the local image is complete: mean radiance of the local and
 //!   the global frame; the indirect share Σ(global − direct)/Σ global, with
 //!   direct the local model without ambient on `compare::comparable`'s scene
@@ -111,6 +120,9 @@ pub struct Published {
     pub global: Option<Frame>,
     /// The terms of the local frame, where asked for and rendered.
     pub terms: Option<TermFrames>,
+    /// The direct image of the global frame's edit, once rendered (after
+    /// the first global round and the complete local image).
+    pub direct: Option<Frame>,
     pub figures: Option<Figures>,
     /// Why the latest edit could not be rendered (the scene failed to build).
     pub error: Option<String>,
@@ -138,6 +150,9 @@ pub struct Shared {
     /// How many times the render thread built a geometry and its BVH (the
     /// first scene's, then only where an edit's objects differ).
     pub geometry_builds: AtomicU64,
+    /// Counts the changes of what `/api/state` shows (a publication, an
+    /// accepted edit, the stop); the events sockets wait on it.
+    changes: tokio::sync::watch::Sender<u64>,
 }
 
 impl Shared {
@@ -155,6 +170,7 @@ impl Shared {
             next_frame_id: AtomicU64::new(0),
             want_terms: AtomicBool::new(false),
             geometry_builds: AtomicU64::new(0),
+            changes: tokio::sync::watch::Sender::new(0),
         })
     }
 
@@ -165,6 +181,29 @@ impl Shared {
         self.generation.store(generation, Ordering::SeqCst);
         *lock(&self.pending) = Some(Pending { generation, scene });
         self.wake.notify_all();
+        self.changed();
+    }
+
+    /// A receiver that sees every change of what `/api/state` shows from
+    /// now on (changes in a burst may be seen as one).
+    pub fn changes(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.changes.subscribe()
+    }
+
+    /// Tells the receivers of [`Shared::changes`] that the state changed.
+    fn changed(&self) {
+        self.changes.send_modify(|n| *n = n.wrapping_add(1));
+    }
+
+    /// Applies `write` to what is published, then tells the receivers.
+    fn publish(&self, write: impl FnOnce(&mut Published)) {
+        write(&mut lock(&self.published));
+        self.changed();
+    }
+
+    /// Whether [`Shared::stop`] was called.
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::SeqCst)
     }
 
     /// Asks for the terms of every complete local image from now on (the
@@ -184,8 +223,11 @@ impl Shared {
     pub fn stop(&self) {
         self.stop.store(true, Ordering::SeqCst);
         self.generation.fetch_add(1, Ordering::SeqCst);
-        let _guard = lock(&self.pending);
-        self.wake.notify_all();
+        {
+            let _guard = lock(&self.pending);
+            self.wake.notify_all();
+        }
+        self.changed();
     }
 
     fn frame(&self, generation: u64, spp: u32, complete: bool, image: Image) -> Frame {
@@ -201,8 +243,10 @@ impl Shared {
     /// Publishes a local frame of the latest edit (the global frame and the
     /// figures of an earlier one go).
     fn publish_local(&self, frame: Frame) {
-        let mut published = lock(&self.published);
-        if self.current(frame.generation) {
+        self.publish(|published| {
+            if !self.current(frame.generation) {
+                return;
+            }
             if published
                 .global
                 .as_ref()
@@ -211,10 +255,17 @@ impl Shared {
                 published.global = None;
                 published.figures = None;
             }
+            if published
+                .direct
+                .as_ref()
+                .is_some_and(|d| d.generation != frame.generation)
+            {
+                published.direct = None;
+            }
             published.terms = None;
             published.local = Some(frame);
             published.error = None;
-        }
+        });
     }
 
     fn current(&self, generation: u64) -> bool {
@@ -273,7 +324,8 @@ struct Job {
     /// reading, which `global_scene` has already, and render settings, which
     /// are not in a world.
     direct_settings: Settings,
-    direct: Option<Image>,
+    /// The direct image, once rendered (also published).
+    direct: Option<Frame>,
     /// Σ spp_k · image_k over the rounds so far, per channel.
     sum: Vec<[f64; 3]>,
     spp: u32,
@@ -356,17 +408,24 @@ impl Job {
         true
     }
 
-    /// The local model without ambient on the direct scene; `None` if
-    /// superseded.
-    fn render_direct(&self, shared: &Shared) -> Option<Image> {
+    /// The local model without ambient on the direct scene, published;
+    /// `None` if superseded.
+    fn render_direct(&self, shared: &Shared) -> Option<Frame> {
+        let g = self.generation;
         let direct = cancellable(
             shared,
-            self.generation,
+            g,
             &self.global_world,
             &self.direct_settings,
             Mode::Local,
-        );
-        direct.map(|d| d.image)
+        )?;
+        let frame = shared.frame(g, self.direct_settings.spp, true, direct.image);
+        shared.publish(|published| {
+            if shared.current(g) {
+                published.direct = Some(frame.clone());
+            }
+        });
+        Some(frame)
     }
 
     /// The terms of the complete local image, published; false if superseded.
@@ -383,14 +442,15 @@ impl Job {
             .zip(images)
             .map(|(name, image)| (name, shared.frame(g, self.local_settings.spp, true, image)))
             .collect();
-        let mut published = lock(&shared.published);
-        if shared.current(g) {
-            published.terms = Some(TermFrames {
-                generation: g,
-                local_id: self.local.id,
-                frames,
-            });
-        }
+        shared.publish(|published| {
+            if shared.current(g) {
+                published.terms = Some(TermFrames {
+                    generation: g,
+                    local_id: self.local.id,
+                    frames,
+                });
+            }
+        });
         self.terms_done = true;
         true
     }
@@ -476,17 +536,18 @@ impl Job {
                 self.generation,
                 self.spp,
                 &self.local.image,
-                self.direct.as_ref(),
+                self.direct.as_ref().map(|d| &*d.image),
                 &mean,
             )
         });
         let frame = shared.frame(self.generation, self.spp, self.spp >= MAX_GLOBAL_SPP, mean);
-        let mut published = lock(&shared.published);
         // Published only while current: a stale frame never replaces a newer one.
-        if shared.current(self.generation) {
-            published.global = Some(frame);
-            published.figures = figures;
-        }
+        shared.publish(|published| {
+            if shared.current(self.generation) {
+                published.global = Some(frame);
+                published.figures = figures;
+            }
+        });
     }
 }
 
@@ -495,7 +556,7 @@ impl Job {
 /// then holds; `None` where it fails, the error published.
 fn build(shared: &Shared, scene: &Scene, geometry: &mut Option<Arc<Geometry>>) -> Option<World> {
     let world = World::build_reusing(scene, geometry.as_ref())
-        .map_err(|e| lock(&shared.published).error = Some(e.to_string()))
+        .map_err(|e| shared.publish(|p| p.error = Some(e.to_string())))
         .ok()?;
     if !geometry
         .as_ref()
@@ -696,6 +757,41 @@ intensity = 5
         for (name, image) in want.named() {
             assert_eq!(bits(&terms.get(name).unwrap().image), bits(image), "{name}");
         }
+    }
+
+    /// The direct image comes after the first global round and the complete
+    /// local image, and is `illum compare`'s: the local model without
+    /// ambient on `comparable`'s scene, bit for bit; the next edit's first
+    /// local frame takes it away with the global frame.
+    #[test]
+    fn the_direct_image_is_illum_compares_and_goes_with_its_edit() {
+        let (shared, mut job, scene) = started();
+        job.refine(&shared); // the first global round
+        job.refine(&shared); // the complete local image
+        assert!(lock(&shared.published).direct.is_none());
+        job.refine(&shared); // the direct image, then a global round
+        let direct = lock(&shared.published).direct.clone();
+        let direct = direct.expect("the direct image, before the second round");
+        let (compared, _) = comparable(&scene, "the test");
+        let without_ambient = Settings {
+            ambient: false,
+            ..Settings::of(&compared.render)
+        };
+        let want = render(
+            &World::build(&compared).unwrap(),
+            &without_ambient,
+            Mode::Local,
+            &|| {},
+        );
+        assert_eq!(bits(&direct.image), bits(&want.image));
+        assert_eq!((direct.generation, direct.spp), (0, scene.render.spp));
+
+        shared.submit(1, scene);
+        let pending = lock(&shared.pending).take().unwrap();
+        let _next = Job::start(&shared, pending, &mut None).unwrap();
+        let published = lock(&shared.published);
+        assert!(published.direct.is_none() && published.global.is_none());
+        assert_eq!(published.local.as_ref().unwrap().generation, 1);
     }
 
     /// A newer edit abandons the render in flight: nothing of the older
