@@ -829,6 +829,9 @@ async fn the_indirect_tab_shows_global_less_direct_as_the_global_frames_come() {
             want
         );
     }
+    if let Some(dir) = screenshot_dir() {
+        save_screenshot(&c, &dir, "view_indirect.png").await;
+    }
     c.close().await.unwrap();
 }
 
