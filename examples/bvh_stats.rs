@@ -6,7 +6,7 @@
 //! its primitives' boxes). Issue #13: the kitchen's closest hits run at half
 //! of Embree's speed, the Cornell box's at Embree's.
 //!
-//! `cargo run --release --example bvh_stats -- SCENE.toml [--rays N] [--box LO,HI] [--leaf 1..3] [--search D] [--presplit] [--reinsert R]`
+//! `cargo run --release --example bvh_stats -- SCENE.toml [--rays N] [--box LO,HI] [--leaf 1..3] [--search D] [--presplit | --split LOW,HIGH] [--reinsert R]`
 //!
 //! The rays are `examples/scene_rays.rs`'s (the same seed: from points uniform
 //! in the box, directions uniform on the sphere, unbounded). With no build
@@ -39,12 +39,19 @@ struct Options {
     leaf: u32,
     search: Option<PlocSearchDistance>,
     presplit: bool,
+    /// `--split LOW,HIGH`: obvhs's `split_aabbs_precise` with these area
+    /// thresholds (times the mean box half area) instead of the preset's.
+    split: Option<(f32, f32)>,
     reinsert: Option<f32>,
 }
 
 impl Options {
     fn is_default(&self) -> bool {
-        self.leaf == 3 && self.search.is_none() && !self.presplit && self.reinsert.is_none()
+        self.leaf == 3
+            && self.search.is_none()
+            && !self.presplit
+            && self.split.is_none()
+            && self.reinsert.is_none()
     }
 }
 
@@ -69,7 +76,7 @@ fn build(prims: &[Primitive], o: &Options) -> Tree {
         }
     }
     let mut indices: Vec<u32> = (0..aabbs.len() as u32).collect();
-    if o.presplit {
+    if o.presplit || o.split.is_some() {
         let tris: Vec<Triangle> = ids
             .iter()
             .map(|&i| match prims[i as usize] {
@@ -87,13 +94,22 @@ fn build(prims: &[Primitive], o: &Options) -> Tree {
             largest = largest.max(a.half_area());
         }
         let before = aabbs.len();
-        obvhs::splits::split_aabbs_preset(
-            &mut aabbs,
-            &mut indices,
-            &tris,
-            sum / before as f32,
-            largest,
-        );
+        let mean = sum / before as f32;
+        if let Some((low, high)) = o.split {
+            obvhs::splits::split_aabbs_precise(
+                &mut aabbs,
+                &mut indices,
+                &tris,
+                mean * low,
+                mean * high,
+                1.8,
+                1.6,
+                12,
+                12,
+            );
+        } else {
+            obvhs::splits::split_aabbs_preset(&mut aabbs, &mut indices, &tris, mean, largest);
+        }
         println!(
             "presplit: {before} boxes -> {} ({} more)",
             aabbs.len(),
@@ -420,6 +436,7 @@ fn main() {
         leaf: 3,
         search: None,
         presplit: false,
+        split: None,
         reinsert: None,
     };
     while let Some(a) = args.next() {
@@ -429,6 +446,11 @@ fn main() {
             "--leaf" => o.leaf = value().parse().expect("--leaf 1..3"),
             "--reinsert" => o.reinsert = Some(value().parse().expect("--reinsert R")),
             "--presplit" => o.presplit = true,
+            "--split" => {
+                let v = value();
+                let (a, b) = v.split_once(',').expect("--split LOW,HIGH");
+                o.split = Some((a.parse().expect("LOW"), b.parse().expect("HIGH")));
+            }
             "--search" => {
                 o.search = Some(match value().as_str() {
                     "1" => PlocSearchDistance::Minimum,
