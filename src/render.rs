@@ -168,6 +168,23 @@ pub fn render_packets_with<F>(
 where
     F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
 {
+    render_packets_while(world, settings, radiance, on_row, &|| true)
+}
+
+/// [`render_packets_with`], rendering each row only while `keep_going()`
+/// says so (asked once a row, before it starts): a row begun after it says
+/// no is left black at no cost, so that a render whose result is no longer
+/// wanted ends within about one row's time ([`render_while`]).
+fn render_packets_while<F>(
+    world: &World,
+    settings: &Settings,
+    radiance: F,
+    on_row: &(dyn Fn() + Sync),
+    keep_going: &(dyn Fn() -> bool + Sync),
+) -> Rendered
+where
+    F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
+{
     if image_size(world, settings).2 == 1 {
         // One sample a pixel: its mean without the exact sums (the same
         // image bit for bit, `sample_sum::one_sample_mean`).
@@ -175,7 +192,9 @@ where
             world,
             settings,
             |world, settings, y, _, means, stats| {
-                one_sample_row(world, settings, &radiance, y, means, stats)
+                if keep_going() {
+                    one_sample_row(world, settings, &radiance, y, means, stats)
+                }
             },
             |mean: &Rgb, _| (*mean, Rgb::ZERO),
             on_row,
@@ -185,7 +204,9 @@ where
         world,
         settings,
         |world, settings, y, samples, sums, stats| {
-            packet_row(world, settings, &radiance, y, samples, sums, stats)
+            if keep_going() {
+                packet_row(world, settings, &radiance, y, samples, sums, stats)
+            }
         },
         sum_moments,
         on_row,
@@ -646,8 +667,9 @@ pub fn render_global(
 }
 
 /// [`render`] that can be abandoned: `keep_going` is asked before each row
-/// of the global mode and each packet of the local mode; once it says false
-/// the rest is skipped and `None` is returned (`illum view` abandons a
+/// (both modes) and each packet of the local mode; once it says false the
+/// rows not begun are skipped whole (each left black, at no cost), the rest
+/// of the rows in flight packet by packet, and `None` is returned (`illum view` abandons a
 /// render whose edit is no longer the latest).
 pub fn render_while(
     world: &World,
@@ -656,7 +678,9 @@ pub fn render_while(
     keep_going: &(dyn Fn() -> bool + Sync),
 ) -> Option<Rendered> {
     let rendered = match mode {
-        Mode::Local => render_packets_with(
+        // Asked once a row and once a packet: a cancelled render skips the
+        // rows it has not begun, and the packets left of the rows in flight.
+        Mode::Local => render_packets_while(
             world,
             settings,
             |w: &World,
@@ -672,6 +696,7 @@ pub fn render_while(
                 }
             },
             &|| {},
+            keep_going,
         ),
         Mode::Global => {
             let rows = global_rows(Wavefront::chosen());
@@ -703,5 +728,66 @@ fn global_rows(
 ) -> impl Fn(&World, &Settings, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync {
     move |world, settings, y, samples, sums, stats| {
         crate::wavefront::sum_row(world, settings, y, samples, wavefront, sums, stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+    use std::sync::atomic::AtomicUsize;
+
+    const SCENE: &str = r#"
+[render]
+width = 40
+height = 6
+spp = 4
+[camera]
+eye = [0, 1, 4]
+target = [0, 0, 0]
+[[objects]]
+shape = "sphere"
+[[lights]]
+type = "point"
+position = [1, 2, 2]
+intensity = 5
+"#;
+
+    fn world() -> (World, Settings) {
+        let scene = crate::scene::parse_scene(SCENE, Path::new("render-test.toml")).unwrap();
+        (World::build(&scene).unwrap(), Settings::of(&scene.render))
+    }
+
+    /// A render abandoned from the start asks `keep_going` once a row (and
+    /// once more at the end), in both modes, not once a packet: its rows are
+    /// skipped whole, so `illum view` can abandon a long local render within
+    /// about a row's time. One that goes on is `render`'s image bit for bit.
+    #[test]
+    fn an_abandoned_render_skips_its_rows_and_a_kept_one_is_the_render() {
+        let (world, settings) = world();
+        for mode in [Mode::Local, Mode::Global] {
+            let asked = AtomicUsize::new(0);
+            let abandoned = render_while(&world, &settings, mode, &|| {
+                asked.fetch_add(1, Ordering::Relaxed);
+                false
+            });
+            assert!(abandoned.is_none());
+            assert_eq!(
+                asked.load(Ordering::Relaxed),
+                6 + 1,
+                "{mode:?}: once a row, then the answer"
+            );
+
+            let kept = render_while(&world, &settings, mode, &|| true).expect("kept");
+            let want = render(&world, &settings, mode, &|| {});
+            let bits = |i: &Image| -> Vec<u32> {
+                let (w, h) = (world.width(), world.height());
+                (0..w * h)
+                    .flat_map(|k| i.get(k % w, k / w).to_array())
+                    .map(f32::to_bits)
+                    .collect()
+            };
+            assert_eq!(bits(&kept.image), bits(&want.image), "{mode:?}");
+        }
     }
 }
