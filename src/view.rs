@@ -9,7 +9,11 @@
 //! Routes (every error is JSON `{"error": "...", "field": "..."}` where a
 //! field is to blame):
 //! - `GET /`: the page (`view/page.html`, compiled in: no CDN, no build step);
-//! - `GET /api/scene`: the controls' current values (`edit::Controls`);
+//! - `GET /api/scene`: the controls' current values (`edit::Controls`: each
+//!   light's position, direction, intensity or Ia, attenuation, spot cutoff
+//!   and exponent, where its type has them; each material's preset, ka, kd,
+//!   ks, shininess, emission; the model; the render settings; the preset
+//!   names);
 //! - `GET /api/state`: the latest edit's generation, the local and global
 //!   frames' ids, generations, spp and whether complete (the local: not the
 //!   1-spp preview; the global: refinement over), the direct image's (`null`

@@ -1161,3 +1161,193 @@ fn edits_of_lights_materials_and_settings_reuse_the_bvh() {
         assert_eq!(state["geometry_builds"], 1, "after edit {generation}");
     }
 }
+
+/// The lecture's scene (an ambient, a point, a spot and a directional light;
+/// three preset materials and one plain; model "classic"), copied into a
+/// fresh folder and served at 48×36, 1 spp.
+fn start_lecture(name: &str) -> (ViewServer, PathBuf) {
+    let dir = common::temp_dir("view", name);
+    let scene = dir.join("lecture.toml");
+    std::fs::write(&scene, lecture_text()).unwrap();
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: vec![("width", 48), ("height", 36), ("spp", 1)],
+    };
+    let server = serve(&scene, "127.0.0.1:0".parse().unwrap(), options).unwrap();
+    (server, dir)
+}
+
+fn lecture_text() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/lecture.toml"))
+        .unwrap()
+}
+
+/// Saves the scene and renders the saved file with `illum render`: its PNG.
+fn render_saved(addr: SocketAddr, dir: &Path, generation: u64) -> Vec<u8> {
+    let saved = post(addr, "/api/save", "");
+    assert_eq!(
+        saved.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&saved.body)
+    );
+    let saved = saved.json();
+    assert_eq!(saved["generation"], generation);
+    let out = dir.join(format!("rendered-{generation}.png"));
+    let run = common::illum(&[
+        "render",
+        saved["path"].as_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    std::fs::read(&out).unwrap()
+}
+
+/// Each new control (a spot's cutoff and exponent, the attenuation of a
+/// point and of a spot light, the ambient Ia, a material's ka and preset,
+/// the model) changes the local image, and the image is what `illum render`
+/// makes of the saved scene, byte for byte.
+#[test]
+fn each_new_control_renders_what_illum_render_makes_of_the_saved_scene() {
+    let (server, dir) = start_lecture("new-controls");
+    let addr = server.addr();
+    let c = get(addr, "/api/scene").json();
+    assert_eq!(c["model"], "classic");
+    assert_eq!(
+        (&c["lights"][0]["kind"], &c["lights"][0]["intensity"]),
+        (&Value::from("ambient"), &serde_json::json!([0.2, 0.2, 0.2]))
+    );
+    assert_eq!(c["lights"][0]["cutoff"], Value::Null);
+    assert_eq!(
+        c["lights"][1]["attenuation"],
+        serde_json::json!([0.0, 0.0, 1.0])
+    );
+    assert_eq!(c["lights"][1]["cutoff"], Value::Null);
+    assert_eq!(
+        (
+            c["lights"][2]["cutoff"].as_f64(),
+            c["lights"][2]["exponent"].as_f64()
+        ),
+        (Some(18.0), Some(5.0))
+    );
+    assert_eq!(material(&c, "brass")["preset"], "brass");
+    assert_eq!(material(&c, "brass")["ka_is_kd"], false);
+    assert_eq!(material(&c, "floor")["preset"], Value::Null);
+    assert_eq!(material(&c, "floor")["ka_is_kd"], true);
+    assert!(
+        c["presets"]
+            .as_array()
+            .unwrap()
+            .contains(&Value::from("gold"))
+    );
+
+    let mut generation = 0;
+    wait_for(addr, "the first local image", |s| {
+        local_generation(s) == Some(0)
+    });
+    let mut previous = get(addr, "/local.png").body;
+    for edit in [
+        r#"{"lights": [{"index": 2, "cutoff": 30}]}"#,
+        r#"{"lights": [{"index": 2, "exponent": 40}]}"#,
+        r#"{"lights": [{"index": 2, "attenuation": [0.2, 0, 0.5]}]}"#,
+        r#"{"lights": [{"index": 1, "attenuation": [1, 0.5, 0]}]}"#,
+        r#"{"lights": [{"index": 0, "intensity": [0.6, 0.1, 0.1]}]}"#,
+        r#"{"materials": [{"name": "floor", "ka": [0, 0.8, 0]}]}"#,
+        r#"{"materials": [{"name": "brass", "preset": "jade"}]}"#,
+        r#"{"model": "physical"}"#,
+    ] {
+        let r = post(addr, "/api/edit", edit);
+        assert_eq!(
+            r.status,
+            200,
+            "{edit}: {}",
+            String::from_utf8_lossy(&r.body)
+        );
+        generation = r.json()["generation"].as_u64().unwrap();
+        wait_for(addr, "the edited local image", |s| {
+            local_generation(s) == Some(generation)
+        });
+        let local = get(addr, "/local.png").body;
+        assert!(local.starts_with(PNG_MAGIC));
+        assert_ne!(local, previous, "{edit} changes the image");
+        assert!(
+            render_saved(addr, &dir, generation) == local,
+            "after {edit}, illum render of the saved scene differs from the page's local PNG"
+        );
+        previous = local;
+    }
+    assert_eq!(generation, 8);
+    let c = get(addr, "/api/scene").json();
+    assert_eq!(c["model"], "physical");
+    assert_eq!(c["lights"][2]["cutoff"], 30.0);
+    assert_eq!(material(&c, "brass")["preset"], "jade");
+}
+
+/// An out-of-range cone, attenuation, preset or model gets the message the
+/// scene file with that value gets, naming the field; the scene is kept.
+#[test]
+fn a_bad_cone_attenuation_preset_or_model_gets_the_scene_files_message() {
+    let (server, _dir) = start_lecture("new-controls-invalid");
+    let addr = server.addr();
+    let text = lecture_text();
+    for (edit, from, to, field) in [
+        (
+            r#"{"lights": [{"index": 2, "cutoff": 181}]}"#,
+            "cutoff = 18\n",
+            "cutoff = 181\n",
+            "lights[2].cutoff",
+        ),
+        (
+            r#"{"lights": [{"index": 2, "exponent": -1}]}"#,
+            "exponent = 5\n",
+            "exponent = -1\n",
+            "lights[2].exponent",
+        ),
+        (
+            r#"{"lights": [{"index": 1, "attenuation": [0, 0, 0]}]}"#,
+            "intensity = [12, 12, 12]\n",
+            "intensity = [12, 12, 12]\nattenuation = [0, 0, 0]\n",
+            "lights[1].attenuation",
+        ),
+        (
+            r#"{"lights": [{"index": 1, "cutoff": 30}]}"#,
+            "intensity = [12, 12, 12]\n",
+            "intensity = [12, 12, 12]\ncutoff = 30\n",
+            "lights[1].cutoff",
+        ),
+        (
+            r#"{"materials": [{"name": "brass", "preset": "unobtainium"}]}"#,
+            "preset = \"brass\"",
+            "preset = \"unobtainium\"",
+            "materials.brass.preset",
+        ),
+        (
+            r#"{"model": "foo"}"#,
+            "model = \"classic\"",
+            "model = \"foo\"",
+            "model",
+        ),
+    ] {
+        assert!(text.contains(from));
+        let file = illum::scene::parse_scene(&text.replacen(from, to, 1), Path::new("x.toml"))
+            .unwrap_err();
+        let r = post(addr, "/api/edit", edit);
+        assert_eq!(r.status, 400, "{edit}");
+        let j = r.json();
+        assert_eq!(file.field, field);
+        assert_eq!(j["field"], field, "{edit}: {j}");
+        assert_eq!(j["message"], file.message.as_str(), "{edit}");
+    }
+    assert_eq!(get(addr, "/api/state").json()["generation"], 0);
+    let c = get(addr, "/api/scene").json();
+    assert_eq!(
+        (&c["model"], &c["lights"][2]["cutoff"]),
+        (&Value::from("classic"), &Value::from(18.0))
+    );
+    assert_eq!(material(&c, "brass")["preset"], "brass");
+}

@@ -8,10 +8,18 @@
 //!   a file passes, and a bad one gets the same message, naming the field.
 //!   Only an edit that parses replaces the document.
 //! - What an edit may set: each light's `position`, `direction` (a spot's
-//!   `target` is then dropped: the two are alternatives) and `intensity`
-//!   (`irradiance` for a directional light); each `[materials.NAME]`'s `kd`,
-//!   `ks`, `shininess`, `emission`; `[render]`'s `shading`, `shadows`,
-//!   `max_depth`. Lights are named by their index in `[[lights]]`.
+//!   `target` is then dropped: the two are alternatives), `intensity`
+//!   (`irradiance` for a directional light; an ambient light's is Ia),
+//!   `attenuation` (point and spot), `cutoff` and `exponent` (spot); each
+//!   `[materials.NAME]`'s `preset`, `ka`, `kd`, `ks`, `shininess`,
+//!   `emission`; the scene's `model`; `[render]`'s `shading`, `shadows`,
+//!   `max_depth`. Lights are named by their index in `[[lights]]`. A field
+//!   the scene file does not allow on a light's type (a point light's
+//!   `cutoff`) gets the file's message.
+//! - A new `preset` replaces the material's coefficients: its `ka`, `kd`,
+//!   `ks` and `shininess` are dropped from the table, so that the preset
+//!   gives them, unless the same edit sets them (fields beside a preset
+//!   override it, as in a file).
 //! - JSON values map to TOML values one to one (integer to integer, float to
 //!   float, string, boolean, array); the strings `"nan"`, `"inf"` and
 //!   `"-inf"` stand for the floats JSON cannot write, so that the scene
@@ -21,7 +29,8 @@
 //!   (against the scene file's folder), so that it renders the same from
 //!   any folder.
 
-use crate::scene::{Light, Scene, SceneError, parse_scene};
+use crate::scene::presets::PRESET_NAMES;
+use crate::scene::{Light, Model, Scene, SceneError, parse_scene};
 use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
 use std::path::{Path, PathBuf};
@@ -35,6 +44,8 @@ pub struct Edit {
     pub lights: Vec<LightEdit>,
     #[serde(default)]
     pub materials: Vec<MaterialEdit>,
+    /// The scene's `model`: "physical" or "classic".
+    pub model: Option<Json>,
     pub shading: Option<Json>,
     pub shadows: Option<Json>,
     pub max_depth: Option<Json>,
@@ -49,6 +60,12 @@ pub struct LightEdit {
     pub direction: Option<Json>,
     /// `intensity`, or `irradiance` for a directional light.
     pub intensity: Option<Json>,
+    /// [a, b, c] of 1/(a + b·d + c·d²); point and spot lights.
+    pub attenuation: Option<Json>,
+    /// A spot's half-angle in degrees.
+    pub cutoff: Option<Json>,
+    /// A spot's cos^e exponent e.
+    pub exponent: Option<Json>,
 }
 
 /// New values for `[materials.NAME]`.
@@ -56,6 +73,9 @@ pub struct LightEdit {
 #[serde(deny_unknown_fields)]
 pub struct MaterialEdit {
     pub name: String,
+    /// A built-in material's name ([`PRESET_NAMES`]).
+    pub preset: Option<Json>,
+    pub ka: Option<Json>,
     pub kd: Option<Json>,
     pub ks: Option<Json>,
     pub shininess: Option<Json>,
@@ -187,6 +207,9 @@ impl SceneDocument {
                 "intensity"
             };
             set(light, &field, intensity, &l.intensity)?;
+            set(light, &field, "attenuation", &l.attenuation)?;
+            set(light, &field, "cutoff", &l.cutoff)?;
+            set(light, &field, "exponent", &l.exponent)?;
         }
         for m in &edit.materials {
             let field = format!("materials.{}", m.name);
@@ -199,11 +222,19 @@ impl SceneDocument {
             else {
                 return Err(EditError::new(field, "no such material in the scene file"));
             };
+            if m.preset.is_some() {
+                for key in ["ka", "kd", "ks", "shininess"] {
+                    material.remove(key);
+                }
+            }
+            set(material, &field, "preset", &m.preset)?;
+            set(material, &field, "ka", &m.ka)?;
             set(material, &field, "kd", &m.kd)?;
             set(material, &field, "ks", &m.ks)?;
             set(material, &field, "shininess", &m.shininess)?;
             set(material, &field, "emission", &m.emission)?;
         }
+        set(&mut self.table, "", "model", &edit.model)?;
         if edit.shading.is_some() || edit.shadows.is_some() || edit.max_depth.is_some() {
             let render = self.render_table()?;
             set(render, "render", "shading", &edit.shading)?;
@@ -234,7 +265,11 @@ impl SceneDocument {
 /// Sets `table[key]` to `value` converted to TOML, when given.
 fn set(table: &mut Table, at: &str, key: &str, value: &Option<Json>) -> Result<(), EditError> {
     if let Some(v) = value {
-        let field = format!("{at}.{key}");
+        let field = if at.is_empty() {
+            key.to_string()
+        } else {
+            format!("{at}.{key}")
+        };
         table.insert(key.to_string(), to_toml(v, &field)?);
     }
     Ok(())
@@ -274,6 +309,10 @@ pub struct Controls {
     pub height: u32,
     pub lights: Vec<LightControl>,
     pub materials: Vec<MaterialControl>,
+    /// The built-in materials a `preset` may name.
+    pub presets: &'static [&'static str],
+    /// "physical" or "classic".
+    pub model: &'static str,
     pub shading: &'static str,
     pub shadows: bool,
     pub max_depth: i32,
@@ -287,13 +326,24 @@ pub struct LightControl {
     pub position: Option<[f32; 3]>,
     /// Unit length, as the scene reads it.
     pub direction: Option<[f32; 3]>,
-    /// Intensity (irradiance for a directional light).
+    /// Intensity (irradiance for a directional light, Ia for an ambient one).
     pub intensity: [f32; 3],
+    /// [a, b, c]; point and spot lights only.
+    pub attenuation: Option<[f32; 3]>,
+    /// Degrees; spot lights only.
+    pub cutoff: Option<f32>,
+    /// Spot lights only.
+    pub exponent: Option<f32>,
 }
 
 #[derive(Debug, Serialize)]
 pub struct MaterialControl {
     pub name: String,
+    /// The `preset` the file's table names, if any.
+    pub preset: Option<String>,
+    pub ka: [f32; 3],
+    /// Whether `ka` is the default, kd (neither the table nor a preset gives it).
+    pub ka_is_kd: bool,
     pub kd: [f32; 3],
     pub ks: [f32; 3],
     pub shininess: f32,
@@ -310,40 +360,71 @@ impl Controls {
             .iter()
             .enumerate()
             .map(|(index, l)| {
-                let (kind, position, direction, intensity) = match l {
-                    Light::Ambient { intensity } => ("ambient", None, None, *intensity),
+                let mut control = LightControl {
+                    index,
+                    kind: "ambient",
+                    position: None,
+                    direction: None,
+                    intensity: [0.0; 3],
+                    attenuation: None,
+                    cutoff: None,
+                    exponent: None,
+                };
+                match l {
+                    Light::Ambient { intensity } => control.intensity = intensity.to_array(),
                     Light::Point {
                         position,
                         intensity,
+                        attenuation,
                         ..
-                    } => ("point", Some(*position), None, *intensity),
+                    } => {
+                        control.kind = "point";
+                        control.position = Some(position.to_array());
+                        control.intensity = intensity.to_array();
+                        control.attenuation = Some(*attenuation);
+                    }
                     Light::Spot {
                         position,
                         direction,
                         intensity,
+                        attenuation,
+                        cutoff,
+                        exponent,
                         ..
-                    } => ("spot", Some(*position), Some(*direction), *intensity),
+                    } => {
+                        control.kind = "spot";
+                        control.position = Some(position.to_array());
+                        control.direction = Some(direction.to_array());
+                        control.intensity = intensity.to_array();
+                        control.attenuation = Some(*attenuation);
+                        control.cutoff = Some(*cutoff);
+                        control.exponent = Some(*exponent);
+                    }
                     Light::Directional {
                         direction,
                         irradiance,
                         ..
-                    } => ("directional", None, Some(*direction), *irradiance),
-                };
-                LightControl {
-                    index,
-                    kind,
-                    position: position.map(|p| p.to_array()),
-                    direction: direction.map(|d| d.to_array()),
-                    intensity: intensity.to_array(),
+                    } => {
+                        control.kind = "directional";
+                        control.direction = Some(direction.to_array());
+                        control.intensity = irradiance.to_array();
+                    }
                 }
+                control
             })
             .collect();
         let materials = scene
             .materials
             .iter()
-            .filter(|m| in_file.is_some_and(|t| t.contains_key(&m.name)))
-            .map(|m| MaterialControl {
+            .filter_map(|m| Some((m, in_file?.get(&m.name)?.as_table()?)))
+            .map(|(m, table)| MaterialControl {
                 name: m.name.clone(),
+                preset: table
+                    .get("preset")
+                    .and_then(Toml::as_str)
+                    .map(str::to_string),
+                ka: m.ka.to_array(),
+                ka_is_kd: !table.contains_key("ka") && !table.contains_key("preset"),
                 kd: m.kd.to_array(),
                 ks: m.ks.to_array(),
                 shininess: m.shininess,
@@ -357,6 +438,11 @@ impl Controls {
             height: r.height,
             lights,
             materials,
+            presets: PRESET_NAMES,
+            model: match scene.model {
+                Model::Physical => "physical",
+                Model::Classic => "classic",
+            },
             shading: match r.shading {
                 crate::scene::Shading::None => "none",
                 crate::scene::Shading::Flat => "flat",
@@ -457,5 +543,79 @@ irradiance = 1
             d.edited(&e).unwrap_err().to_string(),
             "materials.white.kd[1]: must be a value, got null"
         );
+    }
+
+    /// The spot's cone and attenuation, a material's ka and preset and the
+    /// scene's model are set as a file would hold them; a new preset gives
+    /// the coefficients the edit does not set.
+    #[test]
+    fn the_spot_the_preset_ka_and_the_model_are_edited() {
+        let e = edit(
+            r#"{"lights": [{"index": 0, "cutoff": 35, "exponent": 2.5, "attenuation": [1, 0.5, 0]}],
+                "materials": [{"name": "white", "preset": "brass", "shininess": 3}], "model": "classic"}"#,
+        );
+        let (edited, scene) = doc().edited(&e).unwrap();
+        match &scene.lights[0] {
+            Light::Spot {
+                cutoff,
+                exponent,
+                attenuation,
+                ..
+            } => assert_eq!(
+                (*cutoff, *exponent, *attenuation),
+                (35.0, 2.5, [1.0, 0.5, 0.0])
+            ),
+            l => panic!("{l:?}"),
+        }
+        let brass = crate::scene::presets::preset("brass").unwrap();
+        let white = &scene.materials[0];
+        assert_eq!(
+            (white.kd, white.ka, white.shininess),
+            (brass.kd, brass.ka, 3.0)
+        );
+        assert_eq!(scene.model, Model::Classic);
+        let c = Controls::of(&scene, &edited);
+        assert_eq!(c.model, "classic");
+        assert_eq!(c.materials[0].preset.as_deref(), Some("brass"));
+        assert!(!c.materials[0].ka_is_kd);
+        assert_eq!((c.lights[0].cutoff, c.lights[1].cutoff), (Some(35.0), None));
+
+        let e = edit(r#"{"materials": [{"name": "white", "ka": [0, 0, 1]}]}"#);
+        let (_, scene) = doc().edited(&e).unwrap();
+        assert_eq!(scene.materials[0].ka.to_array(), [0.0, 0.0, 1.0]);
+        assert!(Controls::of(&doc().parse().unwrap(), &doc()).materials[0].ka_is_kd);
+    }
+
+    /// Out of range: the scene file's message naming the field, nothing changed.
+    #[test]
+    fn a_bad_cone_preset_or_model_names_its_field() {
+        let d = doc();
+        for (json, field) in [
+            (
+                r#"{"lights": [{"index": 0, "cutoff": 181}]}"#,
+                "lights[0].cutoff",
+            ),
+            (
+                r#"{"lights": [{"index": 0, "exponent": -1}]}"#,
+                "lights[0].exponent",
+            ),
+            (
+                r#"{"lights": [{"index": 0, "attenuation": [0, 0, 0]}]}"#,
+                "lights[0].attenuation",
+            ),
+            (
+                r#"{"lights": [{"index": 1, "cutoff": 30}]}"#,
+                "lights[1].cutoff",
+            ),
+            (
+                r#"{"materials": [{"name": "white", "preset": "unobtainium"}]}"#,
+                "materials.white.preset",
+            ),
+            (r#"{"model": "foo"}"#, "model"),
+        ] {
+            let err = d.edited(&edit(json)).unwrap_err();
+            assert_eq!(err.field, field, "{json}: {err}");
+        }
+        assert_eq!(d.table, doc().table);
     }
 }
