@@ -884,3 +884,98 @@ async fn the_page_listens_to_the_events_socket_and_falls_back_to_polling() {
     assert!(polled["generation"].as_u64() > pushed["generation"].as_u64());
     c.close().await.unwrap();
 }
+
+/// The lecture's scene (`scenes/lecture.toml`: ambient, point, spot and
+/// directional lights, preset materials) at 48×36, 1 spp.
+fn start_lecture(dir: &Path) -> ViewServer {
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: vec![("width", 48), ("height", 36), ("spp", 1)],
+    };
+    serve(
+        Path::new("scenes/lecture.toml"),
+        "127.0.0.1:0".parse().unwrap(),
+        options,
+    )
+    .unwrap()
+}
+
+/// The controls the scene file's lights and materials call for: the ambient
+/// light says it is Ia; moving the spot's cutoff slider re-renders the local
+/// image, which is then `illum render` of the saved scene, pixel for pixel;
+/// choosing a preset sets the material's kd to the preset's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn the_spot_cutoff_slider_and_the_preset_select() {
+    let dir = common::temp_dir("view-browser", "cutoff");
+    let view = start_lecture(&dir);
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+    let first = wait_frame(&c, "local", -1, "f.complete").await;
+    let before = rgb8(&shown_png(&c, "local", first["id"].as_i64().unwrap()).await);
+    let legends = text_of(&c, "controls").await;
+    assert!(
+        legends.contains("light 0: ambient Ia"),
+        "the ambient light is labelled Ia: {legends}"
+    );
+
+    let value = c
+        .execute(
+            r#"const s = document.querySelector('input[data-field="lights[2].cutoff (slider)"]');
+               s.value = "40"; s.dispatchEvent(new Event('input', { bubbles: true }));
+               return document.querySelector('input[data-field="lights[2].cutoff"]').value;"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(value, json!("40"), "the slider sets the cutoff's number");
+    let moved = wait_local_of_latest_edit(&c, first["id"].as_i64().unwrap()).await;
+    let scene = c
+        .execute("return fetch('/api/scene').then((r) => r.json());", vec![])
+        .await
+        .unwrap();
+    assert_eq!(scene["lights"][2]["cutoff"].as_f64(), Some(40.0));
+    let shown = rgb8(&shown_png(&c, "local", moved["id"].as_i64().unwrap()).await);
+    assert!(shown != before, "the local image changed with the cutoff");
+    c.find(Locator::Id("save"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_for(
+        &c,
+        "the save's answer",
+        "const t = document.getElementById('saved').textContent; return t.startsWith('saved ') ? t : null;",
+        vec![],
+    )
+    .await;
+    let saved_scene = dir.join("saved").join("lecture-view.toml");
+    let rendered = illum_render(&saved_scene, &dir, "cutoff", &[]);
+    assert_same_pixels(&shown, &rendered, "the local image at cutoff 40");
+
+    let preset = c
+        .find(Locator::Css(
+            r#"select[data-field="materials.brass.preset"]"#,
+        ))
+        .await
+        .unwrap();
+    preset.select_by_value("jade").await.unwrap();
+    // As /api/scene writes it (the f32's shortest decimal), read as the page reads it.
+    let jade: f64 = illum::scene::presets::preset("jade")
+        .unwrap()
+        .kd
+        .x
+        .to_string()
+        .parse()
+        .unwrap();
+    wait_for(
+        &c,
+        "the controls of the jade preset",
+        r#"const kd = document.querySelector('input[data-field="materials.brass.kd[0]"]');
+           return kd && parseFloat(kd.value) === arguments[0];"#,
+        vec![json!(jade)],
+    )
+    .await;
+    c.close().await.unwrap();
+}
