@@ -781,9 +781,9 @@ intensity = 5
             let kept = render_while(&world, &settings, mode, &|| true).expect("kept");
             let want = render(&world, &settings, mode, &|| {});
             let bits = |i: &Image| -> Vec<u32> {
-                let (w, h) = (world.width(), world.height());
-                (0..w * h)
-                    .flat_map(|k| i.get(k % w, k / w).to_array())
+                i.pixels
+                    .iter()
+                    .flat_map(|p| p.to_array())
                     .map(f32::to_bits)
                     .collect()
             };
