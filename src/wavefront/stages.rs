@@ -371,23 +371,25 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
             0.0
         };
         let shading = ShadingPoint { p: at.p, n: at.n };
-        let chosen = lights.sample(&shading, u_choice);
-        let Some((LightRef::Area(l), pmf)) = chosen else {
-            sampler.skip_1d();
-            sampler.skip_2d();
-            if let Some((LightRef::Delta(l), pmf)) = chosen {
-                let light = &world.lights()[l as usize];
-                if let Some((ray, term)) = delta_light_ray(light, m, at) {
-                    queue_shadow_ray(queue, rays, i, Some(ray), throughput[i] * (term / pmf));
+        match lights.sample(&shading, u_choice) {
+            Some((LightRef::Area(l), pmf)) => {
+                let u0 = sampler.next_1d();
+                let (u1, u2) = sampler.next_2d();
+                let light = &world.area_lights()[l as usize];
+                if let Some((ray, term)) = area_light_ray(light, pmf, m, at, (u0, u1, u2)) {
+                    queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
                 }
             }
-            continue;
-        };
-        let u0 = sampler.next_1d();
-        let (u1, u2) = sampler.next_2d();
-        let light = &world.area_lights()[l as usize];
-        if let Some((ray, term)) = area_light_ray(light, pmf, m, at, (u0, u1, u2)) {
-            queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
+            chosen => {
+                sampler.skip_1d();
+                sampler.skip_2d();
+                if let Some((LightRef::Delta(l), pmf)) = chosen {
+                    let light = &world.lights()[l as usize];
+                    if let Some((ray, term)) = delta_light_ray(light, m, at) {
+                        queue_shadow_ray(queue, rays, i, Some(ray), throughput[i] * (term / pmf));
+                    }
+                }
+            }
         }
     }
 }
