@@ -20,18 +20,28 @@
 //!   `samples` ([A, B]: indices A..B−1), `sum_scale_bits` (64: `sum`'s unit
 //!   is 2^−64), `sum_sq_scale_bits` (46: `sum_sq`'s unit is 2^−46),
 //!   `dropped_samples`, `first_dropped` ([x, y] or null), `rays`;
-//! - `sum`: uint64, shape (height, width, 3, 2): per pixel and channel the
-//!   i128 Σ trunc(x · 2^64) as two's complement words, low word first;
-//! - `sum_sq`: uint64, shape (height, width, 3, 3): the unsigned 192-bit
-//!   Σ trunc(x² · 2^46), lowest word first.
+//! - `sum`: uint64, shape (height, width, 3, K) with K 1 or 2: per pixel and
+//!   channel the i128 Σ trunc(x · 2^64) as K two's complement words, low word
+//!   first (the higher words, not stored, are the sign's extension);
+//! - `sum_sq`: uint64, shape (height, width, 3, K) with K 1, 2 or 3: the
+//!   unsigned 192-bit Σ trunc(x² · 2^46) as K words, lowest word first (the
+//!   higher words, not stored, are 0).
+//!
+//! Each array's K is the fewest words that hold every value of the part
+//! ([`words_needed`]), so a part stores no words that are all sign: a part of
+//! the Cornell box at 256² and 16 spp is 72 bytes a pixel (K = 2 and 1), 4.7
+//! MB, where fixed K = 2 and 3 (format version 1) made 120 bytes, 7.9 MB, and
+//! its writing, reading and checksums cost in proportion (issue 16: the cost
+//! of splitting).
 //!
 //! Written streamed ([`Part::write`]): the words are serialised from the
 //! sums a piece at a time straight into the archive's entries, in a
 //! temporary file renamed over the part's path once whole (no copy of the
-//! file is made in memory: at 256² it is 7.9 MB, which was built in three
-//! copies, issue 16). Read likewise: each array's data goes straight from
-//! the file into its buffer, and the merge adds each part's words to its
-//! totals as it decodes them.
+//! file is made in memory: at 256² it is 4.7 MB, and in format version 1 it
+//! was 7.9 MB, built in three copies, issue 16). Read likewise: each array's
+//! data goes straight from the file into its buffer, and the merge adds each
+//! part's words to its totals as it decodes them, in a loop made for the
+//! arrays' word counts (`Words::add_to`).
 //!
 //! # The merge's rules
 //! Every part must have the same `format`, `version`, `illum_version`,
@@ -60,7 +70,7 @@ use std::path::{Path, PathBuf};
 /// The header's `format`.
 pub const FORMAT: &str = "illum part";
 /// The header's `version`.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// Every setting that shapes the image; two parts merge only if theirs are
 /// equal.
@@ -317,23 +327,83 @@ pub fn render_part(
 }
 
 /// Pixels serialised at a time into one piece of a word array: 1024 pixels
-/// are 48 KiB of `sum`, 72 KiB of `sum_sq`, each piece larger than the
-/// file's `BufWriter` (8 KiB), which so passes it on to the file at once.
+/// are at most 48 KiB of `sum`, 72 KiB of `sum_sq`, each piece larger than
+/// the file's `BufWriter` (8 KiB), which so passes it on to the file at once.
 const PIXELS_PER_PIECE: usize = 1024;
+
+/// Which of a pixel's sums a word array holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Sums {
+    /// `sum`: per channel the i128, two's complement (at most 2 words).
+    Sum,
+    /// `sum_sq`: per channel the 192-bit unsigned sum (at most 3 words).
+    SumSq,
+}
+
+impl Sums {
+    /// The most words a channel's value takes.
+    fn max_words(self) -> usize {
+        match self {
+            Sums::Sum => 2,
+            Sums::SumSq => 3,
+        }
+    }
+
+    /// The channel `c`'s value of `p` as its 3 words (lowest first), the
+    /// words beyond [`Sums::max_words`] the sign's extension (`Sum`) or 0.
+    fn words(self, p: &SampleSum, c: usize) -> [u64; 3] {
+        match self {
+            Sums::Sum => {
+                let v = p.sum[c];
+                [v as u64, (v >> 64) as u64, (v >> 127) as u64]
+            }
+            Sums::SumSq => {
+                let low = p.sum_sq_low[c];
+                [low as u64, (low >> 64) as u64, p.sum_sq_high[c]]
+            }
+        }
+    }
+
+    /// The words a channel's value needs: the fewest K whose words beyond
+    /// the K-th are those that K words imply (the sign's extension of the
+    /// K-th word's top bit for `Sum`, 0 for `SumSq`).
+    fn words_of_value(self, w: [u64; 3]) -> usize {
+        let implied = |k: usize| match self {
+            Sums::Sum => ((w[k - 1] as i64) >> 63) as u64,
+            Sums::SumSq => 0,
+        };
+        (1..self.max_words())
+            .find(|&k| w[k..].iter().all(|&x| x == implied(k)))
+            .unwrap_or(self.max_words())
+    }
+}
+
+/// The fewest words a channel (the K of the array's shape) that hold every
+/// value of `sums` in the array `which` (1 for no pixels).
+fn words_needed(sums: &[SampleSum], which: Sums) -> usize {
+    let mut k = 1;
+    for p in sums {
+        for c in 0..3 {
+            k = k.max(which.words_of_value(which.words(p, c)));
+        }
+        if k == which.max_words() {
+            break;
+        }
+    }
+    k
+}
 
 /// One of a part's word arrays (`sum`, `sum_sq`), serialised from the sums
 /// a piece at a time ([`PIXELS_PER_PIECE`]) as the archive is written: no
 /// copy of the words is made in memory.
-struct SumWords<'a, F> {
+struct SumWords<'a> {
+    /// (height, width, 3, K): K words a channel.
     shape: [usize; 4],
     sums: &'a [SampleSum],
-    /// Writes a pixel's words (little-endian u64, lowest word first) to its
-    /// `shape[2] × shape[3] × 8` bytes of a piece (a closure, inlined in the
-    /// loop, rather than a call per pixel).
-    words_of: F,
+    which: Sums,
 }
 
-impl<F: Fn(&SampleSum, &mut [u8])> npz::NpyArray for SumWords<'_, F> {
+impl npz::NpyArray for SumWords<'_> {
     fn descr(&self) -> &str {
         "<u8"
     }
@@ -343,12 +413,19 @@ impl<F: Fn(&SampleSum, &mut [u8])> npz::NpyArray for SumWords<'_, F> {
     }
 
     fn write_data(&self, out: &mut dyn Write) -> io::Result<()> {
-        let pixel_bytes = self.shape[2] * self.shape[3] * 8;
+        let k = self.shape[3];
+        let pixel_bytes = 3 * k * 8;
         let mut piece = vec![0u8; PIXELS_PER_PIECE * pixel_bytes];
         for pixels in self.sums.chunks(PIXELS_PER_PIECE) {
             let piece = &mut piece[..pixels.len() * pixel_bytes];
-            for (p, words) in pixels.iter().zip(piece.chunks_exact_mut(pixel_bytes)) {
-                (self.words_of)(p, words);
+            let sum = |p: &SampleSum, c| Sums::Sum.words(p, c);
+            let sum_sq = |p: &SampleSum, c| Sums::SumSq.words(p, c);
+            match (self.which, k) {
+                (Sums::Sum, 1) => serialise::<1>(pixels, sum, piece),
+                (Sums::Sum, _) => serialise::<2>(pixels, sum, piece),
+                (Sums::SumSq, 1) => serialise::<1>(pixels, sum_sq, piece),
+                (Sums::SumSq, 2) => serialise::<2>(pixels, sum_sq, piece),
+                (Sums::SumSq, _) => serialise::<3>(pixels, sum_sq, piece),
             }
             out.write_all(piece)?;
         }
@@ -356,41 +433,54 @@ impl<F: Fn(&SampleSum, &mut [u8])> npz::NpyArray for SumWords<'_, F> {
     }
 }
 
-/// A pixel's `sum` words ([`SUM_BYTES`]): per channel the i128 as two's
-/// complement, low word first.
-fn sum_words(p: &SampleSum, out: &mut [u8]) {
-    for (c, words) in out.chunks_exact_mut(16).enumerate() {
-        words.copy_from_slice(&p.sum[c].to_le_bytes());
+/// The first `K` words of each channel of `pixels` (`words` gives a
+/// channel's 3), as little-endian u64 into `piece` (3 × K × 8 bytes a pixel).
+/// `K` a constant, so that the loop has no loop over words.
+#[inline(always)]
+fn serialise<const K: usize>(
+    pixels: &[SampleSum],
+    words: impl Fn(&SampleSum, usize) -> [u64; 3],
+    piece: &mut [u8],
+) {
+    for (p, bytes) in pixels.iter().zip(piece.chunks_exact_mut(3 * K * 8)) {
+        for c in 0..3 {
+            let w = words(p, c);
+            for (i, word) in w.iter().take(K).enumerate() {
+                let at = 8 * (K * c + i);
+                bytes[at..at + 8].copy_from_slice(&word.to_le_bytes());
+            }
+        }
     }
 }
 
-/// A pixel's `sum_sq` words ([`SUM_SQ_BYTES`]): per channel the 192-bit
-/// sum, lowest word first.
-fn sum_sq_words(p: &SampleSum, out: &mut [u8]) {
-    for (c, words) in out.chunks_exact_mut(24).enumerate() {
-        words[..16].copy_from_slice(&p.sum_sq_low[c].to_le_bytes());
-        words[16..].copy_from_slice(&p.sum_sq_high[c].to_le_bytes());
-    }
+/// Word `i` of a word array's bytes (little-endian u64).
+#[inline(always)]
+fn word(bytes: &[u8], i: usize) -> u64 {
+    u64::from_le_bytes(bytes[8 * i..8 * i + 8].try_into().expect("8 bytes"))
 }
 
-/// Bytes of a pixel's `sum` words (3 channels × 2 u64).
-const SUM_BYTES: usize = 3 * 2 * 8;
-/// Bytes of a pixel's `sum_sq` words (3 channels × 3 u64).
-const SUM_SQ_BYTES: usize = 3 * 3 * 8;
-
-/// A pixel's sums from its words in the file (`sum`: [`SUM_BYTES`],
-/// `sum_sq`: [`SUM_SQ_BYTES`]), the inverse of [`sum_words`] and
-/// [`sum_sq_words`].
-fn pixel_of_words(sum: &[u8], sum_sq: &[u8]) -> SampleSum {
-    let word =
-        |bytes: &[u8], at: usize| -> [u8; 8] { bytes[at..at + 8].try_into().expect("8 bytes") };
-    let wide =
-        |bytes: &[u8], at: usize| -> [u8; 16] { bytes[at..at + 16].try_into().expect("16 bytes") };
-    SampleSum {
-        sum: std::array::from_fn(|c| i128::from_le_bytes(wide(sum, 16 * c))),
-        sum_sq_low: std::array::from_fn(|c| u128::from_le_bytes(wide(sum_sq, 24 * c))),
-        sum_sq_high: std::array::from_fn(|c| u64::from_le_bytes(word(sum_sq, 24 * c + 16))),
+/// A pixel's sums from its words in the file: `sum`'s 3 × `KS` and
+/// `sum_sq`'s 3 × `KQ` words (the inverse of [`SumWords`]: the words not
+/// stored are the sign's extension for `sum`, 0 for `sum_sq`). The word
+/// counts are constants, so that the merge's loop over a part's pixels has
+/// no loop over words.
+#[inline(always)]
+fn pixel_of_words<const KS: usize, const KQ: usize>(sum: &[u8], sum_sq: &[u8]) -> SampleSum {
+    let mut p = SampleSum::default();
+    for c in 0..3 {
+        let low = word(sum, KS * c);
+        let high = if KS == 2 {
+            word(sum, KS * c + 1)
+        } else {
+            ((low as i64) >> 63) as u64
+        };
+        p.sum[c] = (u128::from(low) | u128::from(high) << 64) as i128;
+        let q0 = word(sum_sq, KQ * c);
+        let q1 = if KQ >= 2 { word(sum_sq, KQ * c + 1) } else { 0 };
+        p.sum_sq_low[c] = u128::from(q0) | u128::from(q1) << 64;
+        p.sum_sq_high[c] = if KQ == 3 { word(sum_sq, KQ * c + 2) } else { 0 };
     }
+    p
 }
 
 impl Part {
@@ -410,16 +500,12 @@ impl Part {
             ));
         }
         let header = Array::bytes(serde_json::to_vec_pretty(&self.header)?);
-        let sum = SumWords {
-            shape: [h, w, 3, 2],
+        let words = |which| SumWords {
+            shape: [h, w, 3, words_needed(&self.sums, which)],
             sums: &self.sums,
-            words_of: sum_words,
+            which,
         };
-        let sum_sq = SumWords {
-            shape: [h, w, 3, 3],
-            sums: &self.sums,
-            words_of: sum_sq_words,
-        };
+        let (sum, sum_sq) = (words(Sums::Sum), words(Sums::SumSq));
         npz::write_npz(
             out,
             &[("header", &header), ("sum", &sum), ("sum_sq", &sum_sq)],
@@ -507,44 +593,91 @@ fn header_of(path: &Path, npz: &mut NpzReader<BufReader<File>>) -> Result<PartHe
     Ok(header)
 }
 
-/// A part file's header, its two word arrays' bytes (`sum`, `sum_sq`) read
-/// into `sum` and `sum_sq` (their memory reused, see
-/// `npz::read_npy_into`) and checked against the header's image; the error
-/// names the file and the array.
-fn read_words(path: &Path, sum: &mut Vec<u8>, sum_sq: &mut Vec<u8>) -> Result<PartHeader, String> {
+/// A part file's word arrays, read: their bytes (`sum`, `sum_sq`) and the
+/// words a channel of each (the K of their shapes).
+struct Words {
+    sum: Vec<u8>,
+    k_sum: usize,
+    sum_sq: Vec<u8>,
+    k_sq: usize,
+}
+
+impl Words {
+    fn new() -> Words {
+        Words {
+            sum: Vec::new(),
+            k_sum: 2,
+            sum_sq: Vec::new(),
+            k_sq: 3,
+        }
+    }
+
+    /// Adds each pixel's sums to `totals` (row-major, one a pixel), and
+    /// says whether no sum overflowed (see [`SampleSum::try_add`]).
+    fn add_to(&self, totals: &mut [SampleSum]) -> bool {
+        fn each<const KS: usize, const KQ: usize>(words: &Words, totals: &mut [SampleSum]) -> bool {
+            let sums = words.sum.chunks_exact(3 * 8 * KS);
+            let squares = words.sum_sq.chunks_exact(3 * 8 * KQ);
+            let mut ok = true;
+            for (total, (v, q)) in totals.iter_mut().zip(sums.zip(squares)) {
+                ok &= total.try_add(&pixel_of_words::<KS, KQ>(v, q));
+            }
+            ok
+        }
+        // `read_words` accepts K_sum 1 or 2 and K_sq 1 to 3 only.
+        match (self.k_sum, self.k_sq) {
+            (1, 1) => each::<1, 1>(self, totals),
+            (1, 2) => each::<1, 2>(self, totals),
+            (1, _) => each::<1, 3>(self, totals),
+            (_, 1) => each::<2, 1>(self, totals),
+            (_, 2) => each::<2, 2>(self, totals),
+            (_, _) => each::<2, 3>(self, totals),
+        }
+    }
+}
+
+/// A part file's header, its two word arrays read into `words` (their
+/// memory reused, see `npz::read_npy_into`) and checked against the header's
+/// image; the error names the file and the array.
+fn read_words(path: &Path, words: &mut Words) -> Result<PartHeader, String> {
     let mut npz = open_part(path)?;
     let header = header_of(path, &mut npz)?;
     let s = &header.settings;
     let (h, w) = (s.height as usize, s.width as usize);
-    for (name, k, data) in [("sum", 2, sum), ("sum_sq", 3, sum_sq)] {
+    for (name, which, data, k) in [
+        ("sum", Sums::Sum, &mut words.sum, &mut words.k_sum),
+        ("sum_sq", Sums::SumSq, &mut words.sum_sq, &mut words.k_sq),
+    ] {
         let array = npz
             .array_into(name, data)
             .map_err(|e| format!("{}: not an illum part file ({e})", path.display()))?;
-        let shape = vec![h, w, 3, k];
-        if array.descr != "<u8" || array.shape != shape {
-            return Err(format!(
-                "{}: array {name} is {} of shape {:?}; the header's {w} × {h} image needs uint64 (<u8) of shape {shape:?}",
-                path.display(),
-                array.descr,
-                array.shape
-            ));
+        let max = which.max_words();
+        match array.shape[..] {
+            [ah, aw, 3, ak]
+                if array.descr == "<u8" && (ah, aw) == (h, w) && (1..=max).contains(&ak) =>
+            {
+                *k = ak
+            }
+            _ => {
+                return Err(format!(
+                    "{}: array {name} is {} of shape {:?}; the header's {w} × {h} image needs uint64 (<u8) of shape [{h}, {w}, 3, K], K from 1 to {max}",
+                    path.display(),
+                    array.descr,
+                    array.shape
+                ));
+            }
         }
     }
     Ok(header)
 }
 
-/// The pixels' sums of a part's word arrays (of [`read_words`]), row-major.
-fn pixels_of_words<'a>(sum: &'a [u8], sum_sq: &'a [u8]) -> impl Iterator<Item = SampleSum> + 'a {
-    sum.chunks_exact(SUM_BYTES)
-        .zip(sum_sq.chunks_exact(SUM_SQ_BYTES))
-        .map(|(v, q)| pixel_of_words(v, q))
-}
-
 /// Reads a whole part file; the error names the file and the array.
 pub fn read_part(path: &Path) -> Result<Part, String> {
-    let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
-    let header = read_words(path, &mut sum, &mut sum_sq)?;
-    let sums = pixels_of_words(&sum, &sum_sq).collect();
+    let mut words = Words::new();
+    let header = read_words(path, &mut words)?;
+    // Added to zeros, a part's sums are its sums; they cannot overflow.
+    let mut sums = vec![SampleSum::default(); words.sum.len() / (3 * 8 * words.k_sum)];
+    words.add_to(&mut sums);
     Ok(Part { header, sums })
 }
 
@@ -584,22 +717,20 @@ pub fn merge(paths: &[PathBuf]) -> Result<Merged, String> {
     let (mut dropped, mut first_dropped, mut rays) = (0u64, None, 0u64);
     // Each part's words are read into the same two buffers and added to the
     // totals as they are decoded: no part's sums are built in memory.
-    let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
+    let mut words = Words::new();
     for (path, h) in paths.iter().zip(&headers) {
-        let header = read_words(path, &mut sum, &mut sum_sq)?;
+        let header = read_words(path, &mut words)?;
         if &header != h {
             return Err(format!(
                 "{}: the file changed while it was merged",
                 path.display()
             ));
         }
-        for (total, p) in sums.iter_mut().zip(pixels_of_words(&sum, &sum_sq)) {
-            *total = total.checked_add(&p).ok_or_else(|| {
-                format!(
-                    "{}: its sums overflow the merge's (not sums illum rendered)",
-                    path.display()
-                )
-            })?;
+        if !words.add_to(&mut sums) {
+            return Err(format!(
+                "{}: its sums overflow the merge's (not sums illum rendered)",
+                path.display()
+            ));
         }
         dropped += h.dropped_samples;
         rays += h.rays;
@@ -755,6 +886,154 @@ mod tests {
         assert!(ranges.windows(2).all(|w| w[0].end == w[1].start));
         assert_eq!(parse_part("1/1", 5).unwrap(), 0..5);
         assert_eq!(parse_samples(" 3 .. 9", 16).unwrap(), 3..9);
+    }
+
+    /// A header of a `width` × `height` part, its other fields any.
+    fn fake_header(width: u32, height: u32) -> PartHeader {
+        PartHeader {
+            format: FORMAT.into(),
+            version: VERSION,
+            illum_version: env!("CARGO_PKG_VERSION").into(),
+            scene: "test.toml".into(),
+            scene_hash: "sha256:0".into(),
+            scene_files: vec![],
+            settings: PartSettings {
+                mode: "global".into(),
+                width,
+                height,
+                spp: 1,
+                max_depth: 8,
+                rr_depth: 5,
+                shading: "phong".into(),
+                shadows: true,
+                light_samples: 1,
+                seed: 0,
+                sampler: "independent".into(),
+                keep_coefficients: false,
+                model: "physical".into(),
+            },
+            samples: [0, 1],
+            sum_scale_bits: SUM_SCALE_BITS,
+            sum_sq_scale_bits: SUM_SQ_SCALE_BITS,
+            dropped_samples: 0,
+            first_dropped: None,
+            rays: 0,
+        }
+    }
+
+    /// A pixel whose channels are `sum` and `sum_sq` (the 192 bits as high
+    /// u64 and low u128), every channel the same.
+    fn pixel(sum: i128, high: u64, low: u128) -> SampleSum {
+        SampleSum {
+            sum: [sum; 3],
+            sum_sq_low: [low; 3],
+            sum_sq_high: [high; 3],
+        }
+    }
+
+    /// Each array stores the fewest words that hold its values: `sum` one
+    /// word for every i128 from −2^63 to 2^63 − 1, two beyond; `sum_sq` one
+    /// word below 2^64, two below 2^128, three from there.
+    #[test]
+    fn a_part_stores_the_fewest_words_that_hold_its_sums() {
+        let k = |p: SampleSum| {
+            (
+                words_needed(&[SampleSum::default(), p], Sums::Sum),
+                words_needed(&[p, SampleSum::default()], Sums::SumSq),
+            )
+        };
+        let min = i128::from(i64::MIN);
+        let max = i128::from(i64::MAX);
+        assert_eq!(k(SampleSum::default()), (1, 1));
+        assert_eq!(k(pixel(-1, 0, u128::from(u64::MAX))), (1, 1));
+        assert_eq!(k(pixel(min, 0, 1 << 64)), (1, 2));
+        assert_eq!(k(pixel(max, 0, u128::MAX)), (1, 2));
+        assert_eq!(k(pixel(min - 1, 1, 0)), (2, 3));
+        assert_eq!(k(pixel(max + 1, u64::MAX, 5)), (2, 3));
+        assert_eq!(k(pixel(i128::MIN, 0, 0)), (2, 1));
+        assert_eq!(words_needed(&[], Sums::SumSq), 1);
+        // One channel alone decides: the green one here.
+        let mut p = SampleSum::default();
+        p.sum[1] = max + 1;
+        p.sum_sq_high[1] = 1;
+        assert_eq!(k(p), (2, 3));
+    }
+
+    /// Written and read back, a part's sums are the same whatever words its
+    /// arrays need, and the shapes say how many.
+    #[test]
+    fn sums_round_trip_through_the_file_in_any_word_count() {
+        let values = [
+            (0, 0, 0),
+            (-1, 0, 7),
+            (i128::from(i64::MIN), 0, u128::from(u64::MAX)),
+            (i128::from(i64::MAX) + 1, 0, 1 << 64),
+            (-(1 << 100), 0, u128::MAX),
+            (i128::MAX, u64::MAX, u128::MAX),
+            (i128::MIN, 1, 0),
+        ];
+        for (i, &(sum, high, low)) in values.iter().enumerate() {
+            // Two pixels: the value and −value / a small square, so that
+            // pixels of different widths share one array.
+            let sums = vec![pixel(sum, high, low), pixel(sum.wrapping_neg() / 3, 0, 3)];
+            let mut header = fake_header(2, 1);
+            header.samples = [0, 1];
+            let part = Part { header, sums };
+            let bytes = part.to_npz();
+            let dir = std::env::temp_dir().join(format!("illum-words-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let path = dir.join(format!("{i}.npz"));
+            std::fs::write(&path, &bytes).unwrap();
+            let back = read_part(&path).unwrap();
+            assert_eq!(back.sums, part.sums, "value {i}");
+            let [_, sum_array, sum_sq_array] =
+                npz::read_arrays(Cursor::new(bytes), ["header", "sum", "sum_sq"]).unwrap();
+            let expect = (
+                words_needed(&part.sums, Sums::Sum),
+                words_needed(&part.sums, Sums::SumSq),
+            );
+            assert_eq!(
+                (sum_array.shape[3], sum_sq_array.shape[3]),
+                expect,
+                "value {i}"
+            );
+            std::fs::remove_file(&path).unwrap();
+        }
+    }
+
+    /// Parts whose sums overflow when added (no render makes them: a file
+    /// made by hand) are refused, naming the file, not wrapped around.
+    #[test]
+    fn sums_that_overflow_the_merge_are_refused() {
+        let dir = std::env::temp_dir().join(format!("illum-overflow-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut paths = Vec::new();
+        for (k, (sum, high)) in [(i128::MAX, 0), (1, 0), (0, u64::MAX), (0, 1)]
+            .into_iter()
+            .enumerate()
+        {
+            let mut header = fake_header(1, 1);
+            header.settings.spp = 2;
+            header.samples = [k as u32 % 2, k as u32 % 2 + 1];
+            let part = Part {
+                header,
+                sums: vec![pixel(sum, high, 0)],
+            };
+            let path = dir.join(format!("{k}.npz"));
+            part.write(&path).unwrap();
+            paths.push(path);
+        }
+        for pair in paths.chunks(2) {
+            let e = merge(pair).err().expect("an overflow");
+            assert_eq!(
+                e,
+                format!(
+                    "{}: its sums overflow the merge's (not sums illum rendered)",
+                    pair[1].display()
+                )
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// 1920 × 1080 × 320 bytes = 0.62 GiB: refused on a machine of 0.5 GiB.

@@ -174,15 +174,26 @@ impl SampleSum {
     /// most 2^32 − 1 samples in range never do).
     pub fn checked_add(&self, other: &SampleSum) -> Option<SampleSum> {
         let mut out = *self;
+        out.try_add(other).then_some(out)
+    }
+
+    /// Adds `other` to `self` in place, and says whether no sum overflowed;
+    /// where one did, `self` holds the sums modulo their widths, of no use.
+    /// Branch-free: the merge adds every pixel of every part with it.
+    #[inline]
+    pub fn try_add(&mut self, other: &SampleSum) -> bool {
+        let mut overflow = false;
         for c in 0..3 {
-            out.sum[c] = self.sum[c].checked_add(other.sum[c])?;
+            let (sum, o1) = self.sum[c].overflowing_add(other.sum[c]);
             let (low, carry) = self.sum_sq_low[c].overflowing_add(other.sum_sq_low[c]);
-            out.sum_sq_low[c] = low;
-            out.sum_sq_high[c] = self.sum_sq_high[c]
-                .checked_add(other.sum_sq_high[c])?
-                .checked_add(u64::from(carry))?;
+            let (high, o2) = self.sum_sq_high[c].overflowing_add(other.sum_sq_high[c]);
+            let (high, o3) = high.overflowing_add(u64::from(carry));
+            self.sum[c] = sum;
+            self.sum_sq_low[c] = low;
+            self.sum_sq_high[c] = high;
+            overflow |= o1 | o2 | o3;
         }
-        Some(out)
+        !overflow
     }
 
     /// Σx per channel, in f64.

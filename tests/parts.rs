@@ -475,7 +475,7 @@ fn merge_refuses_what_is_not_a_part_file() {
         &dir,
         &[&bad_shape],
         &[&format!(
-            "{}: array sum is <u8 of shape [8, 8, 3, 2]; the header's 4 × 8 image needs uint64 (<u8) of shape [8, 4, 3, 2]",
+            "{}: array sum is <u8 of shape [8, 8, 3, 2]; the header's 4 × 8 image needs uint64 (<u8) of shape [8, 4, 3, K], K from 1 to 2",
             bad_shape.display()
         )],
     );
@@ -846,22 +846,51 @@ fn a_merged_reference_of_another_scene_or_settings_is_refused() {
     );
 }
 
-/// The part file as it was made before the writer streamed (issue 16): the
-/// words of the sums, each array's whole `.npy` and the archive built in
-/// memory.
-fn part_npz_of_before(part: &illum::parts::Part) -> Vec<u8> {
+/// The part file built in memory, as it was before the writer streamed
+/// (issue 16), from the module documentation's rule: each channel's words,
+/// lowest first, `sum` the i128 and `sum_sq` the 192 bits, each array with
+/// the fewest words a channel that hold all its values (the words left out
+/// being the sign's extension for `sum`, 0 for `sum_sq`).
+fn part_npz_built_in_memory(part: &illum::parts::Part) -> Vec<u8> {
     use std::io::Write;
     use zip::write::SimpleFileOptions;
     let s = &part.header.settings;
     let (h, w) = (s.height as usize, s.width as usize);
-    let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
-    for p in &part.sums {
-        for c in 0..3 {
-            sum.extend_from_slice(&p.sum[c].to_le_bytes());
-            sum_sq.extend_from_slice(&p.sum_sq_low[c].to_le_bytes());
-            sum_sq.extend_from_slice(&p.sum_sq_high[c].to_le_bytes());
-        }
-    }
+    let sum_words: Vec<[u64; 2]> = part
+        .sums
+        .iter()
+        .flat_map(|p| p.sum.map(|v| [v as u64, (v >> 64) as u64]))
+        .collect();
+    let sum_sq_words: Vec<[u64; 3]> = part
+        .sums
+        .iter()
+        .flat_map(|p| {
+            std::array::from_fn::<_, 3, _>(|c| {
+                let low = p.sum_sq_low[c];
+                [low as u64, (low >> 64) as u64, p.sum_sq_high[c]]
+            })
+        })
+        .collect();
+    let k_sum = if part
+        .sums
+        .iter()
+        .all(|p| p.sum.iter().all(|&v| i64::try_from(v).is_ok()))
+    {
+        1
+    } else {
+        2
+    };
+    let k_sq = (1..=3)
+        .find(|&k| sum_sq_words.iter().all(|w| w[k..].iter().all(|&x| x == 0)))
+        .unwrap();
+    let bytes = |words: Vec<&[u64]>| -> Vec<u8> {
+        words
+            .iter()
+            .flat_map(|w| w.iter().flat_map(|x| x.to_le_bytes()))
+            .collect()
+    };
+    let sum = bytes(sum_words.iter().map(|w| &w[..k_sum]).collect());
+    let sum_sq = bytes(sum_sq_words.iter().map(|w| &w[..k_sq]).collect());
     let words = |shape: Vec<usize>, data: Vec<u8>| illum::npz::Array {
         descr: "<u8".into(),
         shape,
@@ -870,8 +899,8 @@ fn part_npz_of_before(part: &illum::parts::Part) -> Vec<u8> {
     let header = serde_json::to_vec_pretty(&part.header).unwrap();
     let arrays = [
         ("header", illum::npz::Array::bytes(header)),
-        ("sum", words(vec![h, w, 3, 2], sum)),
-        ("sum_sq", words(vec![h, w, 3, 3], sum_sq)),
+        ("sum", words(vec![h, w, 3, k_sum], sum)),
+        ("sum_sq", words(vec![h, w, 3, k_sq], sum_sq)),
     ];
     let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     for (name, array) in &arrays {
@@ -884,8 +913,9 @@ fn part_npz_of_before(part: &illum::parts::Part) -> Vec<u8> {
 }
 
 /// The part file `illum render` streams to disk is byte for byte the one
-/// built in memory before, in both modes; read back and written again, the
-/// same bytes.
+/// built in memory by the documented rule, in both modes, with `sum` in 2
+/// words a channel and `sum_sq` in 1 (the Cornell box's sums of 32 samples);
+/// read back and written again, the same bytes.
 #[test]
 fn a_streamed_part_file_is_the_in_memory_one_of_before() {
     let dir = temp_dir("parts", "streamed");
@@ -899,9 +929,16 @@ fn a_streamed_part_file_is_the_in_memory_one_of_before() {
             "{mode}: no light"
         );
         assert!(
-            file == part_npz_of_before(&part),
+            file == part_npz_built_in_memory(&part),
             "{mode}: the file differs"
         );
+        let [_, sum, sum_sq] = illum::npz::read_arrays(
+            std::fs::File::open(&path).unwrap(),
+            ["header", "sum", "sum_sq"],
+        )
+        .unwrap();
+        assert_eq!(sum.shape, [8, 8, 3, 2], "{mode}");
+        assert_eq!(sum_sq.shape, [8, 8, 3, 1], "{mode}");
         let again = dir.join(format!("{mode}-again.npz"));
         part.write(&again).unwrap();
         assert!(
@@ -947,24 +984,31 @@ fn a_part_file_is_written_whole_or_not_at_all() {
 }
 
 /// NumPy reads a part file as the module documentation says (`numpy.load`:
-/// the header's JSON bytes, `sum` and `sum_sq` uint64 of shapes (8, 8, 3, 2)
-/// and (8, 8, 3, 3)), the very words illum reads.
+/// the header's JSON bytes, `sum` and `sum_sq` uint64 of shapes (8, 8, 3, K)),
+/// and README's recipe, run by NumPy, gives from the words the very sums
+/// illum reads.
 #[test]
 #[ignore = "needs python3 with numpy: .ci/run runs it after tests/mitsuba/setup.sh installs numpy"]
 fn numpy_reads_a_part_file() {
     let dir = temp_dir("parts", "numpy");
     let path = part(&dir, &cornell(), "p", "0..16", &["--mode", "global"]);
+    // The recipe of README's "The part file", word for word.
     let script = r#"
 import json, sys
 import numpy as np
+def value(words, signed):      # uint64 words (..., K), lowest first -> Python ints
+    w = words.astype(object)
+    v = sum(w[..., k] << (64 * k) for k in range(w.shape[-1]))
+    bits = 64 * w.shape[-1]
+    return np.where(v >= 2**(bits - 1), v - 2**bits, v) if signed else v
 f = np.load(sys.argv[1])
 print(json.dumps({
     "names": sorted(f.files),
     "header": json.loads(f["header"].tobytes()),
     "dtypes": [str(f["sum"].dtype), str(f["sum_sq"].dtype)],
     "shapes": [list(f["sum"].shape), list(f["sum_sq"].shape)],
-    "sum": [int(v) for v in f["sum"].ravel()],
-    "sum_sq": [int(v) for v in f["sum_sq"].ravel()],
+    "sum": [str(v) for v in value(f["sum"], True).ravel()],
+    "sum_sq": [str(v) for v in value(f["sum_sq"], False).ravel()],
 }))
 "#;
     let o = std::process::Command::new("python3")
@@ -979,17 +1023,21 @@ print(json.dumps({
     assert_eq!(got["dtypes"], serde_json::json!(["uint64", "uint64"]));
     assert_eq!(
         got["shapes"],
-        serde_json::json!([[8, 8, 3, 2], [8, 8, 3, 3]])
+        serde_json::json!([[8, 8, 3, 2], [8, 8, 3, 1]])
     );
     let (mut sum, mut sum_sq) = (Vec::new(), Vec::new());
     for p in &part.sums {
         for c in 0..3 {
-            let v = p.sum[c] as u128;
-            sum.extend([v as u64, (v >> 64) as u64]);
-            let q = p.sum_sq_low[c];
-            sum_sq.extend([q as u64, (q >> 64) as u64, p.sum_sq_high[c]]);
+            sum.push(p.sum[c].to_string());
+            let wide = (u128::from(p.sum_sq_high[c]), p.sum_sq_low[c]);
+            assert_eq!(wide.0, 0, "a 192-bit sum beyond u128");
+            sum_sq.push(wide.1.to_string());
         }
     }
+    assert!(
+        sum.iter().any(|v| v.parse::<i128>().unwrap() > 1 << 64),
+        "two words"
+    );
     assert_eq!(got["sum"], serde_json::json!(sum));
     assert_eq!(got["sum_sq"], serde_json::json!(sum_sq));
 }
