@@ -92,6 +92,9 @@ mod simd {
         unsafe fn max(self, o: Self) -> Self;
         unsafe fn and(self, o: Self) -> Self;
         unsafe fn or(self, o: Self) -> Self;
+        unsafe fn xor(self, o: Self) -> Self;
+        /// `!self & o`, bit by bit.
+        unsafe fn andnot(self, o: Self) -> Self;
         /// Ordered, quiet comparisons (false for NaN): SSE's cmpeq/cmplt/cmpgt.
         unsafe fn eq(self, o: Self) -> Self;
         unsafe fn lt(self, o: Self) -> Self;
@@ -104,7 +107,7 @@ mod simd {
 
     macro_rules! lanes {
         ($t:ty, $n:literal, $set1:ident, $add:ident, $sub:ident, $mul:ident, $div:ident,
-         $max:ident, $and:ident, $or:ident, $movemask:ident, $cast:ident, $set1i:ident,
+         $max:ident, $and:ident, $or:ident, $xor:ident, $andnot:ident, $movemask:ident, $cast:ident, $set1i:ident,
          $eq:path, $lt:path, $gt:path) => {
             impl Lanes for $t {
                 #[inline(always)]
@@ -138,6 +141,14 @@ mod simd {
                 #[inline(always)]
                 unsafe fn or(self, o: Self) -> Self {
                     unsafe { $or(self, o) }
+                }
+                #[inline(always)]
+                unsafe fn xor(self, o: Self) -> Self {
+                    unsafe { $xor(self, o) }
+                }
+                #[inline(always)]
+                unsafe fn andnot(self, o: Self) -> Self {
+                    unsafe { $andnot(self, o) }
                 }
                 #[inline(always)]
                 unsafe fn eq(self, o: Self) -> Self {
@@ -179,6 +190,8 @@ mod simd {
         _mm_max_ps,
         _mm_and_ps,
         _mm_or_ps,
+        _mm_xor_ps,
+        _mm_andnot_ps,
         _mm_movemask_ps,
         _mm_castsi128_ps,
         _mm_set1_epi32,
@@ -197,6 +210,8 @@ mod simd {
         _mm256_max_ps,
         _mm256_and_ps,
         _mm256_or_ps,
+        _mm256_xor_ps,
+        _mm256_andnot_ps,
         _mm256_movemask_ps,
         _mm256_castsi256_ps,
         _mm256_set1_epi32,
@@ -287,9 +302,13 @@ mod simd {
             if STOP_AT_ZERO && exact_zero != 0 {
                 return Outcome::miss(exact_zero);
             }
-            let pos = u.gt(z).and(w1.gt(z)).and(w2.gt(z));
-            let neg = u.lt(z).and(w1.lt(z)).and(w2.lt(z));
-            let mut m = pos.or(neg).bits() & lanes & !exact_zero;
+            // Inside: u, w1, w2 all > 0 or all < 0. Off the exact-zero
+            // lanes, that is "their sign bits agree" (`bits` of the XORs
+            // clear), except for NaN, which the sign bits do not see: a NaN
+            // edge function makes `det` NaN, and the `tmax` test below
+            // (ordered) fails for it, as the comparisons here would have.
+            let differ = u.xor(w1).or(u.xor(w2)).bits();
+            let mut m = !differ & lanes & !exact_zero;
             if m == 0 {
                 return Outcome::miss(exact_zero);
             }
@@ -298,9 +317,15 @@ mod simd {
             let bz = sz.mul(b_z);
             let cz = sz.mul(c_z);
             let ts = u.mul(az).add(w1.mul(bz)).add(w2.mul(cz));
-            let same_sign = det.gt(z).and(ts.gt(z)).or(det.lt(z).and(ts.lt(z)));
             let (abs_t, abs_det) = (ts.abs(), det.abs());
-            m &= same_sign.and(abs_t.lt(tmax.mul(abs_det))).bits();
+            // `det` and `ts` of one sign (`intersect_triangle`'s det > 0 and
+            // t > 0, or both < 0) by their sign bits: `det` is not 0 (a sum
+            // of three nonzero values of one sign); a `ts` of ±0 passes here
+            // but fails the conservative `abs_t > delta_t_det` below (the
+            // bound is ≥ 0 or NaN), as it failed the comparisons; a NaN `ts`
+            // or `det` fails the ordered `tmax` comparison.
+            let in_range = abs_t.lt(tmax.mul(abs_det));
+            m &= det.xor(ts).andnot(in_range).bits();
             if m == 0 {
                 return Outcome::miss(exact_zero);
             }
