@@ -329,9 +329,13 @@ mod simd {
             if m == 0 {
                 return Outcome::miss(exact_zero);
             }
-            // Conservative t > 0, as `triangle_finish`.
-            let max_zt = max3(az, bz, cz);
+            // Conservative t > 0, as `triangle_finish`. There `max_zt` is
+            // max(|sz·a_z|, |sz·b_z|, |sz·c_z|): the same value as
+            // |sz|·max(|a_z|, |b_z|, |c_z|), as rounding is monotonic and
+            // symmetric, in every lane still hit (where a NaN or infinite
+            // sz·a_z made `ts` NaN or infinite, and the `tmax` test failed).
             let max_z = max3(a_z, b_z, c_z);
+            let max_zt = sz.abs().mul(max_z);
             let max_xt = max3(ax, bx, cx);
             let max_yt = max3(ay, by, cy);
             let delta_z = V::splat(gamma(3)).mul(max_zt);
