@@ -240,17 +240,32 @@ impl Image {
 
     /// The 8-bit sRGB bytes (RGB, row-major) a PNG of this image holds; see the
     /// module documentation for the pipeline and the NaN/∞/negative rules.
+    ///
+    /// Converted in parallel, [`SRGB_CHUNK`] pixels a task (each byte is a
+    /// function of its channel alone: the bytes are the same on any number
+    /// of threads). The sRGB power function is most of a PNG's cost: 104 M
+    /// of the 121 M instructions of `illum view`'s 512² PNG (callgrind, AMD
+    /// EPYC family 23 model 1), the deflate the rest.
     pub fn to_srgb8(&self, exposure: f32, tonemap: Tonemap) -> Vec<u8> {
+        use rayon::prelude::*;
         let scale = exposure_scale(exposure);
-        let mut bytes = Vec::with_capacity(self.pixels.len() * 3);
-        for p in &self.pixels {
-            for c in p.to_array() {
-                bytes.push(encode_scaled(f64::from(c) * scale, tonemap));
-            }
-        }
+        let mut bytes = vec![0u8; self.pixels.len() * 3];
+        bytes
+            .par_chunks_mut(SRGB_CHUNK * 3)
+            .zip(self.pixels.par_chunks(SRGB_CHUNK))
+            .for_each(|(out, pixels)| {
+                for (rgb, p) in out.chunks_exact_mut(3).zip(pixels) {
+                    for (byte, c) in rgb.iter_mut().zip(p.to_array()) {
+                        *byte = encode_scaled(f64::from(c) * scale, tonemap);
+                    }
+                }
+            });
         bytes
     }
 }
+
+/// Pixels per task of [`Image::to_srgb8`].
+const SRGB_CHUNK: usize = 16 * 1024;
 
 fn pixel_count(width: u32, height: u32) -> usize {
     width as usize * height as usize

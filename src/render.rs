@@ -325,6 +325,80 @@ pub fn render_sums(
     (sums, stats)
 }
 
+/// [`render_sums`] that can be abandoned, as [`render_while`]: `keep_going`
+/// is asked before each row and, in the local mode, before each packet;
+/// once it says false the rest is skipped and `None` is returned. Where it
+/// never does, the sums are [`render_sums`]'s exactly (`illum view` renders
+/// its complete local image in such slices of samples between global rounds).
+pub fn render_sums_while(
+    world: &World,
+    settings: &Settings,
+    mode: Mode,
+    samples: Range<u32>,
+    keep_going: &(dyn Fn() -> bool + Sync),
+) -> Option<Vec<SampleSum>> {
+    let (width, height, spp) = image_size(world, settings);
+    assert!(
+        samples.start < samples.end && samples.end <= spp,
+        "samples {samples:?} outside 0..{spp}"
+    );
+    let pixel_count = width as usize * height as usize;
+    let mut sums: Vec<SampleSum> = Vec::with_capacity(pixel_count);
+    let rows = sums.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize);
+    let write = |row: &mut &mut [MaybeUninit<SampleSum>], x: usize, sum: &SampleSum| {
+        row[x].write(*sum);
+    };
+    match mode {
+        Mode::Local => {
+            let radiance = |w: &World,
+                            s: &Settings,
+                            rays: &[Ray],
+                            samplers: &mut [Sampler],
+                            count: &mut u64,
+                            out: &mut [Rgb]| {
+                if keep_going() {
+                    crate::local::local_radiance_packet(w, s, rays, samplers, count, out);
+                } else {
+                    out.fill(Rgb::ZERO);
+                }
+            };
+            sum_rows_with(
+                world,
+                settings,
+                |w, s, y, samples, sums, stats| {
+                    if keep_going() {
+                        packet_row(w, s, &radiance, y, samples, sums, stats);
+                    }
+                },
+                samples,
+                rows,
+                write,
+                &|| {},
+            )
+        }
+        Mode::Global => {
+            let global = global_rows(Wavefront::chosen());
+            sum_rows_with(
+                world,
+                settings,
+                |w, s, y, samples, sums, stats| {
+                    if keep_going() {
+                        global(w, s, y, samples, sums, stats);
+                    }
+                },
+                samples,
+                rows,
+                write,
+                &|| {},
+            )
+        }
+    };
+    // SAFETY: as in `render_packets_with`, every pixel was written (a
+    // skipped row's sums stay zero, `sum_rows_with`'s start).
+    unsafe { sums.set_len(pixel_count) };
+    keep_going().then_some(sums)
+}
+
 /// What a row's integrator counts: the rays cast, and the samples dropped
 /// (NaN, infinite or beyond the sums' range) with the first pixel (row-major
 /// index) that had one.
@@ -788,6 +862,33 @@ intensity = 5
                     .collect()
             };
             assert_eq!(bits(&kept.image), bits(&want.image), "{mode:?}");
+        }
+    }
+
+    /// Slices of the samples by `render_sums_while` add up to
+    /// `render_sums`' sums of them all, exactly, in both modes; abandoned
+    /// from the start, it asks once a row (then for the answer) and gives
+    /// `None`.
+    #[test]
+    fn slices_of_samples_add_up_to_the_whole_and_can_be_abandoned() {
+        let (world, settings) = world();
+        for mode in [Mode::Local, Mode::Global] {
+            let (whole, _) = render_sums(&world, &settings, mode, 0..4, &|| {});
+            let first = render_sums_while(&world, &settings, mode, 0..1, &|| true).unwrap();
+            let rest = render_sums_while(&world, &settings, mode, 1..4, &|| true).unwrap();
+            let added: Vec<SampleSum> = first
+                .iter()
+                .zip(&rest)
+                .map(|(a, b)| a.checked_add(b).unwrap())
+                .collect();
+            assert_eq!(added, whole, "{mode:?}");
+            let asked = AtomicUsize::new(0);
+            let abandoned = render_sums_while(&world, &settings, mode, 0..4, &|| {
+                asked.fetch_add(1, Ordering::Relaxed);
+                false
+            });
+            assert!(abandoned.is_none());
+            assert_eq!(asked.load(Ordering::Relaxed), 6 + 1, "{mode:?}");
         }
     }
 }

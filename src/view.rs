@@ -180,7 +180,6 @@ pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<Vie
         shared: shared.clone(),
         save_dir: options.save_dir,
         event_sockets: event_sockets.clone(),
-        png_cache: Arc::new(Mutex::new(Vec::new())),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -231,17 +230,56 @@ struct AppState {
     save_dir: PathBuf,
     /// How many `/api/events` sockets are open.
     event_sockets: Arc<AtomicUsize>,
-    /// The last PNGs encoded: (what they show, exposure bits, tonemap) → bytes.
-    png_cache: Arc<Mutex<PngCache>>,
 }
 
+/// What an encoded PNG shows: [`Shown::key`], the exposure's bits, the tone curve.
 type PngKey = ((u64, Option<u64>), u32, Tonemap);
 
-/// The last PNGs encoded, oldest first.
-type PngCache = Vec<(PngKey, Bytes)>;
+/// The last PNGs encoded, oldest first (the image routes', and each local
+/// frame's, encoded by the render thread as it publishes it at the look
+/// `/local.png` was last asked for: [`pre_encode_local`]).
+#[derive(Default)]
+pub struct PngCache {
+    entries: Vec<(PngKey, Bytes)>,
+    /// The exposure and tone curve of the last `/local.png` asked for.
+    local_look: (f32, Tonemap),
+}
+
+impl PngCache {
+    fn get(&self, key: &PngKey) -> Option<Bytes> {
+        self.entries
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, b)| b.clone())
+    }
+
+    /// Keeps `bytes` as the PNG of `key`, the oldest entry going where
+    /// [`PNG_CACHE_LEN`] are kept.
+    fn insert(&mut self, key: PngKey, bytes: Bytes) {
+        if self.entries.len() >= PNG_CACHE_LEN {
+            self.entries.remove(0);
+        }
+        self.entries.push((key, bytes));
+    }
+}
 
 /// How many encoded PNGs are kept (a few exposures of the two current frames).
 const PNG_CACHE_LEN: usize = 6;
+
+/// The local frame `frame` encoded at the look `/local.png` was last asked
+/// for, kept in `cache`: the render thread calls it as it publishes a local
+/// frame, so that the page's request finds the PNG made, and the encoding
+/// does not share the cores with the next render.
+fn pre_encode_local(cache: &Mutex<PngCache>, frame: &Frame) {
+    let (exposure, tonemap) = lock(cache).local_look;
+    let key = ((frame.id, None), exposure.to_bits(), tonemap);
+    if lock(cache).get(&key).is_some() {
+        return;
+    }
+    if let Ok(bytes) = encode_png(&frame.image, exposure, tonemap) {
+        lock(cache).insert(key, Bytes::from(bytes));
+    }
+}
 
 fn router(state: AppState) -> Router {
     Router::new()
@@ -452,6 +490,9 @@ fn published(frame: &Option<Frame>) -> Result<Shown, &'static str> {
 }
 
 async fn local_png(s: State<AppState>, q: Query<PngQuery>) -> Response {
+    if let Ok(look) = look(&q) {
+        lock(&s.shared.png_cache).local_look = look;
+    }
     png(s, q, |p| published(&p.local)).await
 }
 
@@ -643,27 +684,16 @@ async fn png(
     Query(q): Query<PngQuery>,
     which: impl Fn(&renderer::Published) -> Result<Shown, &'static str>,
 ) -> Response {
-    let exposure = q.exposure.unwrap_or(0.0);
-    if !exposure.is_finite() {
-        return error(
-            StatusCode::BAD_REQUEST,
-            Some("exposure"),
-            format!("must be a finite number of stops, got {exposure}"),
-        );
-    }
-    let tonemap = match q.tonemap.as_deref().unwrap_or("clamp").parse::<Tonemap>() {
-        Ok(t) => t,
-        Err(e) => return error(StatusCode::BAD_REQUEST, Some("tonemap"), e.to_string()),
+    let (exposure, tonemap) = match look(&q) {
+        Ok(look) => look,
+        Err(e) => return e,
     };
     let shown = match which(&lock(&s.shared.published)) {
         Ok(shown) => shown,
         Err(message) => return error(StatusCode::SERVICE_UNAVAILABLE, None, message.into()),
     };
     let key = (shown.key(), exposure.to_bits(), tonemap);
-    let cached = lock(&s.png_cache)
-        .iter()
-        .find(|(k, _)| *k == key)
-        .map(|(_, b)| b.clone());
+    let cached = lock(&s.shared.png_cache).get(&key);
     let bytes = match cached {
         Some(b) => b,
         None => {
@@ -673,11 +703,7 @@ async fn png(
             {
                 Ok(Ok(b)) => {
                     let b = Bytes::from(b);
-                    let mut cache = lock(&s.png_cache);
-                    if cache.len() >= PNG_CACHE_LEN {
-                        cache.remove(0);
-                    }
-                    cache.push((key, b.clone()));
+                    lock(&s.shared.png_cache).insert(key, b.clone());
                     b
                 }
                 Ok(Err(e)) => return error(StatusCode::INTERNAL_SERVER_ERROR, None, e),
@@ -688,8 +714,32 @@ async fn png(
     png_reply(shown.header(), bytes)
 }
 
+/// The query's exposure (default 0) and tone curve (default clamp), or the
+/// 400 naming the field that is wrong.
+fn look(q: &PngQuery) -> Result<(f32, Tonemap), Response> {
+    let exposure = q.exposure.unwrap_or(0.0);
+    if !exposure.is_finite() {
+        return Err(error(
+            StatusCode::BAD_REQUEST,
+            Some("exposure"),
+            format!("must be a finite number of stops, got {exposure}"),
+        ));
+    }
+    match q.tonemap.as_deref().unwrap_or("clamp").parse::<Tonemap>() {
+        Ok(t) => Ok((exposure, t)),
+        Err(e) => Err(error(
+            StatusCode::BAD_REQUEST,
+            Some("tonemap"),
+            e.to_string(),
+        )),
+    }
+}
+
 /// The PNG `illum render` writes of `image` (`image::write_image`: 8-bit
-/// sRGB, the `image` crate's PNG encoder at its defaults), in memory.
+/// sRGB, the `image` crate's PNG encoder at its defaults), in memory. At
+/// 512² the sRGB conversion is most of its cost (`Image::to_srgb8`, in
+/// parallel), the deflate (`fdeflate`: the defaults are its fast path
+/// already) about a seventh; the page's PNG stays the CLI's byte for byte.
 pub fn encode_png(image: &Image, exposure: f32, tonemap: Tonemap) -> Result<Vec<u8>, String> {
     encode_rgb8_png(
         &image.to_srgb8(exposure, tonemap),

@@ -15,10 +15,17 @@
 //!   shadows, spp and seed (exactly `illum render SCENE`); where spp > 1 a
 //!   1-spp preview (same seed) is published first, marked not complete.
 //! - The order of an edit's renders: the local preview, the first global
-//!   round (1 spp), the complete local image, the direct image, the other
-//!   global rounds. So the first global frame follows the preview instead of
-//!   waiting for the complete local image, which comes one 1-spp global
-//!   round later than it would.
+//!   round (1 spp), then the complete local image and the direct image in
+//!   slices of samples between the global rounds: before a round of s spp,
+//!   the next [`SLICE_SPP_PER_ROUND_SPP`]·s samples of the local image (a
+//!   step of its own) or, once it is complete, of the direct image (in the
+//!   same step as the round). A slice holds the exact sums of its samples
+//!   (`render::render_sums_while`), and the image of the slices covering
+//!   0..spp is `illum render`'s bit for bit (`render.rs`' determinism: any
+//!   split of the samples). So the global side refines while the local
+//!   image completes: at 512² on the Cornell box (64 spp) it reaches 8 spp
+//!   in the time the complete local image alone took, where it waited
+//!   for it and the direct image before.
 //! - The global image: the scene in the physical reading (as `illum render
 //!   --mode global`), in rounds of 1, 1, 2, 4, … spp (at most
 //!   [`MAX_ROUND_SPP`] a round) until [`MAX_GLOBAL_SPP`] in all. Round k
@@ -57,7 +64,8 @@ use crate::aov::{TERM_NAMES, render_terms};
 use crate::compare::comparable;
 use crate::image::Image;
 use crate::metrics::{ErrorFigures, error_figures};
-use crate::render::{Mode, Rendered, Settings, render_while};
+use crate::render::{Mode, Rendered, Settings, render_sums_while, render_while};
+use crate::sample_sum::SampleSum;
 use crate::scene::{Model, Rgb, Scene};
 use crate::world::{Geometry, World};
 use serde::Serialize;
@@ -68,6 +76,11 @@ use std::sync::{Arc, Condvar, Mutex};
 pub const MAX_ROUND_SPP: u32 = 64;
 /// The global refinement stops at this many samples per pixel.
 pub const MAX_GLOBAL_SPP: u32 = 4096;
+/// Local samples per pixel of a slice of the complete local (or direct)
+/// image per sample of the global round that follows it: global samples
+/// cost several local ones (about 4 on the Cornell box), so that the two
+/// sides share the cores, the local one ahead.
+pub const SLICE_SPP_PER_ROUND_SPP: u32 = 8;
 
 /// A published image.
 #[derive(Clone)]
@@ -153,6 +166,9 @@ pub struct Shared {
     /// Counts the changes of what `/api/state` shows (a publication, an
     /// accepted edit, the stop); the events sockets wait on it.
     changes: tokio::sync::watch::Sender<u64>,
+    /// The PNGs encoded last (the image routes', and each local frame's
+    /// at the page's look, encoded here as it is published).
+    pub png_cache: Mutex<super::PngCache>,
 }
 
 impl Shared {
@@ -171,6 +187,7 @@ impl Shared {
             want_terms: AtomicBool::new(false),
             geometry_builds: AtomicU64::new(0),
             changes: tokio::sync::watch::Sender::new(0),
+            png_cache: Mutex::new(super::PngCache::default()),
         })
     }
 
@@ -241,8 +258,12 @@ impl Shared {
     }
 
     /// Publishes a local frame of the latest edit (the global frame and the
-    /// figures of an earlier one go).
+    /// figures of an earlier one go), its PNG encoded first at the look the
+    /// page last asked for, before the next render takes the cores.
     fn publish_local(&self, frame: Frame) {
+        if self.current(frame.generation) {
+            super::pre_encode_local(&self.png_cache, &frame);
+        }
         self.publish(|published| {
             if !self.current(frame.generation) {
                 return;
@@ -318,6 +339,12 @@ struct Job {
     local_settings: Settings,
     /// The local frame published last: the 1-spp preview, then the complete one.
     local: Frame,
+    /// The complete local image's slices so far.
+    local_slices: Slices,
+    /// The direct image's slices so far.
+    direct_slices: Slices,
+    /// A global round was rendered since the last slice: a slice is next.
+    slice_due: bool,
     /// The direct image's settings: `compare::comparable`'s scene (Phong
     /// shading, shadow rays), its spp, no ambient term. It renders on
     /// `global_world`: `comparable` changes the model to the physical
@@ -376,6 +403,9 @@ impl Job {
             local_world,
             local_settings,
             local,
+            local_slices: Slices::default(),
+            direct_slices: Slices::default(),
+            slice_due: false,
             direct: None,
             sum: vec![[0.0; 3]; pixels],
             spp: 0,
@@ -385,47 +415,64 @@ impl Job {
         })
     }
 
-    /// The complete local image (the scene's spp), published; false if superseded.
-    fn render_local(&mut self, shared: &Shared) -> bool {
+    /// The next slice of the complete local image (the scene's spp), which
+    /// is published once complete; false if superseded.
+    fn render_local_slice(&mut self, shared: &Shared) -> bool {
         let world = self.local_world.as_ref().unwrap_or(&self.global_world);
-        let rendered = cancellable(
-            shared,
-            self.generation,
-            world,
-            &self.local_settings,
-            Mode::Local,
-        );
-        let Some(rendered) = rendered else {
+        let count = self.slice_spp();
+        let g = self.generation;
+        let settings = &self.local_settings;
+        if !self
+            .local_slices
+            .render_next(world, settings, count, &|| shared.current(g))
+        {
             return false;
-        };
-        self.local = shared.frame(
-            self.generation,
-            self.local_settings.spp,
-            true,
-            rendered.image,
-        );
-        shared.publish_local(self.local.clone());
+        }
+        if let Some(image) = self.local_slices.image(world, settings) {
+            self.local = shared.frame(g, settings.spp, true, image);
+            shared.publish_local(self.local.clone());
+        }
         true
     }
 
-    /// The local model without ambient on the direct scene, published;
-    /// `None` if superseded.
-    fn render_direct(&self, shared: &Shared) -> Option<Frame> {
+    /// The next slice of the direct image (the local model without ambient
+    /// on the direct scene), published once complete; false if superseded.
+    fn render_direct_slice(&mut self, shared: &Shared) -> bool {
+        let count = self.slice_spp();
         let g = self.generation;
-        let direct = cancellable(
-            shared,
-            g,
-            &self.global_world,
-            &self.direct_settings,
-            Mode::Local,
-        )?;
-        let frame = shared.frame(g, self.direct_settings.spp, true, direct.image);
-        shared.publish(|published| {
-            if shared.current(g) {
-                published.direct = Some(frame.clone());
-            }
-        });
-        Some(frame)
+        let (world, settings) = (&self.global_world, &self.direct_settings);
+        if !self
+            .direct_slices
+            .render_next(world, settings, count, &|| shared.current(g))
+        {
+            return false;
+        }
+        if let Some(image) = self.direct_slices.image(world, settings) {
+            let frame = shared.frame(g, settings.spp, true, image);
+            shared.publish(|published| {
+                if shared.current(g) {
+                    published.direct = Some(frame.clone());
+                }
+            });
+            self.direct = Some(frame);
+        }
+        true
+    }
+
+    /// The samples of the next slice: [`SLICE_SPP_PER_ROUND_SPP`] times
+    /// the next global round's.
+    fn slice_spp(&self) -> u32 {
+        SLICE_SPP_PER_ROUND_SPP.saturating_mul(self.next_round_spp())
+    }
+
+    /// The spp of the next global round: 1, 1, 2, 4, … (the spp so far),
+    /// at most [`MAX_ROUND_SPP`].
+    fn next_round_spp(&self) -> u32 {
+        if self.spp == 0 {
+            1
+        } else {
+            self.spp.min(MAX_ROUND_SPP)
+        }
     }
 
     /// The terms of the complete local image, published; false if superseded.
@@ -456,7 +503,8 @@ impl Job {
     }
 
     fn converged(&self) -> bool {
-        self.abandoned || (self.local.complete && self.spp >= MAX_GLOBAL_SPP)
+        self.abandoned
+            || (self.local.complete && self.direct.is_some() && self.spp >= MAX_GLOBAL_SPP)
     }
 
     /// Whether [`Job::refine`] has something to render: global rounds, or
@@ -465,36 +513,36 @@ impl Job {
         !self.converged() || (!self.abandoned && !self.terms_done && shared.wants_terms())
     }
 
-    /// The next render of the edit, in this order: the first global round
-    /// (1 spp, so that the first global frame comes right after the local
-    /// preview), the complete local image, its terms where asked for, the
-    /// direct image of the figures,
-    /// then the global rounds, each published with the figures (once the
-    /// local image is complete).
+    /// The next render of the edit: the first global round (1 spp, so that
+    /// the first global frame comes right after the local preview); then,
+    /// after each global round, a slice of the complete local image (a step
+    /// of its own) until it is complete, its terms where asked for, then a
+    /// slice of the direct image of the figures before the next round
+    /// (the same step) until it is complete; the global rounds, each
+    /// published with the figures (once the local image is complete).
     fn refine(&mut self, shared: &Shared) {
-        if self.spp > 0 && !self.local.complete {
-            self.abandoned = !self.render_local(shared);
+        // Once the global side is done, only slices are left.
+        let slice_due = self.spp > 0 && (self.slice_due || self.spp >= MAX_GLOBAL_SPP);
+        if slice_due && !self.local.complete {
+            self.abandoned = !self.render_local_slice(shared);
+            self.slice_due = false;
             return;
         }
         if self.spp > 0 && self.local.complete && !self.terms_done && shared.wants_terms() {
             self.abandoned = !self.render_terms(shared);
             return;
         }
-        if self.converged() {
-            return; // only the terms were left to render
-        }
-        if self.spp > 0 && self.direct.is_none() {
-            let Some(direct) = self.render_direct(shared) else {
+        if slice_due && self.direct.is_none() {
+            if !self.render_direct_slice(shared) {
                 self.abandoned = true;
                 return;
-            };
-            self.direct = Some(direct);
+            }
+            self.slice_due = false;
         }
-        let round_spp = if self.spp == 0 {
-            1
-        } else {
-            self.spp.min(MAX_ROUND_SPP)
-        };
+        if self.spp >= MAX_GLOBAL_SPP || self.abandoned {
+            return;
+        }
+        let round_spp = self.next_round_spp();
         let base = Settings::of(&self.global_scene.render);
         let settings = Settings {
             spp: round_spp,
@@ -521,6 +569,7 @@ impl Job {
         }
         self.spp += round_spp;
         self.round += 1;
+        self.slice_due = true;
         let n = f64::from(self.spp);
         let (w, h) = (rendered.image.width, rendered.image.height);
         let mean = Image::from_pixels(
@@ -548,6 +597,63 @@ impl Job {
                 published.figures = figures;
             }
         });
+    }
+}
+
+/// An image of the local model rendered in slices of samples: the exact
+/// sums of samples 0..done of each pixel (`sample_sum`), so that the image
+/// of all the slices is the one render's bit for bit.
+#[derive(Default)]
+struct Slices {
+    sums: Vec<SampleSum>,
+    done: u32,
+}
+
+impl Slices {
+    /// Renders the next `count` samples (at most those left of
+    /// `settings.spp`) of `world` in the local mode, abandoned (false) once
+    /// `keep_going` says no.
+    fn render_next(
+        &mut self,
+        world: &World,
+        settings: &Settings,
+        count: u32,
+        keep_going: &(dyn Fn() -> bool + Sync),
+    ) -> bool {
+        let spp = settings.spp.max(1);
+        let end = self.done.saturating_add(count.max(1)).min(spp);
+        if self.done >= end {
+            return true;
+        }
+        let Some(sums) =
+            render_sums_while(world, settings, Mode::Local, self.done..end, keep_going)
+        else {
+            return false;
+        };
+        if self.sums.is_empty() {
+            self.sums = sums;
+        } else {
+            for (total, slice) in self.sums.iter_mut().zip(&sums) {
+                *total = total
+                    .checked_add(slice)
+                    .expect("the sums of at most 2^32 − 1 samples in range do not overflow");
+            }
+        }
+        self.done = end;
+        true
+    }
+
+    /// The image, once all of `settings.spp` samples are summed: each
+    /// pixel's mean, as `render::render` takes it.
+    fn image(&self, world: &World, settings: &Settings) -> Option<Image> {
+        let spp = settings.spp.max(1);
+        (self.done >= spp).then(|| {
+            Image::from_pixels(
+                world.width(),
+                world.height(),
+                self.sums.iter().map(|sum| sum.mean(spp)).collect(),
+            )
+        })
     }
 }
 
@@ -646,11 +752,16 @@ intensity = 5
     }
 
     fn started() -> (Arc<Shared>, Job, Scene) {
+        started_with(SCENE)
+    }
+
+    /// The job of `text`'s scene, its preview rendered.
+    fn started_with(text: &str) -> (Arc<Shared>, Job, Scene) {
         let path = PathBuf::from("renderer-test.toml");
-        let scene = crate::scene::parse_scene(SCENE, &path).unwrap();
+        let scene = crate::scene::parse_scene(text, &path).unwrap();
         let doc = SceneDocument {
             path,
-            table: toml::from_str(SCENE).unwrap(),
+            table: toml::from_str(text).unwrap(),
         };
         let shared = Shared::new(doc, scene.clone());
         let pending = lock(&shared.pending).take().unwrap();
@@ -759,8 +870,9 @@ intensity = 5
         }
     }
 
-    /// The direct image comes after the first global round and the complete
-    /// local image, and is `illum compare`'s: the local model without
+    /// The direct image comes after the complete local image and the
+    /// global round after it (a slice of its own samples before each
+    /// round: here one), and is `illum compare`'s: the local model without
     /// ambient on `comparable`'s scene, bit for bit; the next edit's first
     /// local frame takes it away with the global frame.
     #[test]
@@ -768,10 +880,12 @@ intensity = 5
         let (shared, mut job, scene) = started();
         job.refine(&shared); // the first global round
         job.refine(&shared); // the complete local image
+        job.refine(&shared); // the second global round
         assert!(lock(&shared.published).direct.is_none());
-        job.refine(&shared); // the direct image, then a global round
+        job.refine(&shared); // the direct image, then the third round
         let direct = lock(&shared.published).direct.clone();
-        let direct = direct.expect("the direct image, before the second round");
+        let direct = direct.expect("the direct image, before the third round");
+        assert_eq!(lock(&shared.published).global.as_ref().unwrap().spp, 4);
         let (compared, _) = comparable(&scene, "the test");
         let without_ambient = Settings {
             ambient: false,
@@ -792,6 +906,61 @@ intensity = 5
         let published = lock(&shared.published);
         assert!(published.direct.is_none() && published.global.is_none());
         assert_eq!(published.local.as_ref().unwrap().generation, 1);
+    }
+
+    /// At 20 spp the complete local image takes two slices, 8 samples after
+    /// the first global round and 16 after the second; the direct image two
+    /// more, before the third and the fourth rounds. The global frame
+    /// refines meanwhile, and the images of the slices are `illum render`'s
+    /// and `illum compare`'s bit for bit.
+    #[test]
+    fn the_local_and_direct_images_render_in_slices_between_global_rounds() {
+        let (shared, mut job, scene) = started_with(&SCENE.replace("spp = 3", "spp = 20"));
+        let global_spp = || lock(&shared.published).global.as_ref().map(|g| g.spp);
+        let local = || lock(&shared.published).local.clone().unwrap();
+        job.refine(&shared);
+        assert_eq!(global_spp(), Some(1));
+        job.refine(&shared); // local samples 0..8
+        assert!(!local().complete, "8 of 20 samples: the preview stays");
+        assert_eq!(global_spp(), Some(1));
+        job.refine(&shared);
+        assert_eq!(global_spp(), Some(2));
+        job.refine(&shared); // local samples 8..20
+        let shown = local();
+        assert!(shown.complete && shown.spp == 20);
+        let want = render(
+            &World::build(&scene).unwrap(),
+            &Settings::of(&scene.render),
+            Mode::Local,
+            &|| {},
+        );
+        assert_eq!(bits(&shown.image), bits(&want.image));
+        job.refine(&shared); // direct samples 0..16, then a round
+        assert_eq!(global_spp(), Some(4));
+        assert!(lock(&shared.published).direct.is_none());
+        job.refine(&shared); // direct samples 16..20, then a round
+        assert_eq!(global_spp(), Some(8));
+        let direct = lock(&shared.published).direct.clone().unwrap();
+        let (compared, _) = comparable(&scene, "the test");
+        let without_ambient = Settings {
+            ambient: false,
+            ..Settings::of(&compared.render)
+        };
+        let want = render(
+            &World::build(&compared).unwrap(),
+            &without_ambient,
+            Mode::Local,
+            &|| {},
+        );
+        assert_eq!(bits(&direct.image), bits(&want.image));
+        assert!(
+            lock(&shared.published)
+                .figures
+                .clone()
+                .unwrap()
+                .indirect_share
+                .is_some()
+        );
     }
 
     /// A newer edit abandons the render in flight: nothing of the older
