@@ -10,9 +10,10 @@
 //! field is to blame):
 //! - `GET /`: the page (`view/page.html`, compiled in: no CDN, no build step);
 //! - `GET /api/scene`: the controls' current values (`edit::Controls`: each
-//!   light's position, direction, intensity or Ia, attenuation, spot cutoff
-//!   and exponent, where its type has them; each material's preset, ka, kd,
-//!   ks, shininess, emission; the model; the render settings; the preset
+//!   light's position, direction, intensity or Ia, attenuation, spot cutoff,
+//!   exponent and beam width, the classic model's separate I_d and I_s,
+//!   where its type has them; each material's preset, ka, kd, ks,
+//!   shininess, emission; the model; the render settings; the preset
 //!   names);
 //! - `GET /api/state`: the latest edit's generation, the local and global
 //!   frames' ids, generations, spp and whether complete (the local: not the
@@ -57,7 +58,10 @@
 //!   request asks for them), and the relative error ‖global − local‖₁/‖global‖₁
 //!   (`compare::relative_error_map`'s);
 //!   400 naming `x` or `y` outside the image;
-//! - `POST /api/edit` (JSON `edit::Edit`): checked by the scene file's rules;
+//! - `POST /api/edit` (JSON `edit::Edit`; the string "none" takes an
+//!   optional field away: a spot's beam width, a light's I_d or I_s, a
+//!   material's preset, which gives back the file's coefficients): checked
+//!   by the scene file's rules;
 //!   200 `{"generation": N}`, or 400 naming the field (the scene is kept);
 //! - `POST /api/save`: writes the latest accepted edit as
 //!   `SAVE_DIR/<scene name>-view.toml` (a fixed name: nothing from a request

@@ -1351,3 +1351,105 @@ fn a_bad_cone_attenuation_preset_or_model_gets_the_scene_files_message() {
     );
     assert_eq!(material(&c, "brass")["preset"], "brass");
 }
+
+/// The last controls: a spot's beam width (and "none", no ramp again), a
+/// light's separate I_d and I_s (the classic model's), a preset chosen and
+/// then "none" (the file's own coefficients back): each changes the local
+/// image, which is what `illum render` makes of the saved scene, byte for
+/// byte; /api/scene gives the values back.
+#[test]
+fn beam_width_light_colours_and_no_preset_render_what_illum_render_makes_of_the_saved_scene() {
+    let (server, dir) = start_lecture("last-controls");
+    let addr = server.addr();
+    let c = get(addr, "/api/scene").json();
+    assert_eq!(c["lights"][2]["beam_width"], Value::Null);
+    assert_eq!(c["lights"][1]["diffuse"], Value::Null);
+    wait_for(addr, "the first local image", |s| {
+        local_generation(s) == Some(0)
+    });
+    let mut previous = get(addr, "/local.png").body;
+    for edit in [
+        r#"{"lights": [{"index": 2, "beam_width": 6}]}"#,
+        r#"{"lights": [{"index": 2, "beam_width": "none"}]}"#,
+        r#"{"lights": [{"index": 1, "diffuse": [12, 2, 2]}]}"#,
+        r#"{"lights": [{"index": 1, "specular": [0, 0, 30]}]}"#,
+        r#"{"materials": [{"name": "floor", "preset": "gold"}]}"#,
+        r#"{"materials": [{"name": "floor", "preset": "none"}]}"#,
+    ] {
+        let r = post(addr, "/api/edit", edit);
+        assert_eq!(
+            r.status,
+            200,
+            "{edit}: {}",
+            String::from_utf8_lossy(&r.body)
+        );
+        let generation = r.json()["generation"].as_u64().unwrap();
+        wait_for(addr, "the edited local image", |s| {
+            local_generation(s) == Some(generation)
+        });
+        let local = get(addr, "/local.png").body;
+        assert_ne!(local, previous, "{edit} changes the image");
+        assert!(
+            render_saved(addr, &dir, generation) == local,
+            "after {edit}, illum render of the saved scene differs from the page's local PNG"
+        );
+        previous = local;
+    }
+    let c = get(addr, "/api/scene").json();
+    assert_eq!(c["lights"][2]["beam_width"], Value::Null);
+    assert_eq!(
+        c["lights"][1]["diffuse"],
+        serde_json::json!([12.0, 2.0, 2.0])
+    );
+    assert_eq!(
+        c["lights"][1]["specular"],
+        serde_json::json!([0.0, 0.0, 30.0])
+    );
+    let floor = material(&c, "floor");
+    assert_eq!(floor["preset"], Value::Null);
+    assert_eq!(floor["kd"], serde_json::json!([0.35, 0.35, 0.35]));
+    assert_eq!(floor["ka_is_kd"], true, "the file's floor has no ka");
+}
+
+/// A beam width beyond the cutoff, a negative I_d, a beam width on a point
+/// light: the scene file's message, naming the field; the scene is kept.
+#[test]
+fn a_bad_beam_width_or_light_colour_gets_the_scene_files_message() {
+    let (server, _dir) = start_lecture("last-controls-invalid");
+    let addr = server.addr();
+    let text = lecture_text();
+    for (edit, from, to, field) in [
+        (
+            r#"{"lights": [{"index": 2, "beam_width": 25}]}"#,
+            "exponent = 5\n",
+            "exponent = 5\nbeam_width = 25\n",
+            "lights[2].beam_width",
+        ),
+        (
+            r#"{"lights": [{"index": 1, "diffuse": [1, -1, 0]}]}"#,
+            "intensity = [12, 12, 12]\n",
+            "intensity = [12, 12, 12]\ndiffuse = [1, -1, 0]\n",
+            "lights[1].diffuse",
+        ),
+        (
+            r#"{"lights": [{"index": 1, "beam_width": 5}]}"#,
+            "intensity = [12, 12, 12]\n",
+            "intensity = [12, 12, 12]\nbeam_width = 5\n",
+            "lights[1].beam_width",
+        ),
+    ] {
+        assert!(text.contains(from));
+        let file = illum::scene::parse_scene(&text.replacen(from, to, 1), Path::new("x.toml"))
+            .unwrap_err();
+        let r = post(addr, "/api/edit", edit);
+        assert_eq!(r.status, 400, "{edit}");
+        let j = r.json();
+        assert_eq!(file.field, field);
+        assert_eq!(j["field"], field, "{edit}: {j}");
+        assert_eq!(j["message"], file.message.as_str(), "{edit}");
+    }
+    assert_eq!(get(addr, "/api/state").json()["generation"], 0);
+    let c = get(addr, "/api/scene").json();
+    assert_eq!(c["lights"][2]["beam_width"], Value::Null);
+    assert_eq!(c["lights"][1]["diffuse"], Value::Null);
+}

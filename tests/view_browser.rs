@@ -906,7 +906,8 @@ fn start_lecture(dir: &Path) -> ViewServer {
 /// The controls the scene file's lights and materials call for: the ambient
 /// light says it is Ia; moving the spot's cutoff slider re-renders the local
 /// image, which is then `illum render` of the saved scene, pixel for pixel;
-/// choosing a preset sets the material's kd to the preset's.
+/// choosing a preset sets the material's kd to the preset's, and "(none)"
+/// gives back the file's; the spot's beam width typed in reaches the scene.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
 async fn the_spot_cutoff_slider_and_the_preset_select() {
@@ -978,6 +979,48 @@ async fn the_spot_cutoff_slider_and_the_preset_select() {
         r#"const kd = document.querySelector('input[data-field="materials.brass.kd[0]"]');
            return kd && parseFloat(kd.value) === arguments[0];"#,
         vec![json!(jade)],
+    )
+    .await;
+
+    // A preset on the floor, then "(none)": the file's own kd (0.35) back.
+    for (choice, preset, kd) in [
+        ("gold", json!("gold"), None),
+        ("(none)", json!(null), Some(0.35)),
+    ] {
+        let select = c
+            .find(Locator::Css(
+                r#"select[data-field="materials.floor.preset"]"#,
+            ))
+            .await
+            .unwrap();
+        select.select_by_value(choice).await.unwrap();
+        let floor = wait_for(
+            &c,
+            &format!("the floor's preset after {choice}"),
+            r#"return fetch('/api/scene').then((r) => r.json()).then((s) => {
+                 const m = s.materials.find((m) => m.name === 'floor');
+                 return m.preset === arguments[0] ? m : null; });"#,
+            vec![preset],
+        )
+        .await;
+        if let Some(kd) = kd {
+            assert_eq!(floor["kd"][0].as_f64(), Some(kd), "{floor}");
+        }
+    }
+
+    // The spot's beam width, typed in.
+    c.execute(
+        r#"const b = document.querySelector('input[data-field="lights[2].beam_width"]');
+           b.value = "8"; b.dispatchEvent(new Event('input', { bubbles: true }));"#,
+        vec![],
+    )
+    .await
+    .unwrap();
+    wait_for(
+        &c,
+        "the beam width in the scene",
+        "return fetch('/api/scene').then((r) => r.json()).then((s) => s.lights[2].beam_width === 8 || null);",
+        vec![],
     )
     .await;
     c.close().await.unwrap();

@@ -10,12 +10,19 @@
 //! - What an edit may set: each light's `position`, `direction` (a spot's
 //!   `target` is then dropped: the two are alternatives), `intensity`
 //!   (`irradiance` for a directional light; an ambient light's is Ia),
-//!   `attenuation` (point and spot), `cutoff` and `exponent` (spot); each
+//!   `attenuation` (point and spot), `cutoff`, `exponent` and `beam_width`
+//!   (spot), `diffuse` and `specular` (point, spot, directional: the
+//!   classic model's separate I_d and I_s, MODEL.md); each
 //!   `[materials.NAME]`'s `preset`, `ka`, `kd`, `ks`, `shininess`,
 //!   `emission`; the scene's `model`; `[render]`'s `shading`, `shadows`,
 //!   `max_depth`. Lights are named by their index in `[[lights]]`. A field
 //!   the scene file does not allow on a light's type (a point light's
 //!   `cutoff`) gets the file's message.
+//! - The string `"none"` for an optional field takes it away: `beam_width`
+//!   (no ramp), `diffuse` and `specular` (the light's one colour again),
+//!   `preset` (no preset: the material's `ka`, `kd`, `ks` and `shininess`
+//!   go back to the scene file's own, as loaded, or to the defaults where
+//!   the file has none).
 //! - A new `preset` replaces the material's coefficients: its `ka`, `kd`,
 //!   `ks` and `shininess` are dropped from the table, so that the preset
 //!   gives them, unless the same edit sets them (fields beside a preset
@@ -66,6 +73,12 @@ pub struct LightEdit {
     pub cutoff: Option<Json>,
     /// A spot's cos^e exponent e.
     pub exponent: Option<Json>,
+    /// A spot's beam width in degrees (its edge ramps to zero at the cutoff), or "none".
+    pub beam_width: Option<Json>,
+    /// The classic model's I_d, or "none" (the light's one colour).
+    pub diffuse: Option<Json>,
+    /// The classic model's I_s, or "none" (the light's one colour).
+    pub specular: Option<Json>,
 }
 
 /// New values for `[materials.NAME]`.
@@ -73,7 +86,7 @@ pub struct LightEdit {
 #[serde(deny_unknown_fields)]
 pub struct MaterialEdit {
     pub name: String,
-    /// A built-in material's name ([`PRESET_NAMES`]).
+    /// A built-in material's name ([`PRESET_NAMES`]), or "none".
     pub preset: Option<Json>,
     pub ka: Option<Json>,
     pub kd: Option<Json>,
@@ -116,9 +129,21 @@ pub struct SceneDocument {
     /// The scene file: messages name it, relative mesh paths resolve against its folder.
     pub path: PathBuf,
     pub table: Table,
+    /// The document as loaded from the file: what "no preset" returns a
+    /// material's coefficients to.
+    file: Table,
 }
 
 impl SceneDocument {
+    /// The document `table` of the scene file `path`, as loaded.
+    pub fn new(path: PathBuf, table: Table) -> SceneDocument {
+        SceneDocument {
+            path,
+            file: table.clone(),
+            table,
+        }
+    }
+
     /// Reads the scene file: its text must be a valid scene. The scene
     /// returned is the document's reading, as every edit's is: the same
     /// scene, but with `[materials.*]` in the document's (alphabetical)
@@ -131,10 +156,7 @@ impl SceneDocument {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read the scene file: {e}", path.display()))?;
         let table: Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        let doc = SceneDocument {
-            path: path.to_path_buf(),
-            table,
-        };
+        let doc = SceneDocument::new(path.to_path_buf(), table);
         let scene = doc.parse().map_err(|e| e.to_string())?;
         Ok((doc, scene))
     }
@@ -210,9 +232,13 @@ impl SceneDocument {
             set(light, &field, "attenuation", &l.attenuation)?;
             set(light, &field, "cutoff", &l.cutoff)?;
             set(light, &field, "exponent", &l.exponent)?;
+            set(light, &field, "beam_width", &l.beam_width)?;
+            set(light, &field, "diffuse", &l.diffuse)?;
+            set(light, &field, "specular", &l.specular)?;
         }
         for m in &edit.materials {
             let field = format!("materials.{}", m.name);
+            let in_file = self.file_material(&m.name);
             let Some(material) = self
                 .table
                 .get_mut("materials")
@@ -223,8 +249,15 @@ impl SceneDocument {
                 return Err(EditError::new(field, "no such material in the scene file"));
             };
             if m.preset.is_some() {
-                for key in ["ka", "kd", "ks", "shininess"] {
+                for key in PRESET_FIELDS {
                     material.remove(key);
+                }
+            }
+            if is_none(&m.preset) {
+                for key in PRESET_FIELDS {
+                    if let Some(v) = in_file.get(key) {
+                        material.insert(key.to_string(), v.clone());
+                    }
                 }
             }
             set(material, &field, "preset", &m.preset)?;
@@ -242,6 +275,18 @@ impl SceneDocument {
             set(render, "render", "max_depth", &edit.max_depth)?;
         }
         Ok(())
+    }
+
+    /// The scene file's own `[materials.NAME]` table, as loaded (empty
+    /// where the file has none).
+    fn file_material(&self, name: &str) -> Table {
+        self.file
+            .get("materials")
+            .and_then(Toml::as_table)
+            .and_then(|t| t.get(name))
+            .and_then(Toml::as_table)
+            .cloned()
+            .unwrap_or_default()
     }
 
     /// The text of the scene to save: the document with every mesh `file`
@@ -262,8 +307,21 @@ impl SceneDocument {
     }
 }
 
-/// Sets `table[key]` to `value` converted to TOML, when given.
+/// The fields a preset gives a material.
+const PRESET_FIELDS: [&str; 4] = ["ka", "kd", "ks", "shininess"];
+
+/// Whether `value` is the string "none", which takes an optional field away.
+fn is_none(value: &Option<Json>) -> bool {
+    matches!(value, Some(Json::String(s)) if s == "none")
+}
+
+/// Sets `table[key]` to `value` converted to TOML, when given; "none"
+/// removes it (see the module's rules).
 fn set(table: &mut Table, at: &str, key: &str, value: &Option<Json>) -> Result<(), EditError> {
+    if is_none(value) {
+        table.remove(key);
+        return Ok(());
+    }
     if let Some(v) = value {
         let field = if at.is_empty() {
             key.to_string()
@@ -334,6 +392,12 @@ pub struct LightControl {
     pub cutoff: Option<f32>,
     /// Spot lights only.
     pub exponent: Option<f32>,
+    /// Degrees; spot lights only, `None` without a ramp.
+    pub beam_width: Option<f32>,
+    /// The classic model's I_d and I_s where the file gives them (point,
+    /// spot and directional lights; else the light's one colour).
+    pub diffuse: Option<[f32; 3]>,
+    pub specular: Option<[f32; 3]>,
 }
 
 #[derive(Debug, Serialize)]
@@ -369,6 +433,9 @@ impl Controls {
                     attenuation: None,
                     cutoff: None,
                     exponent: None,
+                    beam_width: None,
+                    diffuse: None,
+                    specular: None,
                 };
                 match l {
                     Light::Ambient { intensity } => control.intensity = intensity.to_array(),
@@ -376,12 +443,15 @@ impl Controls {
                         position,
                         intensity,
                         attenuation,
-                        ..
+                        diffuse,
+                        specular,
                     } => {
                         control.kind = "point";
                         control.position = Some(position.to_array());
                         control.intensity = intensity.to_array();
                         control.attenuation = Some(*attenuation);
+                        control.diffuse = diffuse.map(|c| c.to_array());
+                        control.specular = specular.map(|c| c.to_array());
                     }
                     Light::Spot {
                         position,
@@ -390,9 +460,14 @@ impl Controls {
                         attenuation,
                         cutoff,
                         exponent,
-                        ..
+                        beam_width,
+                        diffuse,
+                        specular,
                     } => {
                         control.kind = "spot";
+                        control.beam_width = *beam_width;
+                        control.diffuse = diffuse.map(|c| c.to_array());
+                        control.specular = specular.map(|c| c.to_array());
                         control.position = Some(position.to_array());
                         control.direction = Some(direction.to_array());
                         control.intensity = intensity.to_array();
@@ -403,9 +478,12 @@ impl Controls {
                     Light::Directional {
                         direction,
                         irradiance,
-                        ..
+                        diffuse,
+                        specular,
                     } => {
                         control.kind = "directional";
+                        control.diffuse = diffuse.map(|c| c.to_array());
+                        control.specular = specular.map(|c| c.to_array());
                         control.direction = Some(direction.to_array());
                         control.intensity = irradiance.to_array();
                     }
@@ -480,10 +558,10 @@ irradiance = 1
 "#;
 
     fn doc() -> SceneDocument {
-        SceneDocument {
-            path: PathBuf::from("view-test.toml"),
-            table: toml::from_str(SCENE).unwrap(),
-        }
+        SceneDocument::new(
+            PathBuf::from("view-test.toml"),
+            toml::from_str(SCENE).unwrap(),
+        )
     }
 
     fn edit(json: &str) -> Edit {
@@ -586,6 +664,54 @@ irradiance = 1
         assert!(Controls::of(&doc().parse().unwrap(), &doc()).materials[0].ka_is_kd);
     }
 
+    /// A spot's beam width and a light's I_d and I_s are set as a file
+    /// would hold them, and "none" takes them away; "no preset" gives back
+    /// the file's own coefficients (kd 0.5 here), whatever the preset and
+    /// the edits since set.
+    #[test]
+    fn beam_width_light_colours_and_no_preset_are_edited() {
+        let e = edit(
+            r#"{"lights": [{"index": 0, "cutoff": 30, "beam_width": 12, "diffuse": [1, 0, 0]},
+                           {"index": 1, "specular": 2}],
+                "materials": [{"name": "white", "preset": "gold"}]}"#,
+        );
+        let (edited, scene) = doc().edited(&e).unwrap();
+        match &scene.lights[0] {
+            Light::Spot {
+                beam_width,
+                diffuse,
+                specular,
+                ..
+            } => assert_eq!(
+                (*beam_width, *diffuse, *specular),
+                (Some(12.0), Some(glam::Vec3::X), None)
+            ),
+            l => panic!("{l:?}"),
+        }
+        let c = Controls::of(&scene, &edited);
+        assert_eq!(c.lights[0].beam_width, Some(12.0));
+        assert_eq!(c.lights[0].diffuse, Some([1.0, 0.0, 0.0]));
+        assert_eq!(c.lights[1].specular, Some([2.0; 3]));
+        assert_eq!(c.lights[1].beam_width, None);
+
+        let (edited, _) = edited
+            .edited(&edit(
+                r#"{"materials": [{"name": "white", "kd": 0.9, "shininess": 4}]}"#,
+            ))
+            .unwrap();
+        let e = edit(
+            r#"{"lights": [{"index": 0, "beam_width": "none", "diffuse": "none"}],
+                "materials": [{"name": "white", "preset": "none"}]}"#,
+        );
+        let (back, scene) = edited.edited(&e).unwrap();
+        let light = back.table["lights"][0].as_table().unwrap();
+        assert!(!light.contains_key("beam_width") && !light.contains_key("diffuse"));
+        assert_eq!(back.table["materials"], doc().table["materials"]);
+        let original = doc().parse().unwrap();
+        assert_eq!(scene.materials, original.materials);
+        assert_eq!(Controls::of(&scene, &back).materials[0].preset, None);
+    }
+
     /// Out of range: the scene file's message naming the field, nothing changed.
     #[test]
     fn a_bad_cone_preset_or_model_names_its_field() {
@@ -612,6 +738,14 @@ irradiance = 1
                 "materials.white.preset",
             ),
             (r#"{"model": "foo"}"#, "model"),
+            (
+                r#"{"lights": [{"index": 0, "beam_width": 25}]}"#,
+                "lights[0].beam_width",
+            ),
+            (
+                r#"{"lights": [{"index": 1, "diffuse": [1, -1, 0]}]}"#,
+                "lights[1].diffuse",
+            ),
         ] {
             let err = d.edited(&edit(json)).unwrap_err();
             assert_eq!(err.field, field, "{json}: {err}");

@@ -759,10 +759,7 @@ intensity = 5
     fn started_with(text: &str) -> (Arc<Shared>, Job, Scene) {
         let path = PathBuf::from("renderer-test.toml");
         let scene = crate::scene::parse_scene(text, &path).unwrap();
-        let doc = SceneDocument {
-            path,
-            table: toml::from_str(text).unwrap(),
-        };
+        let doc = SceneDocument::new(path, toml::from_str(text).unwrap());
         let shared = Shared::new(doc, scene.clone());
         let pending = lock(&shared.pending).take().unwrap();
         let job = Job::start(&shared, pending, &mut None).unwrap();
@@ -987,10 +984,10 @@ intensity = 5
     #[test]
     fn an_edit_of_lights_or_materials_reuses_the_bvh_and_moved_geometry_rebuilds_it() {
         let classic = format!("model = \"classic\"\n{SCENE}");
-        let doc = SceneDocument {
-            path: PathBuf::from("renderer-test.toml"),
-            table: toml::from_str(&classic).unwrap(),
-        };
+        let doc = SceneDocument::new(
+            PathBuf::from("renderer-test.toml"),
+            toml::from_str(&classic).unwrap(),
+        );
         let shared = Shared::new(doc, parsed(&classic));
         let mut geometry = None;
         let job = |generation: u64, scene: &Scene, geometry: &mut Option<Arc<Geometry>>| {
