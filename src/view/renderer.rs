@@ -24,8 +24,8 @@
 //!   0..spp is `illum render`'s bit for bit (`render.rs`' determinism: any
 //!   split of the samples). So the global side refines while the local
 //!   image completes: at 512² on the Cornell box (64 spp) it reaches 8 spp
-//!   in the time the complete local image alone took, where it waited
-//!   for it and the direct image before.
+//!   5 s after an edit (`benches/view_latency.py`), where it reached 1
+//!   while it waited for the complete local and the direct image.
 //! - The global image: the scene in the physical reading (as `illum render
 //!   --mode global`), in rounds of 1, 1, 2, 4, … spp (at most
 //!   [`MAX_ROUND_SPP`] a round) until [`MAX_GLOBAL_SPP`] in all. Round k
@@ -428,7 +428,7 @@ impl Job {
         {
             return false;
         }
-        if let Some(image) = self.local_slices.image(world, settings) {
+        if let Some(image) = self.local_slices.finish(world, settings) {
             self.local = shared.frame(g, settings.spp, true, image);
             shared.publish_local(self.local.clone());
         }
@@ -447,7 +447,7 @@ impl Job {
         {
             return false;
         }
-        if let Some(image) = self.direct_slices.image(world, settings) {
+        if let Some(image) = self.direct_slices.finish(world, settings) {
             let frame = shared.frame(g, settings.spp, true, image);
             shared.publish(|published| {
                 if shared.current(g) {
@@ -644,14 +644,16 @@ impl Slices {
     }
 
     /// The image, once all of `settings.spp` samples are summed: each
-    /// pixel's mean, as `render::render` takes it.
-    fn image(&self, world: &World, settings: &Settings) -> Option<Image> {
+    /// pixel's mean, as `render::render` takes it. The sums (128 bytes a
+    /// pixel) are let go then.
+    fn finish(&mut self, world: &World, settings: &Settings) -> Option<Image> {
         let spp = settings.spp.max(1);
         (self.done >= spp).then(|| {
+            let sums = std::mem::take(&mut self.sums);
             Image::from_pixels(
                 world.width(),
                 world.height(),
-                self.sums.iter().map(|sum| sum.mean(spp)).collect(),
+                sums.iter().map(|sum| sum.mean(spp)).collect(),
             )
         })
     }
