@@ -286,41 +286,7 @@ pub fn render_sums(
     on_row: &(dyn Fn() + Sync),
 ) -> (Vec<SampleSum>, RenderStats) {
     let start = Instant::now();
-    let (width, height, spp) = image_size(world, settings);
-    assert!(
-        samples.start < samples.end && samples.end <= spp,
-        "samples {samples:?} outside 0..{spp}"
-    );
-    let pixel_count = width as usize * height as usize;
-    let mut sums: Vec<SampleSum> = Vec::with_capacity(pixel_count);
-    let rows = sums.spare_capacity_mut()[..pixel_count].par_chunks_mut(width as usize);
-    let write = |row: &mut &mut [MaybeUninit<SampleSum>], x: usize, sum: &SampleSum| {
-        row[x].write(*sum);
-    };
-    // Each integrator monomorphised into the loop (as `render` does), not
-    // called through a pointer.
-    let mut stats = match mode {
-        Mode::Local => sum_packets_with(
-            world,
-            settings,
-            crate::local::local_radiance_packet,
-            samples,
-            rows,
-            write,
-            on_row,
-        ),
-        Mode::Global => sum_rows_with(
-            world,
-            settings,
-            global_rows(Wavefront::chosen()),
-            samples,
-            rows,
-            write,
-            on_row,
-        ),
-    };
-    // SAFETY: as in `render_packets_with`, every pixel was written.
-    unsafe { sums.set_len(pixel_count) };
+    let (sums, mut stats) = sums_while(world, settings, mode, samples, on_row, &|| true);
     stats.wall = start.elapsed();
     (sums, stats)
 }
@@ -337,6 +303,22 @@ pub fn render_sums_while(
     samples: Range<u32>,
     keep_going: &(dyn Fn() -> bool + Sync),
 ) -> Option<Vec<SampleSum>> {
+    let (sums, _) = sums_while(world, settings, mode, samples, &|| {}, keep_going);
+    keep_going().then_some(sums)
+}
+
+/// The loop of [`render_sums`] and [`render_sums_while`]: the sums of
+/// `samples` of every pixel, `keep_going` asked before each row and each
+/// packet of the local mode (a skipped row's sums stay zero), `on_row`
+/// called after each row.
+fn sums_while(
+    world: &World,
+    settings: &Settings,
+    mode: Mode,
+    samples: Range<u32>,
+    on_row: &(dyn Fn() + Sync),
+    keep_going: &(dyn Fn() -> bool + Sync),
+) -> (Vec<SampleSum>, RenderStats) {
     let (width, height, spp) = image_size(world, settings);
     assert!(
         samples.start < samples.end && samples.end <= spp,
@@ -348,7 +330,9 @@ pub fn render_sums_while(
     let write = |row: &mut &mut [MaybeUninit<SampleSum>], x: usize, sum: &SampleSum| {
         row[x].write(*sum);
     };
-    match mode {
+    // Each integrator monomorphised into the loop (as `render` does), not
+    // called through a pointer.
+    let stats = match mode {
         Mode::Local => {
             let radiance = |w: &World,
                             s: &Settings,
@@ -373,30 +357,23 @@ pub fn render_sums_while(
                 samples,
                 rows,
                 write,
-                &|| {},
+                on_row,
             )
         }
-        Mode::Global => {
-            let global = global_rows(Wavefront::chosen());
-            sum_rows_with(
-                world,
-                settings,
-                |w, s, y, samples, sums, stats| {
-                    if keep_going() {
-                        global(w, s, y, samples, sums, stats);
-                    }
-                },
-                samples,
-                rows,
-                write,
-                &|| {},
-            )
-        }
+        Mode::Global => sum_rows_with(
+            world,
+            settings,
+            global_rows_while(Wavefront::chosen(), keep_going),
+            samples,
+            rows,
+            write,
+            on_row,
+        ),
     };
     // SAFETY: as in `render_packets_with`, every pixel was written (a
     // skipped row's sums stay zero, `sum_rows_with`'s start).
     unsafe { sums.set_len(pixel_count) };
-    keep_going().then_some(sums)
+    (sums, stats)
 }
 
 /// What a row's integrator counts: the rays cast, and the samples dropped
@@ -427,35 +404,6 @@ impl RowStats {
         self.dropped += 1;
         self.first_dropped = self.first_dropped.min(pixel);
     }
-}
-
-/// The image loop over packet integrators ([`render_packets_with`]): each row
-/// by [`packet_row`].
-fn sum_packets_with<F, Row, W>(
-    world: &World,
-    settings: &Settings,
-    radiance: F,
-    samples: Range<u32>,
-    rows: impl IndexedParallelIterator<Item = Row>,
-    write: W,
-    on_row: &(dyn Fn() + Sync),
-) -> RenderStats
-where
-    F: Fn(&World, &Settings, &[Ray], &mut [Sampler], &mut u64, &mut [Rgb]) + Sync,
-    Row: Send,
-    W: Fn(&mut Row, usize, &SampleSum) + Sync,
-{
-    sum_rows_with(
-        world,
-        settings,
-        |world, settings, y, samples, sums, stats| {
-            packet_row(world, settings, &radiance, y, samples, sums, stats)
-        },
-        samples,
-        rows,
-        write,
-        on_row,
-    )
 }
 
 /// The image loop: for each row of `rows` (in parallel, one row per task),
@@ -772,20 +720,13 @@ pub fn render_while(
             &|| {},
             keep_going,
         ),
-        Mode::Global => {
-            let rows = global_rows(Wavefront::chosen());
-            render_rows_with(
-                world,
-                settings,
-                |w, s, y, samples, sums, stats| {
-                    if keep_going() {
-                        rows(w, s, y, samples, sums, stats);
-                    }
-                },
-                sum_moments,
-                &|| {},
-            )
-        }
+        Mode::Global => render_rows_with(
+            world,
+            settings,
+            global_rows_while(Wavefront::chosen(), keep_going),
+            sum_moments,
+            &|| {},
+        ),
     };
     keep_going().then_some(rendered)
 }
@@ -802,6 +743,20 @@ fn global_rows(
 ) -> impl Fn(&World, &Settings, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync {
     move |world, settings, y, samples, sums, stats| {
         crate::wavefront::sum_row(world, settings, y, samples, wavefront, sums, stats)
+    }
+}
+
+/// [`global_rows`] that skips each row begun once `keep_going` says false
+/// (its sums stay zero).
+fn global_rows_while(
+    wavefront: Wavefront,
+    keep_going: &(dyn Fn() -> bool + Sync),
+) -> impl Fn(&World, &Settings, u32, Range<u32>, &mut [SampleSum], &mut RowStats) + Sync + '_ {
+    let rows = global_rows(wavefront);
+    move |world, settings, y, samples, sums, stats| {
+        if keep_going() {
+            rows(world, settings, y, samples, sums, stats);
+        }
     }
 }
 
