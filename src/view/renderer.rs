@@ -885,18 +885,7 @@ intensity = 5
         let direct = lock(&shared.published).direct.clone();
         let direct = direct.expect("the direct image, before the third round");
         assert_eq!(lock(&shared.published).global.as_ref().unwrap().spp, 4);
-        let (compared, _) = comparable(&scene, "the test");
-        let without_ambient = Settings {
-            ambient: false,
-            ..Settings::of(&compared.render)
-        };
-        let want = render(
-            &World::build(&compared).unwrap(),
-            &without_ambient,
-            Mode::Local,
-            &|| {},
-        );
-        assert_eq!(bits(&direct.image), bits(&want.image));
+        assert_eq!(bits(&direct.image), bits(&compares_direct_image(&scene)));
         assert_eq!((direct.generation, direct.spp), (0, scene.render.spp));
 
         shared.submit(1, scene);
@@ -905,6 +894,23 @@ intensity = 5
         let published = lock(&shared.published);
         assert!(published.direct.is_none() && published.global.is_none());
         assert_eq!(published.local.as_ref().unwrap().generation, 1);
+    }
+
+    /// The direct image `illum compare` makes of `scene`: the local mode
+    /// without the ambient term, on the scene as compared.
+    fn compares_direct_image(scene: &Scene) -> Image {
+        let (compared, _) = comparable(scene, "the test");
+        let without_ambient = Settings {
+            ambient: false,
+            ..Settings::of(&compared.render)
+        };
+        render(
+            &World::build(&compared).unwrap(),
+            &without_ambient,
+            Mode::Local,
+            &|| {},
+        )
+        .image
     }
 
     /// At 20 spp the complete local image takes two slices, 8 samples after
@@ -940,18 +946,7 @@ intensity = 5
         job.refine(&shared); // direct samples 16..20, then a round
         assert_eq!(global_spp(), Some(8));
         let direct = lock(&shared.published).direct.clone().unwrap();
-        let (compared, _) = comparable(&scene, "the test");
-        let without_ambient = Settings {
-            ambient: false,
-            ..Settings::of(&compared.render)
-        };
-        let want = render(
-            &World::build(&compared).unwrap(),
-            &without_ambient,
-            Mode::Local,
-            &|| {},
-        );
-        assert_eq!(bits(&direct.image), bits(&want.image));
+        assert_eq!(bits(&direct.image), bits(&compares_direct_image(&scene)));
         assert!(
             lock(&shared.published)
                 .figures
