@@ -46,6 +46,20 @@ pub struct CompareOptions {
     /// to use as the global image instead of rendering it; refused unless of
     /// this scene at the comparison's global settings.
     pub reference: Option<PathBuf>,
+    /// A global image already rendered (`illum view`'s current frame) to
+    /// use instead of rendering it; it wins over `reference`.
+    pub global: Option<GivenGlobal>,
+}
+
+/// A global image rendered elsewhere, of the comparison's scene at its
+/// global settings but for the spp and seeds: its image and variance, its
+/// spp, its sampler, and the report's note saying where it came from.
+#[derive(Clone, Debug)]
+pub struct GivenGlobal {
+    pub rendered: Rendered,
+    pub spp: u32,
+    pub sampler: SamplerKind,
+    pub note: String,
 }
 
 /// One render's figures.
@@ -330,6 +344,11 @@ pub fn compare(
     let direct = renderer(&world, &without_ambient, Mode::Local, "direct");
     let ka = render_with(&world, &settings, ambient_coefficient, &|| {});
     let (global, global_spp, global_sampler) = match &options.reference {
+        _ if options.global.is_some() => {
+            let given = options.global.clone().expect("matched as given");
+            notes.push(given.note);
+            (given.rendered, given.spp, given.sampler)
+        }
         None => (
             renderer(&world, &settings, Mode::Global, "global"),
             scene.render.spp,

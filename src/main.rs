@@ -424,6 +424,7 @@ fn run_compare(args: &CompareArgs) -> Result<(), String> {
         exposure: args.exposure,
         tonemap: args.tonemap.tonemap(),
         reference: args.reference.clone(),
+        global: None,
     };
     let report = pool
         .install(|| compare(&scene, &options, &args.output, &mut console_renderer()))

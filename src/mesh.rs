@@ -865,16 +865,7 @@ fn convert_material(m: &tobj::Material, lib: &Path) -> Result<Material, MeshErro
         shininess: m.shininess.map(to_f32).unwrap_or(1.0),
         emission: rgb(m.emissive.map(to_f32x3), Vec3::ZERO),
     };
-    let bad = [
-        ("Ka", mat.ka),
-        ("Kd", mat.kd),
-        ("Ks", mat.ks),
-        ("Ke", mat.emission),
-        ("Ns", Vec3::splat(mat.shininess)),
-    ]
-    .into_iter()
-    .find(|(_, v)| !v.is_finite() || v.min_element() < 0.0);
-    if let Some((key, _)) = bad {
+    if let Some(key) = mtl_value_out_of_range(&mat) {
         return Err(MeshError::Parse {
             path: lib.to_path_buf(),
             line: None,
@@ -882,6 +873,22 @@ fn convert_material(m: &tobj::Material, lib: &Path) -> Result<Material, MeshErro
         });
     }
     Ok(mat)
+}
+
+/// The MTL key (`Ka`, `Kd`, `Ks`, `Ke` or `Ns`) of the first of `m`'s values
+/// that breaks the MTL rule, every value finite and ≥ 0; `None` where all
+/// keep it. The loader and `illum view`'s edits of MTL materials both ask it.
+pub fn mtl_value_out_of_range(m: &Material) -> Option<&'static str> {
+    [
+        ("Ka", m.ka),
+        ("Kd", m.kd),
+        ("Ks", m.ks),
+        ("Ke", m.emission),
+        ("Ns", Vec3::splat(m.shininess)),
+    ]
+    .into_iter()
+    .find(|(_, v)| !v.is_finite() || v.min_element() < 0.0)
+    .map(|(key, _)| key)
 }
 
 /// tobj's float type (f32, or f64 with its `use_f64` feature) to f32.

@@ -102,6 +102,7 @@ impl Settings {
 }
 
 /// A render's image with its per-pixel statistics.
+#[derive(Clone, Debug)]
 pub struct Rendered {
     /// Mean radiance per pixel.
     pub image: Image,

@@ -66,7 +66,13 @@
 //! - `POST /api/save`: writes the latest accepted edit as
 //!   `SAVE_DIR/<scene name>-view.toml` (a fixed name: nothing from a request
 //!   reaches the file system), which `illum render` renders to the local PNG
-//!   shown, bit for bit;
+//!   shown, bit for bit; meshes that use edited MTL materials are copied
+//!   beside it (`edit::SceneDocument::saved`);
+//! - `POST /api/save-comparison?exposure=E&tonemap=T`: writes the current
+//!   comparison as `illum compare` writes it into
+//!   `SAVE_DIR/<scene name>-view-compare/` ([`save_comparison`]);
+//!   200 `{"path", "generation", "global_spp"}`, 409 while the edit has no
+//!   global frame;
 //! - anything else: 404. Bodies over [`BODY_LIMIT`] bytes get 413; a body
 //!   that is not JSON of the edit's shape gets 400 with serde's message.
 
@@ -76,6 +82,7 @@ pub mod renderer;
 
 use crate::canvas::viridis;
 use crate::image::{Image, Tonemap};
+use crate::world::World;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Query, State};
@@ -172,13 +179,22 @@ pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<Vie
             .override_render(&options.render)
             .map_err(|e| format!("{}: {e}", scene.display()))?;
     }
+    // The geometry is built here, once: the MTL materials its meshes bring
+    // are among the page's controls, and the render thread builds its worlds
+    // over it. A scene that does not build is left to the render thread,
+    // which shows why on the page.
+    let geometry = World::build(&parsed).ok().map(|world| {
+        let mtl = world.geometry().mtl_materials().cloned().collect();
+        document.set_mtl_materials(mtl);
+        world.geometry().clone()
+    });
     let listener =
         std::net::TcpListener::bind(addr).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     listener
         .set_nonblocking(true)
         .map_err(|e| format!("cannot listen on {addr}: {e}"))?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
-    let shared = Shared::new(document, parsed);
+    let shared = Shared::over(document, parsed, geometry);
     let event_sockets = Arc::new(AtomicUsize::new(0));
     let app_state = AppState {
         shared: shared.clone(),
@@ -293,6 +309,7 @@ fn router(state: AppState) -> Router {
         .route("/api/events", get(events::events))
         .route("/api/edit", post(apply_edit))
         .route("/api/save", post(save))
+        .route("/api/save-comparison", post(save_comparison))
         .route("/local.png", get(local_png))
         .route("/global.png", get(global_png))
         .route("/term.png", get(term_png))
@@ -414,11 +431,23 @@ async fn save(State(s): State<AppState>) -> Response {
         let generation = shared.generation.load(Ordering::SeqCst);
         std::fs::create_dir_all(&dir)
             .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
-        let path = dir.join(saved_file_name(&doc.path));
+        let name = saved_file_name(&doc.path);
+        let path = dir.join(&name);
+        let meshes = format!("{}-meshes", name.trim_end_matches(".toml"));
+        let saved = doc.saved(&dir, &meshes)?;
+        // The meshes' copies first, so that the scene file, written last,
+        // never names a file not yet whole.
+        for (file, bytes) in &saved.mesh_files {
+            if let Some(parent) = file.parent() {
+                std::fs::create_dir_all(parent)
+                    .map_err(|e| format!("cannot create folder {}: {e}", parent.display()))?;
+            }
+            crate::image::write_bytes_atomically(file, bytes).map_err(|e| e.to_string())?;
+        }
         let text = format!(
             "# Saved by `illum view` from {} (edit {generation}).\n{}",
             doc.path.display(),
-            doc.saved_text().map_err(|e| e.to_string())?
+            saved.text
         );
         crate::image::write_bytes_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
         Ok((path, generation))
@@ -433,6 +462,93 @@ async fn save(State(s): State<AppState>) -> Response {
         Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
     }
 }
+
+/// The folder Save writes the comparison of the scene file `scene` into:
+/// the saved file's name with `-compare` for `.toml`.
+pub fn comparison_folder_name(scene: &Path) -> String {
+    format!(
+        "{}-compare",
+        saved_file_name(scene).trim_end_matches(".toml")
+    )
+}
+
+/// Writes the current comparison as `illum compare` writes it into
+/// `--save-dir`/[`comparison_folder_name`] (`compare::compare`, no ladder,
+/// at the page's exposure and tone curve): the local, direct, ambient and
+/// terms images rendered as `illum compare` renders them of the current
+/// edit (so, of the saved scene), the global image the page's current
+/// frame (its spp and its rounds' seeds, said in the report's notes, its
+/// variance pooled over the rounds). Refused (409) until the current edit
+/// has a global frame.
+async fn save_comparison(State(s): State<AppState>, Query(q): Query<PngQuery>) -> Response {
+    let (exposure, tonemap) = match look(&q) {
+        Ok(l) => l,
+        Err(r) => return r,
+    };
+    let shared = s.shared.clone();
+    let dir = s.save_dir.clone();
+    let result = tokio::task::spawn_blocking(move || -> Result<_, (StatusCode, String)> {
+        let internal = |e: String| (StatusCode::INTERNAL_SERVER_ERROR, e);
+        let (doc, generation) = {
+            let doc = lock(&shared.document);
+            (doc.clone(), shared.generation.load(Ordering::SeqCst))
+        };
+        let (global, variance) = {
+            let p = lock(&shared.published);
+            (p.global.clone(), p.global_variance.clone())
+        };
+        let (Some(global), Some(variance)) = (global, variance) else {
+            return Err((StatusCode::CONFLICT, NO_GLOBAL_FRAME.into()));
+        };
+        if global.generation != generation {
+            return Err((StatusCode::CONFLICT, NO_GLOBAL_FRAME.into()));
+        }
+        let scene = doc.parse().map_err(|e| internal(e.to_string()))?;
+        let folder = dir.join(comparison_folder_name(&doc.path));
+        let given = crate::compare::GivenGlobal {
+            rendered: crate::render::Rendered {
+                image: (*global.image).clone(),
+                variance: (*variance).clone(),
+                stats: crate::render::RenderStats::default(),
+            },
+            spp: global.spp,
+            sampler: scene.render.sampler,
+            note: format!(
+                "the global image is illum view's frame of edit {generation}: {} spp in rounds of \
+                 1, 1, 2, 4, … spp, round k at seed ^ k·0x9E3779B97F4A7C15, not rendered here",
+                global.spp
+            ),
+        };
+        let options = crate::compare::CompareOptions {
+            ladder: Vec::new(),
+            exposure: Some(exposure),
+            tonemap,
+            reference: None,
+            global: Some(given),
+        };
+        let mut renderer = |world: &World, settings: &crate::render::Settings, mode, _: &str| {
+            crate::render::render(world, settings, mode, &|| {})
+        };
+        crate::compare::compare(&scene, &options, &folder, &mut renderer)
+            .map_err(|e| internal(e.to_string()))?;
+        Ok((folder, generation, global.spp))
+    })
+    .await;
+    match result {
+        Ok(Ok((folder, generation, spp))) => axum::Json(json!({
+            "path": folder.display().to_string(),
+            "generation": generation,
+            "global_spp": spp,
+        }))
+        .into_response(),
+        Ok(Err((status, e))) => error(status, None, e),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, None, e.to_string()),
+    }
+}
+
+/// Why Save cannot write the comparison yet.
+const NO_GLOBAL_FRAME: &str =
+    "the current edit has no global frame yet: save the comparison once the global image shows";
 
 /// `?exposure=STOPS&tonemap=NAME` of the image routes (`frame` is the
 /// page's cache-buster, any text: a frame id, or `GLOBAL-DIRECT` ids of the

@@ -310,6 +310,14 @@ impl Geometry {
     pub fn is_of(&self, scene: &Scene) -> bool {
         self.scene_material_count == scene.materials.len() && self.objects == scene.objects
     }
+
+    /// The materials the meshes' MTL files bring (named `FILE.mtl:NAME`),
+    /// as read, in the order the world appends them; without the default
+    /// grey that meshes without a material get.
+    pub fn mtl_materials(&self) -> impl Iterator<Item = &Material> {
+        let grey = Material::default_grey();
+        self.loaded_materials.iter().filter(move |m| **m != grey)
+    }
 }
 
 impl World {
@@ -339,7 +347,16 @@ impl World {
     /// delta and ambient lights, the light sampler and the camera.
     fn assemble(scene: &Scene, geometry: Arc<Geometry>) -> World {
         let mut materials = scene.materials.clone();
-        materials.extend(geometry.loaded_materials.iter().cloned());
+        // The MTL materials, each as `scene.mtl_materials` gives it where
+        // that names it (the view's edits), else as its file gives it.
+        materials.extend(geometry.loaded_materials.iter().map(|loaded| {
+            scene
+                .mtl_materials
+                .iter()
+                .find(|m| m.name == loaded.name)
+                .unwrap_or(loaded)
+                .clone()
+        }));
 
         // Each emissive mesh, sphere or disk is an area light, its
         // primitives' `light_of_prim` its index, in the BVH's primitive

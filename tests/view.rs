@@ -1453,3 +1453,185 @@ fn a_bad_beam_width_or_light_colour_gets_the_scene_files_message() {
     assert_eq!(c["lights"][2]["beam_width"], Value::Null);
     assert_eq!(c["lights"][1]["diffuse"], Value::Null);
 }
+
+/// A room of two MTL materials (a floor of `Tile`, a back wall of `Wood`),
+/// with no `material` on the mesh, so that the page edits its MTL
+/// materials.
+const ROOM: &str = "tests/scenes/room.toml";
+
+/// An edit of a mesh's MTL material changes the local image, which is what
+/// `illum render` makes of the saved scene byte for byte: the saved scene
+/// points at a copy of the OBJ in the save folder, beside it the MTL with
+/// the edited material's values; the original MTL is untouched, and the
+/// controls list the MTL materials with their values.
+#[test]
+fn an_mtl_material_edit_renders_what_illum_render_makes_of_the_saved_scene() {
+    let dir = common::temp_dir("view", "mtl");
+    let read = |p: &str| std::fs::read_to_string(p).unwrap();
+    let (room_obj, room_mtl) = (read("tests/scenes/room.obj"), read("tests/scenes/room.mtl"));
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: Vec::new(),
+    };
+    let server = serve(Path::new(ROOM), "127.0.0.1:0".parse().unwrap(), options).unwrap();
+    let addr = server.addr();
+    let controls = get(addr, "/api/scene").json();
+    let mtl = controls["mtl_materials"].as_array().unwrap();
+    let names: Vec<&str> = mtl.iter().map(|m| m["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["room.mtl:Tile", "room.mtl:Wood"]);
+    assert_eq!(mtl[0]["kd"], serde_json::json!([0.3, 0.3, 0.3]));
+    assert_eq!(mtl[0]["shininess"], 20.0);
+    assert_eq!(mtl[1]["ka"], serde_json::json!([0.5, 0.3, 0.1]));
+    wait_for(addr, "the first local image", |s| {
+        local_generation(s) == Some(0)
+    });
+    let before = get(addr, "/local.png").body;
+
+    let edit = post(
+        addr,
+        "/api/edit",
+        r#"{"mtl_materials": [{"name": "room.mtl:Wood", "kd": [0.1, 0.6, 0.2], "ks": 0.3, "shininess": 7}]}"#,
+    );
+    assert_eq!(edit.status, 200, "{}", String::from_utf8_lossy(&edit.body));
+    let generation = edit.json()["generation"].as_u64().unwrap();
+    wait_for(addr, "the edited local image", |s| {
+        local_generation(s) == Some(generation)
+    });
+    let after = get(addr, "/local.png").body;
+    assert!(after.starts_with(PNG_MAGIC));
+    assert_ne!(after, before, "the edit changes the image");
+    let wood = &get(addr, "/api/scene").json()["mtl_materials"][1];
+    assert_eq!(wood["kd"], serde_json::json!([0.1, 0.6, 0.2]));
+    assert_eq!(wood["ka"], serde_json::json!([0.5, 0.3, 0.1]));
+
+    let rendered = render_saved(addr, &dir, generation);
+    assert!(
+        rendered == after,
+        "illum render of the saved scene differs from the page's local PNG"
+    );
+    let copy = dir.join("saved/room-view-meshes/0");
+    let saved = std::fs::read_to_string(dir.join("saved/room-view.toml")).unwrap();
+    assert!(
+        saved.contains(&*copy.join("room.obj").to_string_lossy()),
+        "{saved}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(copy.join("room.obj")).unwrap(),
+        room_obj
+    );
+    let mtl = std::fs::read_to_string(copy.join("room.mtl")).unwrap();
+    assert!(
+        mtl.contains(
+            "newmtl Wood\nKa 0.5 0.3 0.1\nKd 0.1 0.6 0.2\nKs 0.3 0.3 0.3\nKe 0 0 0\nNs 7\n"
+        ),
+        "{mtl}"
+    );
+    assert_eq!(
+        read("tests/scenes/room.mtl"),
+        room_mtl,
+        "the original MTL is untouched"
+    );
+
+    // A value the MTL rule refuses gets its message, and the server goes on.
+    let bad = post(
+        addr,
+        "/api/edit",
+        r#"{"mtl_materials": [{"name": "room.mtl:Tile", "emission": [0, "nan", 0]}]}"#,
+    );
+    assert_eq!(bad.status, 400);
+    assert_eq!(
+        bad.json()["error"],
+        "mtl_materials.room.mtl:Tile.emission: must be finite and ≥ 0 (the MTL file's rule for Ke)"
+    );
+    assert_eq!(get(addr, "/api/state").status, 200);
+}
+
+/// Save writes the comparison as `illum compare` does, into the save
+/// folder: every file `illum compare` writes but the ladder's; its local
+/// side (local, direct and the terms) byte for byte `illum compare`'s of the
+/// saved scene at the page's exposure; its global image the page's frame,
+/// `illum render`'s rounds at the spp the answer names, said in the
+/// report's notes.
+#[test]
+fn save_writes_the_comparison_as_illum_compare_does() {
+    let (server, dir) = start("comparison");
+    let addr = server.addr();
+    wait_for(addr, "a global frame and the complete local image", |s| {
+        local_generation(s) == Some(0) && s["global"]["generation"] == 0
+    });
+    let saved = post(addr, "/api/save", "").json();
+    let scene = PathBuf::from(saved["path"].as_str().unwrap());
+    let reply = post(
+        addr,
+        "/api/save-comparison?exposure=0.5&tonemap=reinhard",
+        "",
+    );
+    assert_eq!(
+        reply.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&reply.body)
+    );
+    let reply = reply.json();
+    let folder = PathBuf::from(reply["path"].as_str().unwrap());
+    assert_eq!(folder, dir.join("saved").join("scene-view-compare"));
+    let spp = reply["global_spp"].as_u64().unwrap() as u32;
+    assert!(spp >= 1);
+
+    let theirs = dir.join("illum-compare");
+    let run = common::illum(&[
+        "compare",
+        scene.to_str().unwrap(),
+        "-o",
+        theirs.to_str().unwrap(),
+        "--exposure",
+        "0.5",
+        "--tonemap",
+        "reinhard",
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    for file in [
+        "local.exr",
+        "local.png",
+        "direct.exr",
+        "emission.exr",
+        "ambient.exr",
+        "diffuse.exr",
+        "specular.exr",
+        "visibility.exr",
+    ] {
+        let ours = std::fs::read(folder.join(file)).unwrap();
+        assert!(
+            ours == std::fs::read(theirs.join(file)).unwrap(),
+            "{file} differs from illum compare's"
+        );
+    }
+    for file in [
+        "global.png",
+        "indirect.exr",
+        "error.png",
+        "compare.png",
+        "report.html",
+    ] {
+        assert!(folder.join(file).is_file(), "{file} is written");
+    }
+    let global = illum::image::read_exr(&folder.join("global.exr")).unwrap();
+    let want = global_frame_from_illum_renders(&scene, &dir, spp);
+    assert!(
+        global.pixels == want.pixels,
+        "global.exr is the page's frame at {spp} spp"
+    );
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["exposure"], 0.5);
+    let notes = report["notes"].to_string();
+    assert!(
+        notes.contains(&format!("illum view's frame of edit 0: {spp} spp")),
+        "{notes}"
+    );
+}

@@ -368,6 +368,19 @@ async fn the_page_renders_what_illum_render_renders() {
     );
     let rendered = illum_render(&saved_scene, &dir, "saved", &[]);
     assert_same_pixels(&shown, &rendered, "the moved light's local image");
+    // Then the comparison, as `illum compare` writes it (tests/view.rs checks its files).
+    let answer = wait_for(
+        &c,
+        "the comparison's answer",
+        "const t = document.getElementById('saved').textContent; return t.includes('; the comparison') ? t : null;",
+        vec![],
+    )
+    .await;
+    assert!(
+        answer.as_str().unwrap().contains("cornell-view-compare"),
+        "the page names the comparison's folder: {answer}"
+    );
+    assert!(dir.join("saved/cornell-view-compare/report.html").is_file());
 
     // The shading modes, chosen on the page, against `--shading` of the saved scene.
     let mut last = moved["id"].as_i64().unwrap();
@@ -734,7 +747,8 @@ async fn the_indirect_tab_shows_global_less_direct_as_the_global_frames_come() {
         &c,
         "a later global frame's indirect image",
         "const f = window.loadedFrames.indirect, i = document.getElementById('indirect');
-         return f && f.global_id > arguments[0] && f.spp >= 8 && i.complete && i.naturalWidth > 0 ? f : null;",
+         return f && f.global_id > arguments[0] && f.spp >= 8 && i.complete && i.naturalWidth > 0
+           ? Object.assign({ natural_width: i.naturalWidth }, f) : null;",
         vec![first["global_id"].clone()],
     )
     .await;
@@ -745,15 +759,10 @@ async fn the_indirect_tab_shows_global_less_direct_as_the_global_frames_come() {
     let info = text_of(&c, "indirect-info").await;
     assert!(info.contains(" spp"), "the caption gives the spp: {info}");
 
-    let width = c
-        .execute(
-            "return document.getElementById('indirect').naturalWidth;",
-            vec![],
-        )
-        .await
-        .unwrap();
+    // Read in the same script as the frame: a later frame's PNG may be
+    // loading by now, its width 0 until it has.
     assert_eq!(
-        width,
+        later["natural_width"],
         json!(if screenshot_dir().is_some() { 512 } else { 64 })
     );
 
@@ -1023,5 +1032,70 @@ async fn the_spot_cutoff_slider_and_the_preset_select() {
         vec![],
     )
     .await;
+    c.close().await.unwrap();
+}
+
+/// The meshes' MTL materials on the page (`tests/scenes/room.toml`: a mesh
+/// without `material`, its MTL's Tile and Wood): listed under "MTL
+/// materials", a kd typed in re-renders the local image, which is then
+/// `illum render` of the scene the page's Save writes (its mesh copied with
+/// the edited MTL), pixel for pixel.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs chromium and chromium-driver: .ci/run installs them"]
+async fn an_mtl_material_typed_in_renders_what_illum_render_renders() {
+    let dir = common::temp_dir("view-browser", "mtl");
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: Vec::new(),
+    };
+    let view = serve(
+        Path::new("tests/scenes/room.toml"),
+        "127.0.0.1:0".parse().unwrap(),
+        options,
+    )
+    .unwrap();
+    let (_driver, c) = browser(&dir).await;
+    c.goto(&view.url()).await.unwrap();
+    let first = wait_frame(&c, "local", -1, "f.complete").await;
+    let before = rgb8(&shown_png(&c, "local", first["id"].as_i64().unwrap()).await);
+    let summary = c
+        .execute(
+            "return document.querySelector('#mtl-materials summary').textContent;",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(summary, json!("MTL materials (2, from the meshes' files)"));
+    c.execute(
+        r#"document.getElementById('mtl-materials').open = true;
+           const kd = document.querySelector('input[data-field="mtl_materials.room.mtl:Wood.kd[1]"]');
+           kd.value = "0.9"; kd.dispatchEvent(new Event('input', { bubbles: true }));"#,
+        vec![],
+    )
+    .await
+    .unwrap();
+    let moved = wait_local_of_latest_edit(&c, first["id"].as_i64().unwrap()).await;
+    let scene = c
+        .execute("return fetch('/api/scene').then((r) => r.json());", vec![])
+        .await
+        .unwrap();
+    assert_eq!(scene["mtl_materials"][1]["kd"], json!([0.5, 0.9, 0.1]));
+    let shown = rgb8(&shown_png(&c, "local", moved["id"].as_i64().unwrap()).await);
+    assert!(shown != before, "the local image changed with Wood's kd");
+    c.find(Locator::Id("save"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_for(
+        &c,
+        "the save's answer",
+        "const t = document.getElementById('saved').textContent; return t.startsWith('saved ') ? t : null;",
+        vec![],
+    )
+    .await;
+    let rendered = illum_render(&dir.join("saved").join("room-view.toml"), &dir, "mtl", &[]);
+    assert_same_pixels(&shown, &rendered, "the local image with Wood's kd typed in");
     c.close().await.unwrap();
 }

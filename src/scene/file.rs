@@ -915,6 +915,7 @@ impl Cx<'_> {
             path: self.file.to_path_buf(),
             model,
             keep_coefficients: false,
+            mtl_materials: Vec::new(),
             render,
             camera,
             materials,

@@ -309,6 +309,11 @@ pub struct Scene {
     /// scene-file field: the command line's `--keep-coefficients` (MODEL.md:
     /// "A command-line flag keeps the file's numbers").
     pub keep_coefficients: bool,
+    /// Not a scene-file field either: new values for materials that the
+    /// meshes' MTL files bring (`illum view`'s edits), each replacing the MTL
+    /// material of its name (`FILE.mtl:NAME`, [`crate::mesh`]) wherever the
+    /// meshes use it. Empty: the MTL files' own values.
+    pub mtl_materials: Vec<Material>,
     pub render: RenderSettings,
     pub camera: Camera,
     /// Every `[materials.*]` table, in file order (presets resolved).

@@ -32,12 +32,24 @@
 //!   `"-inf"` stand for the floats JSON cannot write, so that the scene
 //!   file's rule, not the transport, refuses them. `null` and objects are
 //!   refused here, naming the field.
+//! - An OBJ's MTL materials (a mesh without `material` uses them) are not in
+//!   the scene file: the document holds them beside its TOML, as the meshes
+//!   brought them ([`SceneDocument::set_mtl_materials`]) and as edited, by
+//!   their names (`FILE.mtl:NAME`). An edit may set their `ka`, `kd`, `ks`,
+//!   `shininess` (Ns) and `emission` (Ke), each checked by the MTL loader's
+//!   rule (`mesh::mtl_value_out_of_range`: finite and ≥ 0); the scene it
+//!   means carries the edited ones in `Scene::mtl_materials`.
 //! - The saved scene is the document with each mesh's `file` made absolute
 //!   (against the scene file's folder), so that it renders the same from
-//!   any folder.
+//!   any folder. A mesh that uses an edited MTL material is saved as a copy
+//!   instead: its OBJ, unchanged, and its MTL files, the edited materials'
+//!   Ka, Kd, Ks, Ke and Ns lines rewritten, in a folder of the save folder
+//!   (`<scene>-view-meshes/<k>/`), under their own names, so that the meshes
+//!   and their materials' names load as before ([`SceneDocument::saved`]).
 
 use crate::scene::presets::PRESET_NAMES;
-use crate::scene::{Light, Model, Scene, SceneError, parse_scene};
+use crate::scene::{Light, Material, Model, Scene, SceneError, parse_scene};
+use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
 use std::path::{Path, PathBuf};
@@ -51,6 +63,9 @@ pub struct Edit {
     pub lights: Vec<LightEdit>,
     #[serde(default)]
     pub materials: Vec<MaterialEdit>,
+    /// The meshes' MTL materials, by name (`FILE.mtl:NAME`).
+    #[serde(default)]
+    pub mtl_materials: Vec<MtlMaterialEdit>,
     /// The scene's `model`: "physical" or "classic".
     pub model: Option<Json>,
     pub shading: Option<Json>,
@@ -79,6 +94,20 @@ pub struct LightEdit {
     pub diffuse: Option<Json>,
     /// The classic model's I_s, or "none" (the light's one colour).
     pub specular: Option<Json>,
+}
+
+/// New values for an MTL material of the scene's meshes, named as the
+/// loader names it (`FILE.mtl:NAME`): a number or `[r, g, b]` for each
+/// colour, a number for the shininess (MTL's Ns).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MtlMaterialEdit {
+    pub name: String,
+    pub ka: Option<Json>,
+    pub kd: Option<Json>,
+    pub ks: Option<Json>,
+    pub shininess: Option<Json>,
+    pub emission: Option<Json>,
 }
 
 /// New values for `[materials.NAME]`.
@@ -132,7 +161,25 @@ pub struct SceneDocument {
     /// The document as loaded from the file: what "no preset" returns a
     /// material's coefficients to.
     file: Table,
+    /// The MTL materials the meshes bring, as read (none until
+    /// [`SceneDocument::set_mtl_materials`]).
+    mtl_loaded: Vec<Material>,
+    /// Those of them an edit changed, with their new values, in
+    /// `mtl_loaded`'s order.
+    mtl_edited: Vec<Material>,
 }
+
+/// What [`SceneDocument::saved`] makes: the scene file's text, and the
+/// copies of the meshes that use edited MTL materials (each file's path in
+/// the save folder, and its bytes), to be written before the text.
+#[derive(Debug)]
+pub struct SavedScene {
+    pub text: String,
+    pub mesh_files: Vec<SavedFile>,
+}
+
+/// A file to write: its path and its bytes.
+pub type SavedFile = (PathBuf, Vec<u8>);
 
 impl SceneDocument {
     /// The document `table` of the scene file `path`, as loaded.
@@ -141,7 +188,23 @@ impl SceneDocument {
             path,
             file: table.clone(),
             table,
+            mtl_loaded: Vec::new(),
+            mtl_edited: Vec::new(),
         }
+    }
+
+    /// The MTL materials that the scene's meshes bring, as read
+    /// (`world::Geometry::mtl_materials`): what an edit of `mtl_materials`
+    /// may name. Forgets earlier edits of them.
+    pub fn set_mtl_materials(&mut self, loaded: Vec<Material>) {
+        self.mtl_loaded = loaded;
+        self.mtl_edited.clear();
+    }
+
+    /// The MTL material `name` as the document has it now (edited or as read).
+    fn mtl_material(&self, name: &str) -> Option<&Material> {
+        let edited = self.mtl_edited.iter().find(|m| m.name == name);
+        edited.or_else(|| self.mtl_loaded.iter().find(|m| m.name == name))
     }
 
     /// Reads the scene file: its text must be a valid scene. The scene
@@ -191,7 +254,9 @@ impl SceneDocument {
 
     /// The document read as a scene, by the scene file's rules.
     pub fn parse(&self) -> Result<Scene, EditError> {
-        parse_scene(&self.text()?, &self.path).map_err(EditError::from_scene)
+        let mut scene = parse_scene(&self.text()?, &self.path).map_err(EditError::from_scene)?;
+        scene.mtl_materials = self.mtl_edited.clone();
+        Ok(scene)
     }
 
     /// This document with `edit` applied, and the scene it means; `self` is
@@ -267,6 +332,9 @@ impl SceneDocument {
             set(material, &field, "shininess", &m.shininess)?;
             set(material, &field, "emission", &m.emission)?;
         }
+        for m in &edit.mtl_materials {
+            self.apply_mtl(m)?;
+        }
         set(&mut self.table, "", "model", &edit.model)?;
         if edit.shading.is_some() || edit.shadows.is_some() || edit.max_depth.is_some() {
             let render = self.render_table()?;
@@ -274,6 +342,62 @@ impl SceneDocument {
             set(render, "render", "shadows", &edit.shadows)?;
             set(render, "render", "max_depth", &edit.max_depth)?;
         }
+        Ok(())
+    }
+
+    /// Sets the values `edit` gives its MTL material, checked by the MTL
+    /// loader's rule; a material back at its file's values is no longer
+    /// edited.
+    fn apply_mtl(&mut self, edit: &MtlMaterialEdit) -> Result<(), EditError> {
+        let field = format!("mtl_materials.{}", edit.name);
+        let Some(mut m) = self.mtl_material(&edit.name).cloned() else {
+            return Err(EditError::new(
+                field,
+                format!(
+                    "no such MTL material in the scene's meshes (they bring {})",
+                    self.mtl_loaded.len()
+                ),
+            ));
+        };
+        let colour = |v: &Option<Json>, key: &str, c: &mut Vec3| -> Result<(), EditError> {
+            if let Some(v) = v {
+                *c = json_colour(v, &format!("{field}.{key}"))?;
+            }
+            Ok(())
+        };
+        colour(&edit.ka, "ka", &mut m.ka)?;
+        colour(&edit.kd, "kd", &mut m.kd)?;
+        colour(&edit.ks, "ks", &mut m.ks)?;
+        colour(&edit.emission, "emission", &mut m.emission)?;
+        if let Some(v) = &edit.shininess {
+            m.shininess = json_number(v, &format!("{field}.shininess"))?;
+        }
+        if let Some(key) = crate::mesh::mtl_value_out_of_range(&m) {
+            let name = match key {
+                "Ka" => "ka",
+                "Kd" => "kd",
+                "Ks" => "ks",
+                "Ke" => "emission",
+                _ => "shininess",
+            };
+            return Err(EditError::new(
+                format!("{field}.{name}"),
+                format!("must be finite and ≥ 0 (the MTL file's rule for {key})"),
+            ));
+        }
+        let loaded = &self.mtl_loaded;
+        let mut edited: Vec<Material> = loaded
+            .iter()
+            .filter_map(|l| {
+                let now = if l.name == m.name {
+                    &m
+                } else {
+                    self.mtl_edited.iter().find(|e| e.name == l.name)?
+                };
+                (now != l).then(|| now.clone())
+            })
+            .collect();
+        std::mem::swap(&mut self.mtl_edited, &mut edited);
         Ok(())
     }
 
@@ -289,26 +413,185 @@ impl SceneDocument {
             .unwrap_or_default()
     }
 
-    /// The text of the scene to save: the document with every mesh `file`
-    /// absolute, resolved against the scene file's folder.
-    pub fn saved_text(&self) -> Result<String, EditError> {
+    /// The scene to save into the folder `dir`: the document with every
+    /// mesh `file` absolute, resolved against the scene file's folder; a
+    /// mesh without `material` whose MTL files hold an edited material
+    /// points instead at its copy in `dir/<meshes>/<k>/`, `meshes` being
+    /// the saved file's name with `-meshes` for `.toml`, `k` counting the
+    /// OBJ files copied: the OBJ as it is, its MTL files beside it at the
+    /// paths its `mtllib` lines give, the edited materials rewritten
+    /// ([`rewrite_mtl`]). An `mtllib` path that leaves the OBJ's folder
+    /// (absolute, or through `..`) cannot be copied so, and is refused.
+    pub fn saved(&self, dir: &Path, meshes: &str) -> Result<SavedScene, String> {
         let mut doc = self.clone();
         let folder = self.path.parent().unwrap_or(Path::new(""));
         let folder = std::path::absolute(folder).unwrap_or_else(|_| folder.to_path_buf());
+        let mut mesh_files = Vec::new();
+        // Each OBJ file copied, and its copy.
+        let mut copies: Vec<(PathBuf, PathBuf)> = Vec::new();
         if let Some(objects) = doc.table.get_mut("objects").and_then(Toml::as_array_mut) {
             for o in objects.iter_mut().filter_map(Toml::as_table_mut) {
-                if let Some(Toml::String(file)) = o.get_mut("file") {
-                    let absolute = folder.join(&*file);
-                    *file = absolute.to_string_lossy().into_owned();
-                }
+                let uses_mtl = !o.contains_key("material");
+                let Some(Toml::String(file)) = o.get_mut("file") else {
+                    continue;
+                };
+                let absolute = folder.join(&*file);
+                let copy = if uses_mtl && !self.mtl_edited.is_empty() {
+                    match copies.iter().find(|(from, _)| *from == absolute) {
+                        Some((_, to)) => Some(to.clone()),
+                        None => {
+                            let to_dir = dir.join(meshes).join(copies.len().to_string());
+                            let files = copy_with_edited_mtl(&absolute, &to_dir, &self.mtl_edited)?;
+                            files.map(|files| {
+                                let to = files[0].0.clone();
+                                mesh_files.extend(files);
+                                copies.push((absolute.clone(), to.clone()));
+                                to
+                            })
+                        }
+                    }
+                } else {
+                    None
+                };
+                let path = copy.unwrap_or(absolute);
+                let path = std::path::absolute(&path).unwrap_or(path);
+                *file = path.to_string_lossy().into_owned();
             }
         }
-        doc.text()
+        let text = doc.text().map_err(|e| e.to_string())?;
+        Ok(SavedScene { text, mesh_files })
     }
 }
 
 /// The fields a preset gives a material.
 const PRESET_FIELDS: [&str; 4] = ["ka", "kd", "ks", "shininess"];
+
+/// The copy of the OBJ file `obj` and of its MTL files into the folder
+/// `to_dir` (see [`SceneDocument::saved`]), `edited`'s materials rewritten:
+/// the OBJ first; `None` where none of its MTL files holds an edited
+/// material (the mesh keeps the original). An MTL file that cannot be read
+/// is left out, as loading it leaves it out.
+fn copy_with_edited_mtl(
+    obj: &Path,
+    to_dir: &Path,
+    edited: &[Material],
+) -> Result<Option<Vec<SavedFile>>, String> {
+    let bytes =
+        std::fs::read(obj).map_err(|e| format!("{}: cannot read the mesh: {e}", obj.display()))?;
+    let libs = mtllib_paths(&String::from_utf8_lossy(&bytes));
+    let lib_name = |lib: &Path| {
+        lib.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    let holds_edited = |lib: &Path| {
+        let prefix = format!("{}:", lib_name(lib));
+        edited.iter().any(|m| m.name.starts_with(&prefix))
+    };
+    if !libs.iter().any(|lib| holds_edited(lib)) {
+        return Ok(None);
+    }
+    let obj_name = obj
+        .file_name()
+        .ok_or_else(|| format!("{}: not a file name", obj.display()))?;
+    let mut files = vec![(to_dir.join(obj_name), bytes)];
+    let obj_dir = obj.parent().unwrap_or(Path::new(""));
+    for lib in &libs {
+        let inside = lib
+            .components()
+            .all(|c| matches!(c, std::path::Component::Normal(_)));
+        if !inside {
+            return Err(format!(
+                "{}: mtllib {}: cannot be saved beside a copy of the mesh (the path leaves the \
+                 OBJ's folder); edit the materials in a copy whose MTL files sit beside the OBJ",
+                obj.display(),
+                lib.display()
+            ));
+        }
+        let Ok(text) = std::fs::read_to_string(obj_dir.join(lib)) else {
+            continue;
+        };
+        let text = rewrite_mtl(&text, &lib_name(lib), edited);
+        files.push((to_dir.join(lib), text.into_bytes()));
+    }
+    Ok(Some(files))
+}
+
+/// The paths of an OBJ text's `mtllib` lines, as tobj reads them (the rest
+/// of the line, trimmed: a name may hold spaces).
+fn mtllib_paths(obj: &str) -> Vec<PathBuf> {
+    obj.lines()
+        .map(str::trim)
+        .filter(|l| l.split_whitespace().next() == Some("mtllib"))
+        .filter_map(|l| l.split_once(char::is_whitespace))
+        .map(|(_, rest)| PathBuf::from(rest.trim()))
+        .filter(|p| !p.as_os_str().is_empty())
+        .collect()
+}
+
+/// The MTL text `text` of the file named `lib_name` with each material that
+/// `edited` names (`lib_name:NAME`) given its values: its Ka, Kd, Ks, Ke and
+/// Ns lines dropped and written anew right after its `newmtl` line (f32's
+/// shortest decimal, which the loader reads back to the same f32); every
+/// other line as it was.
+pub fn rewrite_mtl(text: &str, lib_name: &str, edited: &[Material]) -> String {
+    let colour = |c: Vec3| format!("{} {} {}", c.x, c.y, c.z);
+    let mut out = String::with_capacity(text.len());
+    let mut rewriting = false;
+    for line in text.lines() {
+        let trimmed = line.trim();
+        let key = trimmed.split_whitespace().next();
+        if key == Some("newmtl") {
+            let name = format!("{lib_name}:{}", trimmed["newmtl".len()..].trim());
+            out.push_str(line);
+            out.push('\n');
+            let m = edited.iter().find(|m| m.name == name);
+            rewriting = m.is_some();
+            if let Some(m) = m {
+                out.push_str(&format!(
+                    "Ka {}\nKd {}\nKs {}\nKe {}\nNs {}\n",
+                    colour(m.ka),
+                    colour(m.kd),
+                    colour(m.ks),
+                    colour(m.emission),
+                    m.shininess
+                ));
+            }
+            continue;
+        }
+        if rewriting && matches!(key, Some("Ka" | "Kd" | "Ks" | "Ke" | "Ns")) {
+            continue;
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    out
+}
+
+/// A JSON number (or one of the strings that stand for the floats JSON
+/// cannot write, see the module's rules) as an f32.
+fn json_number(v: &Json, field: &str) -> Result<f32, EditError> {
+    match to_toml(v, field)? {
+        Toml::Integer(i) => Ok(i as f32),
+        Toml::Float(x) => Ok(x as f32),
+        _ => Err(EditError::new(field, "must be a number")),
+    }
+}
+
+/// A colour: a number (grey) or `[r, g, b]`.
+fn json_colour(v: &Json, field: &str) -> Result<Vec3, EditError> {
+    match v {
+        Json::Array(items) if items.len() == 3 => {
+            let c = |i: usize| json_number(&items[i], &format!("{field}[{i}]"));
+            Ok(Vec3::new(c(0)?, c(1)?, c(2)?))
+        }
+        Json::Array(items) => Err(EditError::new(
+            field,
+            format!("must be a number or [r, g, b], got {} numbers", items.len()),
+        )),
+        _ => Ok(Vec3::splat(json_number(v, field)?)),
+    }
+}
 
 /// Whether `value` is the string "none", which takes an optional field away.
 fn is_none(value: &Option<Json>) -> bool {
@@ -367,6 +650,8 @@ pub struct Controls {
     pub height: u32,
     pub lights: Vec<LightControl>,
     pub materials: Vec<MaterialControl>,
+    /// The meshes' MTL materials, in the order they load.
+    pub mtl_materials: Vec<MtlMaterialControl>,
     /// The built-in materials a `preset` may name.
     pub presets: &'static [&'static str],
     /// "physical" or "classic".
@@ -414,9 +699,20 @@ pub struct MaterialControl {
     pub emission: [f32; 3],
 }
 
+/// An MTL material's values, as edited (MTL's Ka, Kd, Ks, Ns, Ke).
+#[derive(Debug, Serialize)]
+pub struct MtlMaterialControl {
+    pub name: String,
+    pub ka: [f32; 3],
+    pub kd: [f32; 3],
+    pub ks: [f32; 3],
+    pub shininess: f32,
+    pub emission: [f32; 3],
+}
+
 impl Controls {
-    /// The controls of `scene` (the `[materials.*]` tables only: an OBJ's MTL
-    /// materials are not in the file to edit).
+    /// The controls of `scene` (`materials`: the `[materials.*]` tables;
+    /// `mtl_materials`: the document's MTL materials, as edited).
     pub fn of(scene: &Scene, doc: &SceneDocument) -> Controls {
         let in_file = doc.table.get("materials").and_then(Toml::as_table);
         let lights = scene
@@ -509,6 +805,19 @@ impl Controls {
                 emission: m.emission.to_array(),
             })
             .collect();
+        let mtl_materials = doc
+            .mtl_loaded
+            .iter()
+            .filter_map(|l| doc.mtl_material(&l.name))
+            .map(|m| MtlMaterialControl {
+                name: m.name.clone(),
+                ka: m.ka.to_array(),
+                kd: m.kd.to_array(),
+                ks: m.ks.to_array(),
+                shininess: m.shininess,
+                emission: m.emission.to_array(),
+            })
+            .collect();
         let r = &scene.render;
         Controls {
             scene: doc.path.display().to_string(),
@@ -516,6 +825,7 @@ impl Controls {
             height: r.height,
             lights,
             materials,
+            mtl_materials,
             presets: PRESET_NAMES,
             model: match scene.model {
                 Model::Physical => "physical",
@@ -751,5 +1061,115 @@ irradiance = 1
             assert_eq!(err.field, field, "{json}: {err}");
         }
         assert_eq!(d.table, doc().table);
+    }
+
+    /// Two MTL materials as a mesh loader names them.
+    fn mtl_loaded() -> Vec<Material> {
+        let m = |name: &str, kd: f32| Material {
+            name: name.into(),
+            ka: Vec3::splat(kd),
+            kd: Vec3::splat(kd),
+            ks: Vec3::ZERO,
+            shininess: 10.0,
+            emission: Vec3::ZERO,
+        };
+        vec![m("room.mtl:Wood", 0.6), m("room.mtl:Tile", 0.3)]
+    }
+
+    /// An edit of an MTL material sets the values given, the others stay
+    /// as read; the scene carries the edited material alone; values back at
+    /// the file's make it unedited again.
+    #[test]
+    fn mtl_materials_are_edited_by_name() {
+        let mut d = doc();
+        d.set_mtl_materials(mtl_loaded());
+        let e = edit(
+            r#"{"mtl_materials": [{"name": "room.mtl:Tile", "kd": [0.1, 0.2, 0.25], "shininess": 3, "emission": 2}]}"#,
+        );
+        let (d, scene) = d.edited(&e).unwrap();
+        assert_eq!(scene.mtl_materials.len(), 1);
+        let tile = &scene.mtl_materials[0];
+        assert_eq!(tile.name, "room.mtl:Tile");
+        assert_eq!(tile.kd.to_array(), [0.1, 0.2, 0.25]);
+        assert_eq!(tile.ka, Vec3::splat(0.3));
+        assert_eq!(tile.shininess, 3.0);
+        assert_eq!(tile.emission, Vec3::splat(2.0));
+        let c = Controls::of(&scene, &d);
+        let names: Vec<&str> = c.mtl_materials.iter().map(|m| m.name.as_str()).collect();
+        assert_eq!(names, ["room.mtl:Wood", "room.mtl:Tile"]);
+        assert_eq!(c.mtl_materials[1].kd, [0.1, 0.2, 0.25]);
+        assert_eq!(c.mtl_materials[0].kd, [0.6; 3]);
+
+        let back = edit(
+            r#"{"mtl_materials": [{"name": "room.mtl:Tile", "kd": 0.3, "shininess": 10, "emission": 0}]}"#,
+        );
+        let (_, scene) = d.edited(&back).unwrap();
+        assert!(scene.mtl_materials.is_empty(), "{:?}", scene.mtl_materials);
+    }
+
+    /// An MTL value that breaks the MTL loader's rule, a malformed one or an
+    /// unknown material is refused, naming the field, and changes nothing.
+    #[test]
+    fn a_bad_mtl_value_gets_the_mtl_rule_and_changes_nothing() {
+        let mut d = doc();
+        d.set_mtl_materials(mtl_loaded());
+        let refused = |json: &str| d.edited(&edit(json)).unwrap_err().to_string();
+        assert_eq!(
+            refused(r#"{"mtl_materials": [{"name": "room.mtl:Wood", "ks": [0, -1, 0]}]}"#),
+            "mtl_materials.room.mtl:Wood.ks: must be finite and ≥ 0 (the MTL file's rule for Ks)"
+        );
+        assert_eq!(
+            refused(r#"{"mtl_materials": [{"name": "room.mtl:Wood", "shininess": "inf"}]}"#),
+            "mtl_materials.room.mtl:Wood.shininess: must be finite and ≥ 0 (the MTL file's rule for Ns)"
+        );
+        assert_eq!(
+            refused(r#"{"mtl_materials": [{"name": "room.mtl:Wood", "kd": [1, 2]}]}"#),
+            "mtl_materials.room.mtl:Wood.kd: must be a number or [r, g, b], got 2 numbers"
+        );
+        assert_eq!(
+            refused(r#"{"mtl_materials": [{"name": "room.mtl:Wood", "ka": [1, "red", 1]}]}"#),
+            "mtl_materials.room.mtl:Wood.ka[1]: must be a number"
+        );
+        assert_eq!(
+            refused(r#"{"mtl_materials": [{"name": "room.mtl:Stone", "kd": 1}]}"#),
+            "mtl_materials.room.mtl:Stone: no such MTL material in the scene's meshes (they bring 2)"
+        );
+        assert!(d.parse().unwrap().mtl_materials.is_empty());
+    }
+
+    /// The rewritten MTL gives the edited material its values on lines of
+    /// its own, drops its old Ka/Kd/Ks/Ke/Ns lines, and keeps every other
+    /// line; the loader reads the numbers back as the same f32s.
+    #[test]
+    fn the_rewritten_mtl_holds_the_edited_values_and_nothing_else_changes() {
+        let text = "# room\nnewmtl Wood\nKa 1 1 1\nKd 0.6 0.6 0.6\nillum 2\nNs 10\n\nnewmtl Tile\n  Kd 0.3 0.3 0.3\nd 1\n";
+        let mut tile = mtl_loaded()[1].clone();
+        tile.kd = Vec3::new(0.1, 1.0 / 3.0, 0.7);
+        tile.ks = Vec3::splat(0.05);
+        tile.shininess = 12.5;
+        let out = rewrite_mtl(text, "room.mtl", std::slice::from_ref(&tile));
+        let wood = "# room\nnewmtl Wood\nKa 1 1 1\nKd 0.6 0.6 0.6\nillum 2\nNs 10\n\n";
+        assert!(out.starts_with(wood), "{out}");
+        assert_eq!(
+            &out[wood.len()..],
+            "newmtl Tile\nKa 0.3 0.3 0.3\nKd 0.1 0.33333334 0.7\nKs 0.05 0.05 0.05\nKe 0 0 0\nNs 12.5\nd 1\n"
+        );
+        let (read, _) = tobj::load_mtl_buf(&mut out.as_bytes()).unwrap();
+        let read = &read[1];
+        assert_eq!(read.name, "Tile");
+        assert_eq!(read.diffuse.unwrap(), tile.kd.to_array());
+        assert_eq!(read.shininess.unwrap(), 12.5);
+        // A material of another library of the same name is not touched.
+        assert_eq!(rewrite_mtl(text, "other.mtl", &[tile]), text);
+    }
+
+    #[test]
+    fn mtllib_lines_are_read_as_tobj_reads_them() {
+        let obj =
+            "v 0 0 0\nmtllib a.mtl\n  mtllib my materials/b.mtl \nmtllibx c\n# mtllib d.mtl\n";
+        assert_eq!(
+            mtllib_paths(obj),
+            [PathBuf::from("a.mtl"), PathBuf::from("my materials/b.mtl")]
+        );
     }
 }

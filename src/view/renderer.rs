@@ -137,6 +137,10 @@ pub struct Published {
     /// the first global round and the complete local image).
     pub direct: Option<Frame>,
     pub figures: Option<Figures>,
+    /// The per-pixel sample variance of the global frame's samples, pooled
+    /// over its rounds (published with it): what `illum compare`'s report
+    /// takes of a global image, for the comparison that Save writes.
+    pub global_variance: Option<Arc<Image>>,
     /// Why the latest edit could not be rendered (the scene failed to build).
     pub error: Option<String>,
 }
@@ -163,6 +167,9 @@ pub struct Shared {
     /// How many times the render thread built a geometry and its BVH (the
     /// first scene's, then only where an edit's objects differ).
     pub geometry_builds: AtomicU64,
+    /// The geometry built before the render thread started, if any
+    /// ([`Shared::over`]): its first world is built over it.
+    first_geometry: Mutex<Option<Arc<Geometry>>>,
     /// Counts the changes of what `/api/state` shows (a publication, an
     /// accepted edit, the stop); the events sockets wait on it.
     changes: tokio::sync::watch::Sender<u64>,
@@ -173,6 +180,17 @@ pub struct Shared {
 
 impl Shared {
     pub fn new(document: SceneDocument, scene: Scene) -> Arc<Shared> {
+        Shared::over(document, scene, None)
+    }
+
+    /// [`Shared::new`], the render thread to build its first world over
+    /// `geometry` (already built, and counted in
+    /// [`Shared::geometry_builds`]) where that is `scene`'s.
+    pub fn over(
+        document: SceneDocument,
+        scene: Scene,
+        geometry: Option<Arc<Geometry>>,
+    ) -> Arc<Shared> {
         Arc::new(Shared {
             generation: AtomicU64::new(0),
             document: Mutex::new(document),
@@ -185,7 +203,8 @@ impl Shared {
             stop: AtomicBool::new(false),
             next_frame_id: AtomicU64::new(0),
             want_terms: AtomicBool::new(false),
-            geometry_builds: AtomicU64::new(0),
+            geometry_builds: AtomicU64::new(u64::from(geometry.is_some())),
+            first_geometry: Mutex::new(geometry),
             changes: tokio::sync::watch::Sender::new(0),
             png_cache: Mutex::new(super::PngCache::default()),
         })
@@ -274,6 +293,7 @@ impl Shared {
                 .is_some_and(|g| g.generation != frame.generation)
             {
                 published.global = None;
+                published.global_variance = None;
                 published.figures = None;
             }
             if published
@@ -304,7 +324,7 @@ pub fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 pub fn run(shared: &Shared) {
     let mut job: Option<Job> = None;
     // The last geometry built: the next edit's worlds are built over it.
-    let mut geometry: Option<Arc<Geometry>> = None;
+    let mut geometry: Option<Arc<Geometry>> = lock(&shared.first_geometry).take();
     loop {
         let pending = {
             let mut slot = lock(&shared.pending);
@@ -355,6 +375,9 @@ struct Job {
     direct: Option<Frame>,
     /// Σ spp_k · image_k over the rounds so far, per channel.
     sum: Vec<[f64; 3]>,
+    /// Σ over the rounds of each round's Σ x² per pixel and channel, from
+    /// its mean and sample variance: (n_k − 1)·var_k + n_k·mean_k².
+    sum_sq: Vec<[f64; 3]>,
     spp: u32,
     round: u64,
     /// Superseded or failed: nothing more to render.
@@ -408,6 +431,7 @@ impl Job {
             slice_due: false,
             direct: None,
             sum: vec![[0.0; 3]; pixels],
+            sum_sq: vec![[0.0; 3]; pixels],
             spp: 0,
             round: 0,
             abandoned: false,
@@ -562,9 +586,11 @@ impl Job {
             return;
         };
         let weight = f64::from(round_spp);
-        for (s, p) in self.sum.iter_mut().zip(&rendered.image.pixels) {
+        let moments = self.sum.iter_mut().zip(self.sum_sq.iter_mut());
+        let rounds = rendered.image.pixels.iter().zip(&rendered.variance.pixels);
+        for ((s, q), (p, v)) in moments.zip(rounds) {
             for c in 0..3 {
-                s[c] += weight * f64::from(p[c]);
+                (s[c], q[c]) = add_round((s[c], q[c]), weight, p[c], v[c]);
             }
         }
         self.spp += round_spp;
@@ -578,6 +604,18 @@ impl Job {
             self.sum
                 .iter()
                 .map(|s| Rgb::new((s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32))
+                .collect(),
+        );
+        let variance = Image::from_pixels(
+            w,
+            h,
+            self.sum
+                .iter()
+                .zip(&self.sum_sq)
+                .map(|(s, q)| {
+                    let v = |c: usize| pooled_variance(s[c], q[c], n) as f32;
+                    Rgb::new(v(0), v(1), v(2))
+                })
                 .collect(),
         );
         let figures = self.local.complete.then(|| {
@@ -594,10 +632,31 @@ impl Job {
         shared.publish(|published| {
             if shared.current(self.generation) {
                 published.global = Some(frame);
+                published.global_variance = Some(Arc::new(variance));
                 published.figures = figures;
             }
         });
     }
+}
+
+/// The running sums (Σx, Σx²) of a pixel's channel with a round of `n`
+/// samples of mean `mean` and sample variance `variance` added: Σx grows by
+/// n·mean, Σx² by (n − 1)·variance + n·mean² (the round's own Σx²).
+fn add_round((sum, sum_sq): (f64, f64), n: f64, mean: f32, variance: f32) -> (f64, f64) {
+    let mean = f64::from(mean);
+    (
+        sum + n * mean,
+        sum_sq + (n - 1.0) * f64::from(variance) + n * mean * mean,
+    )
+}
+
+/// The sample variance of `n` samples of sums (Σx, Σx²): (Σx² − (Σx)²/n) /
+/// (n − 1), at least 0 (rounding); 0 for fewer than 2 samples.
+fn pooled_variance(sum: f64, sum_sq: f64, n: f64) -> f64 {
+    if n < 2.0 {
+        return 0.0;
+    }
+    ((sum_sq - sum * sum / n) / (n - 1.0)).max(0.0)
 }
 
 /// An image of the local model rendered in slices of samples: the exact
@@ -719,6 +778,19 @@ mod tests {
     use super::*;
     use crate::render::render;
     use std::path::PathBuf;
+
+    /// Rounds {1, 2, 3} (mean 2, variance 1) and {4, 5} (mean 4.5, variance
+    /// 0.5) pool to the five samples' variance, by hand: mean 3, squared
+    /// deviations 4 + 1 + 0 + 1 + 4 = 10, over 4: 2.5.
+    #[test]
+    fn rounds_pool_to_the_variance_of_all_their_samples() {
+        let sums = add_round(add_round((0.0, 0.0), 3.0, 2.0, 1.0), 2.0, 4.5, 0.5);
+        assert_eq!(sums, (15.0, 55.0));
+        assert_eq!(pooled_variance(sums.0, sums.1, 5.0), 2.5);
+        // One sample: no spread to measure.
+        let one = add_round((0.0, 0.0), 1.0, 0.7, 0.0);
+        assert_eq!(pooled_variance(one.0, one.1, 1.0), 0.0);
+    }
 
     const SCENE: &str = r#"
 [render]
