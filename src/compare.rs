@@ -25,7 +25,7 @@ use crate::image::{
 };
 use crate::intersect::Ray;
 pub use crate::metrics::{ErrorFigures, error_figures};
-use crate::render::{Mode, Rendered, Settings, render_with};
+use crate::render::{Mode, Rendered, Settings};
 use crate::sampler::{Sampler, SamplerKind};
 use crate::scene::{Model, Rgb, Scene, Shading};
 use crate::world::{BuildError, World};
@@ -152,10 +152,10 @@ pub fn best_fit_ambient(direct: &Image, ka: &Image, global: &Image) -> [f64; 3] 
 /// error is then conservative: too large wherever Sobol beats independent
 /// samples (`sampler.rs` has the identity).
 pub fn best_fit_ambient_standard_error(
-    direct: &Rendered,
+    direct_variance: &Image,
     direct_spp: u32,
     ka: &Image,
-    global: &Rendered,
+    global_variance: &Image,
     global_spp: u32,
 ) -> [f64; 3] {
     let mut num = [0.0f64; 3];
@@ -163,8 +163,8 @@ pub fn best_fit_ambient_standard_error(
     for ((k, vg), vd) in ka
         .pixels
         .iter()
-        .zip(&global.variance.pixels)
-        .zip(&direct.variance.pixels)
+        .zip(&global_variance.pixels)
+        .zip(&direct_variance.pixels)
     {
         for c in 0..3 {
             let k2 = k[c] as f64 * k[c] as f64;
@@ -180,6 +180,18 @@ pub fn best_fit_ambient_standard_error(
             0.0
         }
     })
+}
+
+/// K: the mean ka of the first hit over each pixel (what multiplies Ia
+/// there in direct + K·Ia), at `settings`' spp and seed, rendered while
+/// `keep_going()` (`None` where stopped). `illum view` renders it for its
+/// live Ia* as `illum compare` does.
+pub fn ambient_coefficient_image(
+    world: &World,
+    settings: &Settings,
+    keep_going: &(dyn Fn() -> bool + Sync),
+) -> Option<Rendered> {
+    crate::render::render_with_while(world, settings, ambient_coefficient, keep_going)
 }
 
 /// The mean ka of the first hit over each pixel (what multiplies Ia there).
@@ -342,7 +354,7 @@ pub fn compare(
     let terms = crate::aov::render_terms(&world, &settings, &|| true)
         .expect("an uncancelled render gives its terms");
     let direct = renderer(&world, &without_ambient, Mode::Local, "direct");
-    let ka = render_with(&world, &settings, ambient_coefficient, &|| {});
+    let ka = ambient_coefficient_image(&world, &settings, &|| true).expect("not cancelled");
     let (global, global_spp, global_sampler) = match &options.reference {
         _ if options.global.is_some() => {
             let given = options.global.clone().expect("matched as given");
@@ -527,10 +539,10 @@ pub fn compare(
         direct_vs_global: error_figures(&direct.image, &global.image),
         best_fit_ambient: best,
         best_fit_ambient_standard_error: best_fit_ambient_standard_error(
-            &direct,
+            &direct.variance,
             scene.render.spp,
             &ka.image,
-            &global,
+            &global.variance,
             global_spp,
         ),
         best_fit_vs_global: error_figures(&best_local, &global.image),
@@ -676,12 +688,8 @@ mod tests {
     /// √(4 · (2/16 + 0.5/4)) / 4 = 0.25; the spp swapped, √(4 · (2/4 + 0.5/16)) / 4.
     #[test]
     fn ambient_standard_error_weighs_each_render_by_its_own_spp() {
-        let rendered = |variance: f32| Rendered {
-            image: Image::new(2, 2),
-            variance: Image::filled(2, 2, Vec3::splat(variance)),
-            stats: Default::default(),
-        };
-        let (direct, global) = (rendered(0.5), rendered(2.0));
+        let variance = |v: f32| Image::filled(2, 2, Vec3::splat(v));
+        let (direct, global) = (variance(0.5), variance(2.0));
         let ka = Image::filled(2, 2, Vec3::ONE);
         let se = best_fit_ambient_standard_error(&direct, 4, &ka, &global, 16);
         assert_eq!(se, [0.25; 3]);

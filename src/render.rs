@@ -154,6 +154,31 @@ where
     )
 }
 
+/// [`render_with`], rendering each row only while `keep_going()`; `None`
+/// where it was stopped (as [`render_while`]).
+pub fn render_with_while<F>(
+    world: &World,
+    settings: &Settings,
+    radiance: F,
+    keep_going: &(dyn Fn() -> bool + Sync),
+) -> Option<Rendered>
+where
+    F: Fn(&World, &Settings, &Ray, &mut Sampler, &mut u64) -> Rgb + Sync,
+{
+    let rendered = render_packets_while(
+        world,
+        settings,
+        |world, settings, rays, samplers, count, out| {
+            for ((ray, sampler), out) in rays.iter().zip(samplers).zip(out) {
+                *out = radiance(world, settings, ray, sampler, count);
+            }
+        },
+        &|| {},
+        keep_going,
+    );
+    keep_going().then_some(rendered)
+}
+
 /// Renders `world` at `settings` with an integrator that takes the camera
 /// rays of up to [`PACKET_SIZE`] neighbouring pixels of a row at once (same
 /// sample index), each with its pixel's sampler, and writes their radiance

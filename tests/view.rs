@@ -1635,3 +1635,50 @@ fn save_writes_the_comparison_as_illum_compare_does() {
         "{notes}"
     );
 }
+
+/// The live numbers are `illum compare`'s of the frames shown: once the
+/// global side is done (its frame stays), Ia* and its standard error in
+/// `/api/state`'s figures equal, to the last bit, those of the report that
+/// Save's comparison of the same frame writes; the global noise is the
+/// frame's RMSE from its variance, small beside its mean radiance.
+#[test]
+fn the_live_ia_star_is_the_saved_comparisons() {
+    let (server, _dir) = start("figures");
+    let addr = server.addr();
+    let state = wait_for(
+        addr,
+        "the global side done, with the direct image's figures",
+        |s| {
+            s["global"]["complete"] == true
+                && local_generation(s) == Some(0)
+                && !s["figures"]["best_fit_ambient"].is_null()
+        },
+    );
+    let figures = &state["figures"];
+    let reply = post(addr, "/api/save-comparison", "");
+    assert_eq!(
+        reply.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&reply.body)
+    );
+    let reply = reply.json();
+    assert_eq!(reply["global_spp"], figures["global_spp"]);
+    let folder = PathBuf::from(reply["path"].as_str().unwrap());
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("report.json")).unwrap())
+            .unwrap();
+    for key in ["best_fit_ambient", "best_fit_ambient_standard_error"] {
+        assert_eq!(figures[key], report[key], "{key}");
+    }
+    let se = figures["best_fit_ambient_standard_error"][0]
+        .as_f64()
+        .unwrap();
+    assert!(se > 0.0 && se.is_finite(), "{figures}");
+    let noise = figures["global_noise_rmse"].as_f64().unwrap();
+    let mean = figures["global_mean_radiance"][0].as_f64().unwrap();
+    assert!(
+        noise > 0.0 && noise < 0.1 * mean,
+        "noise {noise} at mean {mean}"
+    );
+}

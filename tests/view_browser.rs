@@ -311,10 +311,16 @@ async fn the_page_renders_what_illum_render_renders() {
     )
     .await;
     let figures = figures.as_str().unwrap();
+    assert!(
+        figures.contains(" ± "),
+        "Ia* with its standard error: {figures}"
+    );
     for row in [
         "mean radiance, local",
         "mean radiance, global",
         "indirect share of global energy",
+        "best-fit ambient Ia* ± standard error",
+        "global noise (RMSE, from its variance)",
         "local vs global RMSE",
         "local vs global relMSE",
     ] {

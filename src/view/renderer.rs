@@ -61,7 +61,7 @@
 
 use super::edit::SceneDocument;
 use crate::aov::{TERM_NAMES, render_terms};
-use crate::compare::comparable;
+use crate::compare::{self, comparable};
 use crate::image::Image;
 use crate::metrics::{ErrorFigures, error_figures};
 use crate::render::{Mode, Rendered, Settings, render_sums_while, render_while};
@@ -101,11 +101,20 @@ pub struct Frame {
 pub struct Figures {
     pub generation: u64,
     pub global_spp: u32,
+    /// The global frame's own noise: sqrt of the mean over pixels and
+    /// channels of its variance / spp (`None` at 1 spp), which the error
+    /// figures against it include.
+    pub global_noise_rmse: Option<f64>,
     pub local_mean_radiance: [f64; 3],
     pub global_mean_radiance: [f64; 3],
     /// Σ (global − direct) / Σ global over all pixels and channels; `None`
     /// until the direct image is rendered (after the first global round).
     pub indirect_share: Option<f64>,
+    /// Ia*: the ambient that best imitates the indirect light (the
+    /// least-squares fit of direct + K·Ia to global, `illum compare`'s) and
+    /// its standard error; `None` until the direct image is rendered.
+    pub best_fit_ambient: Option<[f64; 3]>,
+    pub best_fit_ambient_standard_error: Option<[f64; 3]>,
     pub local_vs_global: ErrorFigures,
 }
 
@@ -373,6 +382,9 @@ struct Job {
     direct_settings: Settings,
     /// The direct image, once rendered (also published).
     direct: Option<Frame>,
+    /// What the live Ia* takes besides the direct and the global image,
+    /// rendered with the direct image.
+    direct_fit: Option<DirectFit>,
     /// Σ spp_k · image_k over the rounds so far, per channel.
     sum: Vec<[f64; 3]>,
     /// Σ over the rounds of each round's Σ x² per pixel and channel, from
@@ -430,6 +442,7 @@ impl Job {
             direct_slices: Slices::default(),
             slice_due: false,
             direct: None,
+            direct_fit: None,
             sum: vec![[0.0; 3]; pixels],
             sum_sq: vec![[0.0; 3]; pixels],
             spp: 0,
@@ -452,7 +465,7 @@ impl Job {
         {
             return false;
         }
-        if let Some(image) = self.local_slices.finish(world, settings) {
+        if let Some((image, _)) = self.local_slices.finish(world, settings) {
             self.local = shared.frame(g, settings.spp, true, image);
             shared.publish_local(self.local.clone());
         }
@@ -471,7 +484,18 @@ impl Job {
         {
             return false;
         }
-        if let Some(image) = self.direct_slices.finish(world, settings) {
+        if let Some((image, variance)) = self.direct_slices.finish(world, settings) {
+            // K, the ambient coefficient image of the live Ia*, as `illum
+            // compare` renders it (the scene's spp and seed).
+            let Some(ka) =
+                compare::ambient_coefficient_image(world, settings, &|| shared.current(g))
+            else {
+                return false;
+            };
+            self.direct_fit = Some(DirectFit {
+                variance,
+                ka: ka.image,
+            });
             let frame = shared.frame(g, settings.spp, true, image);
             shared.publish(|published| {
                 if shared.current(g) {
@@ -619,12 +643,14 @@ impl Job {
                 .collect(),
         );
         let figures = self.local.complete.then(|| {
+            let direct = self.direct.as_ref().zip(self.direct_fit.as_ref());
             figures(
                 self.generation,
                 self.spp,
                 &self.local.image,
-                self.direct.as_ref().map(|d| &*d.image),
                 &mean,
+                &variance,
+                direct.map(|(d, fit)| (&*d.image, fit, d.spp)),
             )
         });
         let frame = shared.frame(self.generation, self.spp, self.spp >= MAX_GLOBAL_SPP, mean);
@@ -705,15 +731,14 @@ impl Slices {
     /// The image, once all of `settings.spp` samples are summed: each
     /// pixel's mean, as `render::render` takes it. The sums (128 bytes a
     /// pixel) are let go then.
-    fn finish(&mut self, world: &World, settings: &Settings) -> Option<Image> {
+    fn finish(&mut self, world: &World, settings: &Settings) -> Option<(Image, Image)> {
         let spp = settings.spp.max(1);
         (self.done >= spp).then(|| {
             let sums = std::mem::take(&mut self.sums);
-            Image::from_pixels(
-                world.width(),
-                world.height(),
-                sums.iter().map(|sum| sum.mean(spp)).collect(),
-            )
+            let image = |f: &dyn Fn(&SampleSum) -> Rgb| {
+                Image::from_pixels(world.width(), world.height(), sums.iter().map(f).collect())
+            };
+            (image(&|s| s.mean(spp)), image(&|s| s.variance(spp)))
         })
     }
 }
@@ -735,26 +760,49 @@ fn build(shared: &Shared, scene: &Scene, geometry: &mut Option<Arc<Geometry>>) -
     Some(world)
 }
 
+/// What the live Ia* takes of the direct image's render besides the image:
+/// its per-pixel sample variance, and K, the ambient coefficient image.
+struct DirectFit {
+    variance: Image,
+    ka: Image,
+}
+
+/// The report's figures of the current frames: the global frame `global`
+/// at `spp` (with its per-pixel variance pooled over the rounds), the
+/// complete local image, and, once rendered, the direct image with its fit
+/// and spp (`illum compare`'s: Ia* and its standard error, `compare.rs`).
 fn figures(
     generation: u64,
     spp: u32,
     local: &Image,
-    direct: Option<&Image>,
     global: &Image,
+    global_variance: &Image,
+    direct: Option<(&Image, &DirectFit, u32)>,
 ) -> Figures {
     let sum = |img: &Image| -> f64 { img.pixels.iter().map(|p| f64::from(p.element_sum())).sum() };
     let global_sum = sum(global);
     Figures {
         generation,
         global_spp: spp,
+        global_noise_rmse: crate::parts::merged_reference::noise_rmse(global_variance, spp),
         local_mean_radiance: local.mean_f64(),
         global_mean_radiance: global.mean_f64(),
-        indirect_share: direct.map(|d| {
+        indirect_share: direct.map(|(d, _, _)| {
             if global_sum > 0.0 {
                 (global_sum - sum(d)) / global_sum
             } else {
                 0.0
             }
+        }),
+        best_fit_ambient: direct.map(|(d, fit, _)| compare::best_fit_ambient(d, &fit.ka, global)),
+        best_fit_ambient_standard_error: direct.map(|(_, fit, direct_spp)| {
+            compare::best_fit_ambient_standard_error(
+                &fit.variance,
+                direct_spp,
+                &fit.ka,
+                global_variance,
+                spp,
+            )
         }),
         local_vs_global: error_figures(local, global),
     }
