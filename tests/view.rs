@@ -1682,3 +1682,94 @@ fn the_live_ia_star_is_the_saved_comparisons() {
         "noise {noise} at mean {mean}"
     );
 }
+
+/// Moving an area light: the controls list the emitting objects with their
+/// place; an edit of one moves it (a `translate` in the test scene, the
+/// `matrix`'s last column in the Cornell box), rebuilds the BVH (and only
+/// then), and the local PNG is `illum render`'s of the saved scene byte for
+/// byte; a bad place gets the scene file's message.
+#[test]
+fn moving_an_area_light_rebuilds_the_bvh_and_renders_what_illum_render_makes() {
+    let (server, dir) = start("move");
+    let addr = server.addr();
+    let controls = get(addr, "/api/scene").json();
+    assert_eq!(
+        controls["area_lights"],
+        serde_json::json!([{"index": 2, "name": "objects[2]", "field": "position", "position": [-1.0, 2.0, 0.0]}])
+    );
+    wait_for(addr, "the first local image", |s| {
+        local_generation(s) == Some(0)
+    });
+    let before = get(addr, "/local.png").body;
+    let r = post(
+        addr,
+        "/api/edit",
+        r#"{"objects": [{"index": 2, "position": [0.5, 1.8, 0.5]}]}"#,
+    );
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let generation = r.json()["generation"].as_u64().unwrap();
+    let state = wait_for(addr, "the moved light's image", |s| {
+        local_generation(s) == Some(generation)
+    });
+    assert_eq!(state["geometry_builds"], 2, "the move rebuilt the BVH once");
+    let after = get(addr, "/local.png").body;
+    assert_ne!(after, before, "the move changes the image");
+    let moved = &get(addr, "/api/scene").json()["area_lights"][0];
+    assert_eq!(moved["position"], serde_json::json!([0.5, 1.8, 0.5]));
+    assert!(render_saved(addr, &dir, generation) == after);
+
+    let refused = |body: &str| {
+        let r = post(addr, "/api/edit", body);
+        assert_eq!(r.status, 400);
+        r.json()["error"].as_str().unwrap().to_string()
+    };
+    assert_eq!(
+        refused(r#"{"objects": [{"index": 9, "position": [0, 0, 0]}]}"#),
+        "objects[9]: no such object (the scene has 3)"
+    );
+    let bad = refused(r#"{"objects": [{"index": 2, "position": [0, "nan", 0]}]}"#);
+    assert!(bad.starts_with("objects[2].transform.translate"), "{bad}");
+    assert_eq!(get(addr, "/api/state").json()["generation"], generation);
+}
+
+/// The Cornell box's lamp, placed by a `matrix`: moving it sets the matrix's
+/// last column, and the saved scene renders the page's image.
+#[test]
+fn moving_the_cornell_lamp_sets_its_matrix() {
+    let dir = common::temp_dir("view", "cornell-lamp");
+    let options = ViewOptions {
+        save_dir: dir.join("saved"),
+        render: vec![("width", 32), ("height", 32), ("spp", 1)],
+    };
+    let server = serve(
+        Path::new("scenes/cornell.toml"),
+        "127.0.0.1:0".parse().unwrap(),
+        options,
+    )
+    .unwrap();
+    let addr = server.addr();
+    let lamp = get(addr, "/api/scene").json()["area_lights"][0].clone();
+    assert_eq!(lamp["name"], "light");
+    assert_eq!(lamp["position"], serde_json::json!([0.0, 0.99, 0.01]));
+    let index = lamp["index"].as_u64().unwrap();
+    wait_for(addr, "the first local image", |s| {
+        local_generation(s) == Some(0)
+    });
+    let body = format!(r#"{{"objects": [{{"index": {index}, "position": [0.3, 0.95, -0.2]}}]}}"#);
+    let generation = post(addr, "/api/edit", &body).json()["generation"]
+        .as_u64()
+        .unwrap();
+    wait_for(addr, "the moved lamp", |s| {
+        local_generation(s) == Some(generation)
+    });
+    let local = get(addr, "/local.png").body;
+    assert!(render_saved(addr, &dir, generation) == local);
+    let saved = illum::scene::load_scene(&dir.join("saved/cornell-view.toml")).unwrap();
+    let moved = &saved.objects[index as usize];
+    assert_eq!(moved.to_world.w_axis.to_array(), [0.3, 0.95, -0.2, 1.0]);
+    assert_eq!(
+        moved.to_world.x_axis.to_array(),
+        [0.23, 0.0, 0.0, 0.0],
+        "the rest kept"
+    );
+}

@@ -352,6 +352,20 @@ async fn the_page_renders_what_illum_render_renders() {
     assert!(moved["generation"].as_u64().unwrap() >= 1);
     let shown = rgb8(&shown_png(&c, "local", moved["id"].as_i64().unwrap()).await);
     assert!(shown != before, "the local image changed with the light");
+    // The page sends every control's value, the lamp's place among them,
+    // unchanged: the BVH is kept.
+    let builds = c
+        .execute(
+            "return fetch('/api/state').then((r) => r.json()).then((s) => s.geometry_builds);",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(
+        builds,
+        json!(1),
+        "an emission edit from the page keeps the BVH"
+    );
 
     // Save, and render the saved scene as a user would.
     c.find(Locator::Id("save"))

@@ -15,7 +15,11 @@
 //!   classic model's separate I_d and I_s, MODEL.md); each
 //!   `[materials.NAME]`'s `preset`, `ka`, `kd`, `ks`, `shininess`,
 //!   `emission`; the scene's `model`; `[render]`'s `shading`, `shadows`,
-//!   `max_depth`. Lights are named by their index in `[[lights]]`. A field
+//!   `max_depth`; an object's place (`objects[i]`: a sphere's `center`,
+//!   else its transform's translation, `translate` or the `matrix`'s last
+//!   column; the page offers it for the area lights, the objects whose
+//!   material emits: moving one rebuilds the BVH). Lights are named by
+//!   their index in `[[lights]]`, objects in `[[objects]]`. A field
 //!   the scene file does not allow on a light's type (a point light's
 //!   `cutoff`) gets the file's message.
 //! - The string `"none"` for an optional field takes it away: `beam_width`
@@ -66,6 +70,9 @@ pub struct Edit {
     /// The meshes' MTL materials, by name (`FILE.mtl:NAME`).
     #[serde(default)]
     pub mtl_materials: Vec<MtlMaterialEdit>,
+    /// Objects moved (the page offers it for area lights).
+    #[serde(default)]
+    pub objects: Vec<ObjectEdit>,
     /// The scene's `model`: "physical" or "classic".
     pub model: Option<Json>,
     pub shading: Option<Json>,
@@ -94,6 +101,16 @@ pub struct LightEdit {
     pub diffuse: Option<Json>,
     /// The classic model's I_s, or "none" (the light's one colour).
     pub specular: Option<Json>,
+}
+
+/// A new place for `[[objects]]` entry `index`: `position`, the
+/// translation of its `transform` (`translate`, or the last column of its
+/// `matrix`), or, for a sphere, its `center`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectEdit {
+    pub index: usize,
+    pub position: Option<Json>,
 }
 
 /// New values for an MTL material of the scene's meshes, named as the
@@ -335,6 +352,9 @@ impl SceneDocument {
         for m in &edit.mtl_materials {
             self.apply_mtl(m)?;
         }
+        for o in &edit.objects {
+            self.apply_object(o)?;
+        }
         set(&mut self.table, "", "model", &edit.model)?;
         if edit.shading.is_some() || edit.shadows.is_some() || edit.max_depth.is_some() {
             let render = self.render_table()?;
@@ -343,6 +363,62 @@ impl SceneDocument {
             set(render, "render", "max_depth", &edit.max_depth)?;
         }
         Ok(())
+    }
+
+    /// Moves an object (see [`ObjectEdit`]): a sphere's `center`; else the
+    /// `transform`'s `translate` (the table made where the object has none),
+    /// or, where it is a `matrix`, the matrix's last column; the scene file's
+    /// rules check the values.
+    fn apply_object(&mut self, edit: &ObjectEdit) -> Result<(), EditError> {
+        let field = format!("objects[{}]", edit.index);
+        let objects = self.table.get_mut("objects").and_then(Toml::as_array_mut);
+        let count = objects.as_ref().map_or(0, |a| a.len());
+        let Some(object) = objects
+            .and_then(|a| a.get_mut(edit.index))
+            .and_then(Toml::as_table_mut)
+        else {
+            return Err(EditError::new(
+                field,
+                format!("no such object (the scene has {count})"),
+            ));
+        };
+        let Some(position) = &edit.position else {
+            return Ok(());
+        };
+        if object.get("shape").and_then(Toml::as_str) == Some("sphere") {
+            return set(object, &field, "center", &edit.position);
+        }
+        let at = format!("{field}.transform");
+        let transform = object
+            .entry("transform")
+            .or_insert_with(|| Toml::Table(Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| EditError::new(&at, "must be a table"))?;
+        match transform.get_mut("matrix").and_then(Toml::as_array_mut) {
+            Some(rows) => {
+                let Json::Array(p) = position else {
+                    return Err(EditError::new(
+                        format!("{at}.matrix"),
+                        "a position must be [x, y, z]",
+                    ));
+                };
+                if p.len() != 3 || rows.len() < 3 {
+                    return Err(EditError::new(
+                        format!("{at}.matrix"),
+                        format!("a position must be [x, y, z], got {} numbers", p.len()),
+                    ));
+                }
+                for (r, value) in p.iter().enumerate() {
+                    let cell = format!("{at}.matrix[{r}][3]");
+                    match rows[r].as_array_mut().and_then(|row| row.get_mut(3)) {
+                        Some(slot) => *slot = to_toml(value, &cell)?,
+                        None => return Err(EditError::new(cell, "the matrix has no such entry")),
+                    }
+                }
+                Ok(())
+            }
+            None => set(transform, &at, "translate", &edit.position),
+        }
     }
 
     /// Sets the values `edit` gives its MTL material, checked by the MTL
@@ -652,6 +728,9 @@ pub struct Controls {
     pub materials: Vec<MaterialControl>,
     /// The meshes' MTL materials, in the order they load.
     pub mtl_materials: Vec<MtlMaterialControl>,
+    /// The objects that are area lights (their material, one of the file's,
+    /// emits), with where they are.
+    pub area_lights: Vec<AreaLightControl>,
     /// The built-in materials a `preset` may name.
     pub presets: &'static [&'static str],
     /// "physical" or "classic".
@@ -697,6 +776,18 @@ pub struct MaterialControl {
     pub ks: [f32; 3],
     pub shininess: f32,
     pub emission: [f32; 3],
+}
+
+/// An area light's object and its place ([`ObjectEdit`]).
+#[derive(Debug, Serialize)]
+pub struct AreaLightControl {
+    /// Its index in `[[objects]]`.
+    pub index: usize,
+    pub name: String,
+    /// "center" for a sphere (its `center`), else "position" (the
+    /// translation of its transform).
+    pub field: &'static str,
+    pub position: [f32; 3],
 }
 
 /// An MTL material's values, as edited (MTL's Ka, Kd, Ks, Ns, Ke).
@@ -818,6 +909,24 @@ impl Controls {
                 emission: m.emission.to_array(),
             })
             .collect();
+        let area_lights = scene
+            .objects
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| o.material.is_some_and(|m| scene.materials[m].is_emissive()))
+            .map(|(index, o)| {
+                let (field, position) = match &o.shape {
+                    crate::scene::Shape::Sphere { center, .. } => ("center", *center),
+                    _ => ("position", o.to_world.w_axis.truncate()),
+                };
+                AreaLightControl {
+                    index,
+                    name: o.name.clone(),
+                    field,
+                    position: position.to_array(),
+                }
+            })
+            .collect();
         let r = &scene.render;
         Controls {
             scene: doc.path.display().to_string(),
@@ -826,6 +935,7 @@ impl Controls {
             lights,
             materials,
             mtl_materials,
+            area_lights,
             presets: PRESET_NAMES,
             model: match scene.model {
                 Model::Physical => "physical",
