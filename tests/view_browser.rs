@@ -248,6 +248,24 @@ fn assert_same_pixels(shown: &image::RgbImage, rendered: &image::RgbImage, what:
     assert_eq!(differing, 0, "{what}: {differing} pixels differ");
 }
 
+/// Clicks the page's Save and waits for its answer about the scene file
+/// (the comparison is written after it): the answer's text.
+async fn click_save(c: &Client) -> Value {
+    c.find(Locator::Id("save"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_for(
+        c,
+        "the save's answer",
+        "const t = document.getElementById('saved').textContent; return t.startsWith('saved ') ? t : null;",
+        vec![],
+    )
+    .await
+}
+
 async fn text_of(c: &Client, id: &str) -> String {
     c.find(Locator::Id(id)).await.unwrap().text().await.unwrap()
 }
@@ -368,19 +386,7 @@ async fn the_page_renders_what_illum_render_renders() {
     );
 
     // Save, and render the saved scene as a user would.
-    c.find(Locator::Id("save"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    let saved = wait_for(
-        &c,
-        "the save's answer",
-        "const t = document.getElementById('saved').textContent; return t.startsWith('saved ') ? t : null;",
-        vec![],
-    )
-    .await;
+    let saved = click_save(&c).await;
     let saved_scene = dir.join("saved").join("cornell-view.toml");
     assert!(
         saved.as_str().unwrap().contains("cornell-view.toml"),
@@ -413,6 +419,29 @@ async fn the_page_renders_what_illum_render_renders() {
         let rendered = illum_render(&saved_scene, &dir, shading, &["--shading", shading]);
         assert_same_pixels(&shown, &rendered, &format!("{shading} shading"));
     }
+
+    // The lamp (an area light) moved on the page: the BVH is rebuilt, and the
+    // image is `illum render`'s of the saved scene.
+    c.execute(
+        r#"const x = document.querySelector('input[data-field="objects[0].position[0]"]');
+           x.value = "0.4"; x.dispatchEvent(new Event('input', { bubbles: true }));"#,
+        vec![],
+    )
+    .await
+    .unwrap();
+    let frame = wait_local_of_latest_edit(&c, last).await;
+    let shown = rgb8(&shown_png(&c, "local", frame["id"].as_i64().unwrap()).await);
+    let builds = c
+        .execute(
+            "return fetch('/api/state').then((r) => r.json()).then((s) => s.geometry_builds);",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(builds, json!(2), "the move rebuilt the BVH");
+    click_save(&c).await;
+    let rendered = illum_render(&saved_scene, &dir, "lamp-moved", &[]);
+    assert_same_pixels(&shown, &rendered, "the moved lamp's local image");
     c.close().await.unwrap();
 }
 
@@ -970,19 +999,7 @@ async fn the_spot_cutoff_slider_and_the_preset_select() {
     assert_eq!(scene["lights"][2]["cutoff"].as_f64(), Some(40.0));
     let shown = rgb8(&shown_png(&c, "local", moved["id"].as_i64().unwrap()).await);
     assert!(shown != before, "the local image changed with the cutoff");
-    c.find(Locator::Id("save"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_for(
-        &c,
-        "the save's answer",
-        "const t = document.getElementById('saved').textContent; return t.startsWith('saved ') ? t : null;",
-        vec![],
-    )
-    .await;
+    click_save(&c).await;
     let saved_scene = dir.join("saved").join("lecture-view.toml");
     let rendered = illum_render(&saved_scene, &dir, "cutoff", &[]);
     assert_same_pixels(&shown, &rendered, "the local image at cutoff 40");
@@ -1102,19 +1119,7 @@ async fn an_mtl_material_typed_in_renders_what_illum_render_renders() {
     assert_eq!(scene["mtl_materials"][1]["kd"], json!([0.5, 0.9, 0.1]));
     let shown = rgb8(&shown_png(&c, "local", moved["id"].as_i64().unwrap()).await);
     assert!(shown != before, "the local image changed with Wood's kd");
-    c.find(Locator::Id("save"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
-    wait_for(
-        &c,
-        "the save's answer",
-        "const t = document.getElementById('saved').textContent; return t.startsWith('saved ') ? t : null;",
-        vec![],
-    )
-    .await;
+    click_save(&c).await;
     let rendered = illum_render(&dir.join("saved").join("room-view.toml"), &dir, "mtl", &[]);
     assert_same_pixels(&shown, &rendered, "the local image with Wood's kd typed in");
     c.close().await.unwrap();
