@@ -236,6 +236,46 @@ impl AreaLight {
         self.pdf_area * distance_squared / cos_light
     }
 
+    /// The density per unit area of every point [`sample`](AreaLight::sample)
+    /// places: 1/area.
+    #[inline(always)]
+    pub fn pdf_area(&self) -> f32 {
+        self.pdf_area
+    }
+
+    /// The light is a triangle mesh (`EmitterShape::Triangles`).
+    #[inline]
+    pub fn is_made_of_triangles(&self) -> bool {
+        matches!(self.shape, EmitterShape::Triangles { .. })
+    }
+
+    /// The triangle (corners, unit normal) that [`sample`](AreaLight::sample)
+    /// picks from `u0` for a light made of triangles, in proportion to its
+    /// area; `None` for a sphere or a disk. The point on it is then
+    /// `sample_triangle`'s (for the wavefront's lanes, which compute it there).
+    #[inline(always)]
+    pub fn triangle_at(&self, u0: f32) -> Option<([Vec3; 3], Vec3)> {
+        match &self.shape {
+            EmitterShape::Triangles {
+                corners,
+                normals,
+                cdf,
+            } => {
+                let i = self.triangle_of(cdf, u0);
+                Some((corners[i], normals[i]))
+            }
+            _ => None,
+        }
+    }
+
+    /// The index of the triangle whose share of the cumulative areas `cdf`
+    /// holds u0·area.
+    #[inline(always)]
+    fn triangle_of(&self, cdf: &[f32], u0: f32) -> usize {
+        let target = u0 * self.area;
+        cdf.partition_point(|&c| c <= target).min(cdf.len() - 1)
+    }
+
     /// A uniformly distributed point on the light, from three uniforms in [0, 1).
     /// (Always inlined, with the triangles' case: the path tracer's lights
     /// are mostly meshes; the sphere's and the disk's are calls.)
@@ -248,8 +288,7 @@ impl AreaLight {
                 normals,
                 cdf,
             } => {
-                let target = u0 * self.area;
-                let i = cdf.partition_point(|&c| c <= target).min(corners.len() - 1);
+                let i = self.triangle_of(cdf, u0);
                 let (p, p_error) = sample_triangle(corners[i], u1, u2);
                 AreaSample {
                     p,

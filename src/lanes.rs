@@ -13,7 +13,7 @@
 //! which the scalar code calls too (at N = 1), so both agree.
 
 use glam::Vec3;
-use std::ops::{Add, Div, Mul, Neg, Sub};
+use std::ops::{Add, Div, Mul, Neg, Not, Sub};
 
 /// `N` lanes of `f32`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,6 +30,19 @@ pub struct V3s<const N: usize> {
 /// `N` lanes of truth values.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mask<const N: usize>(pub [bool; N]);
+
+/// `f` of each lane, as `<[T; N]>::map` but by an indexed loop, which LLVM
+/// inlines and turns into vector instructions (`map`'s generic machinery
+/// stayed a call per lane group inside the `#[target_feature]` kernels).
+#[inline(always)]
+fn each<const N: usize, T: Copy, U: Copy + Default>(x: [T; N], f: impl Fn(T) -> U) -> [U; N] {
+    let mut out = [U::default(); N];
+    #[allow(clippy::needless_range_loop)]
+    for i in 0..N {
+        out[i] = f(x[i]);
+    }
+    out
+}
 
 macro_rules! lane_op {
     ($trait:ident, $method:ident, $op:tt) => {
@@ -68,7 +81,7 @@ impl<const N: usize> Neg for F32s<N> {
     type Output = F32s<N>;
     #[inline(always)]
     fn neg(self) -> F32s<N> {
-        F32s(self.0.map(|x| -x))
+        F32s(each(self.0, |x| -x))
     }
 }
 
@@ -81,29 +94,87 @@ impl<const N: usize> F32s<N> {
     /// IEEE square root (correctly rounded, as `f32::sqrt`).
     #[inline(always)]
     pub fn sqrt(self) -> F32s<N> {
-        F32s(self.0.map(f32::sqrt))
+        F32s(each(self.0, f32::sqrt))
     }
 
     /// `f32::max` per lane (for non-NaN `other`, as the scalar code uses it).
     #[inline(always)]
     pub fn max(self, other: f32) -> F32s<N> {
-        F32s(self.0.map(|x| x.max(other)))
+        F32s(each(self.0, |x| x.max(other)))
     }
 
     /// 1 with the sign of each lane (`1f32.copysign(x)`).
     #[inline(always)]
     pub fn sign(self) -> F32s<N> {
-        F32s(self.0.map(|x| 1.0f32.copysign(x)))
+        F32s(each(self.0, |x| 1.0f32.copysign(x)))
     }
 
     #[inline(always)]
     pub fn gt(self, other: f32) -> Mask<N> {
-        Mask(self.0.map(|x| x > other))
+        Mask(each(self.0, |x| x > other))
     }
 
     #[inline(always)]
     pub fn eq(self, other: f32) -> Mask<N> {
-        Mask(self.0.map(|x| x == other))
+        Mask(each(self.0, |x| x == other))
+    }
+
+    #[inline(always)]
+    pub fn lt(self, other: f32) -> Mask<N> {
+        Mask(each(self.0, |x| x < other))
+    }
+
+    #[inline(always)]
+    pub fn le(self, other: f32) -> Mask<N> {
+        Mask(each(self.0, |x| x <= other))
+    }
+
+    #[inline(always)]
+    pub fn ge(self, other: f32) -> Mask<N> {
+        Mask(each(self.0, |x| x >= other))
+    }
+
+    /// `f32::is_finite` per lane.
+    #[inline(always)]
+    pub fn is_finite(self) -> Mask<N> {
+        Mask(each(self.0, f32::is_finite))
+    }
+
+    /// `f32::abs` per lane.
+    #[inline(always)]
+    pub fn abs(self) -> F32s<N> {
+        F32s(each(self.0, f32::abs))
+    }
+
+    /// Each lane one ulp further in the direction of the sign of `n`'s lane:
+    /// `x.next_up()` where n > 0, `x.next_down()` where n < 0, x elsewhere
+    /// (n = 0 or NaN), bit for bit (`float_error::spawn_origin`'s last step),
+    /// in integer arithmetic and selects, no branch: a finite non-zero x
+    /// moves one step of its bit pattern (up where the move is away from 0,
+    /// down where toward it), ±0 goes to the subnormal nearest 0 on n's
+    /// side, NaN stays, and so does an infinity moved further away.
+    #[inline(always)]
+    pub fn step_toward_sign_of(self, n: F32s<N>) -> F32s<N> {
+        let mut out = self.0;
+        #[allow(clippy::needless_range_loop)]
+        for i in 0..N {
+            let bits = self.0[i].to_bits();
+            let magnitude = bits & 0x7fff_ffff;
+            let (up, down) = (n.0[i] > 0.0, n.0[i] < 0.0);
+            let negative = bits >> 31 != 0;
+            let away = if up { !negative } else { negative };
+            let common = if away {
+                bits.wrapping_add(1)
+            } else {
+                bits.wrapping_sub(1)
+            };
+            let from_zero = if up { 1 } else { 0x8000_0001 };
+            let stepped = if magnitude == 0 { from_zero } else { common };
+            let stays =
+                !(up | down) | (magnitude > 0x7f80_0000) | ((magnitude == 0x7f80_0000) & away);
+            out[i] = f32::from_bits(if stays { bits } else { stepped });
+        }
+        F32s(out)
     }
 
     /// `if mask { a } else { b }` per lane.
@@ -121,6 +192,22 @@ impl<const N: usize> F32s<N> {
     }
 }
 
+impl<const N: usize> Not for Mask<N> {
+    type Output = Mask<N>;
+    #[inline(always)]
+    fn not(self) -> Mask<N> {
+        Mask(each(self.0, |m| !m))
+    }
+}
+
+impl<const N: usize> Neg for V3s<N> {
+    type Output = V3s<N>;
+    #[inline(always)]
+    fn neg(self) -> V3s<N> {
+        V3s::new(-self.x, -self.y, -self.z)
+    }
+}
+
 impl<const N: usize> Mask<N> {
     #[inline(always)]
     pub fn or(self, o: Mask<N>) -> Mask<N> {
@@ -128,6 +215,16 @@ impl<const N: usize> Mask<N> {
         #[allow(clippy::needless_range_loop)]
         for i in 0..N {
             out[i] |= o.0[i];
+        }
+        Mask(out)
+    }
+
+    #[inline(always)]
+    pub fn and(self, o: Mask<N>) -> Mask<N> {
+        let mut out = self.0;
+        #[allow(clippy::needless_range_loop)]
+        for i in 0..N {
+            out[i] &= o.0[i];
         }
         Mask(out)
     }
@@ -170,6 +267,47 @@ impl<const N: usize> V3s<N> {
     #[inline(always)]
     pub fn plus(self, o: V3s<N>) -> V3s<N> {
         V3s::new(self.x + o.x, self.y + o.y, self.z + o.z)
+    }
+
+    #[inline(always)]
+    pub fn minus(self, o: V3s<N>) -> V3s<N> {
+        V3s::new(self.x - o.x, self.y - o.y, self.z - o.z)
+    }
+
+    /// Coordinate by coordinate, as `Vec3 * Vec3`.
+    #[inline(always)]
+    pub fn times(self, o: V3s<N>) -> V3s<N> {
+        V3s::new(self.x * o.x, self.y * o.y, self.z * o.z)
+    }
+
+    /// Each coordinate divided by `s`, as `Vec3 / f32` (three divisions).
+    #[inline(always)]
+    pub fn divided_by(self, s: F32s<N>) -> V3s<N> {
+        V3s::new(self.x / s, self.y / s, self.z / s)
+    }
+
+    #[inline(always)]
+    pub fn abs(self) -> V3s<N> {
+        V3s::new(self.x.abs(), self.y.abs(), self.z.abs())
+    }
+
+    /// `Vec3::is_finite`: every coordinate finite.
+    #[inline(always)]
+    pub fn is_finite(self) -> Mask<N> {
+        self.x
+            .is_finite()
+            .and(self.y.is_finite())
+            .and(self.z.is_finite())
+    }
+
+    /// `if mask { a } else { b }` per lane.
+    #[inline(always)]
+    pub fn select(mask: Mask<N>, a: V3s<N>, b: V3s<N>) -> V3s<N> {
+        V3s::new(
+            F32s::select(mask, a.x, b.x),
+            F32s::select(mask, a.y, b.y),
+            F32s::select(mask, a.z, b.z),
+        )
     }
 
     /// `Vec3::normalize`: the vector times 1/sqrt(dot(v, v)).
@@ -282,6 +420,52 @@ mod tests {
         // Exact where the answer is exact.
         assert_eq!(sin_cos_turns(F32s([0.0])), (F32s([0.0]), F32s([1.0])));
         assert_eq!(sin_cos_turns(F32s([0.25])), (F32s([1.0]), F32s([-0.0])));
+    }
+
+    /// `step_toward_sign_of` is `next_up` / `next_down` / nothing by the
+    /// sign of n, bit for bit: at the special values, around them, and over
+    /// a spread of bit patterns, each against n > 0, n < 0, ±0 and NaN.
+    #[test]
+    fn ulp_steps_per_lane_are_the_librarys() {
+        let mut values = vec![
+            0.0f32,
+            -0.0,
+            f32::from_bits(1),
+            -f32::from_bits(1),
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            1.0,
+            -1.0,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        let mut bits = 0x9e37_79b9u32;
+        for _ in 0..100_000 {
+            bits = bits.wrapping_mul(0x0019_660d).wrapping_add(0x3c6e_f35f);
+            values.push(f32::from_bits(bits));
+        }
+        let signs = [0.5f32, -2.0, 0.0, -0.0, f32::NAN, f32::INFINITY, -1e-40];
+        for chunk in values.chunks(8) {
+            let mut lanes = [0.0f32; 8];
+            lanes[..chunk.len()].copy_from_slice(chunk);
+            for n in signs {
+                let got = F32s(lanes).step_toward_sign_of(F32s::splat(n));
+                for (i, x) in lanes.iter().enumerate() {
+                    let want = if n > 0.0 {
+                        x.next_up()
+                    } else if n < 0.0 {
+                        x.next_down()
+                    } else {
+                        *x
+                    };
+                    assert_eq!(got.0[i].to_bits(), want.to_bits(), "{x:e} toward {n}");
+                }
+            }
+        }
     }
 
     /// A lane of 16 is the kernel at width 1, bit for bit.

@@ -67,11 +67,13 @@
 //! numbers —; the BRDF's three; the roulette's one), so that the draws of a
 //! vertex do not depend on the choices before it, and its f32 operations do
 //! not depend on the batch it is in nor on the SIMD width of the lanes
-//! (`diffuse.rs` computes lane for lane what `brdf::sample_toward` does); the
+//! (`diffuse.rs` computes lane for lane what `brdf::sample_toward` does,
+//! `area.rs` what `estimator::area_light_ray` does); the
 //! pixel sums are exact (`sample_sum`). So the image depends neither on the
 //! batch size, nor on the width, nor on the thread count
 //! (`tests/global_mode.rs` checks all three, under every light sampler).
 
+mod area;
 mod diffuse;
 mod estimator;
 mod stages;

@@ -10,10 +10,12 @@
 //! [`every_area_light_stage`]); the light terms are `estimator.rs`'s.
 
 use super::TraceSettings;
+use super::area::AreaBlock;
 use super::diffuse::Scratch;
 use super::estimator::{
     Vertex, add, area_light_ray, delta_light_ray, light_pdf_of_hit, power_heuristic,
 };
+use crate::area_light::AreaLight;
 use crate::brdf;
 use crate::float_error::spawn_origin;
 use crate::geometry::facing;
@@ -198,6 +200,7 @@ pub fn trace(
 ) {
     let mut queue = Vec::new();
     let mut scratch = Scratch::default();
+    let mut area = Box::<AreaBlock>::default();
     loop {
         surface_stage(world, settings, paths);
         queue.clear();
@@ -207,10 +210,10 @@ pub fn trace(
                 every_delta_light_stage(world, paths, &mut queue, rays);
             }
             if !world.area_lights().is_empty() {
-                every_area_light_stage(world, paths, &mut queue, rays);
+                every_area_light_stage(world, settings, paths, &mut area, &mut queue, rays);
             }
         } else if !lights.is_empty() {
-            one_light_stage(world, paths, &mut queue, rays);
+            one_light_stage(world, settings, paths, &mut area, &mut queue, rays);
         }
         shadow_stage(world, paths, &queue);
         let diffuse_only = (0..paths.len()).all(|i| {
@@ -327,6 +330,22 @@ fn queue_shadow_ray(
     }
 }
 
+/// Queues the shadow rays of the area block's terms (`AreaBlock::flush`),
+/// each with its path's throughput times the term, counting them, as
+/// [`queue_shadow_ray`] does for the scalar terms.
+#[inline(always)]
+fn flush_area_block(
+    area: &mut AreaBlock,
+    settings: &TraceSettings,
+    queue: &mut Vec<ShadowRay>,
+    rays: &mut u64,
+    throughput: &[Rgb],
+) {
+    area.flush(settings.simd, |i, ray, term| {
+        queue_shadow_ray(queue, rays, i, ray, throughput[i] * term)
+    });
+}
+
 /// Next-event estimation from ONE light per path, chosen by
 /// `World::light_sampler` at the vertex (its position and shading normal)
 /// with probability p: four numbers drawn from the path's sampler whichever
@@ -335,8 +354,22 @@ fn queue_shadow_ray(
 /// light's term is divided by p, an area light's MIS-weighted with p in its
 /// density. Each term that reaches a shadow ray queues it. Run only where
 /// the world has lights.
+///
+/// The area-light terms of the paths whose material is diffuse-only and
+/// whose light is made of triangles run in lanes of the chosen width, in
+/// blocks of 64 (`area::AreaBlock`: the same terms bit for bit), and queue
+/// their rays as each block is full and at the end, after the scalar
+/// terms taken meanwhile (a path queues one ray at most, so the order
+/// changes no sum).
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
-fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>, rays: &mut u64) {
+fn one_light_stage(
+    world: &World,
+    settings: &TraceSettings,
+    paths: &mut Paths,
+    area: &mut AreaBlock,
+    queue: &mut Vec<ShadowRay>,
+    rays: &mut u64,
+) {
     let count = paths.len();
     let Paths {
         ended,
@@ -376,6 +409,12 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
                 let u0 = sampler.next_1d();
                 let (u1, u2) = sampler.next_2d();
                 let light = &world.area_lights()[l as usize];
+                if area.take(i, light, pmf, m, at, (u0, u1, u2)) {
+                    if area.is_full() {
+                        flush_area_block(area, settings, queue, rays, throughput);
+                    }
+                    continue;
+                }
                 if let Some((ray, term)) = area_light_ray(light, pmf, m, at, (u0, u1, u2)) {
                     queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
                 }
@@ -392,6 +431,7 @@ fn one_light_stage(world: &World, paths: &mut Paths, queue: &mut Vec<ShadowRay>,
             }
         }
     }
+    flush_area_block(area, settings, queue, rays, throughput);
 }
 
 /// Next-event estimation from every delta light (point, spot, directional;
@@ -424,12 +464,21 @@ fn every_delta_light_stage(
 
 /// Next-event estimation from one point on each area light (three numbers
 /// from the path's sampler per light, p = 1), MIS-weighted (power heuristic)
-/// against BRDF sampling, under `ILLUM_LIGHT_SAMPLER=all`: a finite
-/// contribution queues its shadow ray.
+/// against BRDF sampling, under `ILLUM_LIGHT_SAMPLER=all` (and in a scene
+/// of one light): a finite contribution queues its shadow ray.
+///
+/// Where every area light is made of triangles, the terms of the paths
+/// whose material is diffuse-only run in lanes of the chosen width, in
+/// blocks of 64 (`area::AreaBlock`: the same terms bit for bit), and queue
+/// their rays as each block is full and at the end, each path's in light
+/// order (so each path's sum is added in the same order; other paths' rays
+/// between change none).
 #[inline(never)] // a stage: one call a bounce, and its own line in a profile
 fn every_area_light_stage(
     world: &World,
+    settings: &TraceSettings,
     paths: &mut Paths,
+    area: &mut AreaBlock,
     queue: &mut Vec<ShadowRay>,
     rays: &mut u64,
 ) {
@@ -447,20 +496,32 @@ fn every_area_light_stage(
     let material = &material[..count];
     let vertex = &vertex[..count];
     let throughput = &throughput[..count];
+    let lights = world.area_lights();
+    let meshes_only = lights.iter().all(AreaLight::is_made_of_triangles);
     for i in 0..count {
         if ended[i] {
             continue;
         }
         let m = &world.materials()[material[i] as usize];
+        // All of the path's lights in lanes, or none.
+        let in_lanes = meshes_only && m.is_diffuse_only();
         let sampler = &mut sampler[i];
-        for light in world.area_lights() {
+        for light in lights {
             let u0 = sampler.next_1d();
             let (u1, u2) = sampler.next_2d();
-            if let Some((ray, term)) = area_light_ray(light, 1.0, m, &vertex[i], (u0, u1, u2)) {
+            let u = (u0, u1, u2);
+            if in_lanes && area.take(i, light, 1.0, m, &vertex[i], u) {
+                if area.is_full() {
+                    flush_area_block(area, settings, queue, rays, throughput);
+                }
+                continue;
+            }
+            if let Some((ray, term)) = area_light_ray(light, 1.0, m, &vertex[i], u) {
                 queue_shadow_ray(queue, rays, i, ray, throughput[i] * term);
             }
         }
     }
+    flush_area_block(area, settings, queue, rays, throughput);
 }
 
 /// Traces the queued shadow rays, in queue order, adding each unoccluded
