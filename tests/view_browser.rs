@@ -862,6 +862,13 @@ async fn the_indirect_tab_shows_global_less_direct_as_the_global_frames_come() {
         "global − direct ≤ global, the direct light being ≥ 0, through a monotone encoding"
     );
 
+    // In view first: at the screenshots' 512² the panel may sit below the fold.
+    c.execute(
+        "document.getElementById('indirect').scrollIntoView({ block: 'center' });",
+        vec![],
+    )
+    .await
+    .unwrap();
     let img = c.find(Locator::Id("indirect")).await.unwrap();
     let mouse = MouseActions::new("mouse".into()).then(PointerAction::MoveToElement {
         element: img,
