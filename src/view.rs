@@ -72,7 +72,7 @@
 //!   comparison as `illum compare` writes it into
 //!   `SAVE_DIR/<scene name>-view-compare/` ([`save_comparison`]);
 //!   200 `{"path", "generation", "global_spp"}`, 409 while the edit has no
-//!   global frame;
+//!   global frame or another comparison is being written (one at a time);
 //! - anything else: 404. Bodies over [`BODY_LIMIT`] bytes get 413; a body
 //!   that is not JSON of the edit's shape gets 400 with serde's message.
 
@@ -95,7 +95,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -200,6 +200,7 @@ pub fn serve(scene: &Path, addr: SocketAddr, options: ViewOptions) -> Result<Vie
         shared: shared.clone(),
         save_dir: options.save_dir,
         event_sockets: event_sockets.clone(),
+        writing_comparison: Arc::new(AtomicBool::new(false)),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -250,6 +251,9 @@ struct AppState {
     save_dir: PathBuf,
     /// How many `/api/events` sockets are open.
     event_sockets: Arc<AtomicUsize>,
+    /// A comparison is being written: a second request is refused (409)
+    /// rather than queued behind it.
+    writing_comparison: Arc<AtomicBool>,
 }
 
 /// What an encoded PNG shows: [`Shown::key`], the exposure's bits, the tone curve.
@@ -485,9 +489,25 @@ async fn save_comparison(State(s): State<AppState>, Query(q): Query<PngQuery>) -
         Ok(l) => l,
         Err(r) => return r,
     };
+    if s.writing_comparison.swap(true, Ordering::SeqCst) {
+        return error(
+            StatusCode::CONFLICT,
+            None,
+            "a comparison is being written: wait for it".into(),
+        );
+    }
     let shared = s.shared.clone();
     let dir = s.save_dir.clone();
+    let writing = s.writing_comparison.clone();
     let result = tokio::task::spawn_blocking(move || -> Result<_, (StatusCode, String)> {
+        // Cleared when this task ends, however it ends.
+        struct Done(Arc<AtomicBool>);
+        impl Drop for Done {
+            fn drop(&mut self) {
+                self.0.store(false, Ordering::SeqCst);
+            }
+        }
+        let _done = Done(writing);
         let internal = |e: String| (StatusCode::INTERNAL_SERVER_ERROR, e);
         let (doc, generation) = {
             let doc = lock(&shared.document);

@@ -1634,6 +1634,24 @@ fn save_writes_the_comparison_as_illum_compare_does() {
         notes.contains(&format!("illum view's frame of edit 0: {spp} spp")),
         "{notes}"
     );
+
+    // Requests at once: one comparison at a time, the others refused, not
+    // queued; the next one after them is written.
+    let answers: Vec<Reply> = std::thread::scope(|scope| {
+        let asks: Vec<_> = (0..4)
+            .map(|_| scope.spawn(|| post(addr, "/api/save-comparison", "")))
+            .collect();
+        asks.into_iter().map(|a| a.join().unwrap()).collect()
+    });
+    assert!(answers.iter().any(|a| a.status == 200));
+    for a in answers.iter().filter(|a| a.status != 200) {
+        assert_eq!(a.status, 409);
+        assert_eq!(
+            a.json()["error"],
+            "a comparison is being written: wait for it"
+        );
+    }
+    assert_eq!(post(addr, "/api/save-comparison", "").status, 200);
 }
 
 /// The live numbers are `illum compare`'s of the frames shown: once the
