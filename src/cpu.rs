@@ -98,6 +98,40 @@ impl Width {
     }
 }
 
+/// Runs `$kernel::<N>(state)` at the lanes of `$width`: N = 16 in a
+/// function compiled for AVX-512, 8 in one compiled for AVX2, where the CPU
+/// has them ([`Avx512::detect`], [`Avx2::detect`]), else 1 in portable code.
+/// `$kernel` is a function generic over the lane count that takes
+/// `&mut $state`. The one place that says which `#[target_feature]`s a width
+/// compiles its kernels with.
+macro_rules! run_kernel_at {
+    ($width:expr, $kernel:ident, $state:ty, $value:expr) => {{
+        let value: &mut $state = $value;
+        match $width {
+            #[cfg(target_arch = "x86_64")]
+            $crate::cpu::Width::Avx512 if $crate::cpu::Avx512::detect().is_some() => {
+                #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx512cd,avx2,fma")]
+                fn wide(s: &mut $state) {
+                    $kernel::<16>(s)
+                }
+                // SAFETY: `Avx512::detect` found these features on this CPU.
+                unsafe { wide(value) }
+            }
+            #[cfg(target_arch = "x86_64")]
+            $crate::cpu::Width::Avx2 if $crate::cpu::Avx2::detect().is_some() => {
+                #[target_feature(enable = "avx2,fma")]
+                fn wide(s: &mut $state) {
+                    $kernel::<8>(s)
+                }
+                // SAFETY: `Avx2::detect` found these features on this CPU.
+                unsafe { wide(value) }
+            }
+            _ => $kernel::<1>(value),
+        }
+    }};
+}
+pub(crate) use run_kernel_at;
+
 /// Proof that the CPU has AVX2, FMA, POPCNT, LZCNT, BMI1 and BMI2 (every
 /// AVX2 CPU has the last four; the BVH's traversal is compiled for them).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

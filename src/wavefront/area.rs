@@ -24,7 +24,7 @@
 use super::estimator::Vertex;
 use crate::area_light::AreaLight;
 use crate::brdf::SurfaceMaterial;
-use crate::cpu::{Avx2, Avx512, Width};
+use crate::cpu::Width;
 use crate::float_error::gamma;
 use crate::intersect::Ray;
 use crate::lanes::{F32s, Mask, V3s};
@@ -209,51 +209,8 @@ impl AreaBlock {
     /// [`area_term`] over every entry (the lanes past `len` compute on stale
     /// inputs, and are not read).
     fn run(&mut self, width: Width) {
-        match width {
-            Width::Avx512 => {
-                if let Some(token) = Avx512::detect() {
-                    return run_avx512(token, self);
-                }
-            }
-            Width::Avx2 => {
-                if let Some(token) = Avx2::detect() {
-                    return run_avx2(token, self);
-                }
-            }
-            Width::Scalar => {}
-        }
-        run_lanes::<1>(self);
+        crate::cpu::run_kernel_at!(width, run_lanes, AreaBlock, self)
     }
-}
-
-/// [`run_lanes`] at 16 lanes, compiled for AVX-512; the token proves the CPU has it.
-fn run_avx512(_token: Avx512, s: &mut AreaBlock) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx512cd,avx2,fma")]
-        fn wide(s: &mut AreaBlock) {
-            run_lanes::<16>(s)
-        }
-        // SAFETY: `Avx512` exists only where the CPU has these features.
-        unsafe { wide(s) }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    run_lanes::<1>(s)
-}
-
-/// [`run_lanes`] at 8 lanes, compiled for AVX2; the token proves the CPU has it.
-fn run_avx2(_token: Avx2, s: &mut AreaBlock) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn wide(s: &mut AreaBlock) {
-            run_lanes::<8>(s)
-        }
-        // SAFETY: `Avx2` exists only where the CPU has these features.
-        unsafe { wide(s) }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    run_lanes::<1>(s)
 }
 
 /// One lane group's inputs (see [`AreaBlock`]).

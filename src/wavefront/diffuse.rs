@@ -10,7 +10,7 @@
 //! `lanes::F32s<N>` and instantiated at 16 lanes in an AVX-512 function, at 8
 //! in an AVX2 one, and at 1 in portable code.
 
-use crate::cpu::{Avx2, Avx512, Width};
+use crate::cpu::Width;
 use crate::lanes::{self, F32s, V3s};
 use std::f32::consts::FRAC_1_PI;
 
@@ -70,51 +70,8 @@ impl Scratch {
     /// Runs [`bounce`] over every path, at `width` (narrowed to what the CPU
     /// has).
     pub fn run(&mut self, width: Width) {
-        match width {
-            Width::Avx512 => {
-                if let Some(token) = Avx512::detect() {
-                    return run_avx512(token, self);
-                }
-            }
-            Width::Avx2 => {
-                if let Some(token) = Avx2::detect() {
-                    return run_avx2(token, self);
-                }
-            }
-            Width::Scalar => {}
-        }
-        run_lanes::<1>(self);
+        crate::cpu::run_kernel_at!(width, run_lanes, Scratch, self)
     }
-}
-
-/// [`run_lanes`] at 16 lanes, compiled for AVX-512; the token proves the CPU has it.
-fn run_avx512(_token: Avx512, s: &mut Scratch) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx512cd,avx2,fma")]
-        fn wide(s: &mut Scratch) {
-            run_lanes::<16>(s)
-        }
-        // SAFETY: `Avx512` exists only where the CPU has these features.
-        unsafe { wide(s) }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    run_lanes::<1>(s)
-}
-
-/// [`run_lanes`] at 8 lanes, compiled for AVX2; the token proves the CPU has it.
-fn run_avx2(_token: Avx2, s: &mut Scratch) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn wide(s: &mut Scratch) {
-            run_lanes::<8>(s)
-        }
-        // SAFETY: `Avx2` exists only where the CPU has these features.
-        unsafe { wide(s) }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    run_lanes::<1>(s)
 }
 
 #[inline(always)]
