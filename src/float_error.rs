@@ -101,6 +101,34 @@ fn is_finite_non_zero(bits: u32) -> bool {
     (bits & 0x7fff_ffff).wrapping_sub(1) < 0x7f7f_ffff
 }
 
+/// The values the ulp-step tests try: the special ones, those next to them,
+/// and a spread of 100,000 bit patterns.
+#[cfg(test)]
+pub(crate) fn ulp_test_values() -> Vec<f32> {
+    let mut values = vec![
+        0.0f32,
+        -0.0,
+        f32::from_bits(1),
+        -f32::from_bits(1),
+        f32::MIN_POSITIVE,
+        -f32::MIN_POSITIVE,
+        1.0,
+        -1.0,
+        f32::MAX,
+        f32::MIN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+        -f32::NAN,
+    ];
+    let mut bits = 0x9e37_79b9u32;
+    for _ in 0..100_000 {
+        bits = bits.wrapping_mul(0x0019_660d).wrapping_add(0x3c6e_f35f);
+        values.push(f32::from_bits(bits));
+    }
+    values
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -109,27 +137,7 @@ mod tests {
     /// values, around them, and over a spread of bit patterns.
     #[test]
     fn ulp_steps_are_the_librarys() {
-        let mut values = vec![
-            0.0f32,
-            -0.0,
-            f32::from_bits(1),
-            -f32::from_bits(1),
-            f32::MIN_POSITIVE,
-            -f32::MIN_POSITIVE,
-            1.0,
-            -1.0,
-            f32::MAX,
-            f32::MIN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::NAN,
-            -f32::NAN,
-        ];
-        let mut bits = 0x9e37_79b9u32;
-        for _ in 0..100_000 {
-            bits = bits.wrapping_mul(0x0019_660d).wrapping_add(0x3c6e_f35f);
-            values.push(f32::from_bits(bits));
-        }
+        let values = ulp_test_values();
         for x in values {
             assert_eq!(next_up(x).to_bits(), x.next_up().to_bits(), "{x:e}");
             assert_eq!(next_down(x).to_bits(), x.next_down().to_bits(), "{x:e}");

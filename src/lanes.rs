@@ -427,27 +427,7 @@ mod tests {
     /// a spread of bit patterns, each against n > 0, n < 0, ±0 and NaN.
     #[test]
     fn ulp_steps_per_lane_are_the_librarys() {
-        let mut values = vec![
-            0.0f32,
-            -0.0,
-            f32::from_bits(1),
-            -f32::from_bits(1),
-            f32::MIN_POSITIVE,
-            -f32::MIN_POSITIVE,
-            1.0,
-            -1.0,
-            f32::MAX,
-            f32::MIN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::NAN,
-            -f32::NAN,
-        ];
-        let mut bits = 0x9e37_79b9u32;
-        for _ in 0..100_000 {
-            bits = bits.wrapping_mul(0x0019_660d).wrapping_add(0x3c6e_f35f);
-            values.push(f32::from_bits(bits));
-        }
+        let values = crate::float_error::ulp_test_values();
         let signs = [0.5f32, -2.0, 0.0, -0.0, f32::NAN, f32::INFINITY, -1e-40];
         for chunk in values.chunks(8) {
             let mut lanes = [0.0f32; 8];
