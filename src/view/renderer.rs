@@ -465,7 +465,9 @@ impl Job {
         {
             return false;
         }
-        if let Some((image, _)) = self.local_slices.finish(world, settings) {
+        if let Some(sums) = self.local_slices.finish(settings) {
+            let spp = settings.spp.max(1);
+            let image = image_of_sums(world, &sums, |s| s.mean(spp));
             self.local = shared.frame(g, settings.spp, true, image);
             shared.publish_local(self.local.clone());
         }
@@ -484,7 +486,11 @@ impl Job {
         {
             return false;
         }
-        if let Some((image, variance)) = self.direct_slices.finish(world, settings) {
+        if let Some(sums) = self.direct_slices.finish(settings) {
+            let spp = settings.spp.max(1);
+            let image = image_of_sums(world, &sums, |s| s.mean(spp));
+            let variance = image_of_sums(world, &sums, |s| s.variance(spp));
+            drop(sums);
             // K, the ambient coefficient image of the live Ia*, as `illum
             // compare` renders it (the scene's spp and seed).
             let Some(ka) =
@@ -728,19 +734,21 @@ impl Slices {
         true
     }
 
-    /// The image, once all of `settings.spp` samples are summed: each
-    /// pixel's mean, as `render::render` takes it. The sums (128 bytes a
-    /// pixel) are let go then.
-    fn finish(&mut self, world: &World, settings: &Settings) -> Option<(Image, Image)> {
-        let spp = settings.spp.max(1);
-        (self.done >= spp).then(|| {
-            let sums = std::mem::take(&mut self.sums);
-            let image = |f: &dyn Fn(&SampleSum) -> Rgb| {
-                Image::from_pixels(world.width(), world.height(), sums.iter().map(f).collect())
-            };
-            (image(&|s| s.mean(spp)), image(&|s| s.variance(spp)))
-        })
+    /// Each pixel's sums, once all of `settings.spp` samples are summed
+    /// (taken from the slices: 128 bytes a pixel).
+    fn finish(&mut self, settings: &Settings) -> Option<Vec<SampleSum>> {
+        (self.done >= settings.spp.max(1)).then(|| std::mem::take(&mut self.sums))
     }
+}
+
+/// The image of `world`'s size of `pixel` of each pixel's sums: their mean
+/// over the spp, as `render::render` takes it, or their variance.
+fn image_of_sums(world: &World, sums: &[SampleSum], pixel: impl Fn(&SampleSum) -> Rgb) -> Image {
+    Image::from_pixels(
+        world.width(),
+        world.height(),
+        sums.iter().map(pixel).collect(),
+    )
 }
 
 /// `World::build_reusing(scene, geometry)`, counted in
