@@ -409,9 +409,16 @@ async fn apply_edit(State(s): State<AppState>, body: Bytes) -> Response {
     }
 }
 
-/// The saved scene's file name: the scene file's stem, letters, digits, `-`
-/// and `_` only, then `-view.toml`.
+/// The saved scene's file name: [`saved_stem`], then `.toml`.
 pub fn saved_file_name(scene: &Path) -> String {
+    format!("{}.toml", saved_stem(scene))
+}
+
+/// What Save's files and folders are named after: the scene file's stem,
+/// letters, digits, `-` and `_` only (nothing from a request), then `-view`;
+/// the scene is `<stem>.toml`, the meshes' copies `<stem>-meshes/`, the
+/// comparison `<stem>-compare/`.
+fn saved_stem(scene: &Path) -> String {
     let stem: String = scene
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -424,7 +431,7 @@ pub fn saved_file_name(scene: &Path) -> String {
     } else {
         stem
     };
-    format!("{stem}-view.toml")
+    format!("{stem}-view")
 }
 
 async fn save(State(s): State<AppState>) -> Response {
@@ -435,9 +442,8 @@ async fn save(State(s): State<AppState>) -> Response {
         let generation = shared.generation.load(Ordering::SeqCst);
         std::fs::create_dir_all(&dir)
             .map_err(|e| format!("cannot create folder {}: {e}", dir.display()))?;
-        let name = saved_file_name(&doc.path);
-        let path = dir.join(&name);
-        let meshes = format!("{}-meshes", name.trim_end_matches(".toml"));
+        let path = dir.join(saved_file_name(&doc.path));
+        let meshes = format!("{}-meshes", saved_stem(&doc.path));
         let saved = doc.saved(&dir, &meshes)?;
         // The meshes' copies first, so that the scene file, written last,
         // never names a file not yet whole.
@@ -467,17 +473,8 @@ async fn save(State(s): State<AppState>) -> Response {
     }
 }
 
-/// The folder Save writes the comparison of the scene file `scene` into:
-/// the saved file's name with `-compare` for `.toml`.
-pub fn comparison_folder_name(scene: &Path) -> String {
-    format!(
-        "{}-compare",
-        saved_file_name(scene).trim_end_matches(".toml")
-    )
-}
-
 /// Writes the current comparison as `illum compare` writes it into
-/// `--save-dir`/[`comparison_folder_name`] (`compare::compare`, no ladder,
+/// `--save-dir`/`<stem>-compare/` ([`saved_stem`]; `compare::compare`, no ladder,
 /// at the page's exposure and tone curve): the local, direct, ambient and
 /// terms images rendered as `illum compare` renders them of the current
 /// edit (so, of the saved scene), the global image the page's current
@@ -524,7 +521,7 @@ async fn save_comparison(State(s): State<AppState>, Query(q): Query<PngQuery>) -
             return Err((StatusCode::CONFLICT, NO_GLOBAL_FRAME.into()));
         }
         let scene = doc.parse().map_err(|e| internal(e.to_string()))?;
-        let folder = dir.join(comparison_folder_name(&doc.path));
+        let folder = dir.join(format!("{}-compare", saved_stem(&doc.path)));
         let given = crate::compare::GivenGlobal {
             rendered: crate::render::Rendered {
                 image: (*global.image).clone(),
