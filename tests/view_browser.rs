@@ -248,6 +248,16 @@ fn assert_same_pixels(shown: &image::RgbImage, rendered: &image::RgbImage, what:
     assert_eq!(differing, 0, "{what}: {differing} pixels differ");
 }
 
+/// How many geometries (and BVHs) the server has built (`/api/state`).
+async fn geometry_builds(c: &Client) -> Value {
+    c.execute(
+        "return fetch('/api/state').then((r) => r.json()).then((s) => s.geometry_builds);",
+        vec![],
+    )
+    .await
+    .unwrap()
+}
+
 /// Clicks the page's Save and waits for its answer about the scene file
 /// (the comparison is written after it): the answer's text.
 async fn click_save(c: &Client) -> Value {
@@ -372,13 +382,7 @@ async fn the_page_renders_what_illum_render_renders() {
     assert!(shown != before, "the local image changed with the light");
     // The page sends every control's value, the lamp's place among them,
     // unchanged: the BVH is kept.
-    let builds = c
-        .execute(
-            "return fetch('/api/state').then((r) => r.json()).then((s) => s.geometry_builds);",
-            vec![],
-        )
-        .await
-        .unwrap();
+    let builds = geometry_builds(&c).await;
     assert_eq!(
         builds,
         json!(1),
@@ -431,13 +435,7 @@ async fn the_page_renders_what_illum_render_renders() {
     .unwrap();
     let frame = wait_local_of_latest_edit(&c, last).await;
     let shown = rgb8(&shown_png(&c, "local", frame["id"].as_i64().unwrap()).await);
-    let builds = c
-        .execute(
-            "return fetch('/api/state').then((r) => r.json()).then((s) => s.geometry_builds);",
-            vec![],
-        )
-        .await
-        .unwrap();
+    let builds = geometry_builds(&c).await;
     assert_eq!(builds, json!(2), "the move rebuilt the BVH");
     click_save(&c).await;
     let rendered = illum_render(&saved_scene, &dir, "lamp-moved", &[]);
