@@ -288,17 +288,7 @@ impl SceneDocument {
     fn apply(&mut self, edit: &Edit) -> Result<(), EditError> {
         for l in &edit.lights {
             let field = format!("lights[{}]", l.index);
-            let lights = self.table.get_mut("lights").and_then(Toml::as_array_mut);
-            let count = lights.as_ref().map_or(0, |a| a.len());
-            let Some(light) = lights
-                .and_then(|a| a.get_mut(l.index))
-                .and_then(Toml::as_table_mut)
-            else {
-                return Err(EditError::new(
-                    field,
-                    format!("no such light (the scene has {count})"),
-                ));
-            };
+            let light = entry(&mut self.table, "lights", "light", l.index)?;
             let directional = light.get("type").and_then(Toml::as_str) == Some("directional");
             set(light, &field, "position", &l.position)?;
             if l.direction.is_some() {
@@ -371,17 +361,7 @@ impl SceneDocument {
     /// rules check the values.
     fn apply_object(&mut self, edit: &ObjectEdit) -> Result<(), EditError> {
         let field = format!("objects[{}]", edit.index);
-        let objects = self.table.get_mut("objects").and_then(Toml::as_array_mut);
-        let count = objects.as_ref().map_or(0, |a| a.len());
-        let Some(object) = objects
-            .and_then(|a| a.get_mut(edit.index))
-            .and_then(Toml::as_table_mut)
-        else {
-            return Err(EditError::new(
-                field,
-                format!("no such object (the scene has {count})"),
-            ));
-        };
+        let object = entry(&mut self.table, "objects", "object", edit.index)?;
         let Some(position) = &edit.position else {
             return Ok(());
         };
@@ -541,6 +521,28 @@ impl SceneDocument {
 
 /// The fields a preset gives a material.
 const PRESET_FIELDS: [&str; 4] = ["ka", "kd", "ks", "shininess"];
+
+/// Entry `index` of the document's array of tables `array` (`lights`,
+/// `objects`), or the error naming it: `ARRAY[INDEX]: no such WHAT (the
+/// scene has N)`.
+fn entry<'a>(
+    table: &'a mut Table,
+    array: &str,
+    what: &str,
+    index: usize,
+) -> Result<&'a mut Table, EditError> {
+    let entries = table.get_mut(array).and_then(Toml::as_array_mut);
+    let count = entries.as_ref().map_or(0, |a| a.len());
+    entries
+        .and_then(|a| a.get_mut(index))
+        .and_then(Toml::as_table_mut)
+        .ok_or_else(|| {
+            EditError::new(
+                format!("{array}[{index}]"),
+                format!("no such {what} (the scene has {count})"),
+            )
+        })
+}
 
 /// The copy of the OBJ file `obj` and of its MTL files into the folder
 /// `to_dir` (see [`SceneDocument::saved`]), `edited`'s materials rewritten:
